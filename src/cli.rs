@@ -1,0 +1,240 @@
+//! Subcommands of the `beliefscope` binary.
+
+use std::path::PathBuf;
+use std::process::ExitCode;
+use std::sync::Arc;
+
+use anyhow::{Context, Result, bail};
+use beliefscope::dataset::analytic::{AnalyticScenario, AnalyticScenarioParams};
+use beliefscope::eval::{PoseError, first_sustained};
+use beliefscope::filter::{GaussianCandidate, GaussianParams, ResamplingScheme, RuleConfig};
+use beliefscope::{EvidenceModel, ParticleFilter, StepReport, TrackerConfig};
+use clap::{Parser, Subcommand};
+
+/// Run sampling-based pose trackers and inspect every particle's support, doubt and
+/// ambiguity.
+#[derive(Debug, Parser)]
+#[command(name = "beliefscope", version, about)]
+struct Cli {
+    #[command(subcommand)]
+    command: Command,
+}
+
+#[derive(Debug, Subcommand)]
+enum Command {
+    /// Run trackers on a sequence and print a summary per tracker.
+    Run(RunArgs),
+    /// List every reinvigoration rule with its parameters and defaults.
+    Rules,
+    /// Print the default tracker config as TOML (a starting point for --config).
+    Config {
+        /// Rule whose defaults to fill in.
+        #[arg(long, default_value = "chpf")]
+        tracker: String,
+    },
+}
+
+#[derive(Debug, clap::Args)]
+struct RunArgs {
+    /// The sequence: `analytic:flip`, `analytic:track` or `analytic:occlusion`.
+    #[arg(long, default_value = "analytic:flip")]
+    sequence: String,
+    /// Comma-separated rules to run side by side.
+    #[arg(long, default_value = "chpf,none,fixed,srl,augmcl,anneal,e2e")]
+    tracker: String,
+    /// Tracker config file (TOML); its rule section applies when its rule is in --tracker.
+    #[arg(long)]
+    config: Option<PathBuf>,
+    /// Number of particles (overrides the config).
+    #[arg(long)]
+    particles: Option<usize>,
+    /// Resampling scheme (overrides the config).
+    #[arg(long)]
+    resampling: Option<String>,
+    /// The run's seed.
+    #[arg(long, default_value_t = 0)]
+    seed: u64,
+    /// Number of frames (analytic sequences).
+    #[arg(long)]
+    frames: Option<usize>,
+    /// Write every tracker's per-frame reports as JSON to this file.
+    #[arg(long)]
+    reports: Option<PathBuf>,
+}
+
+/// Parses the command line and runs it; errors are printed with their causes.
+pub fn main() -> ExitCode {
+    let cli = Cli::parse();
+    let result = match cli.command {
+        Command::Run(args) => run(&args),
+        Command::Rules => {
+            print!("{}", rules_text());
+            Ok(())
+        }
+        Command::Config { tracker } => RuleConfig::default_for(&tracker)
+            .map(|rule| print!("{}", TrackerConfig::with_rule(rule).to_toml()))
+            .with_context(|| format!("unknown rule `{tracker}`; `beliefscope rules` lists them")),
+    };
+    match result {
+        Ok(()) => ExitCode::SUCCESS,
+        Err(e) => {
+            eprintln!("error: {e:#}");
+            ExitCode::FAILURE
+        }
+    }
+}
+
+fn rules_text() -> String {
+    let mut out = String::new();
+    for rule in RuleConfig::all_defaults() {
+        out.push_str(&format!("{}\n    {}\n", rule.name(), rule.summary()));
+        let params = rule.parameters();
+        if params.is_empty() {
+            out.push_str("    (no parameters)\n");
+        }
+        for (key, value) in params {
+            out.push_str(&format!("    {key} = {value}\n"));
+        }
+    }
+    out
+}
+
+fn tracker_configs(args: &RunArgs) -> Result<Vec<TrackerConfig>> {
+    let base = match &args.config {
+        Some(path) => TrackerConfig::load(path)?,
+        None => TrackerConfig::default(),
+    };
+    let mut configs = Vec::new();
+    for name in args
+        .tracker
+        .split(',')
+        .map(str::trim)
+        .filter(|s| !s.is_empty())
+    {
+        let rule = if base.rule.name() == name && args.config.is_some() {
+            base.rule.clone()
+        } else {
+            RuleConfig::default_for(name).with_context(|| {
+                format!("unknown tracker `{name}`; `beliefscope rules` lists them")
+            })?
+        };
+        let mut config = TrackerConfig {
+            rule,
+            ..base.clone()
+        };
+        if let Some(n) = args.particles {
+            config.particles = n;
+        }
+        if let Some(scheme) = &args.resampling {
+            config.resampling = ResamplingScheme::ALL
+                .into_iter()
+                .find(|s| s.name() == scheme)
+                .with_context(|| format!("unknown resampling scheme `{scheme}`"))?;
+        }
+        if let Err((key, reason)) = config.validate() {
+            bail!("tracker `{name}`: key `{key}` {reason}");
+        }
+        configs.push(config);
+    }
+    if configs.is_empty() {
+        bail!("--tracker names no tracker");
+    }
+    Ok(configs)
+}
+
+fn run(args: &RunArgs) -> Result<()> {
+    let Some(name) = args.sequence.strip_prefix("analytic:") else {
+        bail!(
+            "sequence `{}`: only analytic sequences (analytic:{}) are available in this build",
+            args.sequence,
+            AnalyticScenarioParams::NAMES.join(", analytic:")
+        );
+    };
+    let mut params = AnalyticScenarioParams::named(name).with_context(|| {
+        format!(
+            "unknown analytic sequence `{name}`; known: {}",
+            AnalyticScenarioParams::NAMES.join(", ")
+        )
+    })?;
+    if let Some(frames) = args.frames {
+        params.frames = frames;
+    }
+    let scenario = AnalyticScenario::generate(params, args.seed);
+    let object = scenario.params.object.clone();
+    let model: Arc<dyn EvidenceModel> = Arc::new(scenario.evidence.clone());
+    let configs = tracker_configs(args)?;
+
+    println!(
+        "sequence {} ({} frames, object {object}), seed {}",
+        args.sequence,
+        scenario.frames.len(),
+        args.seed
+    );
+    println!(
+        "{:<8} {:>9} {:>10} {:>10} {:>9} {:>9} {:>8} {:>10}",
+        "tracker",
+        "recovered",
+        "final_deg",
+        "final_cm",
+        "mean_deg",
+        "mean_rate",
+        "mean_ess",
+        "step_us"
+    );
+    let mut all_reports: Vec<Vec<StepReport>> = Vec::new();
+    for config in configs {
+        let rule_name = config.rule.name();
+        let mut filter = ParticleFilter::new(rule_name, config, &object, model.clone(), args.seed)?;
+        if let Some(guess) = scenario.initial_guess {
+            filter = filter.with_initial(Box::new(GaussianCandidate {
+                mean: guess,
+                params: GaussianParams {
+                    translation_sigma_m: 0.01,
+                    rotation_sigma_rad: 0.1,
+                },
+            }));
+        }
+        let mut reports = Vec::with_capacity(scenario.frames.len());
+        let mut errors = Vec::with_capacity(scenario.frames.len());
+        for frame in &scenario.frames {
+            let report = filter
+                .step(frame)
+                .with_context(|| format!("tracker `{rule_name}` on {}", args.sequence))?;
+            if let Some(truth) = frame.ground_truth(&object) {
+                errors.push(PoseError::between(&report.estimate, truth));
+            }
+            reports.push(report);
+        }
+        let ok: Vec<bool> = errors.iter().map(|e| e.within(0.02, 0.3)).collect();
+        let recovered = first_sustained(&ok, 5)
+            .map(|f| f.to_string())
+            .unwrap_or_else(|| "never".into());
+        let n = reports.len().max(1) as f64;
+        let last = errors.last();
+        println!(
+            "{:<8} {:>9} {:>10.1} {:>10.2} {:>9.1} {:>9.3} {:>8.1} {:>10.0}",
+            rule_name,
+            recovered,
+            last.map_or(f32::NAN, |e| e.rotation_rad.to_degrees()),
+            last.map_or(f32::NAN, |e| e.translation_m * 100.0),
+            errors
+                .iter()
+                .map(|e| f64::from(e.rotation_rad.to_degrees()))
+                .sum::<f64>()
+                / n,
+            reports.iter().map(|r| r.plan.rate).sum::<f64>() / n,
+            reports.iter().map(|r| r.ess).sum::<f64>() / n,
+            reports.iter().map(|r| r.timings.total_us).sum::<f64>() / n,
+        );
+        all_reports.push(reports);
+    }
+    println!(
+        "recovered: first frame from which the estimate stays within 2 cm and 0.3 rad of the truth for 5 frames"
+    );
+    if let Some(path) = &args.reports {
+        let json = serde_json::to_string(&all_reports).context("serialising the reports")?;
+        std::fs::write(path, json).with_context(|| format!("writing {}", path.display()))?;
+        println!("wrote {}", path.display());
+    }
+    Ok(())
+}

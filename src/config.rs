@@ -1,0 +1,171 @@
+//! Tracker configuration files (TOML).
+//!
+//! ```toml
+//! particles = 200
+//! resampling = "systematic"      # multinomial | systematic | stratified | residual
+//!
+//! [rule]
+//! name = "chpf"                  # none | fixed | srl | augmcl | anneal | e2e | chpf
+//! no_evidence_rate = 0.0
+//!
+//! [motion]
+//! kind = "random_walk"           # random_walk | constant_velocity
+//! translation_sigma_m = 0.005
+//! rotation_sigma_rad = 0.05
+//!
+//! [candidate]
+//! depth_source = "measured"      # measured (RGB-D) | uniform (RGB)
+//! ```
+//!
+//! Every key is optional and defaults as `beliefscope rules` prints; an unknown key or a
+//! value out of range is an error that names the file and the key.
+
+use std::path::{Path, PathBuf};
+
+use serde::{Deserialize, Serialize};
+
+use crate::filter::{BoxCandidateParams, MotionConfig, ResamplingScheme, RuleConfig};
+
+/// A problem with a tracker config.
+#[derive(Debug, thiserror::Error)]
+#[non_exhaustive]
+pub enum ConfigError {
+    /// The file could not be read.
+    #[error("cannot read tracker config {path}: {source}")]
+    Read {
+        /// The file.
+        path: PathBuf,
+        /// The I/O error.
+        source: std::io::Error,
+    },
+    /// The file is not valid TOML for a tracker config.
+    #[error("tracker config {path}: {message}")]
+    Parse {
+        /// The file (or `<inline>`).
+        path: PathBuf,
+        /// The parser's message, which names the key and the line.
+        message: String,
+    },
+    /// A value is out of range.
+    #[error("tracker config {path}: key `{key}` {reason}")]
+    Invalid {
+        /// The file (or `<inline>`).
+        path: PathBuf,
+        /// The dotted key.
+        key: String,
+        /// What is wrong.
+        reason: String,
+    },
+}
+
+/// Everything that defines a tracker, apart from the object and the seed.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct TrackerConfig {
+    /// Number of particles `N ≥ 1`.
+    pub particles: usize,
+    /// How the belief is resampled.
+    pub resampling: ResamplingScheme,
+    /// The reinvigoration rule and its parameters.
+    pub rule: RuleConfig,
+    /// The motion model and its parameters.
+    pub motion: MotionConfig,
+    /// The detection-box candidate distribution.
+    pub candidate: BoxCandidateParams,
+}
+
+impl Default for TrackerConfig {
+    fn default() -> Self {
+        Self {
+            particles: 200,
+            resampling: ResamplingScheme::default(),
+            rule: RuleConfig::default(),
+            motion: MotionConfig::default(),
+            candidate: BoxCandidateParams::default(),
+        }
+    }
+}
+
+impl TrackerConfig {
+    /// The default config with the given rule's defaults.
+    pub fn with_rule(rule: RuleConfig) -> Self {
+        Self {
+            rule,
+            ..Self::default()
+        }
+    }
+
+    /// Reads and validates a config file.
+    pub fn load(path: &Path) -> Result<Self, ConfigError> {
+        let text = std::fs::read_to_string(path).map_err(|source| ConfigError::Read {
+            path: path.to_path_buf(),
+            source,
+        })?;
+        Self::parse(&text, path)
+    }
+
+    /// Parses and validates config text; `path` is used in messages only.
+    pub fn parse(text: &str, path: &Path) -> Result<Self, ConfigError> {
+        let config: TrackerConfig = toml::from_str(text).map_err(|e| ConfigError::Parse {
+            path: path.to_path_buf(),
+            message: e.to_string().trim_end().to_string(),
+        })?;
+        config
+            .validate()
+            .map_err(|(key, reason)| ConfigError::Invalid {
+                path: path.to_path_buf(),
+                key,
+                reason,
+            })?;
+        Ok(config)
+    }
+
+    /// Checks every value; on failure returns the dotted key and what is wrong.
+    pub fn validate(&self) -> Result<(), (String, String)> {
+        if self.particles == 0 {
+            return Err(("particles".into(), "must be ≥ 1, got 0".into()));
+        }
+        self.rule.validate()?;
+        self.motion.validate()?;
+        let c = &self.candidate;
+        let finite_non_negative = |key: &str, v: f64| {
+            if v.is_finite() && v >= 0.0 {
+                Ok(())
+            } else {
+                Err((
+                    format!("candidate.{key}"),
+                    format!("must be a finite number ≥ 0, got {v}"),
+                ))
+            }
+        };
+        finite_non_negative("depth_sigma_m", c.depth_sigma_m)?;
+        finite_non_negative("surface_to_center_m", c.surface_to_center_m)?;
+        if !(c.min_depth_m.is_finite() && c.min_depth_m > 0.0) {
+            return Err((
+                "candidate.min_depth_m".into(),
+                format!("must be a finite number > 0, got {}", c.min_depth_m),
+            ));
+        }
+        if !(c.max_depth_m.is_finite() && c.max_depth_m >= c.min_depth_m) {
+            return Err((
+                "candidate.max_depth_m".into(),
+                format!(
+                    "must be ≥ min_depth_m ({}), got {}",
+                    c.min_depth_m, c.max_depth_m
+                ),
+            ));
+        }
+        if !(c.box_scale > 0.0 && c.box_scale <= 1.0) {
+            return Err((
+                "candidate.box_scale".into(),
+                format!("must be in (0, 1], got {}", c.box_scale),
+            ));
+        }
+        Ok(())
+    }
+
+    /// The config as TOML text.
+    pub fn to_toml(&self) -> String {
+        toml::to_string(self).unwrap_or_default()
+    }
+}

@@ -1,0 +1,100 @@
+//! Observation models: each scores a batch of pose hypotheses against a frame and returns
+//! the evidence triple per hypothesis.
+//!
+//! - **likelihood** `L` (support): how much of the observation agrees with the hypothesis;
+//! - **doubt** `C` (the counter-hypothetical likelihood): how much of it refutes the
+//!   hypothesis, independently of `L`;
+//! - **ambiguity** `A`: how much neither supports nor refutes it (occlusion, missing data).
+//!
+//! The three are non-negative and need not sum to one (ch. 3.4 of the dissertation).
+//! [`AnalyticEvidence`] is a closed-form model around a hidden true pose, for tests and
+//! simulation; image-based models plug in behind the same [`EvidenceModel`] trait.
+
+mod analytic;
+
+pub use analytic::{AnalyticEvidence, AnalyticEvidenceParams};
+
+use serde::{Deserialize, Serialize};
+
+use crate::dataset::Frame;
+use crate::geometry::Pose;
+
+/// The evidence triple of one hypothesis.
+#[derive(Debug, Clone, Copy, PartialEq, Default, Serialize, Deserialize)]
+pub struct Evidence {
+    /// Support, `L(x) ≥ 0`.
+    pub likelihood: f64,
+    /// Doubt, the counter-hypothetical likelihood `C(x) ≥ 0`.
+    pub doubt: f64,
+    /// Ambiguity `A(x) ≥ 0`.
+    pub ambiguity: f64,
+}
+
+impl Evidence {
+    /// A triple from its parts.
+    pub fn new(likelihood: f64, doubt: f64, ambiguity: f64) -> Self {
+        Self {
+            likelihood,
+            doubt,
+            ambiguity,
+        }
+    }
+
+    /// True when all three components are finite and non-negative.
+    #[inline]
+    pub fn is_valid(&self) -> bool {
+        let ok = |v: f64| (0.0..f64::INFINITY).contains(&v);
+        ok(self.likelihood) & ok(self.doubt) & ok(self.ambiguity)
+    }
+
+    /// The first component that is not a finite non-negative number, as
+    /// `(field name, value)`.
+    pub fn invalid_field(&self) -> Option<(&'static str, f64)> {
+        [
+            ("likelihood", self.likelihood),
+            ("doubt", self.doubt),
+            ("ambiguity", self.ambiguity),
+        ]
+        .into_iter()
+        .find(|(_, v)| !(v.is_finite() && *v >= 0.0))
+    }
+}
+
+/// A failure of an evidence model.
+#[derive(Debug, thiserror::Error)]
+#[non_exhaustive]
+pub enum EvidenceError {
+    /// The model was handed an output buffer of the wrong length.
+    #[error("evidence buffer holds {got} entries for {expected} hypotheses")]
+    BufferLength {
+        /// Number of hypotheses.
+        expected: usize,
+        /// Length of the output buffer.
+        got: usize,
+    },
+    /// The frame lacks what the model needs.
+    #[error("frame {frame}: {what}")]
+    MissingInput {
+        /// Frame index.
+        frame: usize,
+        /// What is missing.
+        what: String,
+    },
+}
+
+/// An observation model: scores hypotheses `camera_from_object` against a frame.
+///
+/// Implementations must be deterministic functions of their inputs (they may use threads
+/// internally, but each output must not depend on the thread count).
+pub trait EvidenceModel: Send + Sync {
+    /// A short name for reports.
+    fn name(&self) -> &str;
+
+    /// Writes one [`Evidence`] per hypothesis into `out` (same length as `hypotheses`).
+    fn score(
+        &self,
+        frame: &Frame,
+        hypotheses: &[Pose],
+        out: &mut [Evidence],
+    ) -> Result<(), EvidenceError>;
+}

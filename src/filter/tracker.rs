@@ -1,0 +1,398 @@
+//! `ParticleFilter`: the step of fig. 3.2, split into `predict` and `update` around scoring.
+
+use std::sync::Arc;
+use std::time::Instant;
+
+use rand::SeedableRng;
+
+use super::{
+    BoxCandidate, CandidateDistribution, CandidateSource, EstimateCandidate, FilterRng,
+    MotionModel, Origin, Particle, Plan, Reinvigoration, RuleError, StepReport, StepTimings,
+    normalize_likelihoods,
+};
+use crate::config::TrackerConfig;
+use crate::dataset::Frame;
+use crate::evidence::{Evidence, EvidenceError, EvidenceModel};
+use crate::geometry::{Pose, average_poses};
+
+/// A failure of a filter step. The filter's particle set is left as it was before the
+/// failing step.
+#[derive(Debug, thiserror::Error)]
+#[non_exhaustive]
+pub enum FilterError {
+    /// The config is invalid.
+    #[error("tracker config: key `{key}` {reason}")]
+    Config {
+        /// The dotted key.
+        key: String,
+        /// What is wrong.
+        reason: String,
+    },
+    /// The reinvigoration rule rejected the previous set's evidence.
+    #[error("frame {frame}: reinvigoration rule `{rule}`: {source}")]
+    Rule {
+        /// Frame index.
+        frame: usize,
+        /// The rule's name.
+        rule: &'static str,
+        /// What it rejected.
+        source: RuleError,
+    },
+    /// The evidence model failed.
+    #[error("frame {frame}: evidence model `{model}`: {source}")]
+    Evidence {
+        /// Frame index.
+        frame: usize,
+        /// The model's name.
+        model: String,
+        /// Its error.
+        source: EvidenceError,
+    },
+    /// The evidence model returned a score that is negative, `NaN` or infinite.
+    #[error(
+        "frame {frame}: evidence model `{model}` gave particle {particle} {field} = {value}, not a finite number ≥ 0"
+    )]
+    InvalidEvidence {
+        /// Frame index.
+        frame: usize,
+        /// The model's name.
+        model: String,
+        /// Particle index.
+        particle: usize,
+        /// Which score.
+        field: &'static str,
+        /// Its value.
+        value: f64,
+    },
+    /// `update` was given evidence for a different number of particles.
+    #[error("frame {frame}: {got} evidence values for {expected} particles")]
+    EvidenceLength {
+        /// Frame index.
+        frame: usize,
+        /// Number of particles.
+        expected: usize,
+        /// Number of values given.
+        got: usize,
+    },
+    /// The frame's time is not finite or goes backwards.
+    #[error(
+        "frame {frame}: time {time_s} s is not finite or is before the previous frame's ({previous_s} s)"
+    )]
+    Time {
+        /// Frame index.
+        frame: usize,
+        /// Its time.
+        time_s: f64,
+        /// The previous frame's time.
+        previous_s: f64,
+    },
+    /// `update` was called without a `predict` for that frame.
+    #[error("frame {frame}: update without a prediction for this frame")]
+    NotPredicted {
+        /// Frame index.
+        frame: usize,
+    },
+}
+
+struct Pending {
+    frame: usize,
+    time_s: f64,
+    plan: Plan,
+    from_candidates: usize,
+    timings: StepTimings,
+}
+
+/// A particle filter for the 6D pose of one object.
+pub struct ParticleFilter {
+    name: String,
+    config: TrackerConfig,
+    seed: u64,
+    rule: Box<dyn Reinvigoration>,
+    motion: Box<dyn MotionModel>,
+    box_candidate: BoxCandidate,
+    estimate_candidate: EstimateCandidate,
+    initial: Option<Box<dyn CandidateDistribution>>,
+    evidence_model: Arc<dyn EvidenceModel>,
+    rng: FilterRng,
+    particles: Vec<Particle>,
+    evidence: Vec<Evidence>,
+    weights: Vec<f64>,
+    previous_time_s: Option<f64>,
+    next: Vec<Particle>,
+    origins: Vec<Origin>,
+    ancestors: Vec<usize>,
+    poses: Vec<Pose>,
+    pending: Option<Pending>,
+}
+
+fn micros(since: Instant) -> f64 {
+    since.elapsed().as_secs_f64() * 1e6
+}
+
+impl ParticleFilter {
+    /// A filter named `name` tracking `object`, scored by `evidence_model`, seeded by `seed`.
+    pub fn new(
+        name: impl Into<String>,
+        config: TrackerConfig,
+        object: impl Into<String>,
+        evidence_model: Arc<dyn EvidenceModel>,
+        seed: u64,
+    ) -> Result<Self, FilterError> {
+        config
+            .validate()
+            .map_err(|(key, reason)| FilterError::Config { key, reason })?;
+        let object = object.into();
+        let box_candidate = BoxCandidate {
+            object: object.clone(),
+            params: config.candidate.clone(),
+        };
+        let estimate_candidate = EstimateCandidate {
+            object,
+            params: config.rule.estimate_spread().unwrap_or_default(),
+            fallback: box_candidate.clone(),
+        };
+        let n = config.particles;
+        let mut filter = Self {
+            name: name.into(),
+            rule: config.rule.build(),
+            motion: config.motion.build(),
+            config,
+            seed,
+            box_candidate,
+            estimate_candidate,
+            initial: None,
+            evidence_model,
+            rng: FilterRng::seed_from_u64(seed),
+            particles: Vec::with_capacity(n),
+            evidence: Vec::with_capacity(n),
+            weights: Vec::with_capacity(n),
+            previous_time_s: None,
+            next: Vec::with_capacity(n),
+            origins: Vec::with_capacity(n),
+            ancestors: Vec::with_capacity(n),
+            poses: Vec::with_capacity(n),
+            pending: None,
+        };
+        filter.reset();
+        Ok(filter)
+    }
+
+    /// Draws the first frame's particles from `initial` instead of the detection box (to
+    /// start from a given guess, e.g. a wrong one in a recovery test).
+    pub fn with_initial(mut self, initial: Box<dyn CandidateDistribution>) -> Self {
+        self.initial = Some(initial);
+        self
+    }
+
+    /// The tracker's name.
+    pub fn name(&self) -> &str {
+        &self.name
+    }
+
+    /// The config.
+    pub fn config(&self) -> &TrackerConfig {
+        &self.config
+    }
+
+    /// Forgets every frame and restores the RNG to the seed: the next step is a first frame.
+    pub fn reset(&mut self) {
+        self.rng = FilterRng::seed_from_u64(self.seed);
+        self.particles.clear();
+        self.evidence.clear();
+        self.weights.clear();
+        self.previous_time_s = None;
+        self.pending = None;
+        self.rule.start();
+    }
+
+    /// The current particle set (after the last update).
+    pub fn particles(&self) -> &[Particle] {
+        &self.particles
+    }
+
+    /// Steps 1–3 for `frame`: plan, draw and move. The hypotheses to score are then
+    /// [`ParticleFilter::hypotheses`].
+    pub fn predict(&mut self, frame: &Frame) -> Result<&Plan, FilterError> {
+        let start = Instant::now();
+        let previous_s = self.previous_time_s.unwrap_or(frame.time_s);
+        if !frame.time_s.is_finite() || frame.time_s < previous_s {
+            return Err(FilterError::Time {
+                frame: frame.index,
+                time_s: frame.time_s,
+                previous_s,
+            });
+        }
+        let dt_s = (frame.time_s - previous_s) as f32;
+        let first = self.particles.is_empty();
+        let plan = if first {
+            self.rule.start()
+        } else {
+            self.rule
+                .plan(&self.evidence)
+                .map_err(|source| FilterError::Rule {
+                    frame: frame.index,
+                    rule: self.rule.name(),
+                    source,
+                })?
+        };
+        let n = self.config.particles;
+        let (from_candidates, from_belief) = if first { (n, 0) } else { plan.counts(n) };
+        let rule_us = micros(start);
+
+        let draw_start = Instant::now();
+        self.next.clear();
+        self.origins.clear();
+        match (first, &self.initial, plan.source) {
+            (true, Some(initial), _) => initial.sample(frame, n, &mut self.rng, &mut self.next),
+            (_, _, CandidateSource::PoseEstimate) => self.estimate_candidate.sample(
+                frame,
+                from_candidates,
+                &mut self.rng,
+                &mut self.next,
+            ),
+            _ => self
+                .box_candidate
+                .sample(frame, from_candidates, &mut self.rng, &mut self.next),
+        }
+        let origin = match (first, plan.source) {
+            (false, CandidateSource::PoseEstimate) => Origin::Estimate,
+            _ => Origin::Candidate,
+        };
+        self.origins.resize(from_candidates, origin);
+        if from_belief > 0 {
+            self.config.resampling.resample(
+                &self.weights,
+                from_belief,
+                &mut self.rng,
+                &mut self.ancestors,
+            );
+            for &a in &self.ancestors {
+                self.next.push(self.particles[a]);
+                self.origins.push(Origin::Belief { ancestor: a as u32 });
+            }
+        }
+        let draw_us = micros(draw_start);
+
+        let motion_start = Instant::now();
+        self.motion
+            .propagate(&mut self.next[from_candidates..], dt_s, &mut self.rng);
+        let motion_us = micros(motion_start);
+
+        self.poses.clear();
+        self.poses
+            .extend(self.next.iter().map(|p| p.camera_from_object));
+        let pending = self.pending.insert(Pending {
+            frame: frame.index,
+            time_s: frame.time_s,
+            plan,
+            from_candidates,
+            timings: StepTimings {
+                rule_us,
+                draw_us,
+                motion_us,
+                ..StepTimings::default()
+            },
+        });
+        Ok(&pending.plan)
+    }
+
+    /// The predicted hypotheses of the pending frame, to be scored.
+    pub fn hypotheses(&self) -> &[Pose] {
+        &self.poses
+    }
+
+    /// Steps 5–6 for the pending frame, given the evidence of each hypothesis.
+    pub fn update(
+        &mut self,
+        frame: &Frame,
+        evidence: &[Evidence],
+    ) -> Result<StepReport, FilterError> {
+        let start = Instant::now();
+        let pending = match self.pending.take() {
+            Some(p) if p.frame == frame.index => p,
+            _ => return Err(FilterError::NotPredicted { frame: frame.index }),
+        };
+        if evidence.len() != self.next.len() {
+            return Err(FilterError::EvidenceLength {
+                frame: frame.index,
+                expected: self.next.len(),
+                got: evidence.len(),
+            });
+        }
+        if !evidence.iter().all(Evidence::is_valid) {
+            let (particle, (field, value)) = evidence
+                .iter()
+                .enumerate()
+                .find_map(|(i, e)| e.invalid_field().map(|f| (i, f)))
+                .unwrap_or((0, ("likelihood", f64::NAN)));
+            return Err(FilterError::InvalidEvidence {
+                frame: frame.index,
+                model: self.evidence_model.name().to_string(),
+                particle,
+                field,
+                value,
+            });
+        }
+        let inv_t = 1.0 / pending.plan.temperature.max(1.0);
+        let (log_mean_weight, sum_sq) = normalize_likelihoods(
+            evidence.iter().map(|e| e.likelihood),
+            inv_t,
+            &mut self.weights,
+        );
+        let ess = if sum_sq > 0.0 { 1.0 / sum_sq } else { 0.0 };
+        let best_index = self
+            .weights
+            .iter()
+            .enumerate()
+            .fold((0, f64::NEG_INFINITY), |(bi, bw), (i, &w)| {
+                if w > bw { (i, w) } else { (bi, bw) }
+            })
+            .0;
+        let estimate = average_poses(&self.poses, &self.weights).unwrap_or(self.poses[best_index]);
+
+        std::mem::swap(&mut self.particles, &mut self.next);
+        self.evidence.clear();
+        self.evidence.extend_from_slice(evidence);
+        self.previous_time_s = Some(pending.time_s);
+        let n = self.particles.len();
+        let mut timings = pending.timings;
+        timings.weigh_us = micros(start);
+        timings.total_us = timings.rule_us + timings.draw_us + timings.motion_us + timings.weigh_us;
+        Ok(StepReport {
+            tracker: self.name.clone(),
+            frame: pending.frame,
+            time_s: pending.time_s,
+            particles: self.particles.clone(),
+            origins: self.origins.clone(),
+            evidence: self.evidence.clone(),
+            weights: self.weights.clone(),
+            plan: pending.plan,
+            from_candidates: pending.from_candidates,
+            from_belief: n - pending.from_candidates,
+            ess,
+            log_mean_weight,
+            estimate,
+            best_index,
+            timings,
+        })
+    }
+
+    /// One whole step: predict, score with the filter's evidence model, update.
+    pub fn step(&mut self, frame: &Frame) -> Result<StepReport, FilterError> {
+        self.predict(frame)?;
+        let score_start = Instant::now();
+        let mut evidence = vec![Evidence::default(); self.poses.len()];
+        self.evidence_model
+            .score(frame, &self.poses, &mut evidence)
+            .map_err(|source| FilterError::Evidence {
+                frame: frame.index,
+                model: self.evidence_model.name().to_string(),
+                source,
+            })?;
+        let score_us = micros(score_start);
+        let mut report = self.update(frame, &evidence)?;
+        report.timings.score_us = score_us;
+        report.timings.total_us += score_us;
+        Ok(report)
+    }
+}

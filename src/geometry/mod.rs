@@ -1,0 +1,18 @@
+//! Rigid-body geometry for pose tracking: SE(3) poses on glam, sampling on SO(3),
+//! tangent-space perturbations (with a fast exact normal sampler), and the pinhole camera
+//! with crops.
+//!
+//! Conventions: transforms are named `target_from_source` (a `camera_from_object` pose maps
+//! points in the object frame into the camera frame), lengths are metres, angles radians,
+//! pixel coordinates have their origin at the top-left corner of the image with pixel
+//! centres at half-integers (OpenCV's convention for `cx`, `cy`).
+
+mod camera;
+mod normal;
+mod pose;
+mod so3;
+
+pub use camera::{BoxPx, PinholeCamera};
+pub use normal::{NormalSampler, standard_normal, standard_normal_pair, standard_normal6};
+pub use pose::{Pose, average_poses};
+pub use so3::{gaussian_rotation, so3_exp, so3_log, uniform_rotation};

@@ -1,0 +1,322 @@
+//! The `Pose` type: a rotation and a translation, SE(3).
+
+use glam::{Mat3, Mat4, Quat, Vec3};
+use rand::Rng;
+use serde::{Deserialize, Serialize};
+
+use super::normal::standard_normal6;
+use super::so3::{so3_exp, so3_log};
+
+/// A rigid transform `target_from_source`: `p_target = rotation * p_source + translation`.
+///
+/// The rotation is a unit quaternion; the translation is in metres.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct Pose {
+    /// Rotation from the source frame to the target frame (unit quaternion).
+    pub rotation: Quat,
+    /// Position of the source frame's origin in the target frame, metres.
+    pub translation: Vec3,
+}
+
+impl Default for Pose {
+    fn default() -> Self {
+        Self::IDENTITY
+    }
+}
+
+impl Pose {
+    /// The identity transform.
+    pub const IDENTITY: Pose = Pose {
+        rotation: Quat::IDENTITY,
+        translation: Vec3::ZERO,
+    };
+
+    /// A pose from a rotation and a translation (metres).
+    pub fn new(rotation: Quat, translation: Vec3) -> Self {
+        Self {
+            rotation,
+            translation,
+        }
+    }
+
+    /// A pure translation.
+    pub fn from_translation(translation: Vec3) -> Self {
+        Self::new(Quat::IDENTITY, translation)
+    }
+
+    /// Composition: `(a_from_b * b_from_c)` is `a_from_c`.
+    #[inline]
+    pub fn compose(&self, b_from_c: &Pose) -> Pose {
+        Pose {
+            rotation: (self.rotation * b_from_c.rotation).normalize(),
+            translation: self.rotation * b_from_c.translation + self.translation,
+        }
+    }
+
+    /// The inverse transform (`b_from_a` for `a_from_b`).
+    pub fn inverse(&self) -> Pose {
+        let rotation = self.rotation.conjugate();
+        Pose {
+            rotation,
+            translation: -(rotation * self.translation),
+        }
+    }
+
+    /// Maps a point from the source frame into the target frame.
+    #[inline]
+    pub fn transform_point(&self, point_in_source: Vec3) -> Vec3 {
+        self.rotation * point_in_source + self.translation
+    }
+
+    /// Rotates a direction (no translation).
+    pub fn transform_vector(&self, vector_in_source: Vec3) -> Vec3 {
+        self.rotation * vector_in_source
+    }
+
+    /// Interpolates between `self` (at `t = 0`) and `other` (at `t = 1`): slerp on the
+    /// rotation, linear on the translation.
+    pub fn interpolate(&self, other: &Pose, t: f32) -> Pose {
+        Pose {
+            rotation: self.rotation.slerp(other.rotation, t).normalize(),
+            translation: self.translation.lerp(other.translation, t),
+        }
+    }
+
+    /// The 4×4 homogeneous matrix (column-major, as glam stores it).
+    pub fn to_mat4(&self) -> Mat4 {
+        Mat4::from_rotation_translation(self.rotation, self.translation)
+    }
+
+    /// The pose as 16 numbers of a row-major 4×4 matrix (metres), as written to JSON.
+    pub fn to_row_major(&self) -> [f32; 16] {
+        self.to_mat4().transpose().to_cols_array()
+    }
+
+    /// A pose from a rotation matrix and a translation. The matrix is re-orthonormalised
+    /// through the quaternion.
+    pub fn from_rotation_matrix(rotation: Mat3, translation: Vec3) -> Pose {
+        Pose::new(Quat::from_mat3(&rotation).normalize(), translation)
+    }
+
+    /// True when every component is finite.
+    pub fn is_finite(&self) -> bool {
+        self.rotation.is_finite() && self.translation.is_finite()
+    }
+
+    /// Geodesic angle between the two rotations, radians in `[0, π]`.
+    pub fn rotation_angle_to(&self, other: &Pose) -> f32 {
+        let dot = self.rotation.dot(other.rotation).abs().min(1.0);
+        2.0 * dot.acos()
+    }
+
+    /// Euclidean distance between the two translations, metres.
+    pub fn translation_distance_to(&self, other: &Pose) -> f32 {
+        self.translation.distance(other.translation)
+    }
+
+    /// Applies a tangent-space increment on the left (in the target frame):
+    /// rotation `exp(ω) · R`, translation `t + v`.
+    #[inline]
+    pub fn retract(&self, translation_delta_m: Vec3, rotation_delta_rad: Vec3) -> Pose {
+        Pose {
+            rotation: (so3_exp(rotation_delta_rad) * self.rotation).normalize(),
+            translation: self.translation + translation_delta_m,
+        }
+    }
+
+    /// The tangent-space difference `(v, ω)` such that `from.retract(v, ω) == self`.
+    pub fn local_difference(&self, from: &Pose) -> (Vec3, Vec3) {
+        let delta = self.rotation * from.rotation.conjugate();
+        (self.translation - from.translation, so3_log(delta))
+    }
+
+    /// A sample from an isotropic Gaussian in the tangent space around `self`:
+    /// each translation axis gets `N(0, σ_t²)` (metres), each rotation axis `N(0, σ_r²)`
+    /// (radians), applied on the left.
+    pub fn perturb<R: Rng + ?Sized>(
+        &self,
+        translation_sigma_m: f32,
+        rotation_sigma_rad: f32,
+        rng: &mut R,
+    ) -> Pose {
+        let (v, w) = standard_normal6(rng);
+        self.retract(
+            Vec3::from(v) * translation_sigma_m,
+            Vec3::from(w) * rotation_sigma_rad,
+        )
+    }
+}
+
+impl std::ops::Mul for Pose {
+    type Output = Pose;
+    fn mul(self, rhs: Pose) -> Pose {
+        self.compose(&rhs)
+    }
+}
+
+/// The weighted mean of poses on SE(3): the weighted mean of translations, and for the
+/// rotation the eigenvector of `Σ wᵢ qᵢ qᵢᵀ` with the largest eigenvalue (Markley et al.,
+/// "Averaging quaternions", 2007), which is sign-invariant and exact for any spread.
+///
+/// `weights` need not be normalised; non-positive and non-finite weights are ignored.
+/// Returns `None` when no weight is positive.
+pub fn average_poses(poses: &[Pose], weights: &[f64]) -> Option<Pose> {
+    let mut total = 0.0f64;
+    let mut t = [0.0f64; 3];
+    // The upper triangle of Σ w q qᵀ, row by row (q = x, y, z, w).
+    let mut u = [0.0f64; 10];
+    for (pose, &w) in poses.iter().zip(weights) {
+        if !(w > 0.0 && w.is_finite()) {
+            continue;
+        }
+        total += w;
+        t[0] += w * f64::from(pose.translation.x);
+        t[1] += w * f64::from(pose.translation.y);
+        t[2] += w * f64::from(pose.translation.z);
+        let q = pose.rotation;
+        let (x, y, z, s) = (
+            f64::from(q.x),
+            f64::from(q.y),
+            f64::from(q.z),
+            f64::from(q.w),
+        );
+        let (wx, wy, wz, ws) = (w * x, w * y, w * z, w * s);
+        u[0] += wx * x;
+        u[1] += wx * y;
+        u[2] += wx * z;
+        u[3] += wx * s;
+        u[4] += wy * y;
+        u[5] += wy * z;
+        u[6] += wy * s;
+        u[7] += wz * z;
+        u[8] += wz * s;
+        u[9] += ws * s;
+    }
+    if total <= 0.0 {
+        return None;
+    }
+    let m = [
+        [u[0], u[1], u[2], u[3]],
+        [u[1], u[4], u[5], u[6]],
+        [u[2], u[5], u[7], u[8]],
+        [u[3], u[6], u[8], u[9]],
+    ];
+    let q = dominant_eigenvector_sym4(m);
+    let rotation = Quat::from_xyzw(q[0] as f32, q[1] as f32, q[2] as f32, q[3] as f32);
+    let rotation = if rotation.is_finite() && rotation.length_squared() > 0.0 {
+        rotation.normalize()
+    } else {
+        Quat::IDENTITY
+    };
+    Some(Pose {
+        rotation,
+        translation: Vec3::new(
+            (t[0] / total) as f32,
+            (t[1] / total) as f32,
+            (t[2] / total) as f32,
+        ),
+    })
+}
+
+/// The unit eigenvector of the largest eigenvalue of a symmetric 4×4 matrix, by cyclic
+/// Jacobi rotations (deterministic, a fixed number of sweeps at most).
+#[allow(clippy::needless_range_loop)] // index-heavy linear algebra reads best with indices
+fn dominant_eigenvector_sym4(mut a: [[f64; 4]; 4]) -> [f64; 4] {
+    let mut v = [[0.0f64; 4]; 4];
+    for (i, row) in v.iter_mut().enumerate() {
+        row[i] = 1.0;
+    }
+    for _sweep in 0..32 {
+        let off: f64 = (0..4)
+            .flat_map(|i| ((i + 1)..4).map(move |j| (i, j)))
+            .map(|(i, j)| a[i][j] * a[i][j])
+            .sum();
+        let scale: f64 = (0..4).map(|i| a[i][i] * a[i][i]).sum::<f64>().max(1e-300);
+        if off <= 1e-30 * scale {
+            break;
+        }
+        for p in 0..4 {
+            for q in (p + 1)..4 {
+                if a[p][q].abs() < 1e-300 {
+                    continue;
+                }
+                let theta = (a[q][q] - a[p][p]) / (2.0 * a[p][q]);
+                let t = theta.signum() / (theta.abs() + (theta * theta + 1.0).sqrt());
+                let t = if theta == 0.0 { 1.0 } else { t };
+                let c = 1.0 / (t * t + 1.0).sqrt();
+                let s = t * c;
+                for k in 0..4 {
+                    let akp = a[k][p];
+                    let akq = a[k][q];
+                    a[k][p] = c * akp - s * akq;
+                    a[k][q] = s * akp + c * akq;
+                }
+                for k in 0..4 {
+                    let apk = a[p][k];
+                    let aqk = a[q][k];
+                    a[p][k] = c * apk - s * aqk;
+                    a[q][k] = s * apk + c * aqk;
+                }
+                for row in v.iter_mut() {
+                    let vkp = row[p];
+                    let vkq = row[q];
+                    row[p] = c * vkp - s * vkq;
+                    row[q] = s * vkp + c * vkq;
+                }
+            }
+        }
+    }
+    let mut best = 0;
+    for i in 1..4 {
+        if a[i][i] > a[best][best] {
+            best = i;
+        }
+    }
+    let mut out = [v[0][best], v[1][best], v[2][best], v[3][best]];
+    // Fix the sign so that the scalar part is non-negative (a canonical representative).
+    if out[3] < 0.0 {
+        for x in &mut out {
+            *x = -*x;
+        }
+    }
+    out
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn compose_with_inverse_is_identity() {
+        let p = Pose::new(
+            Quat::from_euler(glam::EulerRot::XYZ, 0.3, -1.2, 2.0),
+            Vec3::new(0.1, -0.2, 0.7),
+        );
+        let id = p.compose(&p.inverse());
+        assert!(id.translation.length() < 1e-6);
+        assert!(id.rotation_angle_to(&Pose::IDENTITY) < 1e-3);
+    }
+
+    #[test]
+    fn average_of_one_pose_is_that_pose() {
+        let p = Pose::new(Quat::from_rotation_y(2.5), Vec3::new(1.0, 2.0, 3.0));
+        let avg = average_poses(&[p], &[0.3]).expect("positive weight");
+        assert!(avg.rotation_angle_to(&p) < 1e-4);
+        assert!(avg.translation_distance_to(&p) < 1e-6);
+    }
+
+    #[test]
+    fn average_is_sign_invariant_and_symmetric() {
+        let a = Pose::new(Quat::from_rotation_z(0.4), Vec3::ZERO);
+        let b = Pose::new(-Quat::from_rotation_z(-0.4), Vec3::X);
+        let avg = average_poses(&[a, b], &[1.0, 1.0]).expect("positive weights");
+        assert!(avg.rotation_angle_to(&Pose::IDENTITY) < 1e-4);
+        assert!((avg.translation - Vec3::new(0.5, 0.0, 0.0)).length() < 1e-6);
+    }
+
+    #[test]
+    fn average_with_no_positive_weight_is_none() {
+        let p = Pose::IDENTITY;
+        assert!(average_poses(&[p, p], &[0.0, f64::NAN]).is_none());
+    }
+}

@@ -1,0 +1,120 @@
+//! The `beliefscope` binary: help, the rule listing, and runs on the built-in default.
+
+#![allow(clippy::unwrap_used, clippy::expect_used)] // test code: a failed expectation is the failure
+
+use std::process::Command;
+
+fn beliefscope(args: &[&str]) -> (bool, String, String) {
+    let out = Command::new(env!("CARGO_BIN_EXE_beliefscope"))
+        .args(args)
+        .output()
+        .expect("binary runs");
+    (
+        out.status.success(),
+        String::from_utf8_lossy(&out.stdout).into_owned(),
+        String::from_utf8_lossy(&out.stderr).into_owned(),
+    )
+}
+
+#[test]
+fn help_lists_the_subcommands() {
+    let (ok, out, _) = beliefscope(&["--help"]);
+    assert!(ok);
+    for sub in ["run", "rules", "config"] {
+        assert!(
+            out.lines().any(|l| l.trim_start().starts_with(sub)),
+            "{sub} missing in:\n{out}"
+        );
+    }
+}
+
+#[test]
+fn rules_prints_every_rule_with_its_parameters_and_defaults() {
+    let (ok, out, _) = beliefscope(&["rules"]);
+    assert!(ok);
+    for rule in ["none", "fixed", "srl", "augmcl", "anneal", "e2e", "chpf"] {
+        assert!(out.lines().any(|l| l == rule), "{rule} missing in:\n{out}");
+    }
+    for line in [
+        "rate = 0.5",
+        "beta = 0.6",
+        "alpha_slow = 0.001",
+        "alpha_fast = 0.1",
+        "max_temperature = 4.0",
+        "period_frames = 10",
+        "translation_sigma_m = 0.02",
+        "no_evidence_rate = 0.0",
+    ] {
+        assert!(out.contains(line), "{line} missing in:\n{out}");
+    }
+}
+
+#[test]
+fn run_on_the_default_sequence_prints_a_row_per_tracker() {
+    let (ok, out, err) = beliefscope(&["run", "--frames", "8", "--particles", "50"]);
+    assert!(ok, "{err}");
+    for rule in ["chpf", "none", "fixed", "srl", "augmcl", "anneal", "e2e"] {
+        assert!(
+            out.lines().any(|l| l.starts_with(rule)),
+            "{rule} missing in:\n{out}"
+        );
+    }
+}
+
+#[test]
+fn run_writes_reports_that_match_the_config() {
+    let dir = std::env::temp_dir().join(format!("beliefscope-cli-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).expect("temp dir");
+    let config = dir.join("srl.toml");
+    std::fs::write(
+        &config,
+        "particles = 30\n[rule]\nname = \"srl\"\nbeta = 100.0\n",
+    )
+    .expect("write");
+    let reports = dir.join("reports.json");
+    let (ok, _, err) = beliefscope(&[
+        "run",
+        "--frames",
+        "4",
+        "--tracker",
+        "srl",
+        "--config",
+        config.to_str().expect("utf-8"),
+        "--reports",
+        reports.to_str().expect("utf-8"),
+    ]);
+    assert!(ok, "{err}");
+    let json: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(&reports).expect("reports")).expect("json");
+    let frames = json[0].as_array().expect("one tracker");
+    assert_eq!(frames.len(), 4);
+    for f in frames {
+        assert_eq!(f["particles"].as_array().expect("particles").len(), 30);
+    }
+    // The config's β = 100 is the one used: rate = 1 − mean(L)/100.
+    assert_eq!(frames[0]["plan"]["rate"].as_f64(), Some(1.0));
+    for f in &frames[1..] {
+        let rate = f["plan"]["rate"].as_f64().expect("rate");
+        let diag = &f["plan"]["diagnostics"][0];
+        assert_eq!(diag[0].as_str(), Some("mean_likelihood"));
+        let mean = diag[1].as_f64().expect("mean");
+        assert!(
+            (rate - (1.0 - mean / 100.0)).abs() < 1e-12,
+            "{rate} vs {mean}"
+        );
+    }
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+#[test]
+fn bad_input_gives_a_clear_error_not_a_panic() {
+    let (ok, _, err) = beliefscope(&["run", "--config", "no/such/file.toml"]);
+    assert!(!ok && err.contains("no/such/file.toml"), "{err}");
+    assert!(!err.contains("panicked"));
+    let (ok, _, err) = beliefscope(&["run", "--tracker", "chpf,magic"]);
+    assert!(!ok && err.contains("magic"), "{err}");
+    let (ok, _, err) = beliefscope(&["run", "--sequence", "analytic:nowhere"]);
+    assert!(!ok && err.contains("nowhere"), "{err}");
+    let (ok, _, err) = beliefscope(&["run", "--particles", "0"]);
+    assert!(!ok && err.contains("particles"), "{err}");
+}
