@@ -9,7 +9,9 @@ use std::sync::Arc;
 use std::time::Duration;
 
 use beliefscope::dataset::analytic::{AnalyticScenario, AnalyticScenarioParams};
-use beliefscope::filter::{FilterRng, ResamplingScheme, RuleConfig};
+use beliefscope::filter::{
+    FilterRng, GaussianCandidate, GaussianParams, ResamplingScheme, RuleConfig,
+};
 use beliefscope::{Evidence, EvidenceModel, ParticleFilter, TrackerConfig};
 use criterion::{BenchmarkId, Criterion, criterion_group, criterion_main};
 use rand::SeedableRng;
@@ -19,35 +21,46 @@ const N: usize = 1000;
 fn scenario() -> AnalyticScenario {
     AnalyticScenario::generate(
         AnalyticScenarioParams {
-            frames: 3,
+            frames: 21,
             ..AnalyticScenarioParams::default()
         },
         0,
     )
 }
 
-/// A filter that has seen two frames, and the evidence of a real scoring of its set.
+/// A filter that has tracked `scenario` for every frame but the last, started around the
+/// truth, and the evidence of a real scoring of its set: the steady state of a tracker
+/// that has converged.
 fn warmed_filter(rule: &str, scenario: &AnalyticScenario) -> (ParticleFilter, Vec<Evidence>) {
     let config = TrackerConfig {
         particles: N,
         ..TrackerConfig::with_rule(RuleConfig::default_for(rule).expect("known rule"))
     };
     let model: Arc<dyn EvidenceModel> = Arc::new(scenario.evidence.clone());
-    let mut filter = ParticleFilter::new(rule, config, "banana", model, 0).expect("valid config");
+    let truth = *scenario.frames[0].ground_truth("banana").expect("truth");
+    let mut filter = ParticleFilter::new(rule, config, "banana", model, 0)
+        .expect("valid config")
+        .with_initial(Box::new(GaussianCandidate {
+            mean: truth,
+            params: GaussianParams {
+                translation_sigma_m: 0.01,
+                rotation_sigma_rad: 0.1,
+            },
+        }));
     let mut last = None;
-    for frame in &scenario.frames[..2] {
+    for frame in &scenario.frames[..scenario.frames.len() - 1] {
         last = Some(filter.step(frame).expect("step"));
     }
-    let evidence = last.expect("two steps").evidence;
+    let evidence = last.expect("a step").evidence;
     (filter, evidence)
 }
 
 fn bookkeeping(c: &mut Criterion) {
     let scenario = scenario();
     let mut group = c.benchmark_group("bookkeeping_n1000");
-    for rule in ["chpf", "none", "augmcl", "e2e"] {
+    for rule in ["chpf", "none", "fixed", "augmcl", "e2e"] {
         let (mut filter, evidence) = warmed_filter(rule, &scenario);
-        let mut frame = scenario.frames[2].clone();
+        let mut frame = scenario.frames[20].clone();
         group.bench_function(BenchmarkId::from_parameter(rule), |b| {
             b.iter(|| {
                 frame.index += 1;
@@ -91,7 +104,7 @@ fn analytic_scoring(c: &mut Criterion) {
         b.iter(|| {
             scenario
                 .evidence
-                .score(&scenario.frames[2], black_box(&poses), &mut out)
+                .score(&scenario.frames[20], black_box(&poses), &mut out)
                 .expect("score");
         })
     });

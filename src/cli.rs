@@ -1,5 +1,6 @@
 //! Subcommands of the `beliefscope` binary.
 
+use std::io::Write;
 use std::path::PathBuf;
 use std::process::ExitCode;
 use std::sync::Arc;
@@ -65,18 +66,26 @@ struct RunArgs {
 /// Parses the command line and runs it; errors are printed with their causes.
 pub fn main() -> ExitCode {
     let cli = Cli::parse();
+    let mut out = std::io::stdout().lock();
     let result = match cli.command {
-        Command::Run(args) => run(&args),
-        Command::Rules => {
-            print!("{}", rules_text());
-            Ok(())
-        }
+        Command::Run(args) => run(&args, &mut out),
+        Command::Rules => write!(out, "{}", rules_text()).map_err(Into::into),
         Command::Config { tracker } => RuleConfig::default_for(&tracker)
-            .map(|rule| print!("{}", TrackerConfig::with_rule(rule).to_toml()))
-            .with_context(|| format!("unknown rule `{tracker}`; `beliefscope rules` lists them")),
+            .with_context(|| format!("unknown rule `{tracker}`; `beliefscope rules` lists them"))
+            .and_then(|rule| {
+                write!(out, "{}", TrackerConfig::with_rule(rule).to_toml()).map_err(Into::into)
+            }),
     };
+    let result = result.and_then(|()| out.flush().map_err(Into::into));
     match result {
         Ok(()) => ExitCode::SUCCESS,
+        // A closed pipe (`beliefscope run | head`) is the reader's choice, not an error.
+        Err(e)
+            if e.downcast_ref::<std::io::Error>()
+                .is_some_and(|io| io.kind() == std::io::ErrorKind::BrokenPipe) =>
+        {
+            ExitCode::SUCCESS
+        }
         Err(e) => {
             eprintln!("error: {e:#}");
             ExitCode::FAILURE
@@ -142,7 +151,7 @@ fn tracker_configs(args: &RunArgs) -> Result<Vec<TrackerConfig>> {
     Ok(configs)
 }
 
-fn run(args: &RunArgs) -> Result<()> {
+fn run(args: &RunArgs, out: &mut impl Write) -> Result<()> {
     let Some(name) = args.sequence.strip_prefix("analytic:") else {
         bail!(
             "sequence `{}`: only analytic sequences (analytic:{}) are available in this build",
@@ -164,13 +173,15 @@ fn run(args: &RunArgs) -> Result<()> {
     let model: Arc<dyn EvidenceModel> = Arc::new(scenario.evidence.clone());
     let configs = tracker_configs(args)?;
 
-    println!(
+    writeln!(
+        out,
         "sequence {} ({} frames, object {object}), seed {}",
         args.sequence,
         scenario.frames.len(),
         args.seed
-    );
-    println!(
+    )?;
+    writeln!(
+        out,
         "{:<8} {:>9} {:>10} {:>10} {:>9} {:>9} {:>8} {:>10}",
         "tracker",
         "recovered",
@@ -180,7 +191,7 @@ fn run(args: &RunArgs) -> Result<()> {
         "mean_rate",
         "mean_ess",
         "step_us"
-    );
+    )?;
     let mut all_reports: Vec<Vec<StepReport>> = Vec::new();
     for config in configs {
         let rule_name = config.rule.name();
@@ -197,9 +208,16 @@ fn run(args: &RunArgs) -> Result<()> {
         let mut reports = Vec::with_capacity(scenario.frames.len());
         let mut errors = Vec::with_capacity(scenario.frames.len());
         for frame in &scenario.frames {
-            let report = filter
-                .step(frame)
-                .with_context(|| format!("tracker `{rule_name}` on {}", args.sequence))?;
+            let report = match filter.step(frame) {
+                Ok(report) => report,
+                Err(e) => {
+                    // Keep what was done: the frames so far are written before failing.
+                    all_reports.push(reports);
+                    write_reports(args, &all_reports, out)?;
+                    return Err(e)
+                        .with_context(|| format!("tracker `{rule_name}` on {}", args.sequence));
+                }
+            };
             if let Some(truth) = frame.ground_truth(&object) {
                 errors.push(PoseError::between(&report.estimate, truth));
             }
@@ -211,7 +229,8 @@ fn run(args: &RunArgs) -> Result<()> {
             .unwrap_or_else(|| "never".into());
         let n = reports.len().max(1) as f64;
         let last = errors.last();
-        println!(
+        writeln!(
+            out,
             "{:<8} {:>9} {:>10.1} {:>10.2} {:>9.1} {:>9.3} {:>8.1} {:>10.0}",
             rule_name,
             recovered,
@@ -225,16 +244,22 @@ fn run(args: &RunArgs) -> Result<()> {
             reports.iter().map(|r| r.plan.rate).sum::<f64>() / n,
             reports.iter().map(|r| r.ess).sum::<f64>() / n,
             reports.iter().map(|r| r.timings.total_us).sum::<f64>() / n,
-        );
+        )?;
         all_reports.push(reports);
     }
-    println!(
+    writeln!(
+        out,
         "recovered: first frame from which the estimate stays within 2 cm and 0.3 rad of the truth for 5 frames"
-    );
+    )?;
+    write_reports(args, &all_reports, out)
+}
+
+/// Writes the reports of every tracker (one array per tracker) when `--reports` asks.
+fn write_reports(args: &RunArgs, reports: &[Vec<StepReport>], out: &mut impl Write) -> Result<()> {
     if let Some(path) = &args.reports {
-        let json = serde_json::to_string(&all_reports).context("serialising the reports")?;
+        let json = serde_json::to_string(reports).context("serialising the reports")?;
         std::fs::write(path, json).with_context(|| format!("writing {}", path.display()))?;
-        println!("wrote {}", path.display());
+        writeln!(out, "wrote {}", path.display())?;
     }
     Ok(())
 }

@@ -74,9 +74,17 @@ impl MotionModel for RandomWalk {
             self.rotation_sigma_rad as f32,
         );
         let normal = NormalSampler::new();
-        for p in particles {
-            let (v, w) = normal6(&normal, rng);
-            p.camera_from_object = p.camera_from_object.retract(v * sigma_t, w * sigma_r);
+        // Draw the noise in blocks first (a tight loop the CPU pipelines well), then apply.
+        let mut noise = [([0f32; 3], [0f32; 3]); 64];
+        for block in particles.chunks_mut(64) {
+            for n in noise.iter_mut().take(block.len()) {
+                *n = normal.six(rng);
+            }
+            for (p, (v, w)) in block.iter_mut().zip(&noise) {
+                p.camera_from_object = p
+                    .camera_from_object
+                    .retract(Vec3::from(*v) * sigma_t, Vec3::from(*w) * sigma_r);
+            }
         }
     }
 }

@@ -266,10 +266,14 @@ impl ParticleFilter {
                 &mut self.rng,
                 &mut self.ancestors,
             );
-            for &a in &self.ancestors {
-                self.next.push(self.particles[a]);
-                self.origins.push(Origin::Belief { ancestor: a as u32 });
-            }
+            let previous = &self.particles;
+            self.next
+                .extend(self.ancestors.iter().map(|&a| previous[a]));
+            self.origins.extend(
+                self.ancestors
+                    .iter()
+                    .map(|&a| Origin::Belief { ancestor: a as u32 }),
+            );
         }
         let draw_us = micros(draw_start);
 
