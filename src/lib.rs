@@ -11,6 +11,8 @@ pub mod eval;
 pub mod evidence;
 pub mod filter;
 pub mod geometry;
+pub mod mesh;
+pub mod render;
 
 pub use config::{ConfigError, TrackerConfig};
 pub use evidence::{Evidence, EvidenceModel};

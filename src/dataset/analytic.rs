@@ -156,6 +156,8 @@ impl AnalyticScenario {
                     camera_from_object.translation,
                     radius_m,
                 )),
+                rgb: None,
+                labels: None,
                 detections: sphere_box(&camera, camera_from_object.translation, radius_m)
                     .map(|bbox| Detection {
                         object: params.object.clone(),
@@ -213,7 +215,7 @@ fn sphere_depth(camera: &PinholeCamera, center: Vec3, radius_m: f32) -> DepthIma
     for y in 0..camera.height {
         for x in 0..camera.width {
             let ray = camera
-                .back_project(Vec2::new(x as f32 + 0.5, y as f32 + 0.5), 1.0)
+                .back_project(Vec2::new(x as f32, y as f32), 1.0)
                 .normalize_or_zero();
             // Ray–sphere intersection: |s·ray − c|² = r².
             let b = ray.dot(center);

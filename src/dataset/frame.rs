@@ -2,6 +2,7 @@
 
 use serde::{Deserialize, Serialize};
 
+use super::{LabelImage, RgbImage};
 use crate::geometry::{BoxPx, PinholeCamera, Pose};
 
 /// A problem with a frame's contents.
@@ -83,17 +84,12 @@ impl DepthImage {
         (d.is_finite() && d > 0.0).then_some(d)
     }
 
-    /// The median of the valid depths inside `bbox` (clipped to the image), `None` when
-    /// the box holds no valid depth.
+    /// The median of the valid depths of the pixels whose centres lie inside `bbox`
+    /// (clipped to the image), `None` when the box holds no valid depth.
     pub fn median_in_box(&self, bbox: &BoxPx) -> Option<f32> {
-        let b = bbox.clipped(self.width, self.height)?;
-        let (x0, y0) = (b.x1.floor() as u32, b.y1.floor() as u32);
-        let (x1, y1) = (
-            (b.x2.ceil() as u32).min(self.width),
-            (b.y2.ceil() as u32).min(self.height),
-        );
-        let mut values: Vec<f32> = (y0..y1)
-            .flat_map(|y| (x0..x1).map(move |x| (x, y)))
+        let (xs, ys) = bbox.pixel_ranges(self.width, self.height)?;
+        let mut values: Vec<f32> = ys
+            .flat_map(|y| xs.clone().map(move |x| (x, y)))
             .filter_map(|(x, y)| self.at(x, y))
             .collect();
         if values.is_empty() {
@@ -136,6 +132,10 @@ pub struct Frame {
     pub camera: PinholeCamera,
     /// The depth image, when the sequence has one (RGB-D).
     pub depth: Option<DepthImage>,
+    /// The colour image, when the sequence has one.
+    pub rgb: Option<RgbImage>,
+    /// A per-pixel label image, when the dataset provides one.
+    pub labels: Option<LabelImage>,
     /// The detector's 2D boxes.
     pub detections: Vec<Detection>,
     /// A per-frame 6D pose estimator's output (for MCL+E2E).

@@ -67,6 +67,11 @@ impl StepReport {
         self.particles.get(self.best_index)
     }
 
+    /// The log of each normalised weight (`−∞` for a zero weight).
+    pub fn log_weights(&self) -> Vec<f64> {
+        self.weights.iter().map(|w| w.ln()).collect()
+    }
+
     /// The mean evidence over the set (unweighted).
     pub fn mean_evidence(&self) -> Evidence {
         let n = self.evidence.len().max(1) as f64;

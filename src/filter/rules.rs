@@ -110,8 +110,8 @@ pub trait Reinvigoration: Send {
         Plan::initial()
     }
 
-    /// The plan for the next frame, from the evidence of the previous set of `n`
-    /// particles.
+    /// The plan for the next frame, from the evidence of the previous frame's set (one
+    /// triple per particle, in the set's order).
     fn plan(&mut self, previous: &[Evidence]) -> Result<Plan, RuleError>;
 }
 

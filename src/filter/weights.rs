@@ -1,4 +1,9 @@
-//! Importance weights kept in log space.
+//! Importance weights: normalisation that never overflows, and the effective sample size.
+//!
+//! Evidence models return likelihoods `L ≥ 0` in linear space, so the filter normalises
+//! `(L / max L)^(1/T)`, which is the log-sum-exp trick (`exp((ln L − ln max L)/T)`)
+//! without a logarithm and an exponential per particle. [`normalize_log_weights`] is the
+//! same for models that produce log-likelihoods.
 
 /// Normalises `log_weights` into `weights` (summing to one) by the log-sum-exp trick and
 /// returns the log of the mean unnormalised weight.

@@ -46,15 +46,34 @@ impl BoxPx {
             && self.y2 > self.y1
     }
 
-    /// The box clipped to an image of `width × height` pixels; `None` when nothing is left.
+    /// The box clipped to an image of `width × height` pixels (which spans
+    /// `[−½, W − ½) × [−½, H − ½)`); `None` when nothing is left.
     pub fn clipped(&self, width: u32, height: u32) -> Option<BoxPx> {
         let b = BoxPx {
-            x1: self.x1.max(0.0),
-            y1: self.y1.max(0.0),
-            x2: self.x2.min(width as f32),
-            y2: self.y2.min(height as f32),
+            x1: self.x1.max(-0.5),
+            y1: self.y1.max(-0.5),
+            x2: self.x2.min(width as f32 - 0.5),
+            y2: self.y2.min(height as f32 - 0.5),
         };
         b.is_valid().then_some(b)
+    }
+
+    /// The pixels whose centres lie in the box, as column and row ranges, clipped to an
+    /// image of `width × height`.
+    pub fn pixel_ranges(
+        &self,
+        width: u32,
+        height: u32,
+    ) -> Option<(std::ops::Range<u32>, std::ops::Range<u32>)> {
+        let b = self.clipped(width, height)?;
+        // Pixel i is inside when x1 ≤ i < x2.
+        let range = |lo: f32, hi: f32, n: u32| {
+            let start = lo.ceil().max(0.0) as u32;
+            let end = (hi.ceil().max(0.0) as u32).min(n);
+            start..end
+        };
+        let (xs, ys) = (range(b.x1, b.x2, width), range(b.y1, b.y2, height));
+        (!xs.is_empty() && !ys.is_empty()).then_some((xs, ys))
     }
 }
 
@@ -109,33 +128,47 @@ impl PinholeCamera {
         )
     }
 
-    /// True when the pixel lies inside the image.
+    /// True when the image point lies inside the image (`[−½, W − ½) × [−½, H − ½)`).
     pub fn contains(&self, pixel: Vec2) -> bool {
-        pixel.x >= 0.0
-            && pixel.y >= 0.0
-            && pixel.x < self.width as f32
-            && pixel.y < self.height as f32
+        pixel.x >= -0.5
+            && pixel.y >= -0.5
+            && pixel.x < self.width as f32 - 0.5
+            && pixel.y < self.height as f32 - 0.5
     }
 
-    /// The camera of a crop: the region `crop` of this image resampled to
-    /// `out_width × out_height` pixels. A point projects to pixel `p` in the crop exactly
-    /// when it projects to `crop.min + p * (crop.size / out.size)` here.
+    /// The pixel `(column, row)` an image point falls in (pixel centres at integers),
+    /// `None` outside the image.
+    pub fn pixel_of(&self, point: Vec2) -> Option<(u32, u32)> {
+        self.contains(point)
+            .then_some(((point.x + 0.5) as u32, (point.y + 0.5) as u32))
+    }
+
+    /// The camera of a crop: the region `crop` (in image coordinates, its edges on pixel
+    /// edges for whole pixels, e.g. `x1 = i − ½`) resampled to `out_width × out_height`
+    /// pixels. The crop's pixel `k` covers `[x1 + k/s, x1 + (k + 1)/s)` here, with
+    /// `s = out_width / crop.width()`; with pixel centres at integers in both images this
+    /// gives `c' = (c − x1 − ½)·s − ½`.
     pub fn crop(&self, crop: &BoxPx, out_width: u32, out_height: u32) -> PinholeCamera {
         let sx = out_width as f32 / crop.width().max(f32::MIN_POSITIVE);
         let sy = out_height as f32 / crop.height().max(f32::MIN_POSITIVE);
         PinholeCamera {
             fx: self.fx * sx,
             fy: self.fy * sy,
-            cx: (self.cx - crop.x1) * sx,
-            cy: (self.cy - crop.y1) * sy,
+            cx: (self.cx - crop.x1) * sx - 0.5,
+            cy: (self.cy - crop.y1) * sy - 0.5,
             width: out_width,
             height: out_height,
         }
     }
 
-    /// The box of the whole image.
+    /// The box of the whole image, edge to edge.
     pub fn full_box(&self) -> BoxPx {
-        BoxPx::new(0.0, 0.0, self.width as f32, self.height as f32)
+        BoxPx::new(
+            -0.5,
+            -0.5,
+            self.width as f32 - 0.5,
+            self.height as f32 - 0.5,
+        )
     }
 
     /// True when the focal lengths are positive and every value is finite.
@@ -167,16 +200,36 @@ mod tests {
     #[test]
     fn crop_maps_pixels_by_offset_and_scale() {
         let cam = PinholeCamera::YCB_VIDEO;
-        let crop = BoxPx::new(200.0, 100.0, 328.0, 292.0);
+        // Pixels 200–327 × 100–291, edge to edge, halved.
+        let crop = BoxPx::new(199.5, 99.5, 327.5, 291.5);
         let small = cam.crop(&crop, 64, 96);
         let p = Vec3::new(0.02, 0.01, 0.9);
         let full = cam.project(p).expect("in front");
         let cropped = small.project(p).expect("in front");
-        let expected = (full - Vec2::new(200.0, 100.0)) * Vec2::new(0.5, 0.5);
+        // Crop pixel k is the mean of pixels 200 + 2k and 201 + 2k: centre 200.5 + 2k.
+        let expected = (full - Vec2::new(200.5, 100.5)) * 0.5;
         assert!(
             (cropped - expected).length() < 1e-3,
             "{cropped} vs {expected}"
         );
+        // An unscaled crop shifts by whole pixels.
+        let same = cam.crop(&BoxPx::new(9.5, 19.5, 73.5, 83.5), 64, 64);
+        let shifted = same.project(p).expect("in front");
+        assert!((shifted - (full - Vec2::new(10.0, 20.0))).length() < 1e-3);
+    }
+
+    #[test]
+    fn pixels_round_to_their_centres() {
+        let cam = PinholeCamera {
+            width: 4,
+            height: 3,
+            ..PinholeCamera::YCB_VIDEO
+        };
+        assert_eq!(cam.pixel_of(Vec2::new(0.49, -0.5)), Some((0, 0)));
+        assert_eq!(cam.pixel_of(Vec2::new(0.5, 1.4)), Some((1, 1)));
+        assert_eq!(cam.pixel_of(Vec2::new(3.49, 2.49)), Some((3, 2)));
+        assert_eq!(cam.pixel_of(Vec2::new(3.5, 0.0)), None);
+        assert_eq!(cam.pixel_of(Vec2::new(-0.51, 0.0)), None);
     }
 
     #[test]

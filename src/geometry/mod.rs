@@ -3,9 +3,10 @@
 //! with crops.
 //!
 //! Conventions: transforms are named `target_from_source` (a `camera_from_object` pose maps
-//! points in the object frame into the camera frame), lengths are metres, angles radians,
-//! pixel coordinates have their origin at the top-left corner of the image with pixel
-//! centres at half-integers (OpenCV's convention for `cx`, `cy`).
+//! points in the object frame into the camera frame), lengths are metres, angles radians.
+//! Pixel coordinates follow OpenCV (and so YCB-Video and BOP): the centre of pixel
+//! `(i, j)` is at `(i, j)`, so pixel `(i, j)` covers `[i − ½, i + ½) × [j − ½, j + ½)` and
+//! the image spans `[−½, W − ½) × [−½, H − ½)`. [`PinholeCamera::pixel_of`] rounds.
 
 mod camera;
 mod normal;

@@ -1,0 +1,210 @@
+//! Images of a frame (colour, labels) and PNG decoding for the dataset readers.
+
+use std::path::{Path, PathBuf};
+
+use super::DepthImage;
+
+/// A problem reading an image file.
+#[derive(Debug, thiserror::Error)]
+#[non_exhaustive]
+pub enum ImageError {
+    /// The file could not be opened.
+    #[error("cannot open {path}: {source}")]
+    Open {
+        /// The file.
+        path: PathBuf,
+        /// The I/O error.
+        source: std::io::Error,
+    },
+    /// The PNG data is corrupt or truncated.
+    #[error("{path}: not a readable PNG: {message}")]
+    Decode {
+        /// The file.
+        path: PathBuf,
+        /// The decoder's message.
+        message: String,
+    },
+    /// The image has the wrong pixel format or size.
+    #[error("{path}: {message}")]
+    Format {
+        /// The file.
+        path: PathBuf,
+        /// What is wrong.
+        message: String,
+    },
+}
+
+/// An 8-bit RGB image, row-major.
+#[derive(Debug, Clone, PartialEq)]
+pub struct RgbImage {
+    /// Width, pixels.
+    pub width: u32,
+    /// Height, pixels.
+    pub height: u32,
+    /// `width × height × 3` bytes.
+    pub rgb: Vec<u8>,
+}
+
+/// A per-pixel label image (e.g. YCB-Video's class index per pixel, 0 = background).
+#[derive(Debug, Clone, PartialEq)]
+pub struct LabelImage {
+    /// Width, pixels.
+    pub width: u32,
+    /// Height, pixels.
+    pub height: u32,
+    /// `width × height` labels.
+    pub labels: Vec<u16>,
+}
+
+impl LabelImage {
+    /// The label at `(x, y)`, `None` outside the image.
+    pub fn at(&self, x: u32, y: u32) -> Option<u16> {
+        (x < self.width && y < self.height)
+            .then(|| self.labels[y as usize * self.width as usize + x as usize])
+    }
+}
+
+struct Decoded {
+    width: u32,
+    height: u32,
+    channels: usize,
+    bit_depth: u8,
+    bytes: Vec<u8>,
+}
+
+fn decode_png(path: &Path) -> Result<Decoded, ImageError> {
+    let file = std::fs::File::open(path).map_err(|source| ImageError::Open {
+        path: path.to_path_buf(),
+        source,
+    })?;
+    let decode_error = |e: png::DecodingError| ImageError::Decode {
+        path: path.to_path_buf(),
+        message: e.to_string(),
+    };
+    let mut decoder = png::Decoder::new(std::io::BufReader::new(file));
+    decoder.set_transformations(png::Transformations::EXPAND);
+    let mut reader = decoder.read_info().map_err(decode_error)?;
+    let size = reader
+        .output_buffer_size()
+        .ok_or_else(|| ImageError::Format {
+            path: path.to_path_buf(),
+            message: "image too large".into(),
+        })?;
+    let mut bytes = vec![0u8; size];
+    let info = reader.next_frame(&mut bytes).map_err(decode_error)?;
+    bytes.truncate(info.buffer_size());
+    Ok(Decoded {
+        width: info.width,
+        height: info.height,
+        channels: info.color_type.samples(),
+        bit_depth: info.bit_depth as u8,
+        bytes,
+    })
+}
+
+fn check_size(path: &Path, d: &Decoded, expected: Option<(u32, u32)>) -> Result<(), ImageError> {
+    match expected {
+        Some((w, h)) if (d.width, d.height) != (w, h) => Err(ImageError::Format {
+            path: path.to_path_buf(),
+            message: format!("image is {}×{}, expected {w}×{h}", d.width, d.height),
+        }),
+        _ => Ok(()),
+    }
+}
+
+/// Reads an 8-bit RGB (or RGBA, alpha dropped) PNG.
+pub fn load_rgb_png(path: &Path, expected: Option<(u32, u32)>) -> Result<RgbImage, ImageError> {
+    let d = decode_png(path)?;
+    check_size(path, &d, expected)?;
+    if d.bit_depth != 8 || !(d.channels == 3 || d.channels == 4) {
+        return Err(ImageError::Format {
+            path: path.to_path_buf(),
+            message: format!(
+                "expected 8-bit RGB, got {} channel(s) of {} bits",
+                d.channels, d.bit_depth
+            ),
+        });
+    }
+    let rgb = if d.channels == 3 {
+        d.bytes
+    } else {
+        d.bytes
+            .chunks_exact(4)
+            .flat_map(|p| [p[0], p[1], p[2]])
+            .collect()
+    };
+    Ok(RgbImage {
+        width: d.width,
+        height: d.height,
+        rgb,
+    })
+}
+
+/// Reads a 16-bit single-channel depth PNG; metres are `value / factor` (0 = missing).
+pub fn load_depth_png(
+    path: &Path,
+    factor: f32,
+    expected: Option<(u32, u32)>,
+) -> Result<DepthImage, ImageError> {
+    let d = decode_png(path)?;
+    check_size(path, &d, expected)?;
+    if d.bit_depth != 16 || d.channels != 1 {
+        return Err(ImageError::Format {
+            path: path.to_path_buf(),
+            message: format!(
+                "expected a 16-bit single-channel depth image, got {} channel(s) of {} bits",
+                d.channels, d.bit_depth
+            ),
+        });
+    }
+    if !(factor.is_finite() && factor > 0.0) {
+        return Err(ImageError::Format {
+            path: path.to_path_buf(),
+            message: format!("depth factor {factor} is not a positive number"),
+        });
+    }
+    let inv = 1.0 / factor;
+    let depth_m = d
+        .bytes
+        .chunks_exact(2)
+        .map(|b| f32::from(u16::from_be_bytes([b[0], b[1]])) * inv)
+        .collect();
+    DepthImage::new(d.width, d.height, depth_m).map_err(|e| ImageError::Format {
+        path: path.to_path_buf(),
+        message: e.to_string(),
+    })
+}
+
+/// Reads an 8- or 16-bit single-channel label PNG.
+pub fn load_label_png(path: &Path, expected: Option<(u32, u32)>) -> Result<LabelImage, ImageError> {
+    let d = decode_png(path)?;
+    check_size(path, &d, expected)?;
+    if d.channels != 1 {
+        return Err(ImageError::Format {
+            path: path.to_path_buf(),
+            message: format!(
+                "expected a single-channel label image, got {} channels",
+                d.channels
+            ),
+        });
+    }
+    let labels = match d.bit_depth {
+        8 => d.bytes.iter().map(|&v| u16::from(v)).collect(),
+        16 => d
+            .bytes
+            .chunks_exact(2)
+            .map(|b| u16::from_be_bytes([b[0], b[1]]))
+            .collect(),
+        other => {
+            return Err(ImageError::Format {
+                path: path.to_path_buf(),
+                message: format!("labels of {other} bits are not supported"),
+            });
+        }
+    };
+    Ok(LabelImage {
+        width: d.width,
+        height: d.height,
+        labels,
+    })
+}

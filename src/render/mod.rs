@@ -1,0 +1,175 @@
+//! Rendering pose hypotheses of one mesh into depth crops, batched.
+//!
+//! A [`Renderer`] draws each hypothesis `camera_from_object` of a mesh through a crop's
+//! pinhole intrinsics into a depth image in metres (`0.0` where the object is absent;
+//! the mask is `depth > 0`). Depth is along the optical axis, as depth sensors report it.
+//! [`CpuRenderer`] is the default: a z-buffer rasteriser, deterministic, parallel across
+//! hypotheses.
+
+mod cpu;
+
+pub use cpu::CpuRenderer;
+
+use crate::geometry::{PinholeCamera, Pose};
+use crate::mesh::TriangleMesh;
+
+/// A problem with a render request.
+#[derive(Debug, thiserror::Error)]
+#[non_exhaustive]
+pub enum RenderError {
+    /// Per-hypothesis intrinsics do not match the hypotheses.
+    #[error("{cameras} crop cameras for {hypotheses} hypotheses")]
+    CameraCount {
+        /// Cameras given.
+        cameras: usize,
+        /// Hypotheses given.
+        hypotheses: usize,
+    },
+    /// The crop cameras differ in size or are invalid.
+    #[error("crop camera {index} is invalid or not {width}×{height}")]
+    CameraSize {
+        /// Index of the offending camera.
+        index: usize,
+        /// Expected width.
+        width: u32,
+        /// Expected height.
+        height: u32,
+    },
+    /// A hypothesis is not a finite pose.
+    #[error("hypothesis {index} is not a finite pose")]
+    NonFinitePose {
+        /// Its index.
+        index: usize,
+    },
+}
+
+/// The crop intrinsics of a batch: one shared camera, or one per hypothesis (all of the
+/// same size).
+#[derive(Debug, Clone, Copy)]
+pub enum CropCameras<'a> {
+    /// Every hypothesis is drawn through the same camera.
+    Shared(&'a PinholeCamera),
+    /// Hypothesis `i` is drawn through camera `i`.
+    PerHypothesis(&'a [PinholeCamera]),
+}
+
+impl CropCameras<'_> {
+    /// The camera of hypothesis `i`.
+    pub fn get(&self, i: usize) -> &PinholeCamera {
+        match self {
+            CropCameras::Shared(c) => c,
+            CropCameras::PerHypothesis(cs) => &cs[i],
+        }
+    }
+
+    /// Checks the cameras against `n` hypotheses and returns the crop size.
+    pub fn validate(&self, n: usize) -> Result<(u32, u32), RenderError> {
+        let first = match self {
+            CropCameras::Shared(c) => **c,
+            CropCameras::PerHypothesis(cs) => {
+                if cs.len() != n {
+                    return Err(RenderError::CameraCount {
+                        cameras: cs.len(),
+                        hypotheses: n,
+                    });
+                }
+                match cs.first() {
+                    Some(c) => *c,
+                    None => return Ok((0, 0)),
+                }
+            }
+        };
+        let (w, h) = (first.width, first.height);
+        let count = match self {
+            CropCameras::Shared(_) => 1,
+            CropCameras::PerHypothesis(cs) => cs.len(),
+        };
+        for index in 0..count {
+            let c = self.get(index);
+            if !c.is_valid() || c.width != w || c.height != h {
+                return Err(RenderError::CameraSize {
+                    index,
+                    width: w,
+                    height: h,
+                });
+            }
+        }
+        Ok((w, h))
+    }
+}
+
+/// Depth crops of a batch of hypotheses, hypothesis-major, row-major within a crop.
+#[derive(Debug, Clone, Default, PartialEq)]
+pub struct DepthCrops {
+    width: u32,
+    height: u32,
+    len: usize,
+    depth_m: Vec<f32>,
+}
+
+impl DepthCrops {
+    /// An empty batch; buffers grow on first use and are reused after.
+    pub fn new() -> Self {
+        Self::default()
+    }
+
+    /// Makes room for `len` crops of `width × height` (contents unspecified).
+    pub fn resize(&mut self, len: usize, width: u32, height: u32) {
+        self.width = width;
+        self.height = height;
+        self.len = len;
+        self.depth_m
+            .resize(len * width as usize * height as usize, 0.0);
+    }
+
+    /// Number of crops.
+    pub fn len(&self) -> usize {
+        self.len
+    }
+
+    /// True when there are no crops.
+    pub fn is_empty(&self) -> bool {
+        self.len == 0
+    }
+
+    /// Crop width, pixels.
+    pub fn width(&self) -> u32 {
+        self.width
+    }
+
+    /// Crop height, pixels.
+    pub fn height(&self) -> u32 {
+        self.height
+    }
+
+    /// The depths of crop `i`, metres, `0.0` where the object is absent.
+    pub fn crop(&self, i: usize) -> &[f32] {
+        let n = self.width as usize * self.height as usize;
+        &self.depth_m[i * n..(i + 1) * n]
+    }
+
+    /// All crops' depths, for writing.
+    pub fn depth_m_mut(&mut self) -> &mut [f32] {
+        &mut self.depth_m
+    }
+
+    /// The number of object pixels of crop `i`.
+    pub fn mask_count(&self, i: usize) -> usize {
+        self.crop(i).iter().filter(|&&d| d > 0.0).count()
+    }
+}
+
+/// Draws hypotheses of a mesh into depth crops.
+pub trait Renderer: Send {
+    /// A short name for reports (`cpu`, `wgpu`).
+    fn name(&self) -> &str;
+
+    /// Renders every hypothesis into `out` (resized to the batch).
+    fn render(
+        &mut self,
+        mesh: &TriangleMesh,
+        cameras: CropCameras<'_>,
+        camera_from_object: &[Pose],
+        out: &mut DepthCrops,
+    ) -> Result<(), RenderError>;
+}

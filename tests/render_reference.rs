@@ -1,0 +1,232 @@
+//! The CPU rasteriser against an independent reference: brute-force ray–triangle
+//! intersection through every pixel centre, in f64. Masks must agree on ≥ 99.9 % of the
+//! pixels and depths within 0.1 mm where both hit, over random poses and three crop sizes.
+
+#![allow(clippy::unwrap_used, clippy::expect_used)] // test code: a failed expectation is the failure
+
+use beliefscope::geometry::{PinholeCamera, Pose, uniform_rotation};
+use beliefscope::mesh::{TriangleMesh, builtin};
+use beliefscope::render::{CpuRenderer, CropCameras, DepthCrops, Renderer};
+use glam::{DVec3, Vec3};
+use rand::{Rng, SeedableRng};
+use rand_xoshiro::Xoshiro256PlusPlus;
+
+/// Depth (along the optical axis) of the nearest intersection of the ray through pixel
+/// centre `(x, y)`, by Möller–Trumbore over every triangle; 0 when it misses.
+fn ray_cast(mesh: &TriangleMesh, camera: &PinholeCamera, pose: &Pose, x: u32, y: u32) -> f64 {
+    let dir = DVec3::new(
+        (x as f64 - camera.cx as f64) / camera.fx as f64,
+        (y as f64 - camera.cy as f64) / camera.fy as f64,
+        1.0,
+    );
+    let rotation = glam::DQuat::from_xyzw(
+        pose.rotation.x as f64,
+        pose.rotation.y as f64,
+        pose.rotation.z as f64,
+        pose.rotation.w as f64,
+    )
+    .normalize();
+    let t = pose.translation.as_dvec3();
+    let mut best = f64::INFINITY;
+    for tri in &mesh.triangles {
+        let [a, b, c] = tri.map(|i| rotation * mesh.positions[i as usize].as_dvec3() + t);
+        let (e1, e2) = (b - a, c - a);
+        let p = dir.cross(e2);
+        let det = e1.dot(p);
+        if det.abs() < 1e-15 {
+            continue;
+        }
+        let inv = 1.0 / det;
+        let s = -a;
+        let u = s.dot(p) * inv;
+        if !(0.0..=1.0).contains(&u) {
+            continue;
+        }
+        let q = s.cross(e1);
+        let v = dir.dot(q) * inv;
+        if v < 0.0 || u + v > 1.0 {
+            continue;
+        }
+        let dist = e2.dot(q) * inv;
+        if dist > 0.0 && dist < best {
+            best = dist;
+        }
+    }
+    // dir.z = 1, so the ray parameter is the depth.
+    if best.is_finite() { best } else { 0.0 }
+}
+
+fn meshes() -> Vec<(&'static str, TriangleMesh)> {
+    let mut out: Vec<(&'static str, TriangleMesh)> = builtin::NAMES
+        .iter()
+        .map(|&n| (n, builtin::by_name(n).unwrap()))
+        .collect();
+    out.push((
+        "ellipsoid",
+        builtin::icosphere(2, Vec3::new(0.06, 0.10, 0.20)),
+    ));
+    out
+}
+
+#[test]
+fn cpu_rasteriser_agrees_with_ray_casting() {
+    let mut rng = Xoshiro256PlusPlus::seed_from_u64(2024);
+    let mut renderer = CpuRenderer::new();
+    let mut crops = DepthCrops::new();
+    let (mut pixels, mut mask_disagree, mut both_hit) = (0usize, 0usize, 0usize);
+    let mut worst_depth = 0.0f64;
+    for size in [32u32, 48, 80] {
+        for (name, mesh) in meshes() {
+            let diameter = mesh.diameter();
+            let poses: Vec<Pose> = (0..3)
+                .map(|_| {
+                    let z = rng.random_range(0.5f32..0.9);
+                    let lateral = Vec3::new(
+                        rng.random_range(-0.02..0.02),
+                        rng.random_range(-0.02..0.02),
+                        z,
+                    );
+                    Pose::new(uniform_rotation(&mut rng), lateral)
+                })
+                .collect();
+            // The crop spans 1.3 object diameters at the hypothesis' depth.
+            let cameras: Vec<PinholeCamera> = poses
+                .iter()
+                .map(|p| {
+                    let f = size as f32 * p.translation.z / (1.3 * diameter);
+                    PinholeCamera {
+                        fx: f,
+                        fy: f,
+                        cx: 0.5 * size as f32 - 0.5,
+                        cy: 0.5 * size as f32 - 0.5,
+                        width: size,
+                        height: size,
+                    }
+                })
+                .collect();
+            renderer
+                .render(
+                    &mesh,
+                    CropCameras::PerHypothesis(&cameras),
+                    &poses,
+                    &mut crops,
+                )
+                .unwrap();
+            for (i, (pose, camera)) in poses.iter().zip(&cameras).enumerate() {
+                let crop = crops.crop(i);
+                assert!(
+                    crops.mask_count(i) > 0,
+                    "{name} at size {size} drew nothing"
+                );
+                for y in 0..size {
+                    for x in 0..size {
+                        let reference = ray_cast(&mesh, camera, pose, x, y);
+                        let ours = f64::from(crop[(y * size + x) as usize]);
+                        pixels += 1;
+                        match (reference > 0.0, ours > 0.0) {
+                            (true, true) => {
+                                both_hit += 1;
+                                worst_depth = worst_depth.max((reference - ours).abs());
+                            }
+                            (false, false) => {}
+                            _ => mask_disagree += 1,
+                        }
+                    }
+                }
+            }
+        }
+    }
+    let agreement = 1.0 - mask_disagree as f64 / pixels as f64;
+    assert!(
+        agreement >= 0.999,
+        "mask agreement {agreement:.5} ({mask_disagree} of {pixels})"
+    );
+    assert!(both_hit > pixels / 10, "only {both_hit} object pixels");
+    assert!(worst_depth < 1e-4, "depth error up to {worst_depth} m");
+}
+
+#[test]
+fn rendering_is_identical_on_one_and_two_threads_and_reuses_buffers() {
+    let mesh = builtin::by_name("mug").unwrap();
+    let camera = PinholeCamera {
+        fx: 300.0,
+        fy: 300.0,
+        cx: 32.0,
+        cy: 32.0,
+        width: 64,
+        height: 64,
+    };
+    let mut rng = Xoshiro256PlusPlus::seed_from_u64(5);
+    let poses: Vec<Pose> = (0..37)
+        .map(|_| Pose::new(uniform_rotation(&mut rng), Vec3::new(0.0, 0.0, 0.7)))
+        .collect();
+    let render = |threads: usize| {
+        let pool = rayon::ThreadPoolBuilder::new()
+            .num_threads(threads)
+            .build()
+            .unwrap();
+        pool.install(|| {
+            let mut crops = DepthCrops::new();
+            CpuRenderer::new()
+                .render(&mesh, CropCameras::Shared(&camera), &poses, &mut crops)
+                .unwrap();
+            crops
+        })
+    };
+    assert_eq!(render(1), render(2));
+    // A smaller batch into the same buffer leaves no stale crops behind.
+    let mut crops = render(2);
+    CpuRenderer::new()
+        .render(&mesh, CropCameras::Shared(&camera), &poses[..3], &mut crops)
+        .unwrap();
+    assert_eq!(crops.len(), 3);
+    assert_eq!(crops.crop(0), render(1).crop(0));
+}
+
+#[test]
+fn bad_requests_are_errors() {
+    let mesh = builtin::by_name("box").unwrap();
+    let camera = PinholeCamera {
+        fx: 300.0,
+        fy: 300.0,
+        cx: 32.0,
+        cy: 32.0,
+        width: 64,
+        height: 64,
+    };
+    let mut crops = DepthCrops::new();
+    let mut r = CpuRenderer::new();
+    let nan = Pose::new(glam::Quat::IDENTITY, Vec3::new(0.0, f32::NAN, 1.0));
+    assert!(
+        r.render(&mesh, CropCameras::Shared(&camera), &[nan], &mut crops)
+            .is_err()
+    );
+    let ok = Pose::from_translation(Vec3::new(0.0, 0.0, 1.0));
+    assert!(
+        r.render(
+            &mesh,
+            CropCameras::PerHypothesis(&[camera]),
+            &[ok, ok],
+            &mut crops
+        )
+        .is_err()
+    );
+    let small = PinholeCamera {
+        width: 32,
+        ..camera
+    };
+    assert!(
+        r.render(
+            &mesh,
+            CropCameras::PerHypothesis(&[camera, small]),
+            &[ok, ok],
+            &mut crops
+        )
+        .is_err()
+    );
+    // Behind the camera: nothing is drawn, nothing fails.
+    let behind = Pose::from_translation(Vec3::new(0.0, 0.0, -1.0));
+    r.render(&mesh, CropCameras::Shared(&camera), &[behind], &mut crops)
+        .unwrap();
+    assert_eq!(crops.mask_count(0), 0);
+}
