@@ -1,11 +1,93 @@
-//! Error measures of estimates against ground truth.
-//!
-//! This module holds the pose errors used by simulations and summaries; ADD, ADD-S and
-//! the AUC tables over real sequences build on it.
+//! Error measures of estimates against ground truth: pose errors, ADD, ADD-S and the
+//! YCB-Video toolbox's VOCap area under the accuracy curve.
 
+use glam::Vec3;
 use serde::Serialize;
 
 use crate::geometry::Pose;
+
+/// ADD: the mean distance between the model points moved by the estimate and by the
+/// truth, metres.
+pub fn add(points: &[Vec3], estimate: &Pose, truth: &Pose) -> f64 {
+    if points.is_empty() {
+        return f64::NAN;
+    }
+    let total: f64 = points
+        .iter()
+        .map(|p| {
+            f64::from(
+                estimate
+                    .transform_point(*p)
+                    .distance(truth.transform_point(*p)),
+            )
+        })
+        .sum();
+    total / points.len() as f64
+}
+
+/// ADD-S: the mean over the model points moved by the truth of the distance to the
+/// nearest model point moved by the estimate, metres (exact nearest neighbours).
+pub fn add_s(points: &[Vec3], estimate: &Pose, truth: &Pose) -> f64 {
+    if points.is_empty() {
+        return f64::NAN;
+    }
+    let moved: Vec<Vec3> = points
+        .iter()
+        .map(|p| estimate.transform_point(*p))
+        .collect();
+    let total: f64 = points
+        .iter()
+        .map(|p| {
+            let q = truth.transform_point(*p);
+            let nearest = moved
+                .iter()
+                .map(|m| m.distance_squared(q))
+                .fold(f32::INFINITY, f32::min);
+            f64::from(nearest.sqrt())
+        })
+        .sum();
+    total / points.len() as f64
+}
+
+/// The VOCap area under the accuracy–threshold curve up to `max_m` (0.1 m in the
+/// YCB-Video protocol), in `[0, 1]`: distances above `max_m` (and non-finite ones, i.e.
+/// misses) count as failures; accuracy `k/n` at the k-th smallest distance; the curve is
+/// made non-decreasing and summed at its right ends.
+pub fn vocap_auc(distances_m: &[f64], max_m: f64) -> f64 {
+    let n = distances_m.len();
+    let mut kept: Vec<f64> = distances_m
+        .iter()
+        .copied()
+        .filter(|d| d.is_finite() && *d <= max_m)
+        .collect();
+    if n == 0 || kept.is_empty() {
+        return 0.0;
+    }
+    kept.sort_by(f64::total_cmp);
+    let m = kept.len();
+    let mut thresholds = Vec::with_capacity(m + 2);
+    let mut accuracy = Vec::with_capacity(m + 2);
+    thresholds.push(0.0);
+    accuracy.push(0.0);
+    for (k, d) in kept.iter().enumerate() {
+        thresholds.push(*d);
+        accuracy.push((k + 1) as f64 / n as f64);
+    }
+    thresholds.push(max_m);
+    accuracy.push(m as f64 / n as f64);
+    let mut running = 0.0f64;
+    for a in accuracy.iter_mut() {
+        running = running.max(*a);
+        *a = running;
+    }
+    let mut area = 0.0;
+    for i in 1..thresholds.len() {
+        if thresholds[i] != thresholds[i - 1] {
+            area += (thresholds[i] - thresholds[i - 1]) * accuracy[i];
+        }
+    }
+    area / max_m
+}
 
 /// The error of an estimated pose against the truth.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize)]
@@ -48,6 +130,38 @@ pub fn first_sustained(ok: &[bool], hold: usize) -> Option<usize> {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn vocap_matches_the_worked_example() {
+        // 19 of 20 errors spread evenly over 0–1 cm and one over 10 cm give ≈ 0.906.
+        let mut d: Vec<f64> = (1..=19).map(|i| 0.01 * i as f64 / 19.0).collect();
+        d.push(0.2);
+        let auc = vocap_auc(&d, 0.1);
+        assert!((auc - 0.906).abs() < 0.002, "{auc}");
+        assert_eq!(vocap_auc(&[f64::NAN, 0.5], 0.1), 0.0);
+        assert!((vocap_auc(&[0.0; 4], 0.1) - 1.0).abs() < 1e-12);
+    }
+
+    #[test]
+    fn add_s_is_at_most_add_and_zero_for_a_symmetry() {
+        let points: Vec<Vec3> = (0..8)
+            .map(|i| {
+                let a = i as f32 * std::f32::consts::TAU / 8.0;
+                Vec3::new(a.cos(), a.sin(), 0.0) * 0.05
+            })
+            .collect();
+        let truth = Pose::from_translation(Vec3::new(0.0, 0.0, 0.8));
+        // A turn by 45° about z maps the ring onto itself.
+        let turned = Pose::new(
+            glam::Quat::from_rotation_z(std::f32::consts::FRAC_PI_4),
+            truth.translation,
+        );
+        assert!(add(&points, &turned, &truth) > 0.03);
+        assert!(add_s(&points, &turned, &truth) < 1e-6);
+        let shifted = Pose::from_translation(Vec3::new(0.01, 0.0, 0.8));
+        assert!((add(&points, &shifted, &truth) - 0.01).abs() < 1e-6);
+        assert!(add_s(&points, &shifted, &truth) <= add(&points, &shifted, &truth) + 1e-9);
+    }
 
     #[test]
     fn sustained_run_is_found_at_its_start() {

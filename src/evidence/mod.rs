@@ -7,12 +7,15 @@
 //! - **ambiguity** `A`: how much neither supports nor refutes it (occlusion, missing data).
 //!
 //! The three are non-negative and need not sum to one (ch. 3.4 of the dissertation).
-//! [`AnalyticEvidence`] is a closed-form model around a hidden true pose, for tests and
-//! simulation; image-based models plug in behind the same [`EvidenceModel`] trait.
+//! [`DepthEvidence`] compares rendered hypotheses with the observed depth (free-space
+//! reasoning); [`AnalyticEvidence`] is a closed-form model around a hidden true pose, for
+//! tests and simulation. Others plug in behind the same [`EvidenceModel`] trait.
 
 mod analytic;
+mod depth;
 
 pub use analytic::{AnalyticEvidence, AnalyticEvidenceParams};
+pub use depth::{DepthEvidence, DepthEvidenceParams};
 
 use serde::{Deserialize, Serialize};
 

@@ -189,7 +189,10 @@ fn render_one(
             row2 += dy2;
         }
     }
+    // Depth from 1/z. Written as a select over a plain slice loop so that it compiles to
+    // packed divisions; the division of empty pixels by 1 is discarded.
     for (d, &iz) in depth_m.iter_mut().zip(buffer.iter()) {
-        *d = if iz > 0.0 { 1.0 / iz } else { 0.0 };
+        let inv = 1.0 / if iz > 0.0 { iz } else { 1.0 };
+        *d = if iz > 0.0 { inv } else { 0.0 };
     }
 }

@@ -1,5 +1,7 @@
 //! Subcommands of the `beliefscope` binary.
 
+mod real;
+
 use std::io::Write;
 use std::path::PathBuf;
 use std::process::ExitCode;
@@ -24,7 +26,7 @@ struct Cli {
 #[derive(Debug, Subcommand)]
 enum Command {
     /// Run trackers on a sequence and print a summary per tracker.
-    Run(RunArgs),
+    Run(Box<RunArgs>),
     /// List every reinvigoration rule with its parameters and defaults.
     Rules,
     /// Print the default tracker config as TOML (a starting point for --config).
@@ -36,10 +38,25 @@ enum Command {
 }
 
 #[derive(Debug, clap::Args)]
-struct RunArgs {
-    /// The sequence: `analytic:flip`, `analytic:track` or `analytic:occlusion`.
+pub(crate) struct RunArgs {
+    /// The sequence: a YCB-Video scene folder, or `analytic:flip`, `analytic:track`,
+    /// `analytic:occlusion`.
     #[arg(long, default_value = "analytic:flip")]
     sequence: String,
+    /// The object to track (YCB-Video: the model folder name, e.g. `004_sugar_box`;
+    /// default: the scene's first object).
+    #[arg(long)]
+    object: Option<String>,
+    /// Folder of the object models (default: `<scene>/../../models`).
+    #[arg(long)]
+    models: Option<PathBuf>,
+    /// `rgbd` (depth evidence, candidates at the measured depth) or `rgb`.
+    #[arg(long, default_value = "rgbd")]
+    mode: String,
+    /// Write per-frame ADD, ADD-S, rates, ESS, timings and the AUCs as JSON (real
+    /// sequences; with several trackers, one file each, named FILE-TRACKER.json).
+    #[arg(long)]
+    metrics: Option<PathBuf>,
     /// Comma-separated rules to run side by side.
     #[arg(long, default_value = "chpf,none,fixed,srl,augmcl,anneal,e2e")]
     tracker: String,
@@ -55,7 +72,7 @@ struct RunArgs {
     /// The run's seed.
     #[arg(long, default_value_t = 0)]
     seed: u64,
-    /// Number of frames (analytic sequences).
+    /// Number of frames (analytic sequences: generated; real ones: the first N).
     #[arg(long)]
     frames: Option<usize>,
     /// Write every tracker's per-frame reports as JSON to this file.
@@ -108,7 +125,7 @@ fn rules_text() -> String {
     out
 }
 
-fn tracker_configs(args: &RunArgs) -> Result<Vec<TrackerConfig>> {
+pub(crate) fn tracker_configs(args: &RunArgs) -> Result<Vec<TrackerConfig>> {
     let base = match &args.config {
         Some(path) => TrackerConfig::load(path)?,
         None => TrackerConfig::default(),
@@ -153,11 +170,7 @@ fn tracker_configs(args: &RunArgs) -> Result<Vec<TrackerConfig>> {
 
 fn run(args: &RunArgs, out: &mut impl Write) -> Result<()> {
     let Some(name) = args.sequence.strip_prefix("analytic:") else {
-        bail!(
-            "sequence `{}`: only analytic sequences (analytic:{}) are available in this build",
-            args.sequence,
-            AnalyticScenarioParams::NAMES.join(", analytic:")
-        );
+        return real::run(args, out);
     };
     let mut params = AnalyticScenarioParams::named(name).with_context(|| {
         format!(

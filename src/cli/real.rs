@@ -1,0 +1,227 @@
+//! `beliefscope run` on recorded sequences (YCB-Video scene folders): the depth evidence
+//! model, ADD / ADD-S per frame, the VOCap AUCs, and the metrics JSON.
+
+use std::io::Write;
+use std::path::{Path, PathBuf};
+use std::sync::Arc;
+use std::time::Instant;
+
+use anyhow::{Context, Result, bail};
+use beliefscope::dataset::Sequence;
+use beliefscope::dataset::ycb::YcbVideoScene;
+use beliefscope::eval::{add, add_s, vocap_auc};
+use beliefscope::evidence::{DepthEvidence, DepthEvidenceParams};
+use beliefscope::filter::DepthSource;
+use beliefscope::mesh::{load_obj, load_xyz};
+use beliefscope::{EvidenceModel, ParticleFilter};
+use serde::Serialize;
+
+use super::{RunArgs, tracker_configs};
+
+/// One frame of a metrics file.
+#[derive(Debug, Serialize)]
+struct FrameMetrics {
+    frame: usize,
+    /// ADD, metres (`null` when the frame has no ground truth for the object).
+    add: Option<f64>,
+    /// ADD-S, metres.
+    add_s: Option<f64>,
+    rate: f64,
+    ess: f64,
+    step_ms: f64,
+    /// The estimate, a row-major 4×4 matrix in metres.
+    camera_from_object: [f32; 16],
+    mean_likelihood: f64,
+    mean_doubt: f64,
+    mean_ambiguity: f64,
+}
+
+/// A metrics file: one tracker on one sequence.
+#[derive(Debug, Serialize)]
+struct Metrics {
+    sequence: String,
+    object: String,
+    tracker: String,
+    mode: String,
+    seed: u64,
+    particles: usize,
+    auc_add: f64,
+    auc_add_s: f64,
+    frames: Vec<FrameMetrics>,
+}
+
+impl Metrics {
+    fn finish(&mut self) {
+        let distances = |f: fn(&FrameMetrics) -> Option<f64>| -> Vec<f64> {
+            self.frames
+                .iter()
+                .map(|m| f(m).unwrap_or(f64::INFINITY))
+                .collect()
+        };
+        self.auc_add = vocap_auc(&distances(|m| m.add), 0.1);
+        self.auc_add_s = vocap_auc(&distances(|m| m.add_s), 0.1);
+    }
+}
+
+fn metrics_path(base: &Path, tracker: &str, several: bool) -> PathBuf {
+    if !several {
+        return base.to_path_buf();
+    }
+    let stem = base
+        .file_stem()
+        .map(|s| s.to_string_lossy().into_owned())
+        .unwrap_or_else(|| "metrics".into());
+    base.with_file_name(format!("{stem}-{tracker}.json"))
+}
+
+fn write_metrics(args: &RunArgs, all: &mut [Metrics], out: &mut impl Write) -> Result<()> {
+    let Some(base) = &args.metrics else {
+        return Ok(());
+    };
+    let several = all.len() > 1;
+    for m in all.iter_mut() {
+        m.finish();
+        let path = metrics_path(base, &m.tracker, several);
+        let json = serde_json::to_string_pretty(m).context("serialising the metrics")?;
+        std::fs::write(&path, json).with_context(|| format!("writing {}", path.display()))?;
+        writeln!(out, "wrote {}", path.display())?;
+    }
+    Ok(())
+}
+
+/// Runs the trackers on a YCB-Video scene folder.
+pub(crate) fn run(args: &RunArgs, out: &mut impl Write) -> Result<()> {
+    let dir = Path::new(&args.sequence);
+    if !dir.is_dir() {
+        bail!(
+            "sequence `{}` is neither a folder nor analytic:NAME (analytic:flip, analytic:track, analytic:occlusion)",
+            args.sequence
+        );
+    }
+    let scene = YcbVideoScene::open(dir, args.models.as_deref())
+        .with_context(|| format!("opening {} as a YCB-Video scene", dir.display()))?;
+    let object = match &args.object {
+        Some(o) => {
+            if !scene.objects().iter().any(|x| &x.name == o) {
+                bail!(
+                    "object `{o}` is not in {}; it has {}",
+                    dir.display(),
+                    scene
+                        .objects()
+                        .iter()
+                        .map(|x| x.name.as_str())
+                        .collect::<Vec<_>>()
+                        .join(", ")
+                );
+            }
+            o.clone()
+        }
+        None => scene
+            .objects()
+            .first()
+            .map(|o| o.name.clone())
+            .context("the scene lists no objects")?,
+    };
+    let depth_source = match args.mode.as_str() {
+        "rgbd" => DepthSource::Measured,
+        "rgb" => bail!(
+            "--mode rgb needs an RGB evidence model, which this build does not have yet; use --mode rgbd"
+        ),
+        other => bail!("--mode `{other}`: expected rgbd or rgb"),
+    };
+    let model_dir = scene.model_dir(&object);
+    let mesh = load_obj(&model_dir.join("textured_simple.obj"))?;
+    let points = load_xyz(&model_dir.join("points.xyz"))?;
+    let evidence: Arc<dyn EvidenceModel> =
+        Arc::new(DepthEvidence::new(&mesh, DepthEvidenceParams::default()));
+    let mut filters = Vec::new();
+    let mut all = Vec::new();
+    for mut config in tracker_configs(args)? {
+        config.candidate.depth_source = depth_source;
+        let name = config.rule.name();
+        all.push(Metrics {
+            sequence: args.sequence.clone(),
+            object: object.clone(),
+            tracker: name.to_string(),
+            mode: args.mode.clone(),
+            seed: args.seed,
+            particles: config.particles,
+            auc_add: 0.0,
+            auc_add_s: 0.0,
+            frames: Vec::new(),
+        });
+        filters.push(ParticleFilter::new(
+            name,
+            config,
+            &object,
+            evidence.clone(),
+            args.seed,
+        )?);
+    }
+    let n = args.frames.unwrap_or(scene.len()).min(scene.len());
+    writeln!(
+        out,
+        "sequence {} ({n} frames), object {object}, mode {}, seed {}",
+        args.sequence, args.mode, args.seed
+    )?;
+    let mut progress = std::io::stderr();
+    for index in 0..n {
+        let _ = write!(progress, "\rframe {}/{n}", index + 1);
+        let frame = match scene.frame(index) {
+            Ok(f) => f,
+            Err(e) => {
+                write_metrics(args, &mut all, out)?;
+                return Err(e).context("reading the sequence (the frames done so far are written)");
+            }
+        };
+        let truth = frame.ground_truth(&object).copied();
+        for (filter, metrics) in filters.iter_mut().zip(all.iter_mut()) {
+            let start = Instant::now();
+            let report = match filter.step(&frame) {
+                Ok(r) => r,
+                Err(e) => {
+                    let tracker = filter.name().to_string();
+                    write_metrics(args, &mut all, out)?;
+                    return Err(e).with_context(|| {
+                        format!("tracker `{tracker}` (the frames done so far are written)")
+                    });
+                }
+            };
+            let step_ms = start.elapsed().as_secs_f64() * 1e3;
+            let mean = report.mean_evidence();
+            metrics.frames.push(FrameMetrics {
+                frame: index,
+                add: truth.map(|t| add(&points, &report.estimate, &t)),
+                add_s: truth.map(|t| add_s(&points, &report.estimate, &t)),
+                rate: report.plan.rate,
+                ess: report.ess,
+                step_ms,
+                camera_from_object: report.estimate.to_row_major(),
+                mean_likelihood: mean.likelihood,
+                mean_doubt: mean.doubt,
+                mean_ambiguity: mean.ambiguity,
+            });
+        }
+    }
+    let _ = writeln!(progress);
+    writeln!(
+        out,
+        "{:<8} {:>8} {:>10} {:>9} {:>8} {:>8}",
+        "tracker", "auc_add", "auc_add_s", "mean_rate", "mean_ess", "step_ms"
+    )?;
+    for m in all.iter_mut() {
+        m.finish();
+        let k = m.frames.len().max(1) as f64;
+        writeln!(
+            out,
+            "{:<8} {:>8.3} {:>10.3} {:>9.3} {:>8.1} {:>8.1}",
+            m.tracker,
+            m.auc_add,
+            m.auc_add_s,
+            m.frames.iter().map(|f| f.rate).sum::<f64>() / k,
+            m.frames.iter().map(|f| f.ess).sum::<f64>() / k,
+            m.frames.iter().map(|f| f.step_ms).sum::<f64>() / k,
+        )?;
+    }
+    write_metrics(args, &mut all, out)
+}

@@ -1,0 +1,191 @@
+//! The depth free-space evidence model: support at the truth, doubt for a hypothesis in
+//! front of the observed surface, ambiguity behind it or behind an occluder — on a
+//! synthetic frame rendered from a built-in object, and on a real YCB-Video frame.
+
+#![allow(clippy::unwrap_used, clippy::expect_used)] // test code: a failed expectation is the failure
+
+use std::path::PathBuf;
+
+use beliefscope::Evidence;
+use beliefscope::dataset::ycb::YcbVideoScene;
+use beliefscope::dataset::{DepthImage, Frame, Sequence};
+use beliefscope::evidence::{DepthEvidence, DepthEvidenceParams, EvidenceModel};
+use beliefscope::geometry::{PinholeCamera, Pose};
+use beliefscope::mesh::{builtin, load_obj};
+use beliefscope::render::{CpuRenderer, CropCameras, DepthCrops, Renderer};
+use glam::{Quat, Vec3};
+
+const CAMERA: PinholeCamera = PinholeCamera {
+    fx: 300.0,
+    fy: 300.0,
+    cx: 79.5,
+    cy: 59.5,
+    width: 160,
+    height: 120,
+};
+
+/// A frame whose depth is the mug rendered at `truth` over a wall 1.5 m away.
+fn synthetic_frame(truth: &Pose) -> Frame {
+    let mesh = builtin::by_name("mug").unwrap();
+    let mut crops = DepthCrops::new();
+    CpuRenderer::new()
+        .render(&mesh, CropCameras::Shared(&CAMERA), &[*truth], &mut crops)
+        .unwrap();
+    let depth_m: Vec<f32> = crops
+        .crop(0)
+        .iter()
+        .map(|&d| if d > 0.0 { d } else { 1.5 })
+        .collect();
+    Frame {
+        index: 0,
+        time_s: 0.0,
+        camera: CAMERA,
+        depth: Some(DepthImage::new(160, 120, depth_m).unwrap()),
+        rgb: None,
+        labels: None,
+        detections: Vec::new(),
+        pose_estimates: Vec::new(),
+        ground_truth: Vec::new(),
+    }
+}
+
+fn score(model: &DepthEvidence, frame: &Frame, poses: &[Pose]) -> Vec<Evidence> {
+    let mut out = vec![Evidence::default(); poses.len()];
+    model.score(frame, poses, &mut out).unwrap();
+    out
+}
+
+#[test]
+fn support_doubt_and_ambiguity_follow_free_space() {
+    let truth = Pose::new(
+        Quat::from_rotation_x(1.2) * Quat::from_rotation_z(0.4),
+        Vec3::new(0.0, 0.0, 0.7),
+    );
+    let frame = synthetic_frame(&truth);
+    let model = DepthEvidence::new(
+        &builtin::by_name("mug").unwrap(),
+        DepthEvidenceParams::default(),
+    );
+    let closer = Pose::new(
+        truth.rotation,
+        truth.translation - Vec3::new(0.0, 0.0, 0.05),
+    );
+    let farther = Pose::new(
+        truth.rotation,
+        truth.translation + Vec3::new(0.0, 0.0, 0.05),
+    );
+    let turned = Pose::new(
+        Quat::from_rotation_y(1.5) * truth.rotation,
+        truth.translation,
+    );
+    let e = score(&model, &frame, &[truth, closer, farther, turned]);
+    assert!(
+        e[0].likelihood > 0.5 && e[0].doubt < 0.05,
+        "truth: {:?}",
+        e[0]
+    );
+    assert!(e[1].doubt > 0.5, "in front of the surface: {:?}", e[1]);
+    assert!(
+        e[2].ambiguity > 0.5 && e[2].doubt < 0.1,
+        "behind the surface: {:?}",
+        e[2]
+    );
+    assert!(
+        e[3].likelihood < e[0].likelihood && e[3].doubt > e[0].doubt,
+        "turned: {:?}",
+        e[3]
+    );
+    for x in &e {
+        assert!((x.doubt + x.ambiguity) <= 1.0 + 1e-12);
+    }
+}
+
+#[test]
+fn an_occluder_turns_support_into_ambiguity_not_doubt() {
+    let truth = Pose::new(Quat::from_rotation_x(1.2), Vec3::new(0.0, 0.0, 0.7));
+    let mut frame = synthetic_frame(&truth);
+    // A board 0.3 m from the camera over the left half of the image.
+    let depth = frame.depth.as_mut().unwrap().depth_m_mut();
+    for y in 0..120 {
+        for x in 0..80 {
+            depth[y * 160 + x] = 0.3;
+        }
+    }
+    let model = DepthEvidence::new(
+        &builtin::by_name("mug").unwrap(),
+        DepthEvidenceParams::default(),
+    );
+    let e = score(&model, &frame, &[truth])[0];
+    assert!(e.ambiguity > 0.3 && e.doubt < 0.05, "{e:?}");
+}
+
+#[test]
+fn hypotheses_off_the_image_or_behind_the_camera_are_ambiguous() {
+    let truth = Pose::from_translation(Vec3::new(0.0, 0.0, 0.7));
+    let frame = synthetic_frame(&truth);
+    let model = DepthEvidence::new(
+        &builtin::by_name("mug").unwrap(),
+        DepthEvidenceParams::default(),
+    );
+    let behind = Pose::from_translation(Vec3::new(0.0, 0.0, -0.7));
+    let aside = Pose::from_translation(Vec3::new(3.0, 0.0, 0.7));
+    for e in score(&model, &frame, &[behind, aside]) {
+        assert_eq!(e, Evidence::new(0.0, 0.0, 1.0));
+    }
+}
+
+#[test]
+fn an_rgb_only_frame_is_a_clear_error() {
+    let mut frame = synthetic_frame(&Pose::from_translation(Vec3::new(0.0, 0.0, 0.7)));
+    frame.depth = None;
+    let model = DepthEvidence::new(
+        &builtin::by_name("mug").unwrap(),
+        DepthEvidenceParams::default(),
+    );
+    let mut out = vec![Evidence::default(); 1];
+    let e = model
+        .score(&frame, &[Pose::IDENTITY], &mut out)
+        .unwrap_err()
+        .to_string();
+    assert!(e.contains("depth image") && e.contains("RGB-only"), "{e}");
+}
+
+#[test]
+fn on_real_frames_the_ground_truth_is_supported_and_a_shifted_pose_doubted() {
+    let root = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../shared/data/ycbv");
+    let dir = root.join("scenes/0001");
+    if !dir.is_dir() {
+        eprintln!(
+            "skipped: the YCB-Video test frames are not at {}",
+            dir.display()
+        );
+        return;
+    }
+    let scene = YcbVideoScene::open(&dir, None).unwrap();
+    let frame = scene.frame(0).unwrap();
+    for object in ["004_sugar_box", "002_master_chef_can"] {
+        let mesh = load_obj(&scene.model_dir(object).join("textured_simple.obj")).unwrap();
+        let model = DepthEvidence::new(&mesh, DepthEvidenceParams::default());
+        let truth = *frame.ground_truth(object).unwrap();
+        let toward = Pose::new(truth.rotation, truth.translation * 0.92);
+        let aside = Pose::new(
+            truth.rotation,
+            truth.translation + Vec3::new(0.04, 0.0, 0.0),
+        );
+        let e = score(&model, &frame, &[truth, toward, aside]);
+        assert!(e[0].doubt < 0.15, "{object} truth: {:?}", e[0]);
+        assert!(
+            e[0].likelihood > 5.0 * e[1].likelihood,
+            "{object}: {:?} vs toward {:?}",
+            e[0],
+            e[1]
+        );
+        assert!(e[1].doubt > 0.5, "{object} toward the camera: {:?}", e[1]);
+        assert!(
+            e[0].likelihood > e[2].likelihood,
+            "{object}: {:?} vs aside {:?}",
+            e[0],
+            e[2]
+        );
+    }
+}

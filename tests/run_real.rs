@@ -1,0 +1,214 @@
+//! `beliefscope run` on a real YCB-Video scene (skipped with a message where
+//! `../shared/data` is absent): the metrics JSON agrees with the independent
+//! `recompute_metrics.py` (run where Python with numpy and scipy is available), runs are
+//! reproducible, and a frame that fails midway keeps the frames done so far.
+
+#![allow(clippy::unwrap_used, clippy::expect_used)] // test code: a failed expectation is the failure
+
+use std::path::{Path, PathBuf};
+use std::process::Command;
+
+fn shared() -> Option<PathBuf> {
+    let dir = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../shared");
+    if dir.join("data/ycbv/scenes/0002").is_dir() {
+        Some(dir)
+    } else {
+        eprintln!(
+            "skipped: the YCB-Video test frames are not at {}",
+            dir.join("data/ycbv").display()
+        );
+        None
+    }
+}
+
+fn scratch(tag: &str) -> PathBuf {
+    let dir = std::env::temp_dir().join(format!("beliefscope-run-{tag}-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&dir);
+    std::fs::create_dir_all(&dir).unwrap();
+    dir
+}
+
+fn run(args: &[&str]) -> (bool, String) {
+    let out = Command::new(env!("CARGO_BIN_EXE_beliefscope"))
+        .args(args)
+        .output()
+        .unwrap();
+    (
+        out.status.success(),
+        String::from_utf8_lossy(&out.stderr).into_owned(),
+    )
+}
+
+fn metrics(path: &Path) -> serde_json::Value {
+    serde_json::from_str(&std::fs::read_to_string(path).unwrap()).unwrap()
+}
+
+/// A Python with numpy and scipy: `BELIEFSCOPE_PYTHON` (set by `.ci/run`), else `python3`.
+fn python() -> Option<String> {
+    let candidate = std::env::var("BELIEFSCOPE_PYTHON").unwrap_or_else(|_| "python3".into());
+    let ok = Command::new(&candidate)
+        .args(["-c", "import numpy, scipy"])
+        .output()
+        .is_ok_and(|o| o.status.success());
+    if ok {
+        Some(candidate)
+    } else {
+        eprintln!("skipped: {candidate} has no numpy and scipy for recompute_metrics.py");
+        None
+    }
+}
+
+#[test]
+fn metrics_agree_with_the_independent_recomputation() {
+    let Some(shared) = shared() else { return };
+    let scene = shared.join("data/ycbv/scenes/0002");
+    let dir = scratch("metrics");
+    let file = dir.join("m.json");
+    let (ok, err) = run(&[
+        "run",
+        "--sequence",
+        scene.to_str().unwrap(),
+        "--object",
+        "011_banana",
+        "--tracker",
+        "chpf",
+        "--particles",
+        "100",
+        "--metrics",
+        file.to_str().unwrap(),
+    ]);
+    assert!(ok, "{err}");
+    let m = metrics(&file);
+    for key in [
+        "sequence",
+        "object",
+        "tracker",
+        "mode",
+        "seed",
+        "particles",
+        "auc_add",
+        "auc_add_s",
+    ] {
+        assert!(!m[key].is_null(), "no `{key}`");
+    }
+    let frames = m["frames"].as_array().unwrap();
+    assert_eq!(frames.len(), 20);
+    for f in frames {
+        for key in ["frame", "add", "add_s", "rate", "ess", "step_ms"] {
+            assert!(f[key].is_number(), "frame lacks `{key}`: {f}");
+        }
+        assert_eq!(f["camera_from_object"].as_array().unwrap().len(), 16);
+        assert!(f["add_s"].as_f64().unwrap() <= f["add"].as_f64().unwrap() + 1e-9);
+    }
+    let Some(python) = python() else { return };
+    let tool = shared.join("tools/recompute_metrics.py");
+    let out = Command::new(python)
+        .args([
+            tool.to_str().unwrap(),
+            file.to_str().unwrap(),
+            scene.to_str().unwrap(),
+            "011_banana",
+        ])
+        .output()
+        .unwrap();
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let check: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+    assert!(
+        check["max_frame_diff_m"].as_f64().unwrap() < 1e-5,
+        "{check}"
+    );
+    for (ours, theirs) in [("auc_add", "auc_add"), ("auc_add_s", "auc_add_s")] {
+        let (a, b) = (m[ours].as_f64().unwrap(), check[theirs].as_f64().unwrap());
+        assert!((a - b).abs() < 1e-4, "{ours}: ours {a}, recomputed {b}");
+    }
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+#[test]
+fn a_run_on_real_frames_is_reproducible() {
+    let Some(shared) = shared() else { return };
+    let scene = shared.join("data/ycbv/scenes/0002");
+    let dir = scratch("repro");
+    let once = |name: &str| {
+        let file = dir.join(name);
+        let (ok, err) = run(&[
+            "run",
+            "--sequence",
+            scene.to_str().unwrap(),
+            "--object",
+            "008_pudding_box",
+            "--tracker",
+            "chpf",
+            "--particles",
+            "60",
+            "--frames",
+            "6",
+            "--seed",
+            "3",
+            "--metrics",
+            file.to_str().unwrap(),
+        ]);
+        assert!(ok, "{err}");
+        let m = metrics(&file);
+        m["frames"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .map(|f| f["camera_from_object"].clone())
+            .collect::<Vec<_>>()
+    };
+    assert_eq!(once("a.json"), once("b.json"));
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+#[test]
+fn a_frame_that_fails_midway_keeps_the_frames_done() {
+    let Some(shared) = shared() else { return };
+    let src = shared.join("data/ycbv/scenes/0002");
+    let dir = scratch("midway");
+    let scene = dir.join("scenes/0002");
+    std::fs::create_dir_all(&scene).unwrap();
+    for id in 1..=5 {
+        for suffix in ["color.png", "depth.png", "label.png", "box.txt", "meta.mat"] {
+            let name = format!("{id:06}-{suffix}");
+            std::fs::copy(src.join(&name), scene.join(&name)).unwrap();
+        }
+    }
+    // Frame 4's depth is cut short.
+    let depth = scene.join("000004-depth.png");
+    let bytes = std::fs::read(&depth).unwrap();
+    std::fs::write(&depth, &bytes[..bytes.len() / 3]).unwrap();
+    let file = dir.join("m.json");
+    let models = shared.join("data/ycbv/models");
+    let (ok, err) = run(&[
+        "run",
+        "--sequence",
+        scene.to_str().unwrap(),
+        "--models",
+        models.to_str().unwrap(),
+        "--object",
+        "011_banana",
+        "--tracker",
+        "chpf",
+        "--particles",
+        "40",
+        "--metrics",
+        file.to_str().unwrap(),
+    ]);
+    assert!(!ok, "a truncated frame must fail the run");
+    assert!(
+        err.contains("000004-depth.png") && !err.contains("panicked"),
+        "{err}"
+    );
+    let m = metrics(&file);
+    assert_eq!(
+        m["frames"].as_array().unwrap().len(),
+        3,
+        "the three frames before it are kept"
+    );
+    let _ = std::fs::remove_dir_all(&dir);
+}
