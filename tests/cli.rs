@@ -118,3 +118,44 @@ fn bad_input_gives_a_clear_error_not_a_panic() {
     let (ok, _, err) = beliefscope(&["run", "--particles", "0"]);
     assert!(!ok && err.contains("particles"), "{err}");
 }
+
+#[test]
+fn synth_lists_the_built_in_sequences_and_run_takes_them() {
+    let (ok, out, _) = beliefscope(&["synth", "--list"]);
+    assert!(ok);
+    for name in [
+        "builtin:occluded-mug",
+        "builtin:banana-flip",
+        "builtin:bench-19",
+    ] {
+        assert!(out.contains(name), "{name} missing in:\n{out}");
+    }
+    assert!(out.lines().count() >= 25);
+    let dir = std::env::temp_dir().join(format!("beliefscope-cli-synth-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).expect("temp dir");
+    let metrics = dir.join("m.json");
+    let (ok, out, err) = beliefscope(&[
+        "run",
+        "--sequence",
+        "builtin:banana-flip",
+        "--tracker",
+        "chpf",
+        "--particles",
+        "40",
+        "--frames",
+        "3",
+        "--metrics",
+        metrics.to_str().expect("utf-8"),
+    ]);
+    assert!(ok, "{err}");
+    assert!(out.contains("object banana"), "{out}");
+    let json: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(&metrics).expect("metrics")).expect("json");
+    assert_eq!(json["frames"].as_array().expect("frames").len(), 3);
+    let (ok, _, err) = beliefscope(&["run", "--sequence", "builtin:teapot"]);
+    assert!(
+        !ok && err.contains("teapot") && err.contains("synth --list"),
+        "{err}"
+    );
+    let _ = std::fs::remove_dir_all(&dir);
+}

@@ -29,6 +29,12 @@ enum Command {
     Run(Box<RunArgs>),
     /// List every reinvigoration rule with its parameters and defaults.
     Rules,
+    /// The built-in synthetic sequences (`builtin:NAME` wherever a sequence is taken).
+    Synth {
+        /// List them with their objects, occluders and lengths.
+        #[arg(long)]
+        list: bool,
+    },
     /// Print the default tracker config as TOML (a starting point for --config).
     Config {
         /// Rule whose defaults to fill in.
@@ -39,8 +45,8 @@ enum Command {
 
 #[derive(Debug, clap::Args)]
 pub(crate) struct RunArgs {
-    /// The sequence: a YCB-Video scene folder, or `analytic:flip`, `analytic:track`,
-    /// `analytic:occlusion`.
+    /// The sequence: a YCB-Video scene folder, `builtin:NAME` (see `synth --list`), or
+    /// `analytic:flip`, `analytic:track`, `analytic:occlusion`.
     #[arg(long, default_value = "analytic:flip")]
     sequence: String,
     /// The object to track (YCB-Video: the model folder name, e.g. `004_sugar_box`;
@@ -86,7 +92,17 @@ pub fn main() -> ExitCode {
     let mut out = std::io::stdout().lock();
     let result = match cli.command {
         Command::Run(args) => run(&args, &mut out),
+
         Command::Rules => write!(out, "{}", rules_text()).map_err(Into::into),
+        Command::Synth { list } => {
+            if list {
+                real::list_synth(&mut out)
+            } else {
+                Err(anyhow::anyhow!(
+                    "nothing to do: `beliefscope synth --list` lists the built-in sequences; run one with `beliefscope run --sequence builtin:NAME`"
+                ))
+            }
+        }
         Command::Config { tracker } => RuleConfig::default_for(&tracker)
             .with_context(|| format!("unknown rule `{tracker}`; `beliefscope rules` lists them"))
             .and_then(|rule| {

@@ -1,5 +1,6 @@
-//! `beliefscope run` on recorded sequences (YCB-Video scene folders): the depth evidence
-//! model, ADD / ADD-S per frame, the VOCap AUCs, and the metrics JSON.
+//! `beliefscope run` on image sequences (YCB-Video scene folders and the built-in
+//! synthetic scenarios): the depth evidence model, ADD / ADD-S per frame, the VOCap AUCs,
+//! and the metrics JSON.
 
 use std::io::Write;
 use std::path::{Path, PathBuf};
@@ -8,12 +9,16 @@ use std::time::Instant;
 
 use anyhow::{Context, Result, bail};
 use beliefscope::dataset::Sequence;
+use beliefscope::dataset::synth::{SynthScenario, SynthSequence};
 use beliefscope::dataset::ycb::YcbVideoScene;
 use beliefscope::eval::{add, add_s, vocap_auc};
 use beliefscope::evidence::{DepthEvidence, DepthEvidenceParams};
 use beliefscope::filter::DepthSource;
-use beliefscope::mesh::{load_obj, load_xyz};
+use beliefscope::mesh::{TriangleMesh, load_obj, load_xyz};
 use beliefscope::{EvidenceModel, ParticleFilter};
+use glam::Vec3;
+use rand::SeedableRng;
+use rand_xoshiro::Xoshiro256PlusPlus;
 use serde::Serialize;
 
 use super::{RunArgs, tracker_configs};
@@ -89,24 +94,16 @@ fn write_metrics(args: &RunArgs, all: &mut [Metrics], out: &mut impl Write) -> R
     Ok(())
 }
 
-/// Runs the trackers on a YCB-Video scene folder.
-pub(crate) fn run(args: &RunArgs, out: &mut impl Write) -> Result<()> {
-    let dir = Path::new(&args.sequence);
-    if !dir.is_dir() {
-        bail!(
-            "sequence `{}` is neither a folder nor analytic:NAME (analytic:flip, analytic:track, analytic:occlusion)",
-            args.sequence
-        );
-    }
-    let scene = YcbVideoScene::open(dir, args.models.as_deref())
-        .with_context(|| format!("opening {} as a YCB-Video scene", dir.display()))?;
-    let object = match &args.object {
+/// The sequence, the tracked object, its mesh and its model points for ADD.
+type Opened = (Box<dyn Sequence>, String, TriangleMesh, Vec<Vec3>);
+
+fn pick_object(sequence: &dyn Sequence, wanted: Option<&String>, source: &str) -> Result<String> {
+    match wanted {
         Some(o) => {
-            if !scene.objects().iter().any(|x| &x.name == o) {
+            if !sequence.objects().iter().any(|x| &x.name == o) {
                 bail!(
-                    "object `{o}` is not in {}; it has {}",
-                    dir.display(),
-                    scene
+                    "object `{o}` is not in {source}; it has {}",
+                    sequence
                         .objects()
                         .iter()
                         .map(|x| x.name.as_str())
@@ -114,14 +111,70 @@ pub(crate) fn run(args: &RunArgs, out: &mut impl Write) -> Result<()> {
                         .join(", ")
                 );
             }
-            o.clone()
+            Ok(o.clone())
         }
-        None => scene
+        None => sequence
             .objects()
             .first()
             .map(|o| o.name.clone())
-            .context("the scene lists no objects")?,
-    };
+            .context("the sequence lists no objects"),
+    }
+}
+
+fn open(args: &RunArgs) -> Result<Opened> {
+    if let Some(name) = args.sequence.strip_prefix("builtin:") {
+        let scenario = SynthScenario::named(name).with_context(|| {
+            format!("unknown built-in sequence `{name}`; `beliefscope synth --list` lists them")
+        })?;
+        let sequence = SynthSequence::new(scenario)?;
+        let object = pick_object(&sequence, args.object.as_ref(), &args.sequence)?;
+        let mesh = sequence
+            .mesh(&object)
+            .cloned()
+            .context("the built-in object has no mesh")?;
+        // Model points for ADD: a fixed area-uniform sample of the surface.
+        let points = mesh.sample_surface(2000, &mut Xoshiro256PlusPlus::seed_from_u64(0));
+        return Ok((Box::new(sequence), object, mesh, points));
+    }
+    let dir = Path::new(&args.sequence);
+    if !dir.is_dir() {
+        bail!(
+            "sequence `{}` is not a folder, builtin:NAME or analytic:NAME (`beliefscope synth --list` lists the built-in ones)",
+            args.sequence
+        );
+    }
+    let scene = YcbVideoScene::open(dir, args.models.as_deref())
+        .with_context(|| format!("opening {} as a YCB-Video scene", dir.display()))?;
+    let object = pick_object(&scene, args.object.as_ref(), &args.sequence)?;
+    let model_dir = scene.model_dir(&object);
+    let mesh = load_obj(&model_dir.join("textured_simple.obj"))?;
+    let points = load_xyz(&model_dir.join("points.xyz"))?;
+    Ok((Box::new(scene), object, mesh, points))
+}
+
+/// Prints the built-in synthetic sequences.
+pub(crate) fn list_synth(out: &mut impl Write) -> Result<()> {
+    for name in SynthScenario::all_names() {
+        let Some(s) = SynthScenario::named(&name) else {
+            continue;
+        };
+        let objects: Vec<&str> = s.objects.iter().map(|o| o.name.as_str()).collect();
+        writeln!(
+            out,
+            "builtin:{name:<14} {} frames at {} Hz, {}×{}, objects: {}, occluders: {}",
+            s.frames,
+            s.fps,
+            s.camera.width,
+            s.camera.height,
+            objects.join(", "),
+            s.occluders.len()
+        )?;
+    }
+    Ok(())
+}
+
+/// Runs the trackers on a recorded or built-in sequence.
+pub(crate) fn run(args: &RunArgs, out: &mut impl Write) -> Result<()> {
     let depth_source = match args.mode.as_str() {
         "rgbd" => DepthSource::Measured,
         "rgb" => bail!(
@@ -129,9 +182,7 @@ pub(crate) fn run(args: &RunArgs, out: &mut impl Write) -> Result<()> {
         ),
         other => bail!("--mode `{other}`: expected rgbd or rgb"),
     };
-    let model_dir = scene.model_dir(&object);
-    let mesh = load_obj(&model_dir.join("textured_simple.obj"))?;
-    let points = load_xyz(&model_dir.join("points.xyz"))?;
+    let (scene, object, mesh, points) = open(args)?;
     let evidence: Arc<dyn EvidenceModel> =
         Arc::new(DepthEvidence::new(&mesh, DepthEvidenceParams::default()));
     let mut filters = Vec::new();

@@ -8,6 +8,7 @@
 pub mod analytic;
 mod frame;
 mod image;
+pub mod synth;
 pub mod ycb;
 
 pub use frame::{DepthImage, Detection, Frame, FrameError, ObjectPose};

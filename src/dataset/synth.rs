@@ -1,0 +1,671 @@
+//! The synthetic sequence generator: built-in objects moving on smooth trajectories
+//! behind occluders, rendered into depth with a Kinect-like noise model, shaded RGB,
+//! labels, detector boxes and per-frame pose estimates with the failures a real network
+//! makes.
+//!
+//! Named scenarios (`builtin:NAME`, listed by [`SynthScenario::NAMES`]):
+//! - `occluded-mug`: a mug turning about its axis while a board sweeps across in front of
+//!   it, hiding then revealing the handle side (ambiguous while the handle is hidden);
+//! - `banana-flip`: a banana first seen with its middle hidden behind a post (its flip is
+//!   as plausible as the truth), the post sliding off to the side over the first second;
+//! - `box-shelf`, `can-pole`, `bowl-open`: a box behind a shelf, a can with a pole
+//!   passing in front, an unoccluded bowl;
+//! - `bench-00` … `bench-19`: the benchmark set, every built-in object behind four
+//!   occluder layouts.
+//!
+//! Every frame is a function of (scenario, frame index): noise is seeded per frame.
+
+use glam::{Quat, Vec2, Vec3};
+use rand::{Rng, SeedableRng};
+use rand_xoshiro::Xoshiro256PlusPlus;
+
+use super::image::{LabelImage, RgbImage};
+use super::{DatasetError, DepthImage, Detection, Frame, ObjectInfo, ObjectPose, Sequence};
+use crate::geometry::{BoxPx, PinholeCamera, Pose, standard_normal, uniform_rotation};
+use crate::mesh::{TriangleMesh, builtin};
+use crate::render::{CpuRenderer, CropCameras, DepthCrops, Renderer};
+
+/// A rigid motion: `pose(t) = (v t + sway · sin(2π f t) x̂ + t₀, exp(ω t) R₀)`.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Trajectory {
+    /// The pose at `t = 0` (camera frame).
+    pub start: Pose,
+    /// Linear velocity, metres per second (camera frame).
+    pub velocity_m_s: Vec3,
+    /// Angular velocity, radians per second (camera frame).
+    pub angular_velocity_rad_s: Vec3,
+    /// Amplitude of a sideways oscillation, metres.
+    pub sway_m: f32,
+    /// Frequency of the oscillation, Hz.
+    pub sway_hz: f32,
+}
+
+impl Trajectory {
+    /// A pose that does not move.
+    pub fn fixed(start: Pose) -> Self {
+        Self {
+            start,
+            velocity_m_s: Vec3::ZERO,
+            angular_velocity_rad_s: Vec3::ZERO,
+            sway_m: 0.0,
+            sway_hz: 0.0,
+        }
+    }
+
+    /// The pose at time `t_s`.
+    pub fn at(&self, t_s: f32) -> Pose {
+        let sway = self.sway_m * (std::f32::consts::TAU * self.sway_hz * t_s).sin();
+        let rotation =
+            crate::geometry::so3_exp(self.angular_velocity_rad_s * t_s) * self.start.rotation;
+        Pose::new(
+            rotation.normalize(),
+            self.start.translation + self.velocity_m_s * t_s + Vec3::X * sway,
+        )
+    }
+}
+
+/// A tracked object of a scenario.
+#[derive(Debug, Clone, PartialEq)]
+pub struct SynthObject {
+    /// The built-in object (see [`builtin::NAMES`]).
+    pub name: String,
+    /// Its motion.
+    pub trajectory: Trajectory,
+    /// Its colour in the RGB image.
+    pub color: [u8; 3],
+}
+
+/// An occluder: a box of the given size (metres) on a trajectory.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Occluder {
+    /// Full extents, metres.
+    pub size: Vec3,
+    /// Its motion.
+    pub trajectory: Trajectory,
+}
+
+/// The depth sensor's noise (after Nguyen et al., 2012, for the Kinect).
+#[derive(Debug, Clone, PartialEq)]
+pub struct DepthNoise {
+    /// Axial σ at 0.4 m, metres.
+    pub sigma_base_m: f32,
+    /// Growth of σ with `(z − 0.4)²`, per metre.
+    pub sigma_quadratic: f32,
+    /// Quantisation step, metres.
+    pub quantum_m: f32,
+    /// Probability of losing a pixel on a depth discontinuity.
+    pub edge_dropout: f64,
+    /// Mean number of holes per frame.
+    pub holes_per_frame: f64,
+    /// Depths beyond this are not measured, metres.
+    pub max_range_m: f32,
+}
+
+impl Default for DepthNoise {
+    fn default() -> Self {
+        Self {
+            sigma_base_m: 0.0012,
+            sigma_quadratic: 0.0019,
+            quantum_m: 0.001,
+            edge_dropout: 0.5,
+            holes_per_frame: 2.0,
+            max_range_m: 4.0,
+        }
+    }
+}
+
+/// A synthetic scenario: what is where, and how it is seen.
+#[derive(Debug, Clone)]
+pub struct SynthScenario {
+    /// Its name (`builtin:NAME` without the prefix).
+    pub name: String,
+    /// The camera.
+    pub camera: PinholeCamera,
+    /// Number of frames.
+    pub frames: usize,
+    /// Frame rate, Hz.
+    pub fps: f64,
+    /// The tracked objects.
+    pub objects: Vec<SynthObject>,
+    /// The occluders.
+    pub occluders: Vec<Occluder>,
+    /// Distance of the background wall, metres.
+    pub background_m: f32,
+    /// Depth noise.
+    pub noise: DepthNoise,
+    /// Seed of every random choice (noise, detector errors).
+    pub seed: u64,
+}
+
+/// The camera of the synthetic scenarios: YCB-Video's intrinsics at 640×480.
+pub const SYNTH_CAMERA: PinholeCamera = PinholeCamera::YCB_VIDEO;
+
+fn upright(tilt_rad: f32) -> Quat {
+    // Built-in objects have their axis along z; turn it to point up (−y), its top tilted
+    // towards the camera by `tilt_rad`.
+    Quat::from_rotation_x(std::f32::consts::FRAC_PI_2 + tilt_rad)
+}
+
+fn object(name: &str, trajectory: Trajectory, color: [u8; 3]) -> SynthObject {
+    SynthObject {
+        name: name.into(),
+        trajectory,
+        color,
+    }
+}
+
+impl SynthScenario {
+    /// The named scenarios.
+    pub const NAMES: [&'static str; 5] = [
+        "occluded-mug",
+        "banana-flip",
+        "box-shelf",
+        "can-pole",
+        "bowl-open",
+    ];
+
+    /// Every scenario name `builtin:` accepts, the benchmark set included.
+    pub fn all_names() -> Vec<String> {
+        let mut names: Vec<String> = Self::NAMES.iter().map(|s| s.to_string()).collect();
+        names.extend((0..20).map(|i| format!("bench-{i:02}")));
+        names
+    }
+
+    /// The scenario called `name`.
+    pub fn named(name: &str) -> Option<Self> {
+        let base = |name: &str, objects, occluders| SynthScenario {
+            name: name.into(),
+            camera: SYNTH_CAMERA,
+            frames: 60,
+            fps: 30.0,
+            objects,
+            occluders,
+            background_m: 1.4,
+            noise: DepthNoise::default(),
+            seed: 0x5EED,
+        };
+        let turning = |name: &str, z: f32, spin: f32, color| {
+            object(
+                name,
+                Trajectory {
+                    start: Pose::new(upright(0.35), Vec3::new(0.0, 0.02, z)),
+                    velocity_m_s: Vec3::ZERO,
+                    angular_velocity_rad_s: Vec3::new(0.0, spin, 0.0),
+                    sway_m: 0.02,
+                    sway_hz: 0.25,
+                },
+                color,
+            )
+        };
+        match name {
+            "occluded-mug" => Some(base(
+                name,
+                vec![turning("mug", 0.7, 0.8, [200, 60, 50])],
+                vec![Occluder {
+                    size: Vec3::new(0.04, 0.4, 0.02),
+                    trajectory: Trajectory {
+                        start: Pose::from_translation(Vec3::new(0.12, 0.0, 0.5)),
+                        velocity_m_s: Vec3::new(-0.1, 0.0, 0.0),
+                        angular_velocity_rad_s: Vec3::ZERO,
+                        sway_m: 0.0,
+                        sway_hz: 0.0,
+                    },
+                }],
+            )),
+            "banana-flip" => Some(base(
+                name,
+                vec![object(
+                    "banana",
+                    Trajectory {
+                        start: Pose::new(
+                            Quat::from_rotation_x(-0.5) * Quat::from_rotation_z(0.2),
+                            Vec3::new(0.0, 0.0, 0.75),
+                        ),
+                        velocity_m_s: Vec3::new(0.01, 0.0, 0.0),
+                        angular_velocity_rad_s: Vec3::new(0.0, 0.0, 0.1),
+                        sway_m: 0.0,
+                        sway_hz: 0.0,
+                    },
+                    [230, 200, 40],
+                )],
+                vec![Occluder {
+                    size: Vec3::new(0.06, 0.5, 0.02),
+                    trajectory: Trajectory {
+                        // In front of the banana's middle, sliding off to the side.
+                        start: Pose::from_translation(Vec3::new(0.0, 0.0, 0.55)),
+                        velocity_m_s: Vec3::new(0.12, 0.0, 0.0),
+                        angular_velocity_rad_s: Vec3::ZERO,
+                        sway_m: 0.0,
+                        sway_hz: 0.0,
+                    },
+                }],
+            )),
+            "box-shelf" => Some(base(
+                name,
+                vec![turning("box", 0.8, 0.4, [60, 120, 200])],
+                vec![Occluder {
+                    size: Vec3::new(0.5, 0.03, 0.3),
+                    trajectory: Trajectory::fixed(Pose::from_translation(Vec3::new(
+                        0.0, 0.06, 0.6,
+                    ))),
+                }],
+            )),
+            "can-pole" => Some(base(
+                name,
+                vec![turning("can", 0.75, 0.3, [180, 180, 190])],
+                vec![Occluder {
+                    size: Vec3::new(0.03, 0.6, 0.03),
+                    trajectory: Trajectory {
+                        start: Pose::from_translation(Vec3::new(0.0, 0.0, 0.5)),
+                        velocity_m_s: Vec3::ZERO,
+                        angular_velocity_rad_s: Vec3::ZERO,
+                        sway_m: 0.12,
+                        sway_hz: 0.4,
+                    },
+                }],
+            )),
+            "bowl-open" => Some(base(
+                name,
+                vec![turning("bowl", 0.75, 0.2, [90, 170, 90])],
+                vec![],
+            )),
+            _ => {
+                let i: usize = name.strip_prefix("bench-")?.parse().ok()?;
+                if i >= 20 {
+                    return None;
+                }
+                let object_name = builtin::NAMES[i % 5];
+                let layout = i / 5;
+                let occluders = match layout {
+                    0 => vec![],
+                    1 => vec![Occluder {
+                        size: Vec3::new(0.5, 0.03, 0.3),
+                        trajectory: Trajectory::fixed(Pose::from_translation(Vec3::new(
+                            0.0, 0.05, 0.6,
+                        ))),
+                    }],
+                    2 => vec![Occluder {
+                        size: Vec3::new(0.03, 0.6, 0.03),
+                        trajectory: Trajectory {
+                            start: Pose::from_translation(Vec3::new(0.0, 0.0, 0.5)),
+                            velocity_m_s: Vec3::ZERO,
+                            angular_velocity_rad_s: Vec3::ZERO,
+                            sway_m: 0.12,
+                            sway_hz: 0.3,
+                        },
+                    }],
+                    _ => vec![Occluder {
+                        size: Vec3::new(0.12, 0.4, 0.02),
+                        trajectory: Trajectory::fixed(Pose::from_translation(Vec3::new(
+                            0.05, 0.0, 0.55,
+                        ))),
+                    }],
+                };
+                let mut s = base(
+                    name,
+                    vec![turning(
+                        object_name,
+                        0.7 + 0.02 * (i % 4) as f32,
+                        0.3 + 0.1 * layout as f32,
+                        [200, 120, 60],
+                    )],
+                    occluders,
+                );
+                s.seed ^= i as u64 * 0x9E37_79B9;
+                Some(s)
+            }
+        }
+    }
+}
+
+/// A scenario as a [`Sequence`]: frames are rendered on demand.
+pub struct SynthSequence {
+    scenario: SynthScenario,
+    meshes: Vec<TriangleMesh>,
+    occluder_meshes: Vec<TriangleMesh>,
+    objects: Vec<ObjectInfo>,
+}
+
+impl std::fmt::Debug for SynthSequence {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("SynthSequence")
+            .field("name", &self.scenario.name)
+            .finish()
+    }
+}
+
+impl SynthSequence {
+    /// The sequence of a scenario.
+    pub fn new(scenario: SynthScenario) -> Result<Self, DatasetError> {
+        let meshes = scenario
+            .objects
+            .iter()
+            .map(|o| {
+                builtin::by_name(&o.name).map_err(|e| DatasetError::Layout {
+                    path: format!("builtin:{}", scenario.name).into(),
+                    message: e.to_string(),
+                })
+            })
+            .collect::<Result<Vec<_>, _>>()?;
+        let occluder_meshes = scenario
+            .occluders
+            .iter()
+            .map(|o| builtin::cuboid(o.size))
+            .collect();
+        let objects = scenario
+            .objects
+            .iter()
+            .enumerate()
+            .map(|(i, o)| ObjectInfo {
+                name: o.name.clone(),
+                label: Some(i as u16 + 1),
+            })
+            .collect();
+        Ok(Self {
+            scenario,
+            meshes,
+            occluder_meshes,
+            objects,
+        })
+    }
+
+    /// The scenario.
+    pub fn scenario(&self) -> &SynthScenario {
+        &self.scenario
+    }
+
+    /// The mesh of a tracked object.
+    pub fn mesh(&self, object: &str) -> Option<&TriangleMesh> {
+        self.objects
+            .iter()
+            .position(|o| o.name == object)
+            .map(|i| &self.meshes[i])
+    }
+}
+
+impl Sequence for SynthSequence {
+    fn name(&self) -> &str {
+        &self.scenario.name
+    }
+
+    fn len(&self) -> usize {
+        self.scenario.frames
+    }
+
+    fn objects(&self) -> &[ObjectInfo] {
+        &self.objects
+    }
+
+    fn frame(&self, index: usize) -> Result<Frame, DatasetError> {
+        let s = &self.scenario;
+        if index >= s.frames {
+            return Err(DatasetError::NoSuchFrame {
+                sequence: s.name.clone(),
+                index,
+                len: s.frames,
+            });
+        }
+        let camera = s.camera;
+        let (w, h) = (camera.width as usize, camera.height as usize);
+        let t = (index as f64 / s.fps) as f32;
+        let mut rng = Xoshiro256PlusPlus::seed_from_u64(
+            s.seed ^ (index as u64).wrapping_mul(0xA24B_AED4_963E_E407),
+        );
+        // Clean depth and labels: the front-most surface per pixel.
+        let mut depth = vec![s.background_m; w * h];
+        let mut labels = vec![0u16; w * h];
+        let mut crops = DepthCrops::new();
+        let mut renderer = CpuRenderer::new();
+        let mut draw =
+            |mesh: &TriangleMesh, pose: Pose, label: u16, depth: &mut [f32], labels: &mut [u16]| {
+                // The only failure is a non-finite pose, which trajectories never make.
+                if renderer
+                    .render(mesh, CropCameras::Shared(&camera), &[pose], &mut crops)
+                    .is_ok()
+                {
+                    for (k, &d) in crops.crop(0).iter().enumerate() {
+                        if d > 0.0 && d < depth[k] {
+                            depth[k] = d;
+                            labels[k] = label;
+                        }
+                    }
+                }
+            };
+        let truths: Vec<Pose> = s.objects.iter().map(|o| o.trajectory.at(t)).collect();
+        for (i, (mesh, pose)) in self.meshes.iter().zip(&truths).enumerate() {
+            draw(mesh, *pose, i as u16 + 1, &mut depth, &mut labels);
+        }
+        // Occluders carry label 0 like the background.
+        for (mesh, o) in self.occluder_meshes.iter().zip(&s.occluders) {
+            draw(mesh, o.trajectory.at(t), u16::MAX, &mut depth, &mut labels);
+        }
+        for l in labels.iter_mut() {
+            if *l == u16::MAX {
+                *l = 0;
+            }
+        }
+        let rgb = shade(&camera, &depth, &labels, &s.objects, &mut rng);
+        let measured = noisy_depth(&camera, &depth, &s.noise, &mut rng);
+        // Detections from the visible label pixels; per-frame estimates with errors.
+        let mut detections = Vec::new();
+        let mut pose_estimates = Vec::new();
+        let mut ground_truth = Vec::new();
+        for (i, (o, truth)) in s.objects.iter().zip(&truths).enumerate() {
+            let label = i as u16 + 1;
+            let visible = labels.iter().filter(|&&l| l == label).count();
+            // Fewer than 50 visible pixels: the detector misses the object.
+            if let Some(b) = label_box(&labels, w, label)
+                && visible >= 50
+            {
+                let jitter = |rng: &mut Xoshiro256PlusPlus| 2.0 * standard_normal(rng);
+                detections.push(Detection {
+                    object: o.name.clone(),
+                    bbox: BoxPx::new(
+                        b.x1 - 2.0 + jitter(&mut rng),
+                        b.y1 - 2.0 + jitter(&mut rng),
+                        b.x2 + 2.0 + jitter(&mut rng),
+                        b.y2 + 2.0 + jitter(&mut rng),
+                    ),
+                    score: 1.0,
+                });
+            }
+            let full = self.full_pixel_count(i, truth, &camera);
+            let visible_share = if full > 0 {
+                visible as f64 / full as f64
+            } else {
+                0.0
+            };
+            pose_estimates.push(ObjectPose {
+                object: o.name.clone(),
+                camera_from_object: simulated_estimate(&o.name, truth, visible_share, &mut rng),
+            });
+            ground_truth.push(ObjectPose {
+                object: o.name.clone(),
+                camera_from_object: *truth,
+            });
+        }
+        Ok(Frame {
+            index,
+            time_s: index as f64 / s.fps,
+            camera,
+            depth: Some(
+                DepthImage::new(camera.width, camera.height, measured).map_err(|e| {
+                    DatasetError::Layout {
+                        path: format!("builtin:{}", s.name).into(),
+                        message: e.to_string(),
+                    }
+                })?,
+            ),
+            rgb: Some(rgb),
+            labels: Some(LabelImage {
+                width: camera.width,
+                height: camera.height,
+                labels,
+            }),
+            detections,
+            pose_estimates,
+            ground_truth,
+        })
+    }
+}
+
+impl SynthSequence {
+    /// Pixels the object would cover unoccluded.
+    fn full_pixel_count(&self, i: usize, pose: &Pose, camera: &PinholeCamera) -> usize {
+        let mut crops = DepthCrops::new();
+        match CpuRenderer::new().render(
+            &self.meshes[i],
+            CropCameras::Shared(camera),
+            &[*pose],
+            &mut crops,
+        ) {
+            Ok(()) => crops.mask_count(0),
+            Err(_) => 0,
+        }
+    }
+}
+
+/// The box of the pixels with `label`, edge to edge.
+fn label_box(labels: &[u16], width: usize, label: u16) -> Option<BoxPx> {
+    let mut bounds: Option<(usize, usize, usize, usize)> = None;
+    for (k, &l) in labels.iter().enumerate() {
+        if l == label {
+            let (x, y) = (k % width, k / width);
+            bounds = Some(match bounds {
+                None => (x, y, x, y),
+                Some((x0, y0, x1, y1)) => (x0.min(x), y0.min(y), x1.max(x), y1.max(y)),
+            });
+        }
+    }
+    bounds.map(|(x0, y0, x1, y1)| {
+        BoxPx::new(
+            x0 as f32 - 0.5,
+            y0 as f32 - 0.5,
+            x1 as f32 + 0.5,
+            y1 as f32 + 0.5,
+        )
+    })
+}
+
+/// A detector's per-frame 6D estimate: the truth with noise (1 cm, 0.1 rad), flipped
+/// about the object's symmetry axis one time in five, and, when less than half of the
+/// object is visible, a random orientation half of the time (occlusion failures).
+pub fn simulated_estimate(
+    object: &str,
+    truth: &Pose,
+    visible_share: f64,
+    rng: &mut Xoshiro256PlusPlus,
+) -> Pose {
+    let noisy = truth.perturb(0.01, 0.1, rng);
+    if visible_share < 0.5 && rng.random_bool(0.5) {
+        return Pose::new(uniform_rotation(rng), noisy.translation);
+    }
+    match builtin::flip_axis(object) {
+        Some(axis) if rng.random_bool(0.2) => Pose::new(
+            (noisy.rotation * Quat::from_axis_angle(axis, std::f32::consts::PI)).normalize(),
+            noisy.translation,
+        ),
+        _ => noisy,
+    }
+}
+
+/// Depth with axial noise growing with z², quantisation, dropout at discontinuities and
+/// holes; 0 marks a missing measurement.
+fn noisy_depth(
+    camera: &PinholeCamera,
+    clean: &[f32],
+    noise: &DepthNoise,
+    rng: &mut Xoshiro256PlusPlus,
+) -> Vec<f32> {
+    let (w, h) = (camera.width as usize, camera.height as usize);
+    let mut out = vec![0.0f32; w * h];
+    for y in 0..h {
+        for x in 0..w {
+            let k = y * w + x;
+            let z = clean[k];
+            let edge = [(1i32, 0i32), (-1, 0), (0, 1), (0, -1)]
+                .iter()
+                .any(|&(dx, dy)| {
+                    let (nx, ny) = (x as i32 + dx, y as i32 + dy);
+                    nx >= 0
+                        && ny >= 0
+                        && (nx as usize) < w
+                        && (ny as usize) < h
+                        && (clean[ny as usize * w + nx as usize] - z).abs() > 0.03
+                });
+            if z > noise.max_range_m || (edge && rng.random_bool(noise.edge_dropout)) {
+                continue;
+            }
+            let sigma = noise.sigma_base_m + noise.sigma_quadratic * (z - 0.4) * (z - 0.4);
+            let d = z + sigma * standard_normal(rng);
+            out[k] = (d / noise.quantum_m).round() * noise.quantum_m;
+        }
+    }
+    // Holes: discs of 2–6 px radius, a Poisson number per frame.
+    let mut holes = 0;
+    let limit = (-noise.holes_per_frame).exp();
+    let mut p = rng.random::<f64>();
+    while p > limit && holes < 32 {
+        holes += 1;
+        p *= rng.random::<f64>();
+    }
+    for _ in 0..holes {
+        let c = Vec2::new(
+            rng.random_range(0.0..w as f32),
+            rng.random_range(0.0..h as f32),
+        );
+        let r: f32 = rng.random_range(2.0..6.0);
+        let (x0, x1) = ((c.x - r).max(0.0) as usize, ((c.x + r) as usize).min(w - 1));
+        let (y0, y1) = ((c.y - r).max(0.0) as usize, ((c.y + r) as usize).min(h - 1));
+        for y in y0..=y1 {
+            for x in x0..=x1 {
+                if Vec2::new(x as f32, y as f32).distance(c) <= r {
+                    out[y * w + x] = 0.0;
+                }
+            }
+        }
+    }
+    out
+}
+
+/// Lambert-like shading from the clean depth's normals, object colours by label.
+fn shade(
+    camera: &PinholeCamera,
+    depth: &[f32],
+    labels: &[u16],
+    objects: &[SynthObject],
+    rng: &mut Xoshiro256PlusPlus,
+) -> RgbImage {
+    let (w, h) = (camera.width as usize, camera.height as usize);
+    let mut rgb = vec![0u8; w * h * 3];
+    for y in 0..h {
+        for x in 0..w {
+            let k = y * w + x;
+            let z = depth[k];
+            let (xr, yd) = ((x + 1).min(w - 1), (y + 1).min(h - 1));
+            // Normal from depth differences, in pixel-scaled units.
+            let dzdx = (depth[y * w + xr] - z) * camera.fx / z.max(0.1);
+            let dzdy = (depth[yd * w + x] - z) * camera.fy / z.max(0.1);
+            let n = Vec3::new(-dzdx, -dzdy, 1.0).normalize_or_zero();
+            let light = Vec3::new(-0.3, -0.5, 1.0).normalize_or_zero();
+            let lambert = 0.35 + 0.65 * n.dot(light).max(0.0);
+            let base = match labels[k] {
+                0 if (z - 1.4).abs() < 0.05 => [150u8, 150, 145],
+                0 => [110, 90, 70],
+                l => objects
+                    .get(l as usize - 1)
+                    .map(|o| o.color)
+                    .unwrap_or([255, 0, 255]),
+            };
+            for c in 0..3 {
+                let v = f32::from(base[c]) * lambert + 3.0 * standard_normal(rng);
+                rgb[3 * k + c] = v.clamp(0.0, 255.0) as u8;
+            }
+        }
+    }
+    RgbImage {
+        width: camera.width,
+        height: camera.height,
+        rgb,
+    }
+}

@@ -1,0 +1,167 @@
+//! The synthetic generator: deterministic frames whose ground truth matches what they
+//! show, the depth noise it claims, detections from the visible pixels, and the named
+//! scenarios and benchmark set.
+
+#![allow(clippy::unwrap_used, clippy::expect_used)] // test code: a failed expectation is the failure
+
+use beliefscope::dataset::Sequence;
+use beliefscope::dataset::synth::{SynthScenario, SynthSequence};
+use beliefscope::render::{CpuRenderer, CropCameras, DepthCrops, Renderer};
+
+fn sequence(name: &str) -> SynthSequence {
+    SynthSequence::new(SynthScenario::named(name).unwrap()).unwrap()
+}
+
+#[test]
+fn frames_are_a_function_of_the_scenario_and_index() {
+    let s = sequence("can-pole");
+    let (a, b) = (s.frame(7).unwrap(), s.frame(7).unwrap());
+    assert_eq!(a, b);
+    assert_ne!(a.depth, s.frame(8).unwrap().depth);
+    assert!(s.frame(60).is_err());
+}
+
+#[test]
+fn the_ground_truth_renders_onto_its_label_at_the_measured_depth() {
+    for name in SynthScenario::NAMES {
+        let s = sequence(name);
+        for index in [0, 30, 59] {
+            let f = s.frame(index).unwrap();
+            let object = &s.objects()[0];
+            let truth = *f.ground_truth(&object.name).unwrap();
+            let mut crops = DepthCrops::new();
+            CpuRenderer::new()
+                .render(
+                    s.mesh(&object.name).unwrap(),
+                    CropCameras::Shared(&f.camera),
+                    &[truth],
+                    &mut crops,
+                )
+                .unwrap();
+            let labels = &f.labels.as_ref().unwrap().labels;
+            let depth = f.depth.as_ref().unwrap().depth_m();
+            let rendered = crops.crop(0);
+            let on_label = labels.iter().filter(|&&l| Some(l) == object.label).count();
+            assert!(
+                on_label > 200,
+                "{name} frame {index}: {on_label} label pixels"
+            );
+            // Every label pixel is a rendered pixel of the object.
+            assert!(
+                labels
+                    .iter()
+                    .zip(rendered)
+                    .all(|(&l, &r)| Some(l) != object.label || r > 0.0)
+            );
+            let mut gaps: Vec<f32> = labels
+                .iter()
+                .zip(rendered.iter().zip(depth))
+                .filter(|(l, (_, d))| Some(**l) == object.label && **d > 0.0)
+                .map(|(_, (r, d))| (r - d).abs())
+                .collect();
+            let mid = gaps.len() / 2;
+            let median = *gaps.select_nth_unstable_by(mid, f32::total_cmp).1;
+            assert!(
+                median < 0.004,
+                "{name} frame {index}: median gap {median} m"
+            );
+        }
+    }
+}
+
+#[test]
+fn background_noise_follows_the_model() {
+    let s = sequence("bowl-open");
+    let f = s.frame(3).unwrap();
+    let depth = f.depth.as_ref().unwrap().depth_m();
+    let labels = &f.labels.as_ref().unwrap().labels;
+    let wall: Vec<f64> = depth
+        .iter()
+        .zip(labels)
+        .filter(|(d, l)| **l == 0 && **d > 1.3)
+        .map(|(d, _)| f64::from(*d) - 1.4)
+        .collect();
+    let n = wall.len() as f64;
+    let mean = wall.iter().sum::<f64>() / n;
+    let std = (wall.iter().map(|x| (x - mean) * (x - mean)).sum::<f64>() / n).sqrt();
+    // σ(1.4 m) = 1.2 mm + 1.9 mm/m² · (1.0 m)², plus 1 mm quantisation (variance q²/12).
+    let expected = (0.0031f64.powi(2) + 0.001f64.powi(2) / 12.0).sqrt();
+    assert!(mean.abs() < 2e-4, "bias {mean}");
+    assert!((std / expected - 1.0).abs() < 0.1, "σ {std} vs {expected}");
+    // Quantised to millimetres, with holes.
+    assert!(
+        depth
+            .iter()
+            .all(|d| ((d * 1000.0).round() - d * 1000.0).abs() < 1e-3)
+    );
+    let missing = depth.iter().filter(|&&d| d == 0.0).count();
+    assert!(
+        missing > 0 && missing < depth.len() / 20,
+        "{missing} missing pixels"
+    );
+}
+
+#[test]
+fn detections_cover_the_visible_object() {
+    let s = sequence("occluded-mug");
+    for index in [0, 25, 50] {
+        let f = s.frame(index).unwrap();
+        let b = f.detection("mug").expect("visible mug is detected").bbox;
+        let labels = f.labels.as_ref().unwrap();
+        for y in 0..labels.height {
+            for x in 0..labels.width {
+                if labels.at(x, y) == Some(1) {
+                    assert!(
+                        x as f32 > b.x1 - 8.0
+                            && (x as f32) < b.x2 + 8.0
+                            && y as f32 > b.y1 - 8.0
+                            && (y as f32) < b.y2 + 8.0,
+                        "frame {index}: pixel ({x}, {y}) outside {b:?}"
+                    );
+                }
+            }
+        }
+    }
+}
+
+#[test]
+fn the_banana_is_half_hidden_first_and_seen_whole_later() {
+    let s = sequence("banana-flip");
+    let visible = |index| {
+        let f = s.frame(index).unwrap();
+        f.labels.unwrap().labels.iter().filter(|&&l| l == 1).count()
+    };
+    let (early, late) = (visible(0), visible(59));
+    assert!(
+        (early as f64) < 0.7 * late as f64,
+        "early {early} px, late {late} px"
+    );
+    // The simulated detector flips the banana about its symmetry axis now and then.
+    let flips = (0..60)
+        .filter(|&i| {
+            let f = s.frame(i).unwrap();
+            let (e, t) = (
+                f.pose_estimate("banana").unwrap(),
+                f.ground_truth("banana").unwrap(),
+            );
+            e.rotation_angle_to(t) > 2.0
+        })
+        .count();
+    assert!(
+        (3..=30).contains(&flips),
+        "{flips} flipped estimates in 60 frames"
+    );
+}
+
+#[test]
+fn every_name_builds_and_the_benchmark_set_has_twenty_sequences() {
+    let names = SynthScenario::all_names();
+    assert!(names.iter().filter(|n| n.starts_with("bench-")).count() >= 20);
+    for name in &names {
+        let s = sequence(name);
+        assert_eq!(s.len(), 60);
+        assert!(!s.objects().is_empty());
+    }
+    assert!(SynthScenario::named("bench-20").is_none());
+    assert!(SynthScenario::named("nothing").is_none());
+}
