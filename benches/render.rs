@@ -8,43 +8,13 @@
 use std::hint::black_box;
 use std::time::Duration;
 
-use beliefscope::geometry::{PinholeCamera, Pose, uniform_rotation};
-use beliefscope::mesh::builtin;
-use beliefscope::render::{CpuRenderer, CropCameras, DepthCrops, Renderer};
+use beliefscope::render::{CpuRenderer, CropCameras, DepthCrops, Renderer, reference_case};
 use criterion::{BenchmarkId, Criterion, Throughput, criterion_group, criterion_main};
-use glam::Vec3;
-use rand::{Rng, SeedableRng};
-use rand_xoshiro::Xoshiro256PlusPlus;
-
-fn reference_case(crop: u32, n: usize) -> (PinholeCamera, Vec<Pose>) {
-    let f = crop as f32 * 0.8 / 0.30;
-    let camera = PinholeCamera {
-        fx: f,
-        fy: f,
-        cx: 0.5 * crop as f32,
-        cy: 0.5 * crop as f32,
-        width: crop,
-        height: crop,
-    };
-    let mut rng = Xoshiro256PlusPlus::seed_from_u64(7);
-    let poses = (0..n)
-        .map(|_| {
-            let offset = Vec3::new(
-                rng.random_range(-0.05..0.05),
-                rng.random_range(-0.05..0.05),
-                0.8 + rng.random_range(-0.05..0.05),
-            );
-            Pose::new(uniform_rotation(&mut rng), offset)
-        })
-        .collect();
-    (camera, poses)
-}
 
 fn render(c: &mut Criterion) {
-    let mesh = builtin::icosphere(4, Vec3::new(0.06, 0.10, 0.20));
     let mut group = c.benchmark_group("cpu_render_5120_triangles");
     for (crop, n) in [(64, 200), (128, 50), (128, 200), (128, 1000), (256, 200)] {
-        let (camera, poses) = reference_case(crop, n);
+        let (mesh, camera, poses) = reference_case(crop, n, 7);
         let mut out = DepthCrops::new();
         let mut renderer = CpuRenderer::new();
         group.throughput(Throughput::Elements(n as u64));

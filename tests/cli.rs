@@ -159,3 +159,31 @@ fn synth_lists_the_built_in_sequences_and_run_takes_them() {
     );
     let _ = std::fs::remove_dir_all(&dir);
 }
+
+#[test]
+fn bench_prints_computed_figures_as_json() {
+    let (ok, out, err) = beliefscope(&["bench", "--json", "--seconds", "0.01"]);
+    assert!(ok, "{err}");
+    let json: serde_json::Value = serde_json::from_str(&out).expect("json");
+    let render = json["render"].as_array().expect("render figures");
+    assert_eq!(render.len(), 9);
+    for r in render {
+        for key in [
+            "backend",
+            "crop",
+            "particles",
+            "triangles",
+            "hypotheses_per_s",
+        ] {
+            assert!(!r[key].is_null(), "no `{key}` in {r}");
+        }
+        assert_eq!(r["triangles"].as_u64(), Some(5120));
+        assert!(r["hypotheses_per_s"].as_f64().expect("number") > 0.0);
+    }
+    let filter = json["filter"].as_array().expect("filter figures");
+    assert!(
+        filter
+            .iter()
+            .all(|f| f["bookkeeping_us"].as_f64().expect("number") > 0.0)
+    );
+}

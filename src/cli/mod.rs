@@ -1,5 +1,6 @@
 //! Subcommands of the `beliefscope` binary.
 
+mod bench;
 mod real;
 
 use std::io::Write;
@@ -29,6 +30,17 @@ enum Command {
     Run(Box<RunArgs>),
     /// List every reinvigoration rule with its parameters and defaults.
     Rules,
+    /// Measure the renderer and the filter bookkeeping on this machine and print the
+    /// figures (hypotheses per second, microseconds per step).
+    Bench {
+        /// Print JSON: `{"render": [{"backend", "crop", "particles", "triangles",
+        /// "hypotheses_per_s"}, …], "filter": [{"rule", "particles", "bookkeeping_us"}, …]}`.
+        #[arg(long)]
+        json: bool,
+        /// Seconds spent measuring each configuration.
+        #[arg(long, default_value_t = 0.5)]
+        seconds: f64,
+    },
     /// The built-in synthetic sequences (`builtin:NAME` wherever a sequence is taken).
     Synth {
         /// List them with their objects, occluders and lengths.
@@ -94,6 +106,7 @@ pub fn main() -> ExitCode {
         Command::Run(args) => run(&args, &mut out),
 
         Command::Rules => write!(out, "{}", rules_text()).map_err(Into::into),
+        Command::Bench { json, seconds } => bench::run(json, seconds, &mut out),
         Command::Synth { list } => {
             if list {
                 real::list_synth(&mut out)

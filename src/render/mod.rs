@@ -7,8 +7,10 @@
 //! hypotheses.
 
 mod cpu;
+mod reference;
 
 pub use cpu::CpuRenderer;
+pub use reference::reference_case;
 
 use crate::geometry::{PinholeCamera, Pose};
 use crate::mesh::TriangleMesh;

@@ -1,0 +1,175 @@
+//! `beliefscope bench`: the renderer's reference case and the filter's bookkeeping,
+//! measured on this machine.
+
+use std::io::Write;
+use std::sync::Arc;
+use std::time::Instant;
+
+use anyhow::Result;
+use beliefscope::dataset::analytic::{AnalyticScenario, AnalyticScenarioParams};
+use beliefscope::filter::{GaussianCandidate, GaussianParams, RuleConfig};
+use beliefscope::render::{CpuRenderer, CropCameras, DepthCrops, Renderer, reference_case};
+use beliefscope::{EvidenceModel, ParticleFilter, TrackerConfig};
+use serde::Serialize;
+
+#[derive(Serialize)]
+struct RenderFigure {
+    backend: String,
+    crop: u32,
+    particles: usize,
+    triangles: usize,
+    hypotheses_per_s: f64,
+}
+
+#[derive(Serialize)]
+struct FilterFigure {
+    rule: String,
+    particles: usize,
+    bookkeeping_us: f64,
+}
+
+#[derive(Serialize)]
+struct Figures {
+    threads: usize,
+    render: Vec<RenderFigure>,
+    filter: Vec<FilterFigure>,
+}
+
+/// Repeats `f` for about `seconds` (at least three times) and returns the median duration
+/// of one call, seconds.
+fn median_time(seconds: f64, mut f: impl FnMut() -> Result<()>) -> Result<f64> {
+    f()?;
+    let mut times = Vec::new();
+    let start = Instant::now();
+    while times.len() < 3 || start.elapsed().as_secs_f64() < seconds {
+        let t = Instant::now();
+        f()?;
+        times.push(t.elapsed().as_secs_f64());
+        if times.len() >= 100_000 {
+            break;
+        }
+    }
+    times.sort_by(f64::total_cmp);
+    Ok(times[times.len() / 2])
+}
+
+fn render_figures(seconds: f64) -> Result<Vec<RenderFigure>> {
+    let mut out = Vec::new();
+    let mut renderer = CpuRenderer::new();
+    let mut crops = DepthCrops::new();
+    for crop in [64u32, 128, 256] {
+        for n in [50usize, 200, 1000] {
+            let (mesh, camera, poses) = reference_case(crop, n, 7);
+            let t = median_time(seconds, || {
+                renderer
+                    .render(&mesh, CropCameras::Shared(&camera), &poses, &mut crops)
+                    .map_err(Into::into)
+            })?;
+            out.push(RenderFigure {
+                backend: renderer.name().to_string(),
+                crop,
+                particles: n,
+                triangles: mesh.triangle_count(),
+                hypotheses_per_s: n as f64 / t,
+            });
+        }
+    }
+    Ok(out)
+}
+
+fn filter_figures(seconds: f64) -> Result<Vec<FilterFigure>> {
+    let scenario = AnalyticScenario::generate(
+        AnalyticScenarioParams {
+            frames: 21,
+            ..AnalyticScenarioParams::default()
+        },
+        0,
+    );
+    let model: Arc<dyn EvidenceModel> = Arc::new(scenario.evidence.clone());
+    let truth = scenario.frames[0]
+        .ground_truth("banana")
+        .copied()
+        .unwrap_or_default();
+    let mut out = Vec::new();
+    for rule in ["chpf", "none", "fixed", "augmcl", "e2e"] {
+        let Some(rule_config) = RuleConfig::default_for(rule) else {
+            continue;
+        };
+        let n = 1000;
+        let config = TrackerConfig {
+            particles: n,
+            ..TrackerConfig::with_rule(rule_config)
+        };
+        let mut filter = ParticleFilter::new(rule, config, "banana", model.clone(), 0)?
+            .with_initial(Box::new(GaussianCandidate {
+                mean: truth,
+                params: GaussianParams {
+                    translation_sigma_m: 0.01,
+                    rotation_sigma_rad: 0.1,
+                },
+            }));
+        let mut evidence = Vec::new();
+        for frame in &scenario.frames[..20] {
+            evidence = filter.step(frame)?.evidence;
+        }
+        // Everything but scoring: predict and update against a fixed scoring.
+        let mut frame = scenario.frames[20].clone();
+        let t = median_time(seconds, || {
+            frame.index += 1;
+            frame.time_s += 1.0 / 30.0;
+            filter.predict(&frame)?;
+            filter.update(&frame, &evidence)?;
+            Ok(())
+        })?;
+        out.push(FilterFigure {
+            rule: rule.to_string(),
+            particles: n,
+            bookkeeping_us: t * 1e6,
+        });
+    }
+    Ok(out)
+}
+
+/// Measures and prints the figures.
+pub(crate) fn run(json: bool, seconds: f64, out: &mut impl Write) -> Result<()> {
+    let seconds = seconds.clamp(0.01, 60.0);
+    let figures = Figures {
+        threads: rayon::current_num_threads(),
+        render: render_figures(seconds)?,
+        filter: filter_figures(seconds)?,
+    };
+    if json {
+        writeln!(out, "{}", serde_json::to_string_pretty(&figures)?)?;
+        return Ok(());
+    }
+    writeln!(out, "renderer: reference case, {} threads", figures.threads)?;
+    writeln!(
+        out,
+        "{:<8} {:>5} {:>9} {:>9} {:>16}",
+        "backend", "crop", "particles", "triangles", "hypotheses/s"
+    )?;
+    for r in &figures.render {
+        writeln!(
+            out,
+            "{:<8} {:>5} {:>9} {:>9} {:>16.0}",
+            r.backend, r.crop, r.particles, r.triangles, r.hypotheses_per_s
+        )?;
+    }
+    writeln!(
+        out,
+        "filter bookkeeping (everything but scoring), converged analytic set"
+    )?;
+    writeln!(
+        out,
+        "{:<8} {:>9} {:>14}",
+        "rule", "particles", "microseconds"
+    )?;
+    for f in &figures.filter {
+        writeln!(
+            out,
+            "{:<8} {:>9} {:>14.1}",
+            f.rule, f.particles, f.bookkeeping_us
+        )?;
+    }
+    Ok(())
+}
