@@ -46,6 +46,14 @@ enum Command {
         /// List them with their objects, occluders and lengths.
         #[arg(long)]
         list: bool,
+        /// The sequence to write (a name from --list).
+        name: Option<String>,
+        /// Write it in the BOP layout here: `OUT/models/` and `OUT/test/000000/`.
+        #[arg(long)]
+        out: Option<PathBuf>,
+        /// Write only the first N frames.
+        #[arg(long)]
+        frames: Option<usize>,
     },
     /// Print the default tracker config as TOML (a starting point for --config).
     Config {
@@ -57,8 +65,8 @@ enum Command {
 
 #[derive(Debug, clap::Args)]
 pub(crate) struct RunArgs {
-    /// The sequence: a YCB-Video scene folder, `builtin:NAME` (see `synth --list`), or
-    /// `analytic:flip`, `analytic:track`, `analytic:occlusion`.
+    /// The sequence: a YCB-Video or BOP scene folder, `builtin:NAME` (see `synth --list`),
+    /// or `analytic:flip`, `analytic:track`, `analytic:occlusion`.
     #[arg(long, default_value = "analytic:flip")]
     sequence: String,
     /// The object to track (YCB-Video: the model folder name, e.g. `004_sugar_box`;
@@ -107,15 +115,18 @@ pub fn main() -> ExitCode {
 
         Command::Rules => write!(out, "{}", rules_text()).map_err(Into::into),
         Command::Bench { json, seconds } => bench::run(json, seconds, &mut out),
-        Command::Synth { list } => {
-            if list {
-                real::list_synth(&mut out)
-            } else {
-                Err(anyhow::anyhow!(
-                    "nothing to do: `beliefscope synth --list` lists the built-in sequences; run one with `beliefscope run --sequence builtin:NAME`"
-                ))
-            }
-        }
+        Command::Synth {
+            list,
+            name,
+            out: dir,
+            frames,
+        } => match (list, name, dir) {
+            (true, _, _) => real::list_synth(&mut out),
+            (false, Some(name), Some(dir)) => real::write_synth(&name, &dir, frames, &mut out),
+            _ => Err(anyhow::anyhow!(
+                "nothing to do: `beliefscope synth --list` lists the built-in sequences, `beliefscope synth NAME --out DIR` writes one in the BOP layout, and `beliefscope run --sequence builtin:NAME` runs one"
+            )),
+        },
         Command::Config { tracker } => RuleConfig::default_for(&tracker)
             .with_context(|| format!("unknown rule `{tracker}`; `beliefscope rules` lists them"))
             .and_then(|rule| {

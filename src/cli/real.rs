@@ -9,12 +9,13 @@ use std::time::Instant;
 
 use anyhow::{Context, Result, bail};
 use beliefscope::dataset::Sequence;
+use beliefscope::dataset::bop::{BopScene, write_bop_scene};
 use beliefscope::dataset::synth::{SynthScenario, SynthSequence};
 use beliefscope::dataset::ycb::YcbVideoScene;
 use beliefscope::eval::{add, add_s, vocap_auc};
 use beliefscope::evidence::{DepthEvidence, DepthEvidenceParams};
 use beliefscope::filter::DepthSource;
-use beliefscope::mesh::{TriangleMesh, load_obj, load_xyz};
+use beliefscope::mesh::{TriangleMesh, load_obj, load_ply, load_xyz};
 use beliefscope::{EvidenceModel, ParticleFilter};
 use glam::Vec3;
 use rand::SeedableRng;
@@ -143,6 +144,21 @@ fn open(args: &RunArgs) -> Result<Opened> {
             args.sequence
         );
     }
+    if dir.join("scene_gt.json").exists() {
+        let scene = BopScene::open(dir, args.models.as_deref())
+            .with_context(|| format!("opening {} as a BOP scene", dir.display()))?;
+        let object = pick_object(&scene, args.object.as_ref(), &args.sequence)?;
+        if !scene.has_depth() && args.mode == "rgbd" {
+            bail!(
+                "{} has no depth/ folder: it is an RGB-only release, and --mode rgbd needs depth",
+                dir.display()
+            );
+        }
+        let ply = load_ply(&scene.model_path(&object), 0.001)?;
+        // BOP evaluates ADD on the model's vertices.
+        let points = ply.mesh.positions.clone();
+        return Ok((Box::new(scene), object, ply.mesh, points));
+    }
     let scene = YcbVideoScene::open(dir, args.models.as_deref())
         .with_context(|| format!("opening {} as a YCB-Video scene", dir.display()))?;
     let object = pick_object(&scene, args.object.as_ref(), &args.sequence)?;
@@ -170,6 +186,44 @@ pub(crate) fn list_synth(out: &mut impl Write) -> Result<()> {
             s.occluders.len()
         )?;
     }
+    Ok(())
+}
+
+/// Writes a built-in sequence in the BOP layout.
+pub(crate) fn write_synth(
+    name: &str,
+    dir: &Path,
+    frames: Option<usize>,
+    out: &mut impl Write,
+) -> Result<()> {
+    let scenario = SynthScenario::named(name).with_context(|| {
+        format!("unknown built-in sequence `{name}`; `beliefscope synth --list` lists them")
+    })?;
+    let sequence = SynthSequence::new(scenario)?;
+    let objects: Vec<(String, TriangleMesh)> = sequence
+        .objects()
+        .iter()
+        .filter_map(|o| sequence.mesh(&o.name).map(|m| (o.name.clone(), m.clone())))
+        .collect();
+    let n = frames.unwrap_or(sequence.len()).min(sequence.len());
+    let scene_dir = dir.join("test").join("000000");
+    let written = write_bop_scene(
+        &scene_dir,
+        &dir.join("models"),
+        &objects,
+        (0..n).map(|i| sequence.frame(i)),
+    )?;
+    writeln!(
+        out,
+        "wrote {written} frames of builtin:{name} to {} (objects: {})",
+        scene_dir.display(),
+        objects
+            .iter()
+            .enumerate()
+            .map(|(i, (n, _))| format!("obj_{:06} = {n}", i + 1))
+            .collect::<Vec<_>>()
+            .join(", ")
+    )?;
     Ok(())
 }
 

@@ -208,3 +208,75 @@ pub fn load_label_png(path: &Path, expected: Option<(u32, u32)>) -> Result<Label
         labels,
     })
 }
+
+fn write_png(
+    path: &Path,
+    width: u32,
+    height: u32,
+    color: png::ColorType,
+    depth: png::BitDepth,
+    data: &[u8],
+) -> Result<(), ImageError> {
+    let write_error = |message: String| ImageError::Format {
+        path: path.to_path_buf(),
+        message,
+    };
+    let file = std::fs::File::create(path).map_err(|source| ImageError::Open {
+        path: path.to_path_buf(),
+        source,
+    })?;
+    let mut encoder = png::Encoder::new(std::io::BufWriter::new(file), width, height);
+    encoder.set_color(color);
+    encoder.set_depth(depth);
+    let mut writer = encoder
+        .write_header()
+        .map_err(|e| write_error(format!("cannot write PNG: {e}")))?;
+    writer
+        .write_image_data(data)
+        .map_err(|e| write_error(format!("cannot write PNG: {e}")))?;
+    writer
+        .finish()
+        .map_err(|e| write_error(format!("cannot write PNG: {e}")))
+}
+
+/// Writes an 8-bit RGB PNG.
+pub fn write_rgb_png(path: &Path, image: &RgbImage) -> Result<(), ImageError> {
+    write_png(
+        path,
+        image.width,
+        image.height,
+        png::ColorType::Rgb,
+        png::BitDepth::Eight,
+        &image.rgb,
+    )
+}
+
+/// Writes a 16-bit single-channel PNG (depth in sensor units, or labels).
+pub fn write_u16_png(
+    path: &Path,
+    width: u32,
+    height: u32,
+    values: &[u16],
+) -> Result<(), ImageError> {
+    let bytes: Vec<u8> = values.iter().flat_map(|v| v.to_be_bytes()).collect();
+    write_png(
+        path,
+        width,
+        height,
+        png::ColorType::Grayscale,
+        png::BitDepth::Sixteen,
+        &bytes,
+    )
+}
+
+/// Writes an 8-bit single-channel PNG (masks, labels).
+pub fn write_u8_png(path: &Path, width: u32, height: u32, values: &[u8]) -> Result<(), ImageError> {
+    write_png(
+        path,
+        width,
+        height,
+        png::ColorType::Grayscale,
+        png::BitDepth::Eight,
+        values,
+    )
+}

@@ -6,13 +6,17 @@
 //! the YCB-Video layout; [`analytic`] builds sequences for the analytic evidence model.
 
 pub mod analytic;
+pub mod bop;
 mod frame;
 mod image;
 pub mod synth;
 pub mod ycb;
 
 pub use frame::{DepthImage, Detection, Frame, FrameError, ObjectPose};
-pub use image::{ImageError, LabelImage, RgbImage, load_depth_png, load_label_png, load_rgb_png};
+pub use image::{
+    ImageError, LabelImage, RgbImage, load_depth_png, load_label_png, load_rgb_png, write_rgb_png,
+    write_u8_png, write_u16_png,
+};
 
 use std::path::PathBuf;
 

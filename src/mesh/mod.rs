@@ -1,4 +1,4 @@
-//! Triangle meshes of the tracked objects: loading (OBJ, YCB-Video `points.xyz`), the
+//! Triangle meshes of the tracked objects: loading (OBJ, PLY, YCB-Video `points.xyz`), the
 //! project's own built-in objects, bounds and diameters, area-uniform surface samples
 //! (for ADD/ADD-S), and simplification to a triangle budget for rendering.
 //!
@@ -7,9 +7,11 @@
 
 pub mod builtin;
 mod io;
+mod ply;
 mod simplify;
 
 pub use io::{load_obj, load_xyz};
+pub use ply::{PlyMesh, load_ply, write_ply};
 pub use simplify::simplify_to_budget;
 
 use glam::Vec3;
