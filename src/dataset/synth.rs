@@ -10,6 +10,8 @@
 //!   as plausible as the truth), the post sliding off to the side over the first second;
 //! - `box-shelf`, `can-pole`, `bowl-open`: a box behind a shelf, a can with a pole
 //!   passing in front, an unoccluded bowl;
+//! - `cloth-bowl`: a bowl behind a waving cloth-like sheet; `thrown-bag`: a mug with a bag
+//!   thrown across in front of it;
 //! - `bench-00` … `bench-19`: the benchmark set, every built-in object behind four
 //!   occluder layouts.
 //!
@@ -25,7 +27,7 @@ use crate::geometry::{BoxPx, PinholeCamera, Pose, standard_normal, uniform_rotat
 use crate::mesh::{TriangleMesh, builtin};
 use crate::render::{CpuRenderer, CropCameras, DepthCrops, Renderer};
 
-/// A rigid motion: `pose(t) = (v t + sway · sin(2π f t) x̂ + t₀, exp(ω t) R₀)`.
+/// A rigid motion: `pose(t) = (t₀ + v t + ½ a t² + sway · sin(2π f t) x̂, exp(ω t) R₀)`.
 #[derive(Debug, Clone, PartialEq)]
 pub struct Trajectory {
     /// The pose at `t = 0` (camera frame).
@@ -38,6 +40,8 @@ pub struct Trajectory {
     pub sway_m: f32,
     /// Frequency of the oscillation, Hz.
     pub sway_hz: f32,
+    /// Constant acceleration (gravity for a thrown object: +y is down), m/s².
+    pub acceleration_m_s2: Vec3,
 }
 
 impl Trajectory {
@@ -49,6 +53,7 @@ impl Trajectory {
             angular_velocity_rad_s: Vec3::ZERO,
             sway_m: 0.0,
             sway_hz: 0.0,
+            acceleration_m_s2: Vec3::ZERO,
         }
     }
 
@@ -59,7 +64,10 @@ impl Trajectory {
             crate::geometry::so3_exp(self.angular_velocity_rad_s * t_s) * self.start.rotation;
         Pose::new(
             rotation.normalize(),
-            self.start.translation + self.velocity_m_s * t_s + Vec3::X * sway,
+            self.start.translation
+                + self.velocity_m_s * t_s
+                + 0.5 * self.acceleration_m_s2 * t_s * t_s
+                + Vec3::X * sway,
         )
     }
 }
@@ -75,11 +83,32 @@ pub struct SynthObject {
     pub color: [u8; 3],
 }
 
-/// An occluder: a box of the given size (metres) on a trajectory.
+/// The shape of an occluder.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum OccluderShape {
+    /// A box: boards, shelves, posts, poles.
+    Box,
+    /// A cloth-like sheet in its local xy plane, waving along x: displacement
+    /// `amplitude · sin(2π (x/wavelength − frequency · t))` along its normal.
+    Sheet {
+        /// Wave amplitude, metres.
+        amplitude_m: f32,
+        /// Wavelength, metres.
+        wavelength_m: f32,
+        /// Wave frequency, Hz.
+        frequency_hz: f32,
+    },
+    /// A bag: an ellipsoid of the given extents.
+    Bag,
+}
+
+/// An occluder: a shape of the given size (metres) on a trajectory.
 #[derive(Debug, Clone, PartialEq)]
 pub struct Occluder {
-    /// Full extents, metres.
+    /// Full extents, metres (a sheet's thickness is ignored).
     pub size: Vec3,
+    /// Its shape.
+    pub shape: OccluderShape,
     /// Its motion.
     pub trajectory: Trajectory,
 }
@@ -193,6 +222,7 @@ impl SynthScenario {
                     angular_velocity_rad_s: Vec3::new(0.0, spin, 0.0),
                     sway_m: 0.02,
                     sway_hz: 0.25,
+                    acceleration_m_s2: Vec3::ZERO,
                 },
                 color,
             )
@@ -203,12 +233,14 @@ impl SynthScenario {
                 vec![turning("mug", 0.7, 0.8, [200, 60, 50])],
                 vec![Occluder {
                     size: Vec3::new(0.04, 0.4, 0.02),
+                    shape: OccluderShape::Box,
                     trajectory: Trajectory {
                         start: Pose::from_translation(Vec3::new(0.12, 0.0, 0.5)),
                         velocity_m_s: Vec3::new(-0.1, 0.0, 0.0),
                         angular_velocity_rad_s: Vec3::ZERO,
                         sway_m: 0.0,
                         sway_hz: 0.0,
+                        acceleration_m_s2: Vec3::ZERO,
                     },
                 }],
             )),
@@ -225,11 +257,13 @@ impl SynthScenario {
                         angular_velocity_rad_s: Vec3::new(0.0, 0.0, 0.1),
                         sway_m: 0.0,
                         sway_hz: 0.0,
+                        acceleration_m_s2: Vec3::ZERO,
                     },
                     [230, 200, 40],
                 )],
                 vec![Occluder {
                     size: Vec3::new(0.06, 0.5, 0.02),
+                    shape: OccluderShape::Box,
                     trajectory: Trajectory {
                         // In front of the banana's middle, sliding off to the side.
                         start: Pose::from_translation(Vec3::new(0.0, 0.0, 0.55)),
@@ -237,6 +271,7 @@ impl SynthScenario {
                         angular_velocity_rad_s: Vec3::ZERO,
                         sway_m: 0.0,
                         sway_hz: 0.0,
+                        acceleration_m_s2: Vec3::ZERO,
                     },
                 }],
             )),
@@ -245,6 +280,7 @@ impl SynthScenario {
                 vec![turning("box", 0.8, 0.4, [60, 120, 200])],
                 vec![Occluder {
                     size: Vec3::new(0.5, 0.03, 0.3),
+                    shape: OccluderShape::Box,
                     trajectory: Trajectory::fixed(Pose::from_translation(Vec3::new(
                         0.0, 0.06, 0.6,
                     ))),
@@ -255,12 +291,46 @@ impl SynthScenario {
                 vec![turning("can", 0.75, 0.3, [180, 180, 190])],
                 vec![Occluder {
                     size: Vec3::new(0.03, 0.6, 0.03),
+                    shape: OccluderShape::Box,
                     trajectory: Trajectory {
                         start: Pose::from_translation(Vec3::new(0.0, 0.0, 0.5)),
                         velocity_m_s: Vec3::ZERO,
                         angular_velocity_rad_s: Vec3::ZERO,
                         sway_m: 0.12,
                         sway_hz: 0.4,
+                        acceleration_m_s2: Vec3::ZERO,
+                    },
+                }],
+            )),
+            "cloth-bowl" => Some(base(
+                name,
+                vec![turning("bowl", 0.8, 0.2, [90, 170, 90])],
+                vec![Occluder {
+                    size: Vec3::new(0.3, 0.12, 0.0),
+                    shape: OccluderShape::Sheet {
+                        amplitude_m: 0.02,
+                        wavelength_m: 0.15,
+                        frequency_hz: 0.8,
+                    },
+                    trajectory: Trajectory::fixed(Pose::from_translation(Vec3::new(
+                        0.0, 0.05, 0.6,
+                    ))),
+                }],
+            )),
+            "thrown-bag" => Some(base(
+                name,
+                vec![turning("mug", 0.75, 0.5, [200, 60, 50])],
+                vec![Occluder {
+                    size: Vec3::new(0.14, 0.1, 0.1),
+                    shape: OccluderShape::Bag,
+                    trajectory: Trajectory {
+                        // Thrown from the left, flying across in front of the mug.
+                        start: Pose::from_translation(Vec3::new(-0.2, 0.05, 0.55)),
+                        velocity_m_s: Vec3::new(0.6, -1.2, 0.0),
+                        angular_velocity_rad_s: Vec3::new(1.0, 2.0, 0.5),
+                        sway_m: 0.0,
+                        sway_hz: 0.0,
+                        acceleration_m_s2: Vec3::new(0.0, 9.81, 0.0),
                     },
                 }],
             )),
@@ -280,22 +350,26 @@ impl SynthScenario {
                     0 => vec![],
                     1 => vec![Occluder {
                         size: Vec3::new(0.5, 0.03, 0.3),
+                        shape: OccluderShape::Box,
                         trajectory: Trajectory::fixed(Pose::from_translation(Vec3::new(
                             0.0, 0.05, 0.6,
                         ))),
                     }],
                     2 => vec![Occluder {
                         size: Vec3::new(0.03, 0.6, 0.03),
+                        shape: OccluderShape::Box,
                         trajectory: Trajectory {
                             start: Pose::from_translation(Vec3::new(0.0, 0.0, 0.5)),
                             velocity_m_s: Vec3::ZERO,
                             angular_velocity_rad_s: Vec3::ZERO,
                             sway_m: 0.12,
                             sway_hz: 0.3,
+                            acceleration_m_s2: Vec3::ZERO,
                         },
                     }],
                     _ => vec![Occluder {
                         size: Vec3::new(0.12, 0.4, 0.02),
+                        shape: OccluderShape::Box,
                         trajectory: Trajectory::fixed(Pose::from_translation(Vec3::new(
                             0.05, 0.0, 0.55,
                         ))),
@@ -350,7 +424,7 @@ impl SynthSequence {
         let occluder_meshes = scenario
             .occluders
             .iter()
-            .map(|o| builtin::cuboid(o.size))
+            .map(|o| occluder_mesh(o, 0.0))
             .collect();
         let objects = scenario
             .objects
@@ -437,6 +511,14 @@ impl Sequence for SynthSequence {
         }
         // Occluders carry label 0 like the background.
         for (mesh, o) in self.occluder_meshes.iter().zip(&s.occluders) {
+            // Sheets deform every frame; rigid shapes keep their mesh.
+            let waving;
+            let mesh = if matches!(o.shape, OccluderShape::Sheet { .. }) {
+                waving = occluder_mesh(o, t);
+                &waving
+            } else {
+                mesh
+            };
             draw(mesh, o.trajectory.at(t), u16::MAX, &mut depth, &mut labels);
         }
         for l in labels.iter_mut() {
@@ -521,6 +603,42 @@ impl SynthSequence {
         ) {
             Ok(()) => crops.mask_count(0),
             Err(_) => 0,
+        }
+    }
+}
+
+/// The mesh of an occluder at time `t_s` (in its own frame).
+fn occluder_mesh(o: &Occluder, t_s: f32) -> TriangleMesh {
+    match o.shape {
+        OccluderShape::Box => builtin::cuboid(o.size),
+        OccluderShape::Bag => builtin::icosphere(2, o.size),
+        OccluderShape::Sheet {
+            amplitude_m,
+            wavelength_m,
+            frequency_hz,
+        } => {
+            let (nx, ny) = (24usize, 24usize);
+            let mut mesh = TriangleMesh::default();
+            for j in 0..=ny {
+                for i in 0..=nx {
+                    let x = o.size.x * (i as f32 / nx as f32 - 0.5);
+                    let y = o.size.y * (j as f32 / ny as f32 - 0.5);
+                    let phase =
+                        std::f32::consts::TAU * (x / wavelength_m.max(1e-3) - frequency_hz * t_s);
+                    mesh.positions
+                        .push(Vec3::new(x, y, amplitude_m * phase.sin()));
+                }
+            }
+            let at = |i: usize, j: usize| (j * (nx + 1) + i) as u32;
+            for j in 0..ny {
+                for i in 0..nx {
+                    let (a, b, c, d) = (at(i, j), at(i + 1, j), at(i + 1, j + 1), at(i, j + 1));
+                    // Both sides, so that back-face culling keeps the side facing the camera.
+                    mesh.triangles
+                        .extend([[a, b, c], [a, c, d], [a, c, b], [a, d, c]]);
+                }
+            }
+            mesh
         }
     }
 }

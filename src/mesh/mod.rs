@@ -1,4 +1,4 @@
-//! Triangle meshes of the tracked objects: loading (OBJ, PLY, YCB-Video `points.xyz`), the
+//! Triangle meshes of the tracked objects: loading (OBJ, glTF, PLY, YCB-Video `points.xyz`), the
 //! project's own built-in objects, bounds and diameters, area-uniform surface samples
 //! (for ADD/ADD-S), and simplification to a triangle budget for rendering.
 //!
@@ -6,10 +6,12 @@
 //! outside (outward normals), which the renderer relies on for back-face culling.
 
 pub mod builtin;
+mod gltf;
 mod io;
 mod ply;
 mod simplify;
 
+pub use gltf::load_gltf;
 pub use io::{load_obj, load_xyz};
 pub use ply::{PlyMesh, load_ply, write_ply};
 pub use simplify::simplify_to_budget;
