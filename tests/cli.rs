@@ -166,7 +166,12 @@ fn bench_prints_computed_figures_as_json() {
     assert!(ok, "{err}");
     let json: serde_json::Value = serde_json::from_str(&out).expect("json");
     let render = json["render"].as_array().expect("render figures");
-    assert_eq!(render.len(), 9);
+    // Nine CPU figures, and nine more when a wgpu adapter exists.
+    assert!(
+        render.len() == 9 || render.len() == 18,
+        "{} figures",
+        render.len()
+    );
     for r in render {
         for key in [
             "backend",

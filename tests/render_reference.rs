@@ -6,7 +6,7 @@
 
 use beliefscope::geometry::{PinholeCamera, Pose, uniform_rotation};
 use beliefscope::mesh::{TriangleMesh, builtin};
-use beliefscope::render::{CpuRenderer, CropCameras, DepthCrops, Renderer};
+use beliefscope::render::{CpuRenderer, CropCameras, DepthCrops, Renderer, WgpuRenderer};
 use glam::{DVec3, Vec3};
 use rand::{Rng, SeedableRng};
 use rand_xoshiro::Xoshiro256PlusPlus;
@@ -68,13 +68,70 @@ fn meshes() -> Vec<(&'static str, TriangleMesh)> {
     out
 }
 
-#[test]
-fn cpu_rasteriser_agrees_with_ray_casting() {
+/// Depth errors, split by where they occur.
+#[derive(Default, Debug)]
+struct DepthErrors {
+    /// Largest error on pixels whose four neighbours are object pixels too.
+    interior: f64,
+    /// Largest error on silhouette pixels.
+    silhouette: f64,
+    /// Silhouette pixels off by more than 0.1 mm.
+    silhouette_over: usize,
+}
+
+impl DepthErrors {
+    fn add(&mut self, error: f64, crop: &[f32], size: u32, x: u32, y: u32) {
+        let hit = |dx: i32, dy: i32| {
+            let (nx, ny) = (x as i32 + dx, y as i32 + dy);
+            nx >= 0
+                && ny >= 0
+                && nx < size as i32
+                && ny < size as i32
+                && crop[(ny as u32 * size + nx as u32) as usize] > 0.0
+        };
+        if hit(1, 0) && hit(-1, 0) && hit(0, 1) && hit(0, -1) {
+            self.interior = self.interior.max(error);
+        } else {
+            self.silhouette = self.silhouette.max(error);
+            self.silhouette_over += usize::from(error >= 1e-4);
+        }
+    }
+
+    /// Every pixel within 0.1 mm (the CPU rasteriser), or, with `silhouette_slack`, the
+    /// interior within 0.1 mm and at most 0.1 % of the pixels, all on the silhouette, up
+    /// to 1 cm off. A GPU snaps vertices to 1/256 pixel, and at a silhouette the surface is
+    /// seen edge-on, so a pixel centre there can land millimetres away in depth.
+    fn check(&self, both_hit: usize, silhouette_slack: bool) {
+        if silhouette_slack {
+            assert!(
+                self.interior < 1e-4,
+                "interior depth error up to {} m",
+                self.interior
+            );
+            assert!(
+                self.silhouette < 0.01,
+                "silhouette depth error up to {} m",
+                self.silhouette
+            );
+            assert!(
+                (self.silhouette_over as f64) <= 0.001 * both_hit as f64,
+                "{} silhouette pixels off by more than 0.1 mm",
+                self.silhouette_over
+            );
+        } else {
+            let worst = self.interior.max(self.silhouette);
+            assert!(worst < 1e-4, "depth error up to {worst} m");
+        }
+    }
+}
+
+/// Renders random poses of every mesh at three crop sizes with `renderer` and compares
+/// every pixel with ray casting.
+fn agrees_with_ray_casting(renderer: &mut dyn Renderer, silhouette_slack: bool) {
     let mut rng = Xoshiro256PlusPlus::seed_from_u64(2024);
-    let mut renderer = CpuRenderer::new();
     let mut crops = DepthCrops::new();
     let (mut pixels, mut mask_disagree, mut both_hit) = (0usize, 0usize, 0usize);
-    let mut worst_depth = 0.0f64;
+    let mut errors = DepthErrors::default();
     for size in [32u32, 48, 80] {
         for (name, mesh) in meshes() {
             let diameter = mesh.diameter();
@@ -126,7 +183,7 @@ fn cpu_rasteriser_agrees_with_ray_casting() {
                         match (reference > 0.0, ours > 0.0) {
                             (true, true) => {
                                 both_hit += 1;
-                                worst_depth = worst_depth.max((reference - ours).abs());
+                                errors.add((reference - ours).abs(), crop, size, x, y);
                             }
                             (false, false) => {}
                             _ => mask_disagree += 1,
@@ -142,7 +199,86 @@ fn cpu_rasteriser_agrees_with_ray_casting() {
         "mask agreement {agreement:.5} ({mask_disagree} of {pixels})"
     );
     assert!(both_hit > pixels / 10, "only {both_hit} object pixels");
-    assert!(worst_depth < 1e-4, "depth error up to {worst_depth} m");
+    eprintln!("{}: {errors:?}", renderer.name());
+    errors.check(both_hit, silhouette_slack);
+}
+
+#[test]
+fn cpu_rasteriser_agrees_with_ray_casting() {
+    agrees_with_ray_casting(&mut CpuRenderer::new(), false);
+}
+
+/// The wgpu renderer, or `None` (with a message) where no adapter exists. With
+/// `BELIEFSCOPE_REQUIRE_GPU=1` (set by `.ci/run`, which installs lavapipe) a missing
+/// adapter is a failure.
+fn gpu() -> Option<WgpuRenderer> {
+    match WgpuRenderer::new() {
+        Ok(r) => {
+            eprintln!("wgpu adapter: {}", r.adapter_name());
+            Some(r)
+        }
+        Err(e) if std::env::var("BELIEFSCOPE_REQUIRE_GPU").as_deref() == Ok("1") => {
+            panic!("BELIEFSCOPE_REQUIRE_GPU=1 but {e}")
+        }
+        Err(e) => {
+            eprintln!("skipped: {e}");
+            None
+        }
+    }
+}
+
+#[test]
+fn wgpu_renderer_agrees_with_ray_casting() {
+    let Some(mut renderer) = gpu() else { return };
+    agrees_with_ray_casting(&mut renderer, true);
+}
+
+#[test]
+fn wgpu_and_cpu_give_the_same_depth_on_large_batches() {
+    let Some(mut gpu) = gpu() else { return };
+    let mesh = builtin::icosphere(3, Vec3::new(0.06, 0.10, 0.20));
+    for (size, n) in [(64u32, 300usize), (128, 40)] {
+        let camera = PinholeCamera {
+            fx: size as f32 * 0.8 / 0.3,
+            fy: size as f32 * 0.8 / 0.3,
+            cx: 0.5 * size as f32 - 0.5,
+            cy: 0.5 * size as f32 - 0.5,
+            width: size,
+            height: size,
+        };
+        let mut rng = Xoshiro256PlusPlus::seed_from_u64(u64::from(size));
+        let poses: Vec<Pose> = (0..n)
+            .map(|_| Pose::new(uniform_rotation(&mut rng), Vec3::new(0.0, 0.0, 0.8)))
+            .collect();
+        let (mut a, mut b) = (DepthCrops::new(), DepthCrops::new());
+        CpuRenderer::new()
+            .render(&mesh, CropCameras::Shared(&camera), &poses, &mut a)
+            .unwrap();
+        gpu.render(&mesh, CropCameras::Shared(&camera), &poses, &mut b)
+            .unwrap();
+        let (mut disagree, mut both_hit) = (0usize, 0usize);
+        let mut errors = DepthErrors::default();
+        for i in 0..n {
+            for (k, (x, y)) in a.crop(i).iter().zip(b.crop(i)).enumerate() {
+                match (*x > 0.0, *y > 0.0) {
+                    (true, true) => {
+                        both_hit += 1;
+                        let (px, py) = (k as u32 % size, k as u32 / size);
+                        errors.add(f64::from((x - y).abs()), a.crop(i), size, px, py);
+                    }
+                    (false, false) => {}
+                    _ => disagree += 1,
+                }
+            }
+        }
+        let total = n * (size * size) as usize;
+        assert!(
+            (disagree as f64) < 0.001 * total as f64,
+            "{disagree} of {total} mask pixels differ"
+        );
+        eprintln!("wgpu vs cpu, {n} crops of {size}: {errors:?}");
+        errors.check(both_hit, true);
+    }
 }
 
 #[test]

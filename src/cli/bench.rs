@@ -8,7 +8,9 @@ use std::time::Instant;
 use anyhow::Result;
 use beliefscope::dataset::analytic::{AnalyticScenario, AnalyticScenarioParams};
 use beliefscope::filter::{GaussianCandidate, GaussianParams, RuleConfig};
-use beliefscope::render::{CpuRenderer, CropCameras, DepthCrops, Renderer, reference_case};
+use beliefscope::render::{
+    CpuRenderer, CropCameras, DepthCrops, Renderer, WgpuRenderer, reference_case,
+};
 use beliefscope::{EvidenceModel, ParticleFilter, TrackerConfig};
 use serde::Serialize;
 
@@ -31,6 +33,8 @@ struct FilterFigure {
 #[derive(Serialize)]
 struct Figures {
     threads: usize,
+    /// The adapter the wgpu figures come from (`None`: no adapter, no wgpu figures).
+    gpu_adapter: Option<String>,
     render: Vec<RenderFigure>,
     filter: Vec<FilterFigure>,
 }
@@ -53,9 +57,11 @@ fn median_time(seconds: f64, mut f: impl FnMut() -> Result<()>) -> Result<f64> {
     Ok(times[times.len() / 2])
 }
 
-fn render_figures(seconds: f64) -> Result<Vec<RenderFigure>> {
-    let mut out = Vec::new();
-    let mut renderer = CpuRenderer::new();
+fn render_figures(
+    seconds: f64,
+    out: &mut Vec<RenderFigure>,
+    renderer: &mut dyn Renderer,
+) -> Result<()> {
     let mut crops = DepthCrops::new();
     for crop in [64u32, 128, 256] {
         for n in [50usize, 200, 1000] {
@@ -74,7 +80,7 @@ fn render_figures(seconds: f64) -> Result<Vec<RenderFigure>> {
             });
         }
     }
-    Ok(out)
+    Ok(())
 }
 
 fn filter_figures(seconds: f64) -> Result<Vec<FilterFigure>> {
@@ -133,16 +139,39 @@ fn filter_figures(seconds: f64) -> Result<Vec<FilterFigure>> {
 /// Measures and prints the figures.
 pub(crate) fn run(json: bool, seconds: f64, out: &mut impl Write) -> Result<()> {
     let seconds = seconds.clamp(0.01, 60.0);
+    let mut render = Vec::new();
+    render_figures(seconds, &mut render, &mut CpuRenderer::new())?;
+    let gpu_adapter = match WgpuRenderer::new() {
+        Ok(mut gpu) => {
+            let name = gpu.adapter_name().to_string();
+            render_figures(seconds, &mut render, &mut gpu)?;
+            Some(name)
+        }
+        Err(e) => {
+            eprintln!("wgpu figures skipped: {e}");
+            None
+        }
+    };
     let figures = Figures {
         threads: rayon::current_num_threads(),
-        render: render_figures(seconds)?,
+        gpu_adapter,
+        render,
         filter: filter_figures(seconds)?,
     };
     if json {
         writeln!(out, "{}", serde_json::to_string_pretty(&figures)?)?;
         return Ok(());
     }
-    writeln!(out, "renderer: reference case, {} threads", figures.threads)?;
+    writeln!(
+        out,
+        "renderer: reference case, {} threads{}",
+        figures.threads,
+        figures
+            .gpu_adapter
+            .as_ref()
+            .map(|a| format!(", wgpu on {a}"))
+            .unwrap_or_default()
+    )?;
     writeln!(
         out,
         "{:<8} {:>5} {:>9} {:>9} {:>16}",

@@ -4,12 +4,15 @@
 //! pinhole intrinsics into a depth image in metres (`0.0` where the object is absent;
 //! the mask is `depth > 0`). Depth is along the optical axis, as depth sensors report it.
 //! [`CpuRenderer`] is the default: a z-buffer rasteriser, deterministic, parallel across
-//! hypotheses.
+//! hypotheses. [`WgpuRenderer`] draws a whole batch in one instanced draw call on any
+//! wgpu adapter (a GPU, or Mesa's lavapipe on a CPU-only machine).
 
 mod cpu;
+mod gpu;
 mod reference;
 
-pub use cpu::CpuRenderer;
+pub use cpu::{CpuRenderer, NEAR_M};
+pub use gpu::{FAR_M, WgpuRenderer};
 pub use reference::reference_case;
 
 use crate::geometry::{PinholeCamera, Pose};
@@ -43,6 +46,9 @@ pub enum RenderError {
         /// Its index.
         index: usize,
     },
+    /// The GPU backend failed (no adapter, device lost, readback failed).
+    #[error("GPU renderer: {0}")]
+    Gpu(String),
 }
 
 /// The crop intrinsics of a batch: one shared camera, or one per hypothesis (all of the
