@@ -48,9 +48,13 @@ enum Command {
         list: bool,
         /// The sequence to write (a name from --list).
         name: Option<String>,
-        /// Write it in the BOP layout here: `OUT/models/` and `OUT/test/000000/`.
+        /// Write it here: `OUT/models/` and `OUT/test/000000/` (BOP) or `OUT/data/0000/`
+        /// (YCB-Video).
         #[arg(long)]
         out: Option<PathBuf>,
+        /// The layout to write: `bop` or `ycb`.
+        #[arg(long, default_value = "bop")]
+        format: String,
         /// Write only the first N frames.
         #[arg(long)]
         frames: Option<usize>,
@@ -120,9 +124,12 @@ pub fn main() -> ExitCode {
             name,
             out: dir,
             frames,
+            format,
         } => match (list, name, dir) {
             (true, _, _) => real::list_synth(&mut out),
-            (false, Some(name), Some(dir)) => real::write_synth(&name, &dir, frames, &mut out),
+            (false, Some(name), Some(dir)) => {
+                real::write_synth(&name, &dir, frames, &format, &mut out)
+            }
             _ => Err(anyhow::anyhow!(
                 "nothing to do: `beliefscope synth --list` lists the built-in sequences, `beliefscope synth NAME --out DIR` writes one in the BOP layout, and `beliefscope run --sequence builtin:NAME` runs one"
             )),

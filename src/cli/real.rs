@@ -11,7 +11,7 @@ use anyhow::{Context, Result, bail};
 use beliefscope::dataset::Sequence;
 use beliefscope::dataset::bop::{BopScene, write_bop_scene};
 use beliefscope::dataset::synth::{SynthScenario, SynthSequence};
-use beliefscope::dataset::ycb::YcbVideoScene;
+use beliefscope::dataset::ycb::{YcbVideoScene, write_ycb_scene};
 use beliefscope::eval::{add, add_s, vocap_auc};
 use beliefscope::evidence::{DepthEvidence, DepthEvidenceParams};
 use beliefscope::filter::DepthSource;
@@ -189,11 +189,12 @@ pub(crate) fn list_synth(out: &mut impl Write) -> Result<()> {
     Ok(())
 }
 
-/// Writes a built-in sequence in the BOP layout.
+/// Writes a built-in sequence in the BOP or the YCB-Video layout.
 pub(crate) fn write_synth(
     name: &str,
     dir: &Path,
     frames: Option<usize>,
+    format: &str,
     out: &mut impl Write,
 ) -> Result<()> {
     let scenario = SynthScenario::named(name).with_context(|| {
@@ -206,21 +207,34 @@ pub(crate) fn write_synth(
         .filter_map(|o| sequence.mesh(&o.name).map(|m| (o.name.clone(), m.clone())))
         .collect();
     let n = frames.unwrap_or(sequence.len()).min(sequence.len());
-    let scene_dir = dir.join("test").join("000000");
-    let written = write_bop_scene(
-        &scene_dir,
-        &dir.join("models"),
-        &objects,
-        (0..n).map(|i| sequence.frame(i)),
-    )?;
+    let frames = (0..n).map(|i| sequence.frame(i));
+    let (scene_dir, written, names): (PathBuf, usize, Vec<String>) = match format {
+        "bop" => {
+            let scene_dir = dir.join("test").join("000000");
+            let written = write_bop_scene(&scene_dir, &dir.join("models"), &objects, frames)?;
+            let names = (1..=objects.len()).map(|i| format!("obj_{i:06}")).collect();
+            (scene_dir, written, names)
+        }
+        "ycb" => {
+            let scene_dir = dir.join("data").join("0000");
+            let written = write_ycb_scene(&scene_dir, &dir.join("models"), &objects, frames)?;
+            let names = objects
+                .iter()
+                .enumerate()
+                .map(|(i, (n, _))| format!("{:03}_{n}", i + 1))
+                .collect();
+            (scene_dir, written, names)
+        }
+        other => bail!("--format `{other}`: expected bop or ycb"),
+    };
     writeln!(
         out,
         "wrote {written} frames of builtin:{name} to {} (objects: {})",
         scene_dir.display(),
-        objects
+        names
             .iter()
-            .enumerate()
-            .map(|(i, (n, _))| format!("obj_{:06} = {n}", i + 1))
+            .zip(&objects)
+            .map(|(written, (n, _))| format!("{written} = {n}"))
             .collect::<Vec<_>>()
             .join(", ")
     )?;

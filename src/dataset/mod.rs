@@ -9,6 +9,7 @@ pub mod analytic;
 pub mod bop;
 mod frame;
 mod image;
+pub mod mat;
 pub mod synth;
 pub mod ycb;
 

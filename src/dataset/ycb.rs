@@ -53,6 +53,28 @@ pub const YCB_SYMMETRIC: [&str; 5] = [
 /// timestamps).
 pub const YCB_FPS: f64 = 30.0;
 
+/// The class names of a models folder, as the YCB-Video toolbox derives them: its
+/// sub-folders whose names start with a digit, sorted (`002_master_chef_can` … for the
+/// real models). Without such folders, the 21 standard classes.
+pub fn class_names(models_dir: &Path) -> Vec<String> {
+    let mut names: Vec<String> = std::fs::read_dir(models_dir)
+        .map(|entries| {
+            entries
+                .filter_map(|e| e.ok())
+                .filter(|e| e.path().is_dir())
+                .filter_map(|e| e.file_name().into_string().ok())
+                .filter(|n| n.starts_with(|c: char| c.is_ascii_digit()))
+                .collect()
+        })
+        .unwrap_or_default();
+    names.sort();
+    if names.is_empty() {
+        YCB_CLASSES.iter().map(|c| c.to_string()).collect()
+    } else {
+        names
+    }
+}
+
 /// The label index of a YCB-Video class name.
 pub fn ycb_class_index(name: &str) -> Option<u16> {
     YCB_CLASSES
@@ -69,6 +91,7 @@ pub struct YcbVideoScene {
     frame_ids: Vec<u32>,
     objects: Vec<ObjectInfo>,
     models_dir: PathBuf,
+    classes: Vec<String>,
 }
 
 /// What a `-meta.mat` file says about a frame.
@@ -110,28 +133,52 @@ impl YcbVideoScene {
         let models_dir = models_dir
             .map(Path::to_path_buf)
             .unwrap_or_else(|| dir.join("..").join("..").join("models"));
+        let classes = class_names(&models_dir);
         let mut scene = Self {
             dir: dir.to_path_buf(),
             name,
             frame_ids,
             objects: Vec::new(),
             models_dir,
+            classes,
         };
         let first = scene.meta(0)?;
         scene.objects = first
             .poses
             .iter()
-            .map(|(class, _)| ObjectInfo {
-                name: YCB_CLASSES[*class as usize - 1].to_string(),
-                label: Some(*class),
+            .map(|(class, _)| {
+                Ok(ObjectInfo {
+                    name: scene.class_name(*class, 0)?,
+                    label: Some(*class),
+                })
             })
-            .collect();
+            .collect::<Result<_, DatasetError>>()?;
         Ok(scene)
     }
 
     fn path(&self, index: usize, suffix: &str) -> PathBuf {
         self.dir
             .join(format!("{:06}-{suffix}", self.frame_ids[index]))
+    }
+
+    /// The class names, in class-index order.
+    pub fn classes(&self) -> &[String] {
+        &self.classes
+    }
+
+    /// The name of class `index` (1-based), or an error naming frame `frame`'s meta file.
+    fn class_name(&self, index: u16, frame: usize) -> Result<String, DatasetError> {
+        self.classes
+            .get(usize::from(index).wrapping_sub(1))
+            .cloned()
+            .ok_or_else(|| DatasetError::Meta {
+                path: self.path(frame, "meta.mat"),
+                message: format!(
+                    "class index {index}, but {} lists {} classes",
+                    self.models_dir.display(),
+                    self.classes.len()
+                ),
+            })
     }
 
     /// The folder of an object's model files (`points.xyz`, `textured_simple.obj`).
@@ -221,16 +268,15 @@ pub fn read_meta(path: &Path) -> Result<YcbMeta, DatasetError> {
     }
     let mut poses = Vec::with_capacity(n);
     for (k, &class) in classes.iter().enumerate() {
-        if !(class >= 1.0 && class <= YCB_CLASSES.len() as f64 && class.fract() == 0.0) {
+        if !(class >= 1.0 && class <= f64::from(u16::MAX) && class.fract() == 0.0) {
             return Err(meta_error(format!(
-                "`cls_indexes` entry {k} is {class}, not a class index 1–21"
+                "`cls_indexes` entry {k} is {class}, not a class index"
             )));
         }
         let m = &p[12 * k..12 * (k + 1)];
         if m.iter().any(|v| !v.is_finite()) {
             return Err(meta_error(format!(
-                "pose {k} ({}) is not finite",
-                YCB_CLASSES[class as usize - 1]
+                "pose {k} (class {class}) is not finite"
             )));
         }
         // Column-major 3×4: element (r, c) at r + 3c.
@@ -330,11 +376,13 @@ impl Sequence for YcbVideoScene {
         let ground_truth = meta
             .poses
             .iter()
-            .map(|(class, pose)| ObjectPose {
-                object: YCB_CLASSES[*class as usize - 1].to_string(),
-                camera_from_object: *pose,
+            .map(|(class, pose)| {
+                Ok(ObjectPose {
+                    object: self.class_name(*class, index)?,
+                    camera_from_object: *pose,
+                })
             })
-            .collect();
+            .collect::<Result<_, DatasetError>>()?;
         Ok(Frame {
             index,
             time_s: f64::from(self.frame_ids[index].saturating_sub(self.frame_ids[0])) / YCB_FPS,
@@ -347,4 +395,139 @@ impl Sequence for YcbVideoScene {
             ground_truth,
         })
     }
+}
+
+/// Writes `frames` of a sequence in the YCB-Video layout: frames `000001`, `000002`, … into
+/// `scene_dir`, and object `i` of `objects` into `models_dir/{i+1:03}_{name}/`
+/// (`textured_simple.obj`, and 2,620 surface samples as `points.xyz`), so that class
+/// index `i + 1` is that object, as the sorted model folders make it. Object names in the
+/// frames become the folder names. Depth is stored with `factor_depth = 10000`.
+pub fn write_ycb_scene(
+    scene_dir: &Path,
+    models_dir: &Path,
+    objects: &[(String, crate::mesh::TriangleMesh)],
+    frames: impl IntoIterator<Item = Result<Frame, DatasetError>>,
+) -> Result<usize, DatasetError> {
+    use rand::SeedableRng;
+
+    use super::image::{write_rgb_png, write_u8_png, write_u16_png};
+    use super::mat::{MatVariable, write_mat};
+    use crate::mesh::{write_obj, write_xyz};
+
+    let io = |path: &Path, e: std::io::Error| DatasetError::Io {
+        path: path.to_path_buf(),
+        message: e.to_string(),
+    };
+    std::fs::create_dir_all(scene_dir).map_err(|e| io(scene_dir, e))?;
+    let folder = |i: usize, name: &str| format!("{:03}_{name}", i + 1);
+    for (i, (name, mesh)) in objects.iter().enumerate() {
+        let dir = models_dir.join(folder(i, name));
+        std::fs::create_dir_all(&dir).map_err(|e| io(&dir, e))?;
+        let obj = dir.join("textured_simple.obj");
+        write_obj(&obj, mesh).map_err(|e| io(&obj, e))?;
+        let points = mesh.sample_surface(
+            2620,
+            &mut rand_xoshiro::Xoshiro256PlusPlus::seed_from_u64(i as u64),
+        );
+        let xyz = dir.join("points.xyz");
+        write_xyz(&xyz, &points).map_err(|e| io(&xyz, e))?;
+    }
+    let class_of = |name: &str| objects.iter().position(|(n, _)| n == name);
+    let mut written = 0;
+    for (k, frame) in frames.into_iter().enumerate() {
+        let frame = frame?;
+        let stem = scene_dir.join(format!("{:06}", k + 1));
+        let file = |suffix: &str| PathBuf::from(format!("{}-{suffix}", stem.display()));
+        let c = frame.camera;
+        if let Some(rgb) = &frame.rgb {
+            write_rgb_png(&file("color.png"), rgb)?;
+        }
+        if let Some(depth) = &frame.depth {
+            let units: Vec<u16> = depth
+                .depth_m()
+                .iter()
+                .map(|&d| {
+                    if d > 0.0 {
+                        (d * 10_000.0).round().min(65_535.0) as u16
+                    } else {
+                        0
+                    }
+                })
+                .collect();
+            write_u16_png(&file("depth.png"), c.width, c.height, &units)?;
+        }
+        let labels: Vec<u8> = match &frame.labels {
+            Some(l) => l.labels.iter().map(|&v| v.min(255) as u8).collect(),
+            None => vec![0; c.width as usize * c.height as usize],
+        };
+        write_u8_png(&file("label.png"), c.width, c.height, &labels)?;
+        let mut boxes = String::new();
+        for d in &frame.detections {
+            if let Some(i) = class_of(&d.object) {
+                let b = d.bbox;
+                boxes.push_str(&format!(
+                    "{} {:.2} {:.2} {:.2} {:.2}\n",
+                    folder(i, &d.object),
+                    b.x1,
+                    b.y1,
+                    b.x2,
+                    b.y2
+                ));
+            }
+        }
+        std::fs::write(file("box.txt"), boxes).map_err(|e| io(&file("box.txt"), e))?;
+        let gts: Vec<(usize, &Pose)> = frame
+            .ground_truth
+            .iter()
+            .filter_map(|g| class_of(&g.object).map(|i| (i, &g.camera_from_object)))
+            .collect();
+        let mut poses = Vec::with_capacity(12 * gts.len());
+        for (_, p) in &gts {
+            let m = p.to_mat4();
+            for col in 0..4 {
+                for row in 0..3 {
+                    poses.push(f64::from(m.col(col)[row]));
+                }
+            }
+        }
+        let n = gts.len();
+        write_mat(
+            &file("meta.mat"),
+            &[
+                MatVariable {
+                    name: "cls_indexes",
+                    dims: vec![n, 1],
+                    values: gts.iter().map(|(i, _)| *i as f64 + 1.0).collect(),
+                },
+                MatVariable {
+                    name: "factor_depth",
+                    dims: vec![1, 1],
+                    values: vec![10_000.0],
+                },
+                MatVariable {
+                    name: "intrinsic_matrix",
+                    dims: vec![3, 3],
+                    values: vec![
+                        f64::from(c.fx),
+                        0.0,
+                        0.0,
+                        0.0,
+                        f64::from(c.fy),
+                        0.0,
+                        f64::from(c.cx),
+                        f64::from(c.cy),
+                        1.0,
+                    ],
+                },
+                MatVariable {
+                    name: "poses",
+                    dims: vec![3, 4, n],
+                    values: poses,
+                },
+            ],
+        )
+        .map_err(|e| io(&file("meta.mat"), e))?;
+        written += 1;
+    }
+    Ok(written)
 }

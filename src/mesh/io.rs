@@ -100,3 +100,26 @@ pub fn load_xyz(path: &Path) -> Result<Vec<Vec3>, MeshError> {
     }
     Ok(points)
 }
+
+/// Writes the mesh as a Wavefront OBJ file (positions and triangles, metres).
+pub fn write_obj(path: &Path, mesh: &TriangleMesh) -> std::io::Result<()> {
+    use std::fmt::Write as _;
+    let mut text = String::from("# written by beliefscope\n");
+    for p in &mesh.positions {
+        let _ = writeln!(text, "v {} {} {}", p.x, p.y, p.z);
+    }
+    for t in &mesh.triangles {
+        let _ = writeln!(text, "f {} {} {}", t[0] + 1, t[1] + 1, t[2] + 1);
+    }
+    std::fs::write(path, text)
+}
+
+/// Writes points as a YCB-Video `points.xyz` file.
+pub fn write_xyz(path: &Path, points: &[Vec3]) -> std::io::Result<()> {
+    use std::fmt::Write as _;
+    let mut text = String::new();
+    for p in points {
+        let _ = writeln!(text, "{:.6} {:.6} {:.6}", p.x, p.y, p.z);
+    }
+    std::fs::write(path, text)
+}

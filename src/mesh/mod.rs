@@ -12,7 +12,7 @@ mod ply;
 mod simplify;
 
 pub use gltf::load_gltf;
-pub use io::{load_obj, load_xyz};
+pub use io::{load_obj, load_xyz, write_obj, write_xyz};
 pub use ply::{PlyMesh, load_ply, write_ply};
 pub use simplify::simplify_to_budget;
 
