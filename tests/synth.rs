@@ -165,3 +165,46 @@ fn every_name_builds_and_the_benchmark_set_has_twenty_sequences() {
     assert!(SynthScenario::named("bench-20").is_none());
     assert!(SynthScenario::named("nothing").is_none());
 }
+
+#[test]
+fn two_objects_get_their_own_labels_boxes_and_poses() {
+    let s = sequence("mug-and-can");
+    assert_eq!(s.objects().len(), 2);
+    let f = s.frame(10).unwrap();
+    let labels = &f.labels.as_ref().unwrap().labels;
+    for (i, name) in ["mug", "can"].iter().enumerate() {
+        let label = i as u16 + 1;
+        assert!(
+            labels.iter().filter(|&&l| l == label).count() > 500,
+            "{name}"
+        );
+        assert!(
+            f.detection(name).is_some()
+                && f.ground_truth(name).is_some()
+                && f.pose_estimate(name).is_some()
+        );
+    }
+}
+
+#[test]
+fn an_object_can_come_from_a_mesh_file() {
+    use beliefscope::mesh::write_obj;
+    let dir = std::env::temp_dir().join(format!("beliefscope-synth-mesh-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let path = dir.join("tall_box.obj");
+    let tall = beliefscope::mesh::builtin::cuboid(glam::Vec3::new(0.04, 0.04, 0.2));
+    write_obj(&path, &tall).unwrap();
+    let mut scenario = SynthScenario::named("occluded-mug").unwrap();
+    scenario.objects[0].name = "tall_box".into();
+    scenario.objects[0].mesh_file = Some(path.clone());
+    let s = SynthSequence::new(scenario).unwrap();
+    assert!((s.mesh("tall_box").unwrap().signed_volume() - tall.signed_volume()).abs() < 1e-9);
+    let f = s.frame(0).unwrap();
+    assert!(f.labels.unwrap().labels.iter().filter(|&&l| l == 1).count() > 500);
+    // A missing file is named.
+    let mut broken = SynthScenario::named("occluded-mug").unwrap();
+    broken.objects[0].mesh_file = Some(dir.join("missing.obj"));
+    let e = SynthSequence::new(broken).unwrap_err().to_string();
+    assert!(e.contains("missing.obj"), "{e}");
+    let _ = std::fs::remove_dir_all(&dir);
+}

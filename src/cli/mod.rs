@@ -55,6 +55,9 @@ enum Command {
         /// The layout to write: `bop` or `ycb`.
         #[arg(long, default_value = "bop")]
         format: String,
+        /// Replace the first object's built-in mesh with this file (OBJ, PLY in mm, glTF).
+        #[arg(long)]
+        mesh: Option<PathBuf>,
         /// Write only the first N frames.
         #[arg(long)]
         frames: Option<usize>,
@@ -125,10 +128,11 @@ pub fn main() -> ExitCode {
             out: dir,
             frames,
             format,
+            mesh,
         } => match (list, name, dir) {
             (true, _, _) => real::list_synth(&mut out),
             (false, Some(name), Some(dir)) => {
-                real::write_synth(&name, &dir, frames, &format, &mut out)
+                real::write_synth(&name, &dir, frames, &format, mesh.as_deref(), &mut out)
             }
             _ => Err(anyhow::anyhow!(
                 "nothing to do: `beliefscope synth --list` lists the built-in sequences, `beliefscope synth NAME --out DIR` writes one in the BOP layout, and `beliefscope run --sequence builtin:NAME` runs one"

@@ -195,11 +195,26 @@ pub(crate) fn write_synth(
     dir: &Path,
     frames: Option<usize>,
     format: &str,
+    mesh: Option<&Path>,
     out: &mut impl Write,
 ) -> Result<()> {
-    let scenario = SynthScenario::named(name).with_context(|| {
+    let mut scenario = SynthScenario::named(name).with_context(|| {
         format!("unknown built-in sequence `{name}`; `beliefscope synth --list` lists them")
     })?;
+    if let (Some(path), Some(first)) = (mesh, scenario.objects.first_mut()) {
+        first.mesh_file = Some(path.to_path_buf());
+        // Name it by its file, or by its folder for YCB-Video's `textured_simple.obj`.
+        let stem = path.file_stem().map(|s| s.to_string_lossy().into_owned());
+        let folder = path
+            .parent()
+            .and_then(|p| p.file_name())
+            .map(|s| s.to_string_lossy().into_owned());
+        first.name = match (stem, folder) {
+            (Some(s), Some(f)) if s == "textured_simple" => f,
+            (Some(s), _) => s,
+            _ => "object".into(),
+        };
+    }
     let sequence = SynthSequence::new(scenario)?;
     let objects: Vec<(String, TriangleMesh)> = sequence
         .objects()

@@ -11,7 +11,8 @@
 //! - `box-shelf`, `can-pole`, `bowl-open`: a box behind a shelf, a can with a pole
 //!   passing in front, an unoccluded bowl;
 //! - `cloth-bowl`: a bowl behind a waving cloth-like sheet; `thrown-bag`: a mug with a bag
-//!   thrown across in front of it;
+//!   thrown across in front of it; `mug-and-can`: two tracked objects, the can passing in
+//!   front of the mug;
 //! - `bench-00` … `bench-19`: the benchmark set, every built-in object behind four
 //!   occluder layouts.
 //!
@@ -75,8 +76,11 @@ impl Trajectory {
 /// A tracked object of a scenario.
 #[derive(Debug, Clone, PartialEq)]
 pub struct SynthObject {
-    /// The built-in object (see [`builtin::NAMES`]).
+    /// The object's name: a built-in object (see [`builtin::NAMES`]), or any name when
+    /// `mesh_file` gives the mesh.
     pub name: String,
+    /// A mesh file (OBJ, PLY in millimetres, glTF/GLB) to load instead of the built-in.
+    pub mesh_file: Option<std::path::PathBuf>,
     /// Its motion.
     pub trajectory: Trajectory,
     /// Its colour in the RGB image.
@@ -178,6 +182,7 @@ fn upright(tilt_rad: f32) -> Quat {
 fn object(name: &str, trajectory: Trajectory, color: [u8; 3]) -> SynthObject {
     SynthObject {
         name: name.into(),
+        mesh_file: None,
         trajectory,
         color,
     }
@@ -185,12 +190,15 @@ fn object(name: &str, trajectory: Trajectory, color: [u8; 3]) -> SynthObject {
 
 impl SynthScenario {
     /// The named scenarios.
-    pub const NAMES: [&'static str; 5] = [
+    pub const NAMES: [&'static str; 8] = [
         "occluded-mug",
         "banana-flip",
         "box-shelf",
         "can-pole",
         "bowl-open",
+        "cloth-bowl",
+        "thrown-bag",
+        "mug-and-can",
     ];
 
     /// Every scenario name `builtin:` accepts, the benchmark set included.
@@ -334,6 +342,25 @@ impl SynthScenario {
                     },
                 }],
             )),
+            "mug-and-can" => Some(base(
+                name,
+                vec![
+                    turning("mug", 0.8, 0.6, [200, 60, 50]),
+                    object(
+                        "can",
+                        Trajectory {
+                            start: Pose::new(upright(0.3), Vec3::new(-0.12, 0.03, 0.68)),
+                            velocity_m_s: Vec3::new(0.08, 0.0, 0.0),
+                            angular_velocity_rad_s: Vec3::new(0.0, 0.3, 0.0),
+                            sway_m: 0.0,
+                            sway_hz: 0.0,
+                            acceleration_m_s2: Vec3::ZERO,
+                        },
+                        [180, 180, 190],
+                    ),
+                ],
+                vec![],
+            )),
             "bowl-open" => Some(base(
                 name,
                 vec![turning("bowl", 0.75, 0.2, [90, 170, 90])],
@@ -414,11 +441,15 @@ impl SynthSequence {
         let meshes = scenario
             .objects
             .iter()
-            .map(|o| {
-                builtin::by_name(&o.name).map_err(|e| DatasetError::Layout {
+            .map(|o| match &o.mesh_file {
+                Some(path) => load_mesh_file(path).map_err(|e| DatasetError::Layout {
+                    path: path.clone(),
+                    message: e.to_string(),
+                }),
+                None => builtin::by_name(&o.name).map_err(|e| DatasetError::Layout {
                     path: format!("builtin:{}", scenario.name).into(),
                     message: e.to_string(),
-                })
+                }),
             })
             .collect::<Result<Vec<_>, _>>()?;
         let occluder_meshes = scenario
@@ -604,6 +635,25 @@ impl SynthSequence {
             Ok(()) => crops.mask_count(0),
             Err(_) => 0,
         }
+    }
+}
+
+/// Loads a mesh by its file extension: `.obj`, `.ply` (millimetres, as BOP ships them),
+/// `.gltf` or `.glb`.
+pub fn load_mesh_file(path: &std::path::Path) -> Result<TriangleMesh, crate::mesh::MeshError> {
+    let ext = path
+        .extension()
+        .and_then(|e| e.to_str())
+        .map(str::to_ascii_lowercase)
+        .unwrap_or_default();
+    match ext.as_str() {
+        "obj" => crate::mesh::load_obj(path),
+        "ply" => crate::mesh::load_ply(path, 0.001).map(|p| p.mesh),
+        "gltf" | "glb" => crate::mesh::load_gltf(path),
+        _ => Err(crate::mesh::MeshError::Invalid {
+            path: path.to_path_buf(),
+            message: "unknown mesh format (expected .obj, .ply, .gltf or .glb)".into(),
+        }),
     }
 }
 
