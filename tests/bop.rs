@@ -78,8 +78,14 @@ fn written_frames_read_back_the_same() {
                 .all(|(x, y)| (*x == 1) == (*y == 1))
         );
     }
-    let model = load_ply(&scene.model_path("obj_000001"), 0.001).unwrap();
+    let info = scene
+        .model_info("obj_000001")
+        .unwrap()
+        .expect("models_info.json entry");
     let mug = builtin::by_name("mug").unwrap();
+    assert!((info.diameter - f64::from(mug.diameter()) * 1000.0).abs() < 1e-3);
+    assert!(!info.is_symmetric());
+    let model = load_ply(&scene.model_path("obj_000001"), 0.001).unwrap();
     assert_eq!(model.mesh.triangles, mug.triangles);
     assert!(
         model

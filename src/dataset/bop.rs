@@ -47,6 +47,31 @@ struct GtInfoEntry {
     visib_fract: f64,
 }
 
+/// What `models_info.json` says about a model.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct BopModelInfo {
+    /// The model's diameter, millimetres.
+    pub diameter: f64,
+    /// Discrete symmetries as row-major 4×4 matrices (millimetres), if any.
+    #[serde(default)]
+    pub symmetries_discrete: Vec<Vec<f64>>,
+    /// Continuous symmetries (`axis`, `offset`), if any.
+    #[serde(default)]
+    pub symmetries_continuous: Vec<serde_json::Value>,
+}
+
+impl BopModelInfo {
+    /// True when the model has a symmetry (its pose is evaluated with ADD-S).
+    pub fn is_symmetric(&self) -> bool {
+        !self.symmetries_discrete.is_empty() || !self.symmetries_continuous.is_empty()
+    }
+}
+
+/// Reads a BOP `models_info.json` (keyed by object id).
+pub fn read_models_info(path: &Path) -> Result<BTreeMap<u32, BopModelInfo>, DatasetError> {
+    read_json(path)
+}
+
 /// One BOP scene, read frame by frame.
 #[derive(Debug, Clone)]
 pub struct BopScene {
@@ -131,6 +156,17 @@ impl BopScene {
     /// True when the release has depth images.
     pub fn has_depth(&self) -> bool {
         self.has_depth
+    }
+
+    /// The entry of `models_info.json` for an object (`obj_NNNNNN`), when the models
+    /// folder has that file.
+    pub fn model_info(&self, object: &str) -> Result<Option<BopModelInfo>, DatasetError> {
+        let path = self.models_dir.join("models_info.json");
+        if !path.exists() {
+            return Ok(None);
+        }
+        let id: Option<u32> = object.strip_prefix("obj_").and_then(|n| n.parse().ok());
+        Ok(id.and_then(|id| read_models_info(&path).ok()?.remove(&id)))
     }
 
     /// The PLY model file of an object (`obj_NNNNNN`).
