@@ -174,12 +174,17 @@ fn render_one(
             let row = &mut buffer[y * w + x0..=y * w + x1];
             let (mut e0, mut e1, mut e2) = (row0, row1, row2);
             for cell in row {
-                if e0 >= 0.0 && e1 >= 0.0 && e2 >= 0.0 {
-                    let inv_z = e0 * za + e1 * zb + e2 * zc;
-                    if inv_z > *cell {
-                        *cell = inv_z;
-                    }
-                }
+                // Without branches: whether a pixel is covered is close to a coin toss
+                // for the small triangles of a detailed mesh, and a mispredicted branch
+                // costs more than computing 1/z for nothing.
+                let inside = (e0 >= 0.0) & (e1 >= 0.0) & (e2 >= 0.0);
+                let inv_z = e0 * za + e1 * zb + e2 * zc;
+                let current = *cell;
+                *cell = if inside & (inv_z > current) {
+                    inv_z
+                } else {
+                    current
+                };
                 e0 += dx0;
                 e1 += dx1;
                 e2 += dx2;
