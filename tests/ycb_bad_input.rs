@@ -1,13 +1,14 @@
 //! Bad YCB-Video input gives an error naming the file and the problem: a missing frame
 //! file, a truncated PNG, a depth image of the wrong size, a meta file without `poses`,
 //! NaN poses. The cases are made from a copy of a real frame (skipped where
-//! `../shared/data` is absent) with a small MATLAB 5 writer written for the test.
+//! `../shared/data` is absent) and rewritten meta files.
 
 #![allow(clippy::unwrap_used, clippy::expect_used)] // test code: a failed expectation is the failure
 
 use std::path::{Path, PathBuf};
 
 use beliefscope::dataset::Sequence;
+use beliefscope::dataset::mat::{MatVariable, write_mat};
 use beliefscope::dataset::ycb::{YcbVideoScene, read_meta};
 
 fn source_scene() -> Option<PathBuf> {
@@ -38,45 +39,18 @@ fn scratch_scene(tag: &str) -> Option<PathBuf> {
     Some(dir)
 }
 
-/// A MATLAB 5 file of uncompressed double matrices (column-major values).
-fn write_mat(path: &Path, vars: &[(&str, Vec<i32>, Vec<f64>)]) {
-    fn pad(v: &mut Vec<u8>) {
-        while !v.len().is_multiple_of(8) {
-            v.push(0);
-        }
-    }
-    let mut out = vec![b' '; 116];
-    let text = b"MATLAB 5.0 MAT-file, test";
-    out[..text.len()].copy_from_slice(text);
-    out.extend([0u8; 8]);
-    out.extend(0x0100u16.to_le_bytes());
-    out.extend(b"IM");
-    for (name, dims, values) in vars {
-        let mut body = Vec::new();
-        body.extend(6u32.to_le_bytes()); // miUINT32 array flags
-        body.extend(8u32.to_le_bytes());
-        body.extend(6u32.to_le_bytes()); // mxDOUBLE_CLASS
-        body.extend(0u32.to_le_bytes());
-        body.extend(5u32.to_le_bytes()); // miINT32 dimensions
-        body.extend((4 * dims.len() as u32).to_le_bytes());
-        for d in dims {
-            body.extend(d.to_le_bytes());
-        }
-        pad(&mut body);
-        body.extend(1u32.to_le_bytes()); // miINT8 name
-        body.extend((name.len() as u32).to_le_bytes());
-        body.extend(name.as_bytes());
-        pad(&mut body);
-        body.extend(9u32.to_le_bytes()); // miDOUBLE real part
-        body.extend((8 * values.len() as u32).to_le_bytes());
-        for v in values {
-            body.extend(v.to_le_bytes());
-        }
-        out.extend(14u32.to_le_bytes()); // miMATRIX
-        out.extend((body.len() as u32).to_le_bytes());
-        out.extend(body);
-    }
-    std::fs::write(path, out).unwrap();
+/// Writes the variables with the project's MATLAB 5 writer (itself checked against
+/// scipy's reader in `tests/ycb_written.rs`).
+fn write_vars(path: &Path, vars: &[(&str, Vec<i32>, Vec<f64>)]) {
+    let variables: Vec<MatVariable> = vars
+        .iter()
+        .map(|(name, dims, values)| MatVariable {
+            name,
+            dims: dims.iter().map(|&d| d as usize).collect(),
+            values: values.clone(),
+        })
+        .collect();
+    write_mat(path, &variables).unwrap();
 }
 
 /// The variables of frame 1's real meta file, rewritten with `edit` applied.
@@ -112,7 +86,7 @@ fn rewrite_meta(dir: &Path, edit: impl Fn(&mut Vec<(&'static str, Vec<i32>, Vec<
         ("poses", vec![3, 4, n as i32], poses),
     ];
     edit(&mut vars);
-    write_mat(&dir.join("000001-meta.mat"), &vars);
+    write_vars(&dir.join("000001-meta.mat"), &vars);
 }
 
 fn frame_error(dir: &Path, index: usize) -> String {

@@ -15,7 +15,8 @@ use glam::{Mat3, Vec3};
 use serde::{Deserialize, Serialize};
 
 use super::image::{
-    load_depth_png, load_label_png, load_rgb_png, write_rgb_png, write_u8_png, write_u16_png,
+    depth_to_units, load_depth_png, load_label_png, load_rgb_png, write_rgb_png, write_u8_png,
+    write_u16_png,
 };
 use super::{DatasetError, Detection, Frame, LabelImage, ObjectInfo, ObjectPose, Sequence};
 use crate::geometry::{BoxPx, PinholeCamera, Pose};
@@ -375,17 +376,7 @@ pub fn write_bop_scene(
             write_rgb_png(&scene_dir.join("rgb").join(format!("{image:06}.png")), rgb)?;
         }
         if let Some(depth) = &frame.depth {
-            let units: Vec<u16> = depth
-                .depth_m()
-                .iter()
-                .map(|&d| {
-                    if d > 0.0 {
-                        (d * 10_000.0).round().min(65_535.0) as u16
-                    } else {
-                        0
-                    }
-                })
-                .collect();
+            let units = depth_to_units(depth.depth_m(), 10_000.0);
             write_u16_png(
                 &scene_dir.join("depth").join(format!("{image:06}.png")),
                 c.width,

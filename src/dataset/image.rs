@@ -239,6 +239,21 @@ fn write_png(
         .map_err(|e| write_error(format!("cannot write PNG: {e}")))
 }
 
+/// Depths in metres as 16-bit sensor units (`units_per_m` per metre, rounded, saturating;
+/// 0 stays 0 = missing), as depth PNGs store them.
+pub fn depth_to_units(depth_m: &[f32], units_per_m: f32) -> Vec<u16> {
+    depth_m
+        .iter()
+        .map(|&d| {
+            if d > 0.0 {
+                (d * units_per_m).round().min(65_535.0) as u16
+            } else {
+                0
+            }
+        })
+        .collect()
+}
+
 /// Writes an 8-bit RGB PNG.
 pub fn write_rgb_png(path: &Path, image: &RgbImage) -> Result<(), ImageError> {
     write_png(

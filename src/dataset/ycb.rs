@@ -410,7 +410,7 @@ pub fn write_ycb_scene(
 ) -> Result<usize, DatasetError> {
     use rand::SeedableRng;
 
-    use super::image::{write_rgb_png, write_u8_png, write_u16_png};
+    use super::image::{depth_to_units, write_rgb_png, write_u8_png, write_u16_png};
     use super::mat::{MatVariable, write_mat};
     use crate::mesh::{write_obj, write_xyz};
 
@@ -443,17 +443,7 @@ pub fn write_ycb_scene(
             write_rgb_png(&file("color.png"), rgb)?;
         }
         if let Some(depth) = &frame.depth {
-            let units: Vec<u16> = depth
-                .depth_m()
-                .iter()
-                .map(|&d| {
-                    if d > 0.0 {
-                        (d * 10_000.0).round().min(65_535.0) as u16
-                    } else {
-                        0
-                    }
-                })
-                .collect();
+            let units = depth_to_units(depth.depth_m(), 10_000.0);
             write_u16_png(&file("depth.png"), c.width, c.height, &units)?;
         }
         let labels: Vec<u8> = match &frame.labels {

@@ -14,7 +14,7 @@
 
 use rayon::prelude::*;
 
-use super::{CropCameras, DepthCrops, RenderError, Renderer};
+use super::{CropCameras, DepthCrops, RenderError, Renderer, prepare_batch};
 use crate::geometry::{PinholeCamera, Pose};
 use crate::mesh::TriangleMesh;
 
@@ -52,11 +52,7 @@ impl Renderer for CpuRenderer {
         out: &mut DepthCrops,
     ) -> Result<(), RenderError> {
         let n = camera_from_object.len();
-        let (width, height) = cameras.validate(n)?;
-        if let Some(index) = camera_from_object.iter().position(|p| !p.is_finite()) {
-            return Err(RenderError::NonFinitePose { index });
-        }
-        out.resize(n, width, height);
+        let (width, height) = prepare_batch(&cameras, camera_from_object, out)?;
         let pixels = width as usize * height as usize;
         if n == 0 || pixels == 0 {
             return Ok(());

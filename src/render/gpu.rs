@@ -11,7 +11,7 @@
 use std::sync::mpsc;
 
 use super::cpu::NEAR_M;
-use super::{CropCameras, DepthCrops, RenderError, Renderer};
+use super::{CropCameras, DepthCrops, RenderError, Renderer, prepare_batch};
 use crate::geometry::Pose;
 use crate::mesh::TriangleMesh;
 
@@ -383,11 +383,7 @@ impl Renderer for WgpuRenderer {
         out: &mut DepthCrops,
     ) -> Result<(), RenderError> {
         let n = camera_from_object.len();
-        let (w, h) = cameras.validate(n)?;
-        if let Some(index) = camera_from_object.iter().position(|p| !p.is_finite()) {
-            return Err(RenderError::NonFinitePose { index });
-        }
-        out.resize(n, w, h);
+        let (w, h) = prepare_batch(&cameras, camera_from_object, out)?;
         if n == 0 || w == 0 || h == 0 || mesh.triangles.is_empty() {
             out.depth_m_mut().fill(0.0);
             return Ok(());

@@ -167,6 +167,22 @@ impl DepthCrops {
     }
 }
 
+/// Checks a batch (cameras against hypotheses, finite poses) and sizes `out` for it;
+/// returns the crop size. Every backend starts a render with this.
+pub fn prepare_batch(
+    cameras: &CropCameras<'_>,
+    camera_from_object: &[Pose],
+    out: &mut DepthCrops,
+) -> Result<(u32, u32), RenderError> {
+    let n = camera_from_object.len();
+    let (width, height) = cameras.validate(n)?;
+    if let Some(index) = camera_from_object.iter().position(|p| !p.is_finite()) {
+        return Err(RenderError::NonFinitePose { index });
+    }
+    out.resize(n, width, height);
+    Ok((width, height))
+}
+
 /// Draws hypotheses of a mesh into depth crops.
 pub trait Renderer: Send {
     /// A short name for reports (`cpu`, `wgpu`).
