@@ -83,14 +83,15 @@ impl Renderer for CpuRenderer {
 #[inline(always)]
 fn ceil_i32(x: f32) -> i32 {
     let i = x as i32;
-    if (i as f32) < x { i + 1 } else { i }
+    // Without a branch: which way a vertex falls between pixel centres is unpredictable.
+    i + i32::from((i as f32) < x)
 }
 
 /// `⌊x⌋` as an integer for `x` in a modest range.
 #[inline(always)]
 fn floor_i32(x: f32) -> i32 {
     let i = x as i32;
-    if (i as f32) > x { i - 1 } else { i }
+    i - i32::from((i as f32) > x)
 }
 
 /// Renders one hypothesis into `depth_m` (`width × height` of `camera`).
