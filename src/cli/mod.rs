@@ -86,6 +86,11 @@ pub(crate) struct RunArgs {
     /// `rgbd` (depth evidence, candidates at the measured depth) or `rgb`.
     #[arg(long, default_value = "rgbd")]
     mode: String,
+    /// Where boxes and per-frame pose estimates come from on recorded sequences: `dataset`
+    /// (its box files; no pose estimates) or `sim` (the simulated detector, seeded by
+    /// --seed; replaces the dataset's boxes).
+    #[arg(long, default_value = "dataset")]
+    detector: String,
     /// Write per-frame ADD, ADD-S, rates, ESS, timings and the AUCs as JSON (real
     /// sequences; with several trackers, one file each, named FILE-TRACKER.json).
     #[arg(long)]

@@ -10,6 +10,9 @@ use std::time::Instant;
 use anyhow::{Context, Result, bail};
 use beliefscope::dataset::Sequence;
 use beliefscope::dataset::bop::{BopScene, write_bop_scene};
+use beliefscope::dataset::detector::{
+    DetectorObject, DetectorParams, SimulatedDetector, longest_axis,
+};
 use beliefscope::dataset::synth::{SynthScenario, SynthSequence};
 use beliefscope::dataset::ycb::{YcbVideoScene, write_ycb_scene};
 use beliefscope::eval::{add, add_s, vocap_auc};
@@ -266,6 +269,24 @@ pub(crate) fn run(args: &RunArgs, out: &mut impl Write) -> Result<()> {
         other => bail!("--mode `{other}`: expected rgbd or rgb"),
     };
     let (scene, object, mesh, points) = open(args)?;
+    let detector = match args.detector.as_str() {
+        "dataset" => None,
+        "sim" => Some(SimulatedDetector {
+            params: DetectorParams::default(),
+            seed: args.seed,
+        }),
+        other => bail!("--detector `{other}`: expected dataset or sim"),
+    };
+    let detector_object = DetectorObject {
+        name: &object,
+        mesh: &mesh,
+        label: scene
+            .objects()
+            .iter()
+            .find(|o| o.name == object)
+            .and_then(|o| o.label),
+        flip_axis: Some(longest_axis(&mesh)),
+    };
     let evidence: Arc<dyn EvidenceModel> =
         Arc::new(DepthEvidence::new(&mesh, DepthEvidenceParams::default()));
     let mut filters = Vec::new();
@@ -301,13 +322,18 @@ pub(crate) fn run(args: &RunArgs, out: &mut impl Write) -> Result<()> {
     let mut progress = std::io::stderr();
     for index in 0..n {
         let _ = write!(progress, "\rframe {}/{n}", index + 1);
-        let frame = match scene.frame(index) {
+        let mut frame = match scene.frame(index) {
             Ok(f) => f,
             Err(e) => {
                 write_metrics(args, &mut all, out)?;
                 return Err(e).context("reading the sequence (the frames done so far are written)");
             }
         };
+        if let Some(detector) = &detector {
+            let (detections, estimates) = detector.detect(&frame, &[detector_object]);
+            frame.detections = detections;
+            frame.pose_estimates = estimates;
+        }
         let truth = frame.ground_truth(&object).copied();
         for (filter, metrics) in filters.iter_mut().zip(all.iter_mut()) {
             let start = Instant::now();

@@ -7,6 +7,7 @@
 
 pub mod analytic;
 pub mod bop;
+pub mod detector;
 mod frame;
 mod image;
 pub mod mat;

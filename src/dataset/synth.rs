@@ -22,9 +22,10 @@ use glam::{Quat, Vec2, Vec3};
 use rand::{Rng, SeedableRng};
 use rand_xoshiro::Xoshiro256PlusPlus;
 
+use super::detector::{DetectorObject, DetectorParams, SimulatedDetector};
 use super::image::{LabelImage, RgbImage};
-use super::{DatasetError, DepthImage, Detection, Frame, ObjectInfo, ObjectPose, Sequence};
-use crate::geometry::{BoxPx, PinholeCamera, Pose, standard_normal, uniform_rotation};
+use super::{DatasetError, DepthImage, Frame, ObjectInfo, ObjectPose, Sequence};
+use crate::geometry::{PinholeCamera, Pose, standard_normal};
 use crate::mesh::{TriangleMesh, builtin};
 use crate::render::{CpuRenderer, CropCameras, DepthCrops, Renderer};
 
@@ -559,45 +560,16 @@ impl Sequence for SynthSequence {
         }
         let rgb = shade(&camera, &depth, &labels, &s.objects, &mut rng);
         let measured = noisy_depth(&camera, &depth, &s.noise, &mut rng);
-        // Detections from the visible label pixels; per-frame estimates with errors.
-        let mut detections = Vec::new();
-        let mut pose_estimates = Vec::new();
-        let mut ground_truth = Vec::new();
-        for (i, (o, truth)) in s.objects.iter().zip(&truths).enumerate() {
-            let label = i as u16 + 1;
-            let visible = labels.iter().filter(|&&l| l == label).count();
-            // Fewer than 50 visible pixels: the detector misses the object.
-            if let Some(b) = label_box(&labels, w, label)
-                && visible >= 50
-            {
-                let jitter = |rng: &mut Xoshiro256PlusPlus| 2.0 * standard_normal(rng);
-                detections.push(Detection {
-                    object: o.name.clone(),
-                    bbox: BoxPx::new(
-                        b.x1 - 2.0 + jitter(&mut rng),
-                        b.y1 - 2.0 + jitter(&mut rng),
-                        b.x2 + 2.0 + jitter(&mut rng),
-                        b.y2 + 2.0 + jitter(&mut rng),
-                    ),
-                    score: 1.0,
-                });
-            }
-            let full = self.full_pixel_count(i, truth, &camera);
-            let visible_share = if full > 0 {
-                visible as f64 / full as f64
-            } else {
-                0.0
-            };
-            pose_estimates.push(ObjectPose {
-                object: o.name.clone(),
-                camera_from_object: simulated_estimate(&o.name, truth, visible_share, &mut rng),
-            });
-            ground_truth.push(ObjectPose {
+        let ground_truth: Vec<ObjectPose> = s
+            .objects
+            .iter()
+            .zip(&truths)
+            .map(|(o, truth)| ObjectPose {
                 object: o.name.clone(),
                 camera_from_object: *truth,
-            });
-        }
-        Ok(Frame {
+            })
+            .collect();
+        let mut frame = Frame {
             index,
             time_s: index as f64 / s.fps,
             camera,
@@ -615,29 +587,33 @@ impl Sequence for SynthSequence {
                 height: camera.height,
                 labels,
             }),
-            detections,
-            pose_estimates,
+            detections: Vec::new(),
+            pose_estimates: Vec::new(),
             ground_truth,
-        })
+        };
+        // Boxes from the visible pixels and 6D estimates with a network's errors.
+        let objects: Vec<DetectorObject<'_>> = s
+            .objects
+            .iter()
+            .zip(&self.meshes)
+            .enumerate()
+            .map(|(i, (o, mesh))| DetectorObject {
+                name: &o.name,
+                mesh,
+                label: Some(i as u16 + 1),
+                flip_axis: builtin::flip_axis(&o.name),
+            })
+            .collect();
+        let detector = SimulatedDetector {
+            params: DetectorParams::default(),
+            seed: s.seed,
+        };
+        let (detections, pose_estimates) = detector.detect(&frame, &objects);
+        frame.detections = detections;
+        frame.pose_estimates = pose_estimates;
+        Ok(frame)
     }
 }
-
-impl SynthSequence {
-    /// Pixels the object would cover unoccluded.
-    fn full_pixel_count(&self, i: usize, pose: &Pose, camera: &PinholeCamera) -> usize {
-        let mut crops = DepthCrops::new();
-        match CpuRenderer::new().render(
-            &self.meshes[i],
-            CropCameras::Shared(camera),
-            &[*pose],
-            &mut crops,
-        ) {
-            Ok(()) => crops.mask_count(0),
-            Err(_) => 0,
-        }
-    }
-}
-
 /// Loads a mesh by its file extension: `.obj`, `.ply` (millimetres, as BOP ships them),
 /// `.gltf` or `.glb`.
 pub fn load_mesh_file(path: &std::path::Path) -> Result<TriangleMesh, crate::mesh::MeshError> {
@@ -690,50 +666,6 @@ fn occluder_mesh(o: &Occluder, t_s: f32) -> TriangleMesh {
             }
             mesh
         }
-    }
-}
-
-/// The box of the pixels with `label`, edge to edge.
-fn label_box(labels: &[u16], width: usize, label: u16) -> Option<BoxPx> {
-    let mut bounds: Option<(usize, usize, usize, usize)> = None;
-    for (k, &l) in labels.iter().enumerate() {
-        if l == label {
-            let (x, y) = (k % width, k / width);
-            bounds = Some(match bounds {
-                None => (x, y, x, y),
-                Some((x0, y0, x1, y1)) => (x0.min(x), y0.min(y), x1.max(x), y1.max(y)),
-            });
-        }
-    }
-    bounds.map(|(x0, y0, x1, y1)| {
-        BoxPx::new(
-            x0 as f32 - 0.5,
-            y0 as f32 - 0.5,
-            x1 as f32 + 0.5,
-            y1 as f32 + 0.5,
-        )
-    })
-}
-
-/// A detector's per-frame 6D estimate: the truth with noise (1 cm, 0.1 rad), flipped
-/// about the object's symmetry axis one time in five, and, when less than half of the
-/// object is visible, a random orientation half of the time (occlusion failures).
-pub fn simulated_estimate(
-    object: &str,
-    truth: &Pose,
-    visible_share: f64,
-    rng: &mut Xoshiro256PlusPlus,
-) -> Pose {
-    let noisy = truth.perturb(0.01, 0.1, rng);
-    if visible_share < 0.5 && rng.random_bool(0.5) {
-        return Pose::new(uniform_rotation(rng), noisy.translation);
-    }
-    match builtin::flip_axis(object) {
-        Some(axis) if rng.random_bool(0.2) => Pose::new(
-            (noisy.rotation * Quat::from_axis_angle(axis, std::f32::consts::PI)).normalize(),
-            noisy.translation,
-        ),
-        _ => noisy,
     }
 }
 
