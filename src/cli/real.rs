@@ -15,7 +15,7 @@ use beliefscope::dataset::detector::{
 };
 use beliefscope::dataset::synth::{SynthScenario, SynthSequence};
 use beliefscope::dataset::ycb::{YcbVideoScene, write_ycb_scene};
-use beliefscope::eval::{add, add_s, vocap_auc};
+use beliefscope::eval::{ModelPoints, vocap_auc};
 use beliefscope::evidence::{DepthEvidence, DepthEvidenceParams};
 use beliefscope::filter::DepthSource;
 use beliefscope::mesh::{TriangleMesh, load_obj, load_ply, load_xyz};
@@ -269,6 +269,7 @@ pub(crate) fn run(args: &RunArgs, out: &mut impl Write) -> Result<()> {
         other => bail!("--mode `{other}`: expected rgbd or rgb"),
     };
     let (scene, object, mesh, points) = open(args)?;
+    let model_points = ModelPoints::new(points);
     let detector = match args.detector.as_str() {
         "dataset" => None,
         "sim" => Some(SimulatedDetector {
@@ -351,8 +352,8 @@ pub(crate) fn run(args: &RunArgs, out: &mut impl Write) -> Result<()> {
             let mean = report.mean_evidence();
             metrics.frames.push(FrameMetrics {
                 frame: index,
-                add: truth.map(|t| add(&points, &report.estimate, &t)),
-                add_s: truth.map(|t| add_s(&points, &report.estimate, &t)),
+                add: truth.map(|t| model_points.add(&report.estimate, &t)),
+                add_s: truth.map(|t| model_points.add_s(&report.estimate, &t)),
                 rate: report.plan.rate,
                 ess: report.ess,
                 step_ms,

@@ -26,27 +26,67 @@ pub fn add(points: &[Vec3], estimate: &Pose, truth: &Pose) -> f64 {
 }
 
 /// ADD-S: the mean over the model points moved by the truth of the distance to the
-/// nearest model point moved by the estimate, metres (exact nearest neighbours).
+/// nearest model point moved by the estimate, metres (exact nearest neighbours, by a k-d
+/// tree). For many frames of one object, [`ModelPoints`] builds the tree once.
 pub fn add_s(points: &[Vec3], estimate: &Pose, truth: &Pose) -> f64 {
-    if points.is_empty() {
-        return f64::NAN;
+    ModelPoints::new(points.to_vec()).add_s(estimate, truth)
+}
+
+/// An object's model points with a k-d tree over them, for ADD and ADD-S over many frames.
+pub struct ModelPoints {
+    points: Vec<Vec3>,
+    tree: kiddo::ImmutableKdTree<f32, 3>,
+}
+
+impl std::fmt::Debug for ModelPoints {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("ModelPoints")
+            .field("points", &self.points.len())
+            .finish()
     }
-    let moved: Vec<Vec3> = points
-        .iter()
-        .map(|p| estimate.transform_point(*p))
-        .collect();
-    let total: f64 = points
-        .iter()
-        .map(|p| {
-            let q = truth.transform_point(*p);
-            let nearest = moved
-                .iter()
-                .map(|m| m.distance_squared(q))
-                .fold(f32::INFINITY, f32::min);
-            f64::from(nearest.sqrt())
-        })
-        .sum();
-    total / points.len() as f64
+}
+
+impl ModelPoints {
+    /// The tree over `points` (object frame, metres).
+    pub fn new(points: Vec<Vec3>) -> Self {
+        let coords: Vec<[f32; 3]> = points.iter().map(|p| p.to_array()).collect();
+        Self {
+            tree: kiddo::ImmutableKdTree::new_from_slice(&coords),
+            points,
+        }
+    }
+
+    /// The model points.
+    pub fn points(&self) -> &[Vec3] {
+        &self.points
+    }
+
+    /// ADD, metres.
+    pub fn add(&self, estimate: &Pose, truth: &Pose) -> f64 {
+        add(&self.points, estimate, truth)
+    }
+
+    /// ADD-S, metres. Distances are invariant under the estimate's rigid motion, so each
+    /// point moved by the truth is brought back into the object frame by the estimate's
+    /// inverse and matched there: the tree is built once.
+    pub fn add_s(&self, estimate: &Pose, truth: &Pose) -> f64 {
+        if self.points.is_empty() {
+            return f64::NAN;
+        }
+        let object_from_truth = estimate.inverse().compose(truth);
+        let total: f64 = self
+            .points
+            .iter()
+            .map(|p| {
+                let q = object_from_truth.transform_point(*p);
+                let nearest = self
+                    .tree
+                    .nearest_one::<kiddo::SquaredEuclidean>(&q.to_array());
+                f64::from(nearest.distance.sqrt())
+            })
+            .sum();
+        total / self.points.len() as f64
+    }
 }
 
 /// The VOCap area under the accuracy–threshold curve up to `max_m` (0.1 m in the
@@ -160,6 +200,34 @@ mod tests {
         assert!(add_s(&points, &turned, &truth) < 1e-6);
         let shifted = Pose::from_translation(Vec3::new(0.01, 0.0, 0.8));
         assert!((add(&points, &shifted, &truth) - 0.01).abs() < 1e-6);
+        // Against brute-force nearest neighbours on an irregular cloud and pose.
+        let cloud: Vec<Vec3> = (0..300)
+            .map(|i| {
+                let t = i as f32 * 0.37;
+                Vec3::new(
+                    t.sin() * 0.05,
+                    (1.7 * t).cos() * 0.03,
+                    (0.3 * t).sin() * 0.08,
+                )
+            })
+            .collect();
+        let est = Pose::new(
+            glam::Quat::from_rotation_y(0.4),
+            Vec3::new(0.01, -0.02, 0.75),
+        );
+        let brute: f64 = cloud
+            .iter()
+            .map(|p| {
+                let q = truth.transform_point(*p);
+                let d = cloud
+                    .iter()
+                    .map(|m| est.transform_point(*m).distance(q))
+                    .fold(f32::INFINITY, f32::min);
+                f64::from(d)
+            })
+            .sum::<f64>()
+            / cloud.len() as f64;
+        assert!((add_s(&cloud, &est, &truth) - brute).abs() < 1e-6);
         assert!(add_s(&points, &shifted, &truth) <= add(&points, &shifted, &truth) + 1e-9);
     }
 
