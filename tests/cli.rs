@@ -191,4 +191,12 @@ fn bench_prints_computed_figures_as_json() {
             .iter()
             .all(|f| f["bookkeeping_us"].as_f64().expect("number") > 0.0)
     );
+    let track = json["track"].as_array().expect("tracking figures");
+    assert_eq!(track.len(), 2);
+    for t in track {
+        for key in ["tracker", "particles", "mode", "fps"] {
+            assert!(!t[key].is_null(), "no `{key}` in {t}");
+        }
+        assert!(t["fps"].as_f64().expect("number") > 0.0);
+    }
 }

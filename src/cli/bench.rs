@@ -5,9 +5,14 @@ use std::io::Write;
 use std::sync::Arc;
 use std::time::Instant;
 
-use anyhow::Result;
+use anyhow::{Context, Result};
 use beliefscope::dataset::analytic::{AnalyticScenario, AnalyticScenarioParams};
+use beliefscope::dataset::synth::{SynthScenario, SynthSequence};
+use beliefscope::dataset::ycb::YcbVideoScene;
+use beliefscope::dataset::{Frame, Sequence};
+use beliefscope::evidence::{DepthEvidence, DepthEvidenceParams};
 use beliefscope::filter::{GaussianCandidate, GaussianParams, RuleConfig};
+use beliefscope::mesh::{TriangleMesh, load_obj};
 use beliefscope::render::{
     CpuRenderer, CropCameras, DepthCrops, Renderer, WgpuRenderer, reference_case,
 };
@@ -31,12 +36,99 @@ struct FilterFigure {
 }
 
 #[derive(Serialize)]
+struct TrackFigure {
+    tracker: String,
+    particles: usize,
+    mode: String,
+    crop: u32,
+    /// Where the frame came from.
+    frame: String,
+    fps: f64,
+}
+
+#[derive(Serialize)]
 struct Figures {
     threads: usize,
     /// The adapter the wgpu figures come from (`None`: no adapter, no wgpu figures).
     gpu_adapter: Option<String>,
     render: Vec<RenderFigure>,
     filter: Vec<FilterFigure>,
+    track: Vec<TrackFigure>,
+}
+
+/// A frame and its object's mesh: a real YCB-Video frame when `../shared/data` is there
+/// (scene 0001, the sugar box), else a built-in one (banana-flip).
+fn tracking_frame() -> Result<(String, Frame, String, TriangleMesh)> {
+    let scene = std::path::Path::new("../shared/data/ycbv/scenes/0001");
+    if scene.is_dir() {
+        let scene = YcbVideoScene::open(scene, None)?;
+        let object = "004_sugar_box".to_string();
+        let mesh = load_obj(&scene.model_dir(&object).join("textured_simple.obj"))?;
+        return Ok((
+            "YCB-Video 0001/000001".into(),
+            scene.frame(0)?,
+            object,
+            mesh,
+        ));
+    }
+    let sequence = SynthSequence::new(
+        SynthScenario::named("banana-flip").context("the built-in banana-flip scenario")?,
+    )?;
+    let mesh = sequence
+        .mesh("banana")
+        .cloned()
+        .context("the banana mesh")?;
+    Ok((
+        "builtin:banana-flip frame 0".into(),
+        sequence.frame(0)?,
+        "banana".into(),
+        mesh,
+    ))
+}
+
+/// Frames per second of whole CH-PF steps (scoring included) with depth evidence on
+/// 128 × 128 crops, at N = 50 and N = 200, once the filter has run ten frames.
+fn track_figures(seconds: f64) -> Result<Vec<TrackFigure>> {
+    let (source, frame, object, mesh) = tracking_frame()?;
+    let crop = 128;
+    let model: Arc<dyn EvidenceModel> = Arc::new(DepthEvidence::new(
+        &mesh,
+        DepthEvidenceParams {
+            crop_px: crop,
+            ..DepthEvidenceParams::default()
+        },
+    ));
+    let mut out = Vec::new();
+    for n in [50usize, 200] {
+        let config = TrackerConfig {
+            particles: n,
+            ..TrackerConfig::with_rule(RuleConfig::default_for("chpf").context("chpf")?)
+        };
+        let mut filter = ParticleFilter::new("chpf", config, &object, model.clone(), 0)?;
+        let mut f = frame.clone();
+        let next = |f: &mut Frame| {
+            f.index += 1;
+            f.time_s += 1.0 / 30.0;
+        };
+        for _ in 0..10 {
+            filter.step(&f)?;
+            next(&mut f);
+        }
+        let t = median_time(seconds, || {
+            filter.step(&f)?;
+            next(&mut f);
+            Ok(())
+        })?;
+        out.push(TrackFigure {
+            tracker: "chpf".into(),
+            particles: n,
+            mode: "rgbd".into(),
+            crop,
+            frame: source.clone(),
+            fps: 1.0 / t,
+        });
+    }
+    Ok(out)
 }
 
 /// Repeats `f` for about `seconds` (at least three times) and returns the median duration
@@ -157,6 +249,7 @@ pub(crate) fn run(json: bool, seconds: f64, out: &mut impl Write) -> Result<()> 
         gpu_adapter,
         render,
         filter: filter_figures(seconds)?,
+        track: track_figures(seconds)?,
     };
     if json {
         writeln!(out, "{}", serde_json::to_string_pretty(&figures)?)?;
@@ -198,6 +291,25 @@ pub(crate) fn run(json: bool, seconds: f64, out: &mut impl Write) -> Result<()> 
             out,
             "{:<8} {:>9} {:>14.1}",
             f.rule, f.particles, f.bookkeeping_us
+        )?;
+    }
+    if let Some(first) = figures.track.first() {
+        writeln!(
+            out,
+            "tracking (whole steps, depth evidence on {0}×{0} crops) on {1}",
+            first.crop, first.frame
+        )?;
+    }
+    writeln!(
+        out,
+        "{:<8} {:>9} {:>6} {:>10}",
+        "tracker", "particles", "mode", "frames/s"
+    )?;
+    for t in &figures.track {
+        writeln!(
+            out,
+            "{:<8} {:>9} {:>6} {:>10.1}",
+            t.tracker, t.particles, t.mode, t.fps
         )?;
     }
     Ok(())

@@ -34,7 +34,8 @@ enum Command {
     /// figures (hypotheses per second, microseconds per step).
     Bench {
         /// Print JSON: `{"render": [{"backend", "crop", "particles", "triangles",
-        /// "hypotheses_per_s"}, …], "filter": [{"rule", "particles", "bookkeeping_us"}, …]}`.
+        /// "hypotheses_per_s"}, …], "filter": [{"rule", "particles", "bookkeeping_us"}, …],
+        /// "track": [{"tracker", "particles", "mode", "fps"}, …]}`.
         #[arg(long)]
         json: bool,
         /// Seconds spent measuring each configuration.
