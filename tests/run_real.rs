@@ -5,20 +5,14 @@
 
 #![allow(clippy::unwrap_used, clippy::expect_used)] // test code: a failed expectation is the failure
 
+mod common;
+
 use std::path::{Path, PathBuf};
 use std::process::Command;
 
 fn shared() -> Option<PathBuf> {
-    let dir = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../shared");
-    if dir.join("data/ycbv/scenes/0002").is_dir() {
-        Some(dir)
-    } else {
-        eprintln!(
-            "skipped: the YCB-Video test frames are not at {}",
-            dir.join("data/ycbv").display()
-        );
-        None
-    }
+    common::shared_path("data/ycbv/scenes/0002")?;
+    common::shared_path("")
 }
 
 fn scratch(tag: &str) -> PathBuf {
@@ -41,21 +35,6 @@ fn run(args: &[&str]) -> (bool, String) {
 
 fn metrics(path: &Path) -> serde_json::Value {
     serde_json::from_str(&std::fs::read_to_string(path).unwrap()).unwrap()
-}
-
-/// A Python with numpy and scipy: `BELIEFSCOPE_PYTHON` (set by `.ci/run`), else `python3`.
-fn python() -> Option<String> {
-    let candidate = std::env::var("BELIEFSCOPE_PYTHON").unwrap_or_else(|_| "python3".into());
-    let ok = Command::new(&candidate)
-        .args(["-c", "import numpy, scipy"])
-        .output()
-        .is_ok_and(|o| o.status.success());
-    if ok {
-        Some(candidate)
-    } else {
-        eprintln!("skipped: {candidate} has no numpy and scipy for recompute_metrics.py");
-        None
-    }
 }
 
 #[test]
@@ -100,23 +79,9 @@ fn metrics_agree_with_the_independent_recomputation() {
         assert_eq!(f["camera_from_object"].as_array().unwrap().len(), 16);
         assert!(f["add_s"].as_f64().unwrap() <= f["add"].as_f64().unwrap() + 1e-9);
     }
-    let Some(python) = python() else { return };
-    let tool = shared.join("tools/recompute_metrics.py");
-    let out = Command::new(python)
-        .args([
-            tool.to_str().unwrap(),
-            file.to_str().unwrap(),
-            scene.to_str().unwrap(),
-            "011_banana",
-        ])
-        .output()
-        .unwrap();
-    assert!(
-        out.status.success(),
-        "{}",
-        String::from_utf8_lossy(&out.stderr)
-    );
-    let check: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+    let Some(check) = common::recompute_metrics(&file, &scene, "011_banana") else {
+        return;
+    };
     assert!(
         check["max_frame_diff_m"].as_f64().unwrap() < 1e-5,
         "{check}"

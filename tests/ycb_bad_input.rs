@@ -5,6 +5,8 @@
 
 #![allow(clippy::unwrap_used, clippy::expect_used)] // test code: a failed expectation is the failure
 
+mod common;
+
 use std::path::{Path, PathBuf};
 
 use beliefscope::dataset::Sequence;
@@ -12,16 +14,7 @@ use beliefscope::dataset::mat::{MatVariable, write_mat};
 use beliefscope::dataset::ycb::{YcbVideoScene, read_meta};
 
 fn source_scene() -> Option<PathBuf> {
-    let dir = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../shared/data/ycbv/scenes/0001");
-    if dir.is_dir() {
-        Some(dir)
-    } else {
-        eprintln!(
-            "skipped: the YCB-Video test frames are not at {}",
-            dir.display()
-        );
-        None
-    }
+    common::shared_path("data/ycbv/scenes/0001")
 }
 
 /// A fresh scene folder with copies of frames 1 and 2.

@@ -5,6 +5,8 @@
 
 #![allow(clippy::unwrap_used, clippy::expect_used)] // test code: a failed expectation is the failure
 
+mod common;
+
 use std::path::PathBuf;
 
 use beliefscope::dataset::ycb::{YcbVideoScene, ycb_class_index};
@@ -13,16 +15,8 @@ use beliefscope::mesh::{load_obj, load_xyz};
 use beliefscope::render::{CpuRenderer, CropCameras, DepthCrops, Renderer};
 
 fn data_dir() -> Option<PathBuf> {
-    let dir = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../shared/data/ycbv");
-    if dir.join("scenes").is_dir() {
-        Some(dir)
-    } else {
-        eprintln!(
-            "skipped: the YCB-Video test frames are not at {}",
-            dir.display()
-        );
-        None
-    }
+    common::shared_path("data/ycbv/scenes")?;
+    common::shared_path("data/ycbv")
 }
 
 fn scene(name: &str) -> Option<YcbVideoScene> {

@@ -4,6 +4,8 @@
 
 #![allow(clippy::unwrap_used, clippy::expect_used)] // test code: a failed expectation is the failure
 
+mod common;
+
 use std::path::PathBuf;
 use std::process::Command;
 
@@ -77,20 +79,6 @@ fn written_frames_read_back_the_same() {
 
 #[test]
 fn the_independent_recomputation_agrees_on_a_written_scene() {
-    let python = std::env::var("BELIEFSCOPE_PYTHON").unwrap_or_else(|_| "python3".into());
-    let tool =
-        PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../shared/tools/recompute_metrics.py");
-    let has_numpy = Command::new(&python)
-        .args(["-c", "import numpy, scipy"])
-        .output()
-        .is_ok_and(|o| o.status.success());
-    if !tool.exists() || !has_numpy {
-        eprintln!(
-            "skipped: needs {} and a Python with numpy and scipy",
-            tool.display()
-        );
-        return;
-    }
     let (_, scene_dir, dir) = written("metrics", "can-pole", 6);
     let metrics = dir.join("m.json");
     let out = Command::new(env!("CARGO_BIN_EXE_beliefscope"))
@@ -111,21 +99,10 @@ fn the_independent_recomputation_agrees_on_a_written_scene() {
         "{}",
         String::from_utf8_lossy(&out.stderr)
     );
-    let out = Command::new(&python)
-        .args([
-            tool.to_str().unwrap(),
-            metrics.to_str().unwrap(),
-            scene_dir.to_str().unwrap(),
-            "001_can",
-        ])
-        .output()
-        .unwrap();
-    assert!(
-        out.status.success(),
-        "{}",
-        String::from_utf8_lossy(&out.stderr)
-    );
-    let check: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+    let Some(check) = common::recompute_metrics(&metrics, &scene_dir, "001_can") else {
+        let _ = std::fs::remove_dir_all(&dir);
+        return;
+    };
     assert!(
         check["max_frame_diff_m"].as_f64().unwrap() < 1e-5,
         "{check}"

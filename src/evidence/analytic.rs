@@ -125,12 +125,7 @@ impl EvidenceModel for AnalyticEvidence {
         hypotheses: &[Pose],
         out: &mut [Evidence],
     ) -> Result<(), EvidenceError> {
-        if out.len() != hypotheses.len() {
-            return Err(EvidenceError::BufferLength {
-                expected: hypotheses.len(),
-                got: out.len(),
-            });
-        }
+        EvidenceError::check_buffer(hypotheses.len(), out.len())?;
         let truth = self
             .truth
             .get(frame.index)

@@ -152,12 +152,7 @@ impl EvidenceModel for DepthEvidence {
         hypotheses: &[Pose],
         out: &mut [Evidence],
     ) -> Result<(), EvidenceError> {
-        if out.len() != hypotheses.len() {
-            return Err(EvidenceError::BufferLength {
-                expected: hypotheses.len(),
-                got: out.len(),
-            });
-        }
+        EvidenceError::check_buffer(hypotheses.len(), out.len())?;
         let depth = frame
             .depth
             .as_ref()

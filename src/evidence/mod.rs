@@ -85,6 +85,20 @@ pub enum EvidenceError {
     },
 }
 
+impl EvidenceError {
+    /// `Ok` when the output buffer has one entry per hypothesis.
+    pub fn check_buffer(hypotheses: usize, out: usize) -> Result<(), EvidenceError> {
+        if hypotheses == out {
+            Ok(())
+        } else {
+            Err(EvidenceError::BufferLength {
+                expected: hypotheses,
+                got: out,
+            })
+        }
+    }
+}
+
 /// An observation model: scores hypotheses `camera_from_object` against a frame.
 ///
 /// Implementations must be deterministic functions of their inputs (they may use threads

@@ -123,6 +123,8 @@ pub struct ParticleFilter {
     ancestors: Vec<usize>,
     poses: Vec<Pose>,
     pending: Option<Pending>,
+    /// The scoring buffer of `step`, reused.
+    scored: Vec<Evidence>,
 }
 
 fn micros(since: Instant) -> f64 {
@@ -172,6 +174,7 @@ impl ParticleFilter {
             ancestors: Vec::with_capacity(n),
             poses: Vec::with_capacity(n),
             pending: None,
+            scored: Vec::with_capacity(n),
         };
         filter.reset();
         Ok(filter)
@@ -385,16 +388,22 @@ impl ParticleFilter {
     pub fn step(&mut self, frame: &Frame) -> Result<StepReport, FilterError> {
         self.predict(frame)?;
         let score_start = Instant::now();
-        let mut evidence = vec![Evidence::default(); self.poses.len()];
-        self.evidence_model
+        // The scoring buffer is kept between steps: no allocation per frame.
+        let mut evidence = std::mem::take(&mut self.scored);
+        evidence.clear();
+        evidence.resize(self.poses.len(), Evidence::default());
+        let scored = self
+            .evidence_model
             .score(frame, &self.poses, &mut evidence)
             .map_err(|source| FilterError::Evidence {
                 frame: frame.index,
                 model: self.evidence_model.name().to_string(),
                 source,
-            })?;
+            });
         let score_us = micros(score_start);
-        let mut report = self.update(frame, &evidence)?;
+        let report = scored.and_then(|()| self.update(frame, &evidence));
+        self.scored = evidence;
+        let mut report = report?;
         report.timings.score_us = score_us;
         report.timings.total_us += score_us;
         Ok(report)

@@ -64,3 +64,50 @@ pub fn scenario(name: &str, frames: usize, seed: u64) -> AnalyticScenario {
     params.frames = frames;
     AnalyticScenario::generate(params, seed)
 }
+
+/// `../shared/<relative>` beside the checkout, or `None` with a skip message when absent.
+pub fn shared_path(relative: &str) -> Option<std::path::PathBuf> {
+    let path = std::path::PathBuf::from(env!("CARGO_MANIFEST_DIR"))
+        .join("../shared")
+        .join(relative);
+    if path.exists() {
+        Some(path)
+    } else {
+        eprintln!("skipped: {} is absent", path.display());
+        None
+    }
+}
+
+/// Runs the independent `../shared/tools/recompute_metrics.py` on a metrics file and
+/// returns its JSON; `None` (with a skip message) without the tool or a Python with numpy
+/// and scipy (`BELIEFSCOPE_PYTHON`, set by `.ci/run`, else `python3`).
+pub fn recompute_metrics(
+    metrics: &std::path::Path,
+    scene: &std::path::Path,
+    object: &str,
+) -> Option<serde_json::Value> {
+    use std::process::Command;
+    let tool = shared_path("tools/recompute_metrics.py")?;
+    let python = std::env::var("BELIEFSCOPE_PYTHON").unwrap_or_else(|_| "python3".into());
+    let has_numpy = Command::new(&python)
+        .args(["-c", "import numpy, scipy"])
+        .output()
+        .is_ok_and(|o| o.status.success());
+    if !has_numpy {
+        eprintln!("skipped: {python} has no numpy and scipy for recompute_metrics.py");
+        return None;
+    }
+    let out = Command::new(&python)
+        .arg(&tool)
+        .arg(metrics)
+        .arg(scene)
+        .arg(object)
+        .output()
+        .expect("python runs");
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    Some(serde_json::from_slice(&out.stdout).expect("the tool prints JSON"))
+}
