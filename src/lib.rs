@@ -12,6 +12,7 @@ pub mod evidence;
 pub mod filter;
 pub mod geometry;
 pub mod mesh;
+pub mod record;
 pub mod render;
 
 pub use config::{ConfigError, TrackerConfig};

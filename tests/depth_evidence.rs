@@ -9,7 +9,7 @@ use std::path::PathBuf;
 use beliefscope::Evidence;
 use beliefscope::dataset::ycb::YcbVideoScene;
 use beliefscope::dataset::{DepthImage, Frame, Sequence};
-use beliefscope::evidence::{DepthEvidence, DepthEvidenceParams, EvidenceModel};
+use beliefscope::evidence::{DepthEvidence, DepthEvidenceParams, EvidenceModel, PixelClass};
 use beliefscope::geometry::{PinholeCamera, Pose};
 use beliefscope::mesh::{builtin, load_obj};
 use beliefscope::render::{CpuRenderer, CropCameras, DepthCrops, Renderer};
@@ -132,6 +132,57 @@ fn hypotheses_off_the_image_or_behind_the_camera_are_ambiguous() {
     for e in score(&model, &frame, &[behind, aside]) {
         assert_eq!(e, Evidence::new(0.0, 0.0, 1.0));
     }
+}
+
+#[test]
+fn an_explanation_gives_the_same_triple_as_scoring_and_counts_its_pixels() {
+    let truth = Pose::new(Quat::from_rotation_x(1.2), Vec3::new(0.0, 0.0, 0.7));
+    let mut frame = synthetic_frame(&truth);
+    // An occluder over the left third, so that all three classes occur.
+    let depth = frame.depth.as_mut().unwrap();
+    let width = depth.width() as usize;
+    for (k, d) in depth.depth_m_mut().iter_mut().enumerate() {
+        if k % width < 60 {
+            *d = 0.3;
+        }
+    }
+    let model = DepthEvidence::new(
+        &builtin::by_name("mug").unwrap(),
+        DepthEvidenceParams::default(),
+    );
+    let hypotheses = [
+        truth,
+        truth.compose(&Pose::from_translation(Vec3::new(0.0, 0.0, -0.03))),
+        Pose::new(Quat::from_rotation_y(0.7), Vec3::new(0.01, 0.01, 0.65)),
+    ];
+    let scored = score(&model, &frame, &hypotheses);
+    for (h, want) in hypotheses.iter().zip(&scored) {
+        let e = model.explain(&frame, h).unwrap().expect("in view");
+        assert_eq!(e.evidence, *want);
+        let count = |c: PixelClass| e.classes.iter().filter(|&&k| k == c).count() as f64;
+        let object = e.classes.len() as f64 - count(PixelClass::Background);
+        assert!((count(PixelClass::Doubt) / object - want.doubt).abs() < 1e-12);
+        assert!((count(PixelClass::Ambiguity) / object - want.ambiguity).abs() < 1e-12);
+        // Rendered depth exactly where the classes say the object is.
+        for (d, c) in e.rendered_depth_m.iter().zip(&e.classes) {
+            assert_eq!(*d > 0.0, *c != PixelClass::Background);
+        }
+        assert_eq!(e.class_rgb().len(), e.classes.len() * 3);
+    }
+    // The three hypotheses together show every class.
+    let all: Vec<PixelClass> = hypotheses
+        .iter()
+        .flat_map(|h| model.explain(&frame, h).unwrap().unwrap().classes)
+        .collect();
+    for c in [
+        PixelClass::Support,
+        PixelClass::Doubt,
+        PixelClass::Ambiguity,
+    ] {
+        assert!(all.contains(&c), "{c:?} never occurs");
+    }
+    let behind = Pose::from_translation(Vec3::new(0.0, 0.0, -0.7));
+    assert!(model.explain(&frame, &behind).unwrap().is_none());
 }
 
 #[test]

@@ -13,6 +13,7 @@ use beliefscope::dataset::{Frame, Sequence};
 use beliefscope::evidence::{DepthEvidence, DepthEvidenceParams};
 use beliefscope::filter::{GaussianCandidate, GaussianParams, RuleConfig};
 use beliefscope::mesh::{TriangleMesh, load_obj};
+use beliefscope::record::{RecordTarget, Recorder};
 use beliefscope::render::{
     CpuRenderer, CropCameras, DepthCrops, Renderer, WgpuRenderer, reference_case,
 };
@@ -47,6 +48,19 @@ struct TrackFigure {
 }
 
 #[derive(Serialize)]
+struct RecordFigure {
+    tracker: String,
+    particles: usize,
+    /// One step without recording, milliseconds (median).
+    step_ms: f64,
+    /// One step and its recording (frame images, particles, scalars, best-particle
+    /// images) to an `.rrd` file, milliseconds (median).
+    recorded_step_ms: f64,
+    /// The share of a recorded frame's time spent recording.
+    record_share: f64,
+}
+
+#[derive(Serialize)]
 struct Figures {
     threads: usize,
     /// The adapter the wgpu figures come from (`None`: no adapter, no wgpu figures).
@@ -54,6 +68,7 @@ struct Figures {
     render: Vec<RenderFigure>,
     filter: Vec<FilterFigure>,
     track: Vec<TrackFigure>,
+    record: Vec<RecordFigure>,
 }
 
 /// A frame and its object's mesh: a real YCB-Video frame when `../shared/data` is there
@@ -129,6 +144,71 @@ fn track_figures(seconds: f64) -> Result<Vec<TrackFigure>> {
         });
     }
     Ok(out)
+}
+
+/// The cost of recording: CH-PF at N = 200 on the tracking frame, stepped with and
+/// without writing each step to a Rerun file (in the system's temporary folder).
+fn record_figures(seconds: f64) -> Result<Vec<RecordFigure>> {
+    let (_, frame, object, mesh) = tracking_frame()?;
+    let depth = Arc::new(DepthEvidence::new(
+        &mesh,
+        DepthEvidenceParams {
+            crop_px: 128,
+            ..DepthEvidenceParams::default()
+        },
+    ));
+    let model: Arc<dyn EvidenceModel> = depth.clone();
+    let n = 200;
+    let config = TrackerConfig {
+        particles: n,
+        ..TrackerConfig::with_rule(RuleConfig::default_for("chpf").context("chpf")?)
+    };
+    let mut filter = ParticleFilter::new("chpf", config, &object, model, 0)?;
+    let mut f = frame.clone();
+    let next = |f: &mut Frame| {
+        f.index += 1;
+        f.time_s += 1.0 / 30.0;
+    };
+    for _ in 0..10 {
+        filter.step(&f)?;
+        next(&mut f);
+    }
+    let step = median_time(seconds, || {
+        filter.step(&f)?;
+        next(&mut f);
+        Ok(())
+    })?;
+    let path = std::env::temp_dir().join(format!("beliefscope-bench-{}.rrd", std::process::id()));
+    let recorder = Recorder::open(&RecordTarget::Save(path.clone()), "bench")?;
+    recorder.log_scene(
+        &f.camera,
+        &[(object.as_str(), &mesh)],
+        &[("chpf", object.as_str())],
+    )?;
+    let recorded = median_time(seconds, || {
+        let report = filter.step(&f)?;
+        recorder.log_frame(&f)?;
+        recorder.log_step(&report, &f.camera, 0)?;
+        if let Some(best) = report.best()
+            && let Some(e) = depth.explain(&f, &best.camera_from_object)?
+        {
+            recorder.log_explanation("chpf", &e)?;
+        }
+        recorder.log_error("chpf", 0.0, 0.0)?;
+        next(&mut f);
+        Ok(())
+    });
+    recorder.flush()?;
+    drop(recorder);
+    let _ = std::fs::remove_file(&path);
+    let recorded = recorded?;
+    Ok(vec![RecordFigure {
+        tracker: "chpf".into(),
+        particles: n,
+        step_ms: step * 1e3,
+        recorded_step_ms: recorded * 1e3,
+        record_share: ((recorded - step) / recorded).max(0.0),
+    }])
 }
 
 /// Repeats `f` for about `seconds` (at least three times) and returns the median duration
@@ -250,6 +330,7 @@ pub(crate) fn run(json: bool, seconds: f64, out: &mut impl Write) -> Result<()> 
         render,
         filter: filter_figures(seconds)?,
         track: track_figures(seconds)?,
+        record: record_figures(seconds)?,
     };
     if json {
         writeln!(out, "{}", serde_json::to_string_pretty(&figures)?)?;
@@ -310,6 +391,23 @@ pub(crate) fn run(json: bool, seconds: f64, out: &mut impl Write) -> Result<()> 
             out,
             "{:<8} {:>9} {:>6} {:>10.1}",
             t.tracker, t.particles, t.mode, t.fps
+        )?;
+    }
+    writeln!(out, "recording to an .rrd file (same frame, 128×128 crops)")?;
+    writeln!(
+        out,
+        "{:<8} {:>9} {:>10} {:>14} {:>14}",
+        "tracker", "particles", "step_ms", "recorded_ms", "record_share"
+    )?;
+    for r in &figures.record {
+        writeln!(
+            out,
+            "{:<8} {:>9} {:>10.2} {:>14.2} {:>13.1}%",
+            r.tracker,
+            r.particles,
+            r.step_ms,
+            r.recorded_step_ms,
+            100.0 * r.record_share
         )?;
     }
     Ok(())

@@ -117,11 +117,92 @@ pub(crate) struct RunArgs {
     /// Write every tracker's per-frame reports as JSON to this file.
     #[arg(long)]
     reports: Option<PathBuf>,
+    /// Save a Rerun recording (`.rrd`) of every step; without a value it goes to
+    /// `recordings/SEQUENCE-OBJECT-TRACKERS-sSEED.rrd`.
+    #[arg(long, num_args = 0..=1, default_missing_value = "", value_name = "FILE.rrd")]
+    save: Option<String>,
+    /// Stream the recording live to a Rerun viewer started for it (`rerun` on PATH).
+    #[arg(long, conflicts_with_all = ["save", "connect", "serve"])]
+    spawn: bool,
+    /// Stream the recording live to a running Rerun viewer (default: the local one).
+    #[arg(long, num_args = 0..=1, default_missing_value = "", value_name = "URL", conflicts_with_all = ["save", "serve"])]
+    connect: Option<String>,
+    /// Serve the recording over gRPC for viewers to connect to (`rerun --connect`).
+    #[arg(long, conflicts_with = "save")]
+    serve: bool,
+    /// Also record each tracker's best particle's rendered depth and its
+    /// support/doubt/ambiguity image (on by default; `--explain false` to skip).
+    #[arg(long, default_value_t = true, action = clap::ArgAction::Set)]
+    explain: bool,
+}
+
+impl RunArgs {
+    /// Where the recording goes, if one was asked for.
+    pub(crate) fn record_target(&self, object: &str) -> Option<beliefscope::record::RecordTarget> {
+        use beliefscope::record::RecordTarget;
+        if self.spawn {
+            return Some(RecordTarget::Spawn);
+        }
+        if self.serve {
+            return Some(RecordTarget::Serve);
+        }
+        if let Some(url) = &self.connect {
+            return Some(RecordTarget::Connect(
+                (!url.is_empty()).then(|| url.clone()),
+            ));
+        }
+        let path = self.save.as_ref()?;
+        if !path.is_empty() {
+            return Some(RecordTarget::Save(PathBuf::from(path)));
+        }
+        Some(RecordTarget::Save(
+            PathBuf::from("recordings").join(format!("{}.rrd", self.recording_name(object))),
+        ))
+    }
+
+    /// The recording's name: sequence, object, trackers and seed, safe as a file name.
+    pub(crate) fn recording_name(&self, object: &str) -> String {
+        let spec = self
+            .sequence
+            .strip_prefix("builtin:")
+            .unwrap_or(&self.sequence);
+        let sequence = spec
+            .trim_end_matches(['/', '\\'])
+            .rsplit(['/', '\\'])
+            .next()
+            .unwrap_or("sequence");
+        let trackers = self.tracker.replace(',', "-");
+        let name = format!("{sequence}-{object}-{trackers}-s{}", self.seed);
+        name.chars()
+            .map(|c| {
+                if c.is_ascii_alphanumeric() || "-_.".contains(c) {
+                    c
+                } else {
+                    '_'
+                }
+            })
+            .collect()
+    }
+}
+
+/// Set when the user asked the run to stop (Ctrl-C, SIGTERM).
+static INTERRUPTED: std::sync::atomic::AtomicBool = std::sync::atomic::AtomicBool::new(false);
+
+/// True once the user asked the run to stop.
+pub(crate) fn interrupted() -> bool {
+    INTERRUPTED.load(std::sync::atomic::Ordering::SeqCst)
 }
 
 /// Parses the command line and runs it; errors are printed with their causes.
 pub fn main() -> ExitCode {
     let cli = Cli::parse();
+    // Ctrl-C (and SIGTERM) ends a run after the current frame, with its recording flushed
+    // and its metrics written; a second one ends the process at once.
+    let _ = ctrlc::set_handler(|| {
+        if INTERRUPTED.swap(true, std::sync::atomic::Ordering::SeqCst) {
+            std::process::exit(130);
+        }
+    });
     let mut out = std::io::stdout().lock();
     let result = match cli.command {
         Command::Run(args) => run(&args, &mut out),
@@ -262,8 +343,20 @@ fn run(args: &RunArgs, out: &mut impl Write) -> Result<()> {
         "mean_ess",
         "step_us"
     )?;
+    let recorder = match args.record_target(&object) {
+        Some(target) => Some(open_recorder(&target, &args.recording_name(&object), out)?),
+        None => None,
+    };
+    if let (Some(recorder), Some(first)) = (&recorder, scenario.frames.first()) {
+        let names: Vec<&str> = configs.iter().map(|c| c.rule.name()).collect();
+        let pairs: Vec<(&str, &str)> = names.iter().map(|t| (*t, object.as_str())).collect();
+        let mesh = beliefscope::mesh::builtin::by_name(&object).ok();
+        let objects: Vec<(&str, &beliefscope::mesh::TriangleMesh)> =
+            mesh.iter().map(|m| (object.as_str(), m)).collect();
+        recorder.log_scene(&first.camera, &objects, &pairs)?;
+    }
     let mut all_reports: Vec<Vec<StepReport>> = Vec::new();
-    for config in configs {
+    for (k, config) in configs.into_iter().enumerate() {
         let rule_name = config.rule.name();
         let mut filter = ParticleFilter::new(rule_name, config, &object, model.clone(), args.seed)?;
         if let Some(guess) = scenario.initial_guess {
@@ -284,12 +377,20 @@ fn run(args: &RunArgs, out: &mut impl Write) -> Result<()> {
                     // Keep what was done: the frames so far are written before failing.
                     all_reports.push(reports);
                     write_reports(args, &all_reports, out)?;
+                    if let Some(r) = &recorder {
+                        r.flush()?;
+                    }
                     return Err(e)
                         .with_context(|| format!("tracker `{rule_name}` on {}", args.sequence));
                 }
             };
             if let Some(truth) = frame.ground_truth(&object) {
                 errors.push(PoseError::between(&report.estimate, truth));
+            }
+            if let Some(r) = &recorder {
+                // Trackers run one after another here: each sets the frame's time again.
+                r.log_frame(frame)?;
+                r.log_step(&report, &frame.camera, k)?;
             }
             reports.push(report);
         }
@@ -321,11 +422,36 @@ fn run(args: &RunArgs, out: &mut impl Write) -> Result<()> {
         out,
         "recovered: first frame from which the estimate stays within 2 cm and 0.3 rad of the truth for 5 frames"
     )?;
-    write_reports(args, &all_reports, out)
+    write_reports(args, &all_reports, out)?;
+    if let Some(r) = &recorder {
+        r.flush()?;
+        writeln!(out, "wrote the recording to {}", r.target())?;
+    }
+    Ok(())
+}
+
+/// Opens a recording (creating the folder of a file) and says where it goes.
+pub(crate) fn open_recorder(
+    target: &beliefscope::record::RecordTarget,
+    name: &str,
+    out: &mut impl Write,
+) -> Result<beliefscope::record::Recorder> {
+    if let beliefscope::record::RecordTarget::Save(path) = target
+        && let Some(dir) = path.parent().filter(|d| !d.as_os_str().is_empty())
+    {
+        std::fs::create_dir_all(dir).with_context(|| format!("creating {}", dir.display()))?;
+    }
+    let recorder = beliefscope::record::Recorder::open(target, name)?;
+    writeln!(out, "recording to {}", recorder.target())?;
+    Ok(recorder)
 }
 
 /// Writes the reports of every tracker (one array per tracker) when `--reports` asks.
-fn write_reports(args: &RunArgs, reports: &[Vec<StepReport>], out: &mut impl Write) -> Result<()> {
+pub(crate) fn write_reports(
+    args: &RunArgs,
+    reports: &[Vec<StepReport>],
+    out: &mut impl Write,
+) -> Result<()> {
     if let Some(path) = &args.reports {
         let json = serde_json::to_string(reports).context("serialising the reports")?;
         std::fs::write(path, json).with_context(|| format!("writing {}", path.display()))?;

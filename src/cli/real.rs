@@ -19,7 +19,8 @@ use beliefscope::eval::{ModelPoints, vocap_auc};
 use beliefscope::evidence::{DepthEvidence, DepthEvidenceParams};
 use beliefscope::filter::DepthSource;
 use beliefscope::mesh::{TriangleMesh, load_obj, load_ply, load_xyz};
-use beliefscope::{EvidenceModel, ParticleFilter};
+use beliefscope::record::Recorder;
+use beliefscope::{EvidenceModel, ParticleFilter, StepReport};
 use glam::Vec3;
 use rand::SeedableRng;
 use rand_xoshiro::Xoshiro256PlusPlus;
@@ -288,8 +289,8 @@ pub(crate) fn run(args: &RunArgs, out: &mut impl Write) -> Result<()> {
             .and_then(|o| o.label),
         flip_axis: Some(longest_axis(&mesh)),
     };
-    let evidence: Arc<dyn EvidenceModel> =
-        Arc::new(DepthEvidence::new(&mesh, DepthEvidenceParams::default()));
+    let depth_evidence = Arc::new(DepthEvidence::new(&mesh, DepthEvidenceParams::default()));
+    let evidence: Arc<dyn EvidenceModel> = depth_evidence.clone();
     let mut filters = Vec::new();
     let mut all = Vec::new();
     for mut config in tracker_configs(args)? {
@@ -320,29 +321,56 @@ pub(crate) fn run(args: &RunArgs, out: &mut impl Write) -> Result<()> {
         "sequence {} ({n} frames), object {object}, mode {}, seed {}",
         args.sequence, args.mode, args.seed
     )?;
-    let mut progress = std::io::stderr();
+    let recorder = match args.record_target(&object) {
+        Some(target) => Some(super::open_recorder(
+            &target,
+            &args.recording_name(&object),
+            out,
+        )?),
+        None => None,
+    };
+    let tracker_names: Vec<String> = filters.iter().map(|f| f.name().to_string()).collect();
+    let mut reports: Vec<Vec<StepReport>> = vec![Vec::new(); filters.len()];
+    let mut progress = Progress::new(n);
+    let mut stopped_at = None;
     for index in 0..n {
-        let _ = write!(progress, "\rframe {}/{n}", index + 1);
+        if super::interrupted() {
+            stopped_at = Some(index);
+            break;
+        }
+        progress.update(index);
         let mut frame = match scene.frame(index) {
             Ok(f) => f,
             Err(e) => {
-                write_metrics(args, &mut all, out)?;
+                progress.finish();
+                write_outputs(args, &mut all, &reports, recorder.as_ref(), out)?;
                 return Err(e).context("reading the sequence (the frames done so far are written)");
             }
         };
+        if let Some(recorder) = &recorder {
+            if index == 0 {
+                let names: Vec<(&str, &str)> = tracker_names
+                    .iter()
+                    .map(|t| (t.as_str(), object.as_str()))
+                    .collect();
+                recorder.log_scene(&frame.camera, &[(object.as_str(), &mesh)], &names)?;
+            }
+            recorder.log_frame(&frame)?;
+        }
         if let Some(detector) = &detector {
             let (detections, estimates) = detector.detect(&frame, &[detector_object]);
             frame.detections = detections;
             frame.pose_estimates = estimates;
         }
         let truth = frame.ground_truth(&object).copied();
-        for (filter, metrics) in filters.iter_mut().zip(all.iter_mut()) {
+        for (k, (filter, metrics)) in filters.iter_mut().zip(all.iter_mut()).enumerate() {
             let start = Instant::now();
             let report = match filter.step(&frame) {
                 Ok(r) => r,
                 Err(e) => {
+                    progress.finish();
                     let tracker = filter.name().to_string();
-                    write_metrics(args, &mut all, out)?;
+                    write_outputs(args, &mut all, &reports, recorder.as_ref(), out)?;
                     return Err(e).with_context(|| {
                         format!("tracker `{tracker}` (the frames done so far are written)")
                     });
@@ -350,10 +378,25 @@ pub(crate) fn run(args: &RunArgs, out: &mut impl Write) -> Result<()> {
             };
             let step_ms = start.elapsed().as_secs_f64() * 1e3;
             let mean = report.mean_evidence();
+            let add = truth.map(|t| model_points.add(&report.estimate, &t));
+            let add_s = truth.map(|t| model_points.add_s(&report.estimate, &t));
+            if let Some(recorder) = &recorder {
+                recorder.log_step(&report, &frame.camera, k)?;
+                if let (Some(add), Some(add_s)) = (add, add_s) {
+                    recorder.log_error(&report.tracker, add, add_s)?;
+                }
+                if args.explain
+                    && let Some(best) = report.best()
+                    && let Some(explanation) =
+                        depth_evidence.explain(&frame, &best.camera_from_object)?
+                {
+                    recorder.log_explanation(&report.tracker, &explanation)?;
+                }
+            }
             metrics.frames.push(FrameMetrics {
                 frame: index,
-                add: truth.map(|t| model_points.add(&report.estimate, &t)),
-                add_s: truth.map(|t| model_points.add_s(&report.estimate, &t)),
+                add,
+                add_s,
                 rate: report.plan.rate,
                 ess: report.ess,
                 step_ms,
@@ -362,9 +405,12 @@ pub(crate) fn run(args: &RunArgs, out: &mut impl Write) -> Result<()> {
                 mean_doubt: mean.doubt,
                 mean_ambiguity: mean.ambiguity,
             });
+            if args.reports.is_some() {
+                reports[k].push(report);
+            }
         }
     }
-    let _ = writeln!(progress);
+    progress.finish();
     writeln!(
         out,
         "{:<8} {:>8} {:>10} {:>9} {:>8} {:>8}",
@@ -384,5 +430,77 @@ pub(crate) fn run(args: &RunArgs, out: &mut impl Write) -> Result<()> {
             m.frames.iter().map(|f| f.step_ms).sum::<f64>() / k,
         )?;
     }
-    write_metrics(args, &mut all, out)
+    write_outputs(args, &mut all, &reports, recorder.as_ref(), out)?;
+    if let Some(index) = stopped_at {
+        writeln!(
+            out,
+            "interrupted: frames 0..{index} are kept in the recording and the metrics"
+        )?;
+        bail!("interrupted after {index} of {n} frames");
+    }
+    Ok(())
+}
+
+/// Writes what a run has so far — metrics, reports — and flushes its recording: at the
+/// end, on an interruption, and before reporting an error midway.
+fn write_outputs(
+    args: &RunArgs,
+    all: &mut [Metrics],
+    reports: &[Vec<StepReport>],
+    recorder: Option<&Recorder>,
+    out: &mut impl Write,
+) -> Result<()> {
+    let flushed = recorder.map(Recorder::flush).transpose();
+    write_metrics(args, all, out)?;
+    super::write_reports(args, reports, out)?;
+    flushed?;
+    if let Some(r) = recorder {
+        writeln!(out, "wrote the recording to {}", r.target())?;
+    }
+    Ok(())
+}
+
+/// A one-line progress bar on stderr (only when stderr is a terminal).
+struct Progress {
+    total: usize,
+    started: Instant,
+    shown: bool,
+}
+
+impl Progress {
+    fn new(total: usize) -> Self {
+        Self {
+            total,
+            started: Instant::now(),
+            shown: std::io::IsTerminal::is_terminal(&std::io::stderr()),
+        }
+    }
+
+    fn update(&mut self, index: usize) {
+        if !self.shown || self.total == 0 {
+            return;
+        }
+        const WIDTH: usize = 30;
+        let done = index * WIDTH / self.total;
+        let elapsed = self.started.elapsed().as_secs_f64();
+        let fps = if elapsed > 0.0 {
+            index as f64 / elapsed
+        } else {
+            0.0
+        };
+        eprint!(
+            "\r[{}{}] frame {}/{} {fps:.1} frames/s ",
+            "#".repeat(done),
+            " ".repeat(WIDTH - done),
+            index + 1,
+            self.total
+        );
+    }
+
+    fn finish(&mut self) {
+        if self.shown {
+            eprintln!();
+            self.shown = false;
+        }
+    }
 }

@@ -27,7 +27,7 @@ use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
 
 use super::{Evidence, EvidenceError, EvidenceModel};
-use crate::dataset::Frame;
+use crate::dataset::{DepthImage, Frame};
 use crate::geometry::{BoxPx, PinholeCamera, Pose};
 use crate::mesh::{TriangleMesh, simplify_to_budget};
 use crate::render::{CpuRenderer, CropCameras, DepthCrops, Renderer};
@@ -131,6 +131,169 @@ impl DepthEvidence {
         // A crop entirely off the image has nothing to compare with.
         b.clipped(camera.width, camera.height).map(|_| b)
     }
+
+    /// Classifies every pixel of one hypothesis' rendered crop (`rendered`, the crop of
+    /// image box `b`) against the observed depth, calls `visit(pixel, class)` for each,
+    /// and returns the hypothesis' evidence triple.
+    fn classify_crop(
+        &self,
+        camera: &PinholeCamera,
+        depth: &DepthImage,
+        b: &BoxPx,
+        rendered: &[f32],
+        mut visit: impl FnMut(usize, PixelClass),
+    ) -> Evidence {
+        let side = self.params.crop_px.max(1);
+        let tau = self.params.tolerance_m as f32;
+        let scale = b.width() / side as f32;
+        let mut counts = Counts::default();
+        for (k, &r) in rendered.iter().enumerate() {
+            if r <= 0.0 {
+                visit(k, PixelClass::Background);
+                continue;
+            }
+            let (col, row) = ((k as u32 % side) as f32, (k as u32 / side) as f32);
+            // Centre of crop pixel (col, row) in image coordinates.
+            let p = Vec2::new(b.x1 + (col + 0.5) * scale, b.y1 + (row + 0.5) * scale);
+            let observed = camera.pixel_of(p).and_then(|(x, y)| depth.at(x, y));
+            let class = match observed {
+                Some(d) if (d - r).abs() <= tau => {
+                    counts.support += 1;
+                    PixelClass::Support
+                }
+                Some(d) if d > r + tau => {
+                    counts.doubt += 1;
+                    PixelClass::Doubt
+                }
+                _ => {
+                    counts.ambiguity += 1;
+                    PixelClass::Ambiguity
+                }
+            };
+            visit(k, class);
+        }
+        let total = counts.support + counts.doubt + counts.ambiguity;
+        if total == 0 {
+            return Evidence::new(0.0, 0.0, 1.0);
+        }
+        let sigma = self.params.support_sigma.max(1e-6);
+        let peak = 1.0 / (sigma * (2.0 * std::f64::consts::PI).sqrt());
+        let n = f64::from(total);
+        let (c, a) = (f64::from(counts.doubt) / n, f64::from(counts.ambiguity) / n);
+        let u = c + self.params.ambiguity_weight * a;
+        Evidence::new(peak * (-(u * u) / (2.0 * sigma * sigma)).exp(), c, a)
+    }
+
+    /// Why `hypothesis` gets the evidence it gets on `frame`: its rendered depth crop and
+    /// the class of every crop pixel. `None` when the hypothesis projects to no crop
+    /// (behind the camera or off the image).
+    pub fn explain(
+        &self,
+        frame: &Frame,
+        hypothesis: &Pose,
+    ) -> Result<Option<Explanation>, EvidenceError> {
+        let depth = Self::checked_depth(frame)?;
+        let camera = frame.camera;
+        let Some(b) = self.crop_box(&camera, hypothesis) else {
+            return Ok(None);
+        };
+        let side = self.params.crop_px.max(1);
+        let mut crops = DepthCrops::new();
+        CpuRenderer::new()
+            .render(
+                &self.mesh,
+                CropCameras::Shared(&camera.crop(&b, side, side)),
+                std::slice::from_ref(hypothesis),
+                &mut crops,
+            )
+            .map_err(|e| EvidenceError::MissingInput {
+                frame: frame.index,
+                what: format!("rendering failed: {e}"),
+            })?;
+        let rendered = crops.crop(0);
+        let mut classes = vec![PixelClass::Background; rendered.len()];
+        let evidence = self.classify_crop(&camera, depth, &b, rendered, |k, c| classes[k] = c);
+        Ok(Some(Explanation {
+            crop: b,
+            side_px: side,
+            rendered_depth_m: rendered.to_vec(),
+            classes,
+            evidence,
+        }))
+    }
+
+    /// The frame's depth image, checked against its camera.
+    fn checked_depth(frame: &Frame) -> Result<&DepthImage, EvidenceError> {
+        let depth = frame
+            .depth
+            .as_ref()
+            .ok_or_else(|| EvidenceError::MissingInput {
+                frame: frame.index,
+                what: "the depth evidence model needs a depth image (this sequence is RGB-only; use an RGB evidence model or --mode rgb)".into(),
+            })?;
+        let camera = frame.camera;
+        if (depth.width(), depth.height()) != (camera.width, camera.height) {
+            return Err(EvidenceError::MissingInput {
+                frame: frame.index,
+                what: format!(
+                    "depth image is {}×{} but the camera is {}×{}",
+                    depth.width(),
+                    depth.height(),
+                    camera.width,
+                    camera.height
+                ),
+            });
+        }
+        Ok(depth)
+    }
+}
+
+/// What one pixel of a hypothesis' rendered crop says about it.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum PixelClass {
+    /// The hypothesis renders nothing here.
+    Background,
+    /// The sensor sees the hypothesised surface (within τ).
+    Support,
+    /// The sensor sees behind the hypothesised surface: free space refutes it.
+    Doubt,
+    /// Something is in front of it, or there is no measurement.
+    Ambiguity,
+}
+
+impl PixelClass {
+    /// The colour a person looks at: support green, doubt red, ambiguity grey,
+    /// background black.
+    pub fn rgb(self) -> [u8; 3] {
+        match self {
+            PixelClass::Background => [0, 0, 0],
+            PixelClass::Support => [40, 200, 70],
+            PixelClass::Doubt => [220, 40, 40],
+            PixelClass::Ambiguity => [150, 150, 150],
+        }
+    }
+}
+
+/// Why a hypothesis got its evidence triple ([`DepthEvidence::explain`]).
+#[derive(Debug, Clone, PartialEq)]
+pub struct Explanation {
+    /// The crop in image coordinates, pixels.
+    pub crop: BoxPx,
+    /// Side of the square crop, pixels.
+    pub side_px: u32,
+    /// The rendered depth, metres, row-major; `0` where the hypothesis renders nothing.
+    pub rendered_depth_m: Vec<f32>,
+    /// The class of each crop pixel, row-major.
+    pub classes: Vec<PixelClass>,
+    /// The evidence triple these classes give.
+    pub evidence: Evidence,
+}
+
+impl Explanation {
+    /// The classes as an RGB image (`side × side × 3` bytes), [`PixelClass::rgb`] colours.
+    pub fn class_rgb(&self) -> Vec<u8> {
+        self.classes.iter().flat_map(|c| c.rgb()).collect()
+    }
 }
 
 /// Counts of the three kinds of object pixels.
@@ -153,26 +316,8 @@ impl EvidenceModel for DepthEvidence {
         out: &mut [Evidence],
     ) -> Result<(), EvidenceError> {
         EvidenceError::check_buffer(hypotheses.len(), out.len())?;
-        let depth = frame
-            .depth
-            .as_ref()
-            .ok_or_else(|| EvidenceError::MissingInput {
-                frame: frame.index,
-                what: "the depth evidence model needs a depth image (this sequence is RGB-only; use an RGB evidence model or --mode rgb)".into(),
-            })?;
+        let depth = Self::checked_depth(frame)?;
         let camera = frame.camera;
-        if (depth.width(), depth.height()) != (camera.width, camera.height) {
-            return Err(EvidenceError::MissingInput {
-                frame: frame.index,
-                what: format!(
-                    "depth image is {}×{} but the camera is {}×{}",
-                    depth.width(),
-                    depth.height(),
-                    camera.width,
-                    camera.height
-                ),
-            });
-        }
         let mut guard = self
             .buffers
             .lock()
@@ -210,45 +355,15 @@ impl EvidenceModel for DepthEvidence {
                 frame: frame.index,
                 what: format!("rendering failed: {e}"),
             })?;
-        let tau = self.params.tolerance_m as f32;
-        let sigma = self.params.support_sigma.max(1e-6);
-        let peak = 1.0 / (sigma * (2.0 * std::f64::consts::PI).sqrt());
-        let w_a = self.params.ambiguity_weight;
         let crops = &*crops;
         out.par_iter_mut()
             .enumerate()
             .zip(boxes.par_iter())
             .with_min_len(16)
             .for_each(|((i, e), b)| {
-                let Some(b) = b else {
-                    *e = Evidence::new(0.0, 0.0, 1.0);
-                    return;
-                };
-                let scale = b.width() / side as f32;
-                let rendered = crops.crop(i);
-                let mut counts = Counts::default();
-                for (k, &r) in rendered.iter().enumerate() {
-                    if r <= 0.0 {
-                        continue;
-                    }
-                    let (col, row) = ((k as u32 % side) as f32, (k as u32 / side) as f32);
-                    // Centre of crop pixel (col, row) in image coordinates.
-                    let p = Vec2::new(b.x1 + (col + 0.5) * scale, b.y1 + (row + 0.5) * scale);
-                    let observed = camera.pixel_of(p).and_then(|(x, y)| depth.at(x, y));
-                    match observed {
-                        Some(d) if (d - r).abs() <= tau => counts.support += 1,
-                        Some(d) if d > r + tau => counts.doubt += 1,
-                        _ => counts.ambiguity += 1,
-                    }
-                }
-                let total = counts.support + counts.doubt + counts.ambiguity;
-                *e = if total == 0 {
-                    Evidence::new(0.0, 0.0, 1.0)
-                } else {
-                    let n = f64::from(total);
-                    let (c, a) = (f64::from(counts.doubt) / n, f64::from(counts.ambiguity) / n);
-                    let u = c + w_a * a;
-                    Evidence::new(peak * (-(u * u) / (2.0 * sigma * sigma)).exp(), c, a)
+                *e = match b {
+                    Some(b) => self.classify_crop(&camera, depth, b, crops.crop(i), |_, _| {}),
+                    None => Evidence::new(0.0, 0.0, 1.0),
                 };
             });
         Ok(())

@@ -15,7 +15,7 @@ mod analytic;
 mod depth;
 
 pub use analytic::{AnalyticEvidence, AnalyticEvidenceParams};
-pub use depth::{DepthEvidence, DepthEvidenceParams};
+pub use depth::{DepthEvidence, DepthEvidenceParams, Explanation, PixelClass};
 
 use serde::{Deserialize, Serialize};
 

@@ -1,0 +1,436 @@
+//! Rerun recordings, read back with Rerun's own tools (`rerun rrd verify` and the Python
+//! SDK's `RrdReader`, through `tests/tools/read_recording.py`): the entity paths, the
+//! frames on the `frame` timeline, per-particle values equal to the `StepReport`s they
+//! came from, and nothing lost when a run is interrupted or fails midway.
+#![allow(clippy::unwrap_used, clippy::expect_used)]
+
+mod common;
+
+use std::path::{Path, PathBuf};
+use std::process::{Command, Stdio};
+use std::sync::Arc;
+
+use beliefscope::dataset::Sequence;
+use beliefscope::dataset::synth::{SynthScenario, SynthSequence};
+use beliefscope::evidence::{DepthEvidence, DepthEvidenceParams};
+use beliefscope::filter::RuleConfig;
+use beliefscope::record::{RecordTarget, Recorder};
+use beliefscope::{EvidenceModel, ParticleFilter, StepReport, TrackerConfig};
+use serde_json::Value;
+
+fn scratch(tag: &str) -> PathBuf {
+    let dir = std::env::temp_dir().join(format!("beliefscope-record-{tag}-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&dir);
+    std::fs::create_dir_all(&dir).unwrap();
+    dir
+}
+
+/// The Python with the Rerun SDK (`BELIEFSCOPE_PYTHON`, set by `.ci/run`, else
+/// `python3`), or `None` with a skip message. `BELIEFSCOPE_REQUIRE_RERUN=1` turns the skip
+/// into a failure, so CI cannot pass without reading the recordings.
+fn python_with_rerun() -> Option<String> {
+    let python = std::env::var("BELIEFSCOPE_PYTHON").unwrap_or_else(|_| "python3".into());
+    let ok = Command::new(&python)
+        .args(["-c", "import rerun.experimental"])
+        .output()
+        .is_ok_and(|o| o.status.success());
+    if ok {
+        return Some(python);
+    }
+    assert!(
+        std::env::var("BELIEFSCOPE_REQUIRE_RERUN").is_err(),
+        "BELIEFSCOPE_REQUIRE_RERUN is set but {python} has no rerun-sdk"
+    );
+    eprintln!("skipped: {python} has no rerun-sdk (pip install rerun-sdk==0.36.3)");
+    None
+}
+
+/// `rerun rrd verify FILE` through the SDK's command line.
+fn verify(python: &str, file: &Path) {
+    let out = Command::new(python)
+        .args(["-m", "rerun", "rrd", "verify"])
+        .arg(file)
+        .output()
+        .unwrap();
+    assert!(
+        out.status.success(),
+        "rerun rrd verify {}: {}{}",
+        file.display(),
+        String::from_utf8_lossy(&out.stdout),
+        String::from_utf8_lossy(&out.stderr)
+    );
+}
+
+/// What `read_recording.py` finds in the file, with the values of `entities`.
+fn read(python: &str, file: &Path, entities: &[&str]) -> Value {
+    let script = Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/tools/read_recording.py");
+    let out = Command::new(python)
+        .arg(script)
+        .arg(file)
+        .args(entities)
+        .output()
+        .unwrap();
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    serde_json::from_slice(&out.stdout).unwrap()
+}
+
+fn frames_of(summary: &Value, entity: &str) -> Vec<u64> {
+    summary["frames"][entity]
+        .as_array()
+        .unwrap_or_else(|| panic!("no frames for {entity}"))
+        .iter()
+        .map(|v| v.as_u64().unwrap())
+        .collect()
+}
+
+/// The per-row values of one column of an entity at one frame, flattened to numbers
+/// (the reader gives every float as the bits of its double).
+fn column(summary: &Value, entity: &str, name: &str, frame: usize) -> Vec<f64> {
+    fn flatten(v: &Value, out: &mut Vec<f64>) {
+        match v {
+            Value::Array(a) => a.iter().for_each(|x| flatten(x, out)),
+            Value::Number(n) => out.push(f64::from_bits(n.as_u64().unwrap())),
+            other => panic!("not a number: {other}"),
+        }
+    }
+    let v = &summary["values"][entity][name][frame.to_string()];
+    assert!(!v.is_null(), "{entity} has no {name} at frame {frame}");
+    let mut out = Vec::new();
+    flatten(v, &mut out);
+    out
+}
+
+#[test]
+fn a_recording_reads_back_with_the_reports_it_came_from() {
+    let Some(python) = python_with_rerun() else {
+        return;
+    };
+    let sequence = SynthSequence::new(SynthScenario::named("occluded-mug").unwrap()).unwrap();
+    let object = sequence.objects()[0].name.clone();
+    let mesh = sequence.mesh(&object).unwrap().clone();
+    let depth = Arc::new(DepthEvidence::new(&mesh, DepthEvidenceParams::default()));
+    let evidence: Arc<dyn EvidenceModel> = depth.clone();
+    let trackers = ["chpf", "srl"];
+    let mut filters: Vec<ParticleFilter> = trackers
+        .iter()
+        .map(|rule| {
+            let config = TrackerConfig {
+                particles: 40,
+                ..TrackerConfig::with_rule(RuleConfig::default_for(rule).unwrap())
+            };
+            ParticleFilter::new(*rule, config, &object, evidence.clone(), 7).unwrap()
+        })
+        .collect();
+    let dir = scratch("library");
+    let file = dir.join("run.rrd");
+    let frames = 6;
+    let mut reports: Vec<Vec<StepReport>> = vec![Vec::new(); trackers.len()];
+    {
+        let recorder = Recorder::open(&RecordTarget::Save(file.clone()), "test run").unwrap();
+        for index in 0..frames {
+            let frame = sequence.frame(index).unwrap();
+            if index == 0 {
+                let names: Vec<(&str, &str)> =
+                    trackers.iter().map(|t| (*t, object.as_str())).collect();
+                recorder
+                    .log_scene(&frame.camera, &[(object.as_str(), &mesh)], &names)
+                    .unwrap();
+            }
+            recorder.log_frame(&frame).unwrap();
+            for (k, filter) in filters.iter_mut().enumerate() {
+                let report = filter.step(&frame).unwrap();
+                recorder.log_step(&report, &frame.camera, k).unwrap();
+                let best = report.best().unwrap().camera_from_object;
+                if let Some(explanation) = depth.explain(&frame, &best).unwrap() {
+                    recorder
+                        .log_explanation(&report.tracker, &explanation)
+                        .unwrap();
+                }
+                recorder.log_error(&report.tracker, 0.01, 0.005).unwrap();
+                reports[k].push(report);
+            }
+        }
+        recorder.flush().unwrap();
+    }
+    verify(&python, &file);
+    let particles: Vec<String> = trackers
+        .iter()
+        .map(|t| format!("/trackers/{t}/particles"))
+        .collect();
+    let mut wanted: Vec<&str> = particles.iter().map(String::as_str).collect();
+    wanted.push("/trackers/chpf/rate");
+    wanted.push("/trackers/chpf/ess");
+    let summary = read(&python, &file, &wanted);
+    assert_eq!(summary["recordings"], 1);
+
+    let entities: Vec<&str> = summary["entities"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|v| v.as_str().unwrap())
+        .collect();
+    let mut expected = vec![
+        "/".to_string(),
+        "/world/camera".into(),
+        "/world/camera/rgb".into(),
+        "/world/camera/depth".into(),
+        format!("/world/gt/{object}"),
+    ];
+    for t in trackers {
+        for leaf in [
+            "particles",
+            "estimate",
+            "rate",
+            "ess",
+            "mean/likelihood",
+            "mean/doubt",
+            "mean/ambiguity",
+            "best/depth",
+            "best/evidence",
+        ] {
+            expected.push(format!("/trackers/{t}/{leaf}"));
+        }
+        expected.push(format!("/world/camera/projections/{t}"));
+        expected.push(format!("/metrics/{t}/add"));
+        expected.push(format!("/metrics/{t}/add_s"));
+    }
+    for e in &expected {
+        assert!(
+            entities.contains(&e.as_str()),
+            "{e} missing from {entities:?}"
+        );
+    }
+    for e in ["/", "/world/camera"] {
+        assert!(
+            summary["static"].as_array().unwrap().iter().any(|s| s == e),
+            "{e} is not static"
+        );
+    }
+
+    let all_frames: Vec<u64> = (0..frames as u64).collect();
+    for e in expected.iter().skip(2) {
+        if e.starts_with("/world/gt") || e.ends_with("estimate") {
+            // Static mesh plus a transform per frame.
+            assert_eq!(frames_of(&summary, e), all_frames, "{e}");
+            continue;
+        }
+        assert_eq!(frames_of(&summary, e), all_frames, "{e}");
+    }
+
+    for (t, tracker_reports) in trackers.iter().zip(&reports) {
+        let entity = format!("/trackers/{t}/particles");
+        for report in tracker_reports {
+            let f = report.frame;
+            let got = |name: &str| column(&summary, &entity, name, f);
+            let want = |g: fn(&beliefscope::Evidence) -> f64| -> Vec<f64> {
+                report.evidence.iter().map(g).collect()
+            };
+            assert_eq!(got("likelihood"), want(|e| e.likelihood), "{t} frame {f}");
+            assert_eq!(got("doubt"), want(|e| e.doubt), "{t} frame {f}");
+            assert_eq!(got("ambiguity"), want(|e| e.ambiguity), "{t} frame {f}");
+            assert_eq!(got("weight"), report.weights, "{t} frame {f}");
+            let positions: Vec<f64> = report
+                .particles
+                .iter()
+                .flat_map(|p| p.camera_from_object.translation.to_array())
+                .map(f64::from)
+                .collect();
+            assert_eq!(got("Points3D:positions"), positions, "{t} frame {f}");
+        }
+    }
+    for report in &reports[0] {
+        let f = report.frame;
+        assert_eq!(
+            column(&summary, "/trackers/chpf/rate", "Scalars:scalars", f),
+            vec![report.plan.rate]
+        );
+        assert_eq!(
+            column(&summary, "/trackers/chpf/ess", "Scalars:scalars", f),
+            vec![report.ess]
+        );
+    }
+    let _ = std::fs::remove_dir_all(dir);
+}
+
+fn beliefscope(args: &[&str], dir: &Path) -> Command {
+    let mut cmd = Command::new(env!("CARGO_BIN_EXE_beliefscope"));
+    cmd.args(args).current_dir(dir);
+    cmd
+}
+
+#[test]
+fn run_save_writes_the_default_name_and_every_frame() {
+    let Some(python) = python_with_rerun() else {
+        return;
+    };
+    let dir = scratch("cli");
+    let out = beliefscope(
+        &[
+            "run",
+            "--sequence",
+            "builtin:banana-flip",
+            "--tracker",
+            "chpf,augmcl",
+            "--particles",
+            "30",
+            "--frames",
+            "4",
+            "--seed",
+            "3",
+            "--save",
+        ],
+        &dir,
+    )
+    .output()
+    .unwrap();
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let file = dir.join("recordings/banana-flip-banana-chpf-augmcl-s3.rrd");
+    assert!(
+        file.exists(),
+        "no {}; stdout: {}",
+        file.display(),
+        String::from_utf8_lossy(&out.stdout)
+    );
+    verify(&python, &file);
+    let summary = read(&python, &file, &[]);
+    for t in ["chpf", "augmcl"] {
+        assert_eq!(
+            frames_of(&summary, &format!("/trackers/{t}/particles")),
+            vec![0, 1, 2, 3]
+        );
+        assert_eq!(
+            frames_of(&summary, &format!("/metrics/{t}/add_s")),
+            vec![0, 1, 2, 3]
+        );
+    }
+    let _ = std::fs::remove_dir_all(dir);
+}
+
+#[test]
+fn an_interrupted_run_keeps_the_frames_it_did() {
+    let Some(python) = python_with_rerun() else {
+        return;
+    };
+    let dir = scratch("interrupt");
+    let file = dir.join("long.rrd");
+    let metrics = dir.join("m.json");
+    let mut child = beliefscope(
+        &[
+            "run",
+            "--sequence",
+            "builtin:occluded-mug",
+            "--tracker",
+            "chpf",
+            "--particles",
+            "100",
+            "--save",
+            file.to_str().unwrap(),
+            "--metrics",
+            metrics.to_str().unwrap(),
+        ],
+        &dir,
+    )
+    .stdout(Stdio::piped())
+    .stderr(Stdio::piped())
+    .spawn()
+    .unwrap();
+    // Wait until frames have been recorded (the file grows past its header and scene),
+    // then interrupt the run as Ctrl-C would.
+    let start = std::time::Instant::now();
+    let mut grown = false;
+    while start.elapsed().as_secs() < 120 {
+        std::thread::sleep(std::time::Duration::from_millis(200));
+        if std::fs::metadata(&file).is_ok_and(|m| m.len() > 400_000) {
+            grown = true;
+            break;
+        }
+        if child.try_wait().unwrap().is_some() {
+            break;
+        }
+    }
+    assert!(grown, "the recording never grew");
+    let status = Command::new("kill")
+        .args(["-INT", &child.id().to_string()])
+        .status()
+        .unwrap();
+    assert!(status.success());
+    let out = child.wait_with_output().unwrap();
+    let stdout = String::from_utf8_lossy(&out.stdout);
+    assert!(!out.status.success(), "an interrupted run reports it");
+    assert!(stdout.contains("interrupted"), "{stdout}");
+    verify(&python, &file);
+    let summary = read(&python, &file, &[]);
+    let recorded = frames_of(&summary, "/trackers/chpf/particles");
+    let total = SynthScenario::named("occluded-mug").unwrap().frames as u64;
+    assert!(!recorded.is_empty() && (recorded.len() as u64) < total);
+    assert_eq!(recorded, (0..recorded.len() as u64).collect::<Vec<_>>());
+    // The metrics hold the same frames.
+    let m: Value = serde_json::from_slice(&std::fs::read(&metrics).unwrap()).unwrap();
+    assert_eq!(m["frames"].as_array().unwrap().len(), recorded.len());
+    let _ = std::fs::remove_dir_all(dir);
+}
+
+#[test]
+fn a_run_that_fails_midway_keeps_its_recording() {
+    let Some(python) = python_with_rerun() else {
+        return;
+    };
+    let dir = scratch("fail");
+    // A YCB-Video copy of a built-in sequence with frame 3's depth image truncated.
+    let out = beliefscope(
+        &[
+            "synth",
+            "banana-flip",
+            "--out",
+            dir.to_str().unwrap(),
+            "--format",
+            "ycb",
+            "--frames",
+            "6",
+        ],
+        &dir,
+    )
+    .output()
+    .unwrap();
+    assert!(out.status.success());
+    let scene = dir.join("data/0000");
+    let broken = scene.join("000004-depth.png");
+    let bytes = std::fs::read(&broken).unwrap();
+    std::fs::write(&broken, &bytes[..bytes.len() / 3]).unwrap();
+    let file = dir.join("fail.rrd");
+    let out = beliefscope(
+        &[
+            "run",
+            "--sequence",
+            scene.to_str().unwrap(),
+            "--tracker",
+            "chpf",
+            "--particles",
+            "30",
+            "--save",
+            file.to_str().unwrap(),
+        ],
+        &dir,
+    )
+    .output()
+    .unwrap();
+    assert!(!out.status.success());
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert!(stderr.contains("000004-depth.png"), "{stderr}");
+    verify(&python, &file);
+    let summary = read(&python, &file, &[]);
+    // Frame index 3 is file 000004: frames 0, 1 and 2 were done.
+    assert_eq!(
+        frames_of(&summary, "/trackers/chpf/particles"),
+        vec![0, 1, 2]
+    );
+    let _ = std::fs::remove_dir_all(dir);
+}
