@@ -200,3 +200,46 @@ fn bench_prints_computed_figures_as_json() {
         assert!(t["fps"].as_f64().expect("number") > 0.0);
     }
 }
+
+#[test]
+fn rgb_mode_runs_without_depth_and_says_so_in_the_metrics() {
+    let dir = std::env::temp_dir().join(format!("beliefscope-cli-rgb-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let metrics = dir.join("m.json");
+    let (ok, stdout, stderr) = beliefscope(&[
+        "run",
+        "--sequence",
+        "builtin:banana-flip",
+        "--mode",
+        "rgb",
+        "--tracker",
+        "chpf",
+        "--particles",
+        "40",
+        "--frames",
+        "4",
+        "--metrics",
+        metrics.to_str().unwrap(),
+    ]);
+    assert!(ok, "{stderr}");
+    assert!(stdout.contains("mode rgb"), "{stdout}");
+    let m: serde_json::Value = serde_json::from_slice(&std::fs::read(&metrics).unwrap()).unwrap();
+    assert_eq!(m["mode"], "rgb");
+    let frames = m["frames"].as_array().unwrap();
+    assert_eq!(frames.len(), 4);
+    // The colour model scored the particles: some doubt and some support.
+    assert!(
+        frames
+            .iter()
+            .all(|f| f["mean_likelihood"].as_f64().unwrap() > 0.0)
+    );
+    assert!(
+        frames
+            .iter()
+            .any(|f| f["mean_doubt"].as_f64().unwrap() > 0.0)
+    );
+    let (ok, _, stderr) =
+        beliefscope(&["run", "--sequence", "builtin:banana-flip", "--mode", "grey"]);
+    assert!(!ok && stderr.contains("expected rgbd or rgb"), "{stderr}");
+    let _ = std::fs::remove_dir_all(dir);
+}

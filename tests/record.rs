@@ -434,3 +434,31 @@ fn a_run_that_fails_midway_keeps_its_recording() {
     );
     let _ = std::fs::remove_dir_all(dir);
 }
+
+#[test]
+fn spawn_without_a_viewer_says_how_to_install_one() {
+    let dir = scratch("spawn");
+    let out = beliefscope(
+        &[
+            "run",
+            "--sequence",
+            "builtin:banana-flip",
+            "--frames",
+            "2",
+            "--particles",
+            "10",
+            "--tracker",
+            "chpf",
+            "--spawn",
+        ],
+        &dir,
+    )
+    .env("PATH", &dir)
+    .output()
+    .unwrap();
+    assert!(!out.status.success());
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert!(stderr.contains("spawned viewer"), "{stderr}");
+    assert!(stderr.contains("rerun-sdk==0.36.3"), "{stderr}");
+    let _ = std::fs::remove_dir_all(dir);
+}

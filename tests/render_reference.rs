@@ -6,7 +6,9 @@
 
 use beliefscope::geometry::{PinholeCamera, Pose, uniform_rotation};
 use beliefscope::mesh::{TriangleMesh, builtin};
-use beliefscope::render::{CpuRenderer, CropCameras, DepthCrops, Renderer, WgpuRenderer};
+use beliefscope::render::{
+    CpuRenderer, CropCameras, DepthCrops, Renderer, WgpuRenderer, reference_case,
+};
 use glam::{DVec3, Vec3};
 use rand::{Rng, SeedableRng};
 use rand_xoshiro::Xoshiro256PlusPlus;
@@ -365,4 +367,40 @@ fn bad_requests_are_errors() {
     r.render(&mesh, CropCameras::Shared(&camera), &[behind], &mut crops)
         .unwrap();
     assert_eq!(crops.mask_count(0), 0);
+}
+
+#[test]
+fn the_fused_render_hands_each_hypothesis_the_crop_render_would_give() {
+    let (mesh, camera, poses) = reference_case(64, 37, 11);
+    let mut crops = DepthCrops::new();
+    let renderer = CpuRenderer::new();
+    renderer
+        .clone()
+        .render(&mesh, CropCameras::Shared(&camera), &poses, &mut crops)
+        .unwrap();
+    let mut fused: Vec<Vec<f32>> = vec![Vec::new(); poses.len()];
+    renderer
+        .render_reduce(
+            &mesh,
+            CropCameras::Shared(&camera),
+            &poses,
+            &mut fused,
+            |_, crop| crop.to_vec(),
+        )
+        .unwrap();
+    for (i, crop) in fused.iter().enumerate() {
+        assert_eq!(crop.as_slice(), crops.crop(i), "hypothesis {i}");
+    }
+    let mut short = vec![0usize; 3];
+    assert!(
+        renderer
+            .render_reduce(
+                &mesh,
+                CropCameras::Shared(&camera),
+                &poses,
+                &mut short,
+                |_, c| c.len()
+            )
+            .is_err()
+    );
 }

@@ -51,6 +51,8 @@ struct TrackFigure {
 struct RecordFigure {
     tracker: String,
     particles: usize,
+    /// Whether the frame's RGB and depth images were recorded too.
+    images: bool,
     /// One step without recording, milliseconds (median).
     step_ms: f64,
     /// One step and its recording (frame images, particles, scalars, best-particle
@@ -178,37 +180,46 @@ fn record_figures(seconds: f64) -> Result<Vec<RecordFigure>> {
         next(&mut f);
         Ok(())
     })?;
-    let path = std::env::temp_dir().join(format!("beliefscope-bench-{}.rrd", std::process::id()));
-    let recorder = Recorder::open(&RecordTarget::Save(path.clone()), "bench")?;
-    recorder.log_scene(
-        &f.camera,
-        &[(object.as_str(), &mesh)],
-        &[("chpf", object.as_str())],
-    )?;
-    let recorded = median_time(seconds, || {
-        let report = filter.step(&f)?;
-        recorder.log_frame(&f)?;
-        recorder.log_step(&report, &f.camera, 0)?;
-        if let Some(best) = report.best()
-            && let Some(e) = depth.explain(&f, &best.camera_from_object)?
-        {
-            recorder.log_explanation("chpf", &e)?;
-        }
-        recorder.log_error("chpf", 0.0, 0.0)?;
-        next(&mut f);
-        Ok(())
-    });
-    recorder.flush()?;
-    drop(recorder);
-    let _ = std::fs::remove_file(&path);
-    let recorded = recorded?;
-    Ok(vec![RecordFigure {
-        tracker: "chpf".into(),
-        particles: n,
-        step_ms: step * 1e3,
-        recorded_step_ms: recorded * 1e3,
-        record_share: ((recorded - step) / recorded).max(0.0),
-    }])
+    let mut out = Vec::new();
+    for images in [true, false] {
+        let path = std::env::temp_dir().join(format!(
+            "beliefscope-bench-{}-{images}.rrd",
+            std::process::id()
+        ));
+        let recorder =
+            Recorder::open(&RecordTarget::Save(path.clone()), "bench")?.with_images(images);
+        recorder.log_scene(
+            &f.camera,
+            &[(object.as_str(), &mesh)],
+            &[("chpf", object.as_str())],
+        )?;
+        let recorded = median_time(seconds, || {
+            let report = filter.step(&f)?;
+            recorder.log_frame(&f)?;
+            recorder.log_step(&report, &f.camera, 0)?;
+            if let Some(best) = report.best()
+                && let Some(e) = depth.explain(&f, &best.camera_from_object)?
+            {
+                recorder.log_explanation("chpf", &e)?;
+            }
+            recorder.log_error("chpf", 0.0, 0.0)?;
+            next(&mut f);
+            Ok(())
+        });
+        recorder.flush()?;
+        drop(recorder);
+        let _ = std::fs::remove_file(&path);
+        let recorded = recorded?;
+        out.push(RecordFigure {
+            tracker: "chpf".into(),
+            particles: n,
+            images,
+            step_ms: step * 1e3,
+            recorded_step_ms: recorded * 1e3,
+            record_share: ((recorded - step) / recorded).max(0.0),
+        });
+    }
+    Ok(out)
 }
 
 /// Repeats `f` for about `seconds` (at least three times) and returns the median duration
@@ -396,15 +407,16 @@ pub(crate) fn run(json: bool, seconds: f64, out: &mut impl Write) -> Result<()> 
     writeln!(out, "recording to an .rrd file (same frame, 128×128 crops)")?;
     writeln!(
         out,
-        "{:<8} {:>9} {:>10} {:>14} {:>14}",
-        "tracker", "particles", "step_ms", "recorded_ms", "record_share"
+        "{:<8} {:>9} {:>7} {:>10} {:>14} {:>14}",
+        "tracker", "particles", "images", "step_ms", "recorded_ms", "record_share"
     )?;
     for r in &figures.record {
         writeln!(
             out,
-            "{:<8} {:>9} {:>10.2} {:>14.2} {:>13.1}%",
+            "{:<8} {:>9} {:>7} {:>10.2} {:>14.2} {:>13.1}%",
             r.tracker,
             r.particles,
+            if r.images { "yes" } else { "no" },
             r.step_ms,
             r.recorded_step_ms,
             100.0 * r.record_share

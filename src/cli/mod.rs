@@ -130,6 +130,10 @@ pub(crate) struct RunArgs {
     /// Serve the recording over gRPC for viewers to connect to (`rerun --connect`).
     #[arg(long, conflicts_with = "save")]
     serve: bool,
+    /// Put the frames' RGB and depth images in the recording (`--record-images false`
+    /// for small files: particles, estimates and plots only).
+    #[arg(long, default_value_t = true, action = clap::ArgAction::Set)]
+    record_images: bool,
     /// Also record each tracker's best particle's rendered depth and its
     /// support/doubt/ambiguity image (on by default; `--explain false` to skip).
     #[arg(long, default_value_t = true, action = clap::ArgAction::Set)]
@@ -344,7 +348,12 @@ fn run(args: &RunArgs, out: &mut impl Write) -> Result<()> {
         "step_us"
     )?;
     let recorder = match args.record_target(&object) {
-        Some(target) => Some(open_recorder(&target, &args.recording_name(&object), out)?),
+        Some(target) => Some(open_recorder(
+            args,
+            &target,
+            &args.recording_name(&object),
+            out,
+        )?),
         None => None,
     };
     if let (Some(recorder), Some(first)) = (&recorder, scenario.frames.first()) {
@@ -432,6 +441,7 @@ fn run(args: &RunArgs, out: &mut impl Write) -> Result<()> {
 
 /// Opens a recording (creating the folder of a file) and says where it goes.
 pub(crate) fn open_recorder(
+    args: &RunArgs,
     target: &beliefscope::record::RecordTarget,
     name: &str,
     out: &mut impl Write,
@@ -441,7 +451,8 @@ pub(crate) fn open_recorder(
     {
         std::fs::create_dir_all(dir).with_context(|| format!("creating {}", dir.display()))?;
     }
-    let recorder = beliefscope::record::Recorder::open(target, name)?;
+    let recorder =
+        beliefscope::record::Recorder::open(target, name)?.with_images(args.record_images);
     writeln!(out, "recording to {}", recorder.target())?;
     Ok(recorder)
 }

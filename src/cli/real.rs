@@ -8,6 +8,7 @@ use std::sync::Arc;
 use std::time::Instant;
 
 use anyhow::{Context, Result, bail};
+use beliefscope::dataset::Frame;
 use beliefscope::dataset::Sequence;
 use beliefscope::dataset::bop::{BopScene, write_bop_scene};
 use beliefscope::dataset::detector::{
@@ -16,7 +17,9 @@ use beliefscope::dataset::detector::{
 use beliefscope::dataset::synth::{SynthScenario, SynthSequence};
 use beliefscope::dataset::ycb::{YcbVideoScene, write_ycb_scene};
 use beliefscope::eval::{ModelPoints, vocap_auc};
-use beliefscope::evidence::{DepthEvidence, DepthEvidenceParams};
+use beliefscope::evidence::{
+    ColourModel, DepthEvidence, DepthEvidenceParams, RgbEvidence, RgbEvidenceParams,
+};
 use beliefscope::filter::DepthSource;
 use beliefscope::mesh::{TriangleMesh, load_obj, load_ply, load_xyz};
 use beliefscope::record::Recorder;
@@ -99,8 +102,15 @@ fn write_metrics(args: &RunArgs, all: &mut [Metrics], out: &mut impl Write) -> R
     Ok(())
 }
 
-/// The sequence, the tracked object, its mesh and its model points for ADD.
-type Opened = (Box<dyn Sequence>, String, TriangleMesh, Vec<Vec3>);
+/// The sequence, the tracked object, its mesh, its model points for ADD, and its model
+/// colours when the model has them (for the RGB evidence model).
+type Opened = (
+    Box<dyn Sequence>,
+    String,
+    TriangleMesh,
+    Vec<Vec3>,
+    Option<ColourModel>,
+);
 
 fn pick_object(sequence: &dyn Sequence, wanted: Option<&String>, source: &str) -> Result<String> {
     match wanted {
@@ -139,7 +149,14 @@ fn open(args: &RunArgs) -> Result<Opened> {
             .context("the built-in object has no mesh")?;
         // Model points for ADD: a fixed area-uniform sample of the surface.
         let points = mesh.sample_surface(2000, &mut Xoshiro256PlusPlus::seed_from_u64(0));
-        return Ok((Box::new(sequence), object, mesh, points));
+        // A built-in object is made of one material: its colour is its model colour.
+        let colours = sequence
+            .scenario()
+            .objects
+            .iter()
+            .find(|o| o.name == object)
+            .and_then(|o| ColourModel::from_material(&[o.color]));
+        return Ok((Box::new(sequence), object, mesh, points, colours));
     }
     let dir = Path::new(&args.sequence);
     if !dir.is_dir() {
@@ -161,7 +178,11 @@ fn open(args: &RunArgs) -> Result<Opened> {
         let ply = load_ply(&scene.model_path(&object), 0.001)?;
         // BOP evaluates ADD on the model's vertices.
         let points = ply.mesh.positions.clone();
-        return Ok((Box::new(scene), object, ply.mesh, points));
+        let colours = ply
+            .colors
+            .as_ref()
+            .and_then(|c| ColourModel::from_colours(c.iter().copied(), 0.02));
+        return Ok((Box::new(scene), object, ply.mesh, points, colours));
     }
     let scene = YcbVideoScene::open(dir, args.models.as_deref())
         .with_context(|| format!("opening {} as a YCB-Video scene", dir.display()))?;
@@ -169,7 +190,9 @@ fn open(args: &RunArgs) -> Result<Opened> {
     let model_dir = scene.model_dir(&object);
     let mesh = load_obj(&model_dir.join("textured_simple.obj"))?;
     let points = load_xyz(&model_dir.join("points.xyz"))?;
-    Ok((Box::new(scene), object, mesh, points))
+    // `textured_simple.obj` refers to a texture the YCB-Video release does not always
+    // ship; the RGB model then learns the colours from the first detection.
+    Ok((Box::new(scene), object, mesh, points, None))
 }
 
 /// Prints the built-in synthetic sequences.
@@ -262,14 +285,12 @@ pub(crate) fn write_synth(
 
 /// Runs the trackers on a recorded or built-in sequence.
 pub(crate) fn run(args: &RunArgs, out: &mut impl Write) -> Result<()> {
-    let depth_source = match args.mode.as_str() {
-        "rgbd" => DepthSource::Measured,
-        "rgb" => bail!(
-            "--mode rgb needs an RGB evidence model, which this build does not have yet; use --mode rgbd"
-        ),
+    let (depth_source, rgb_mode) = match args.mode.as_str() {
+        "rgbd" => (DepthSource::Measured, false),
+        "rgb" => (DepthSource::Uniform, true),
         other => bail!("--mode `{other}`: expected rgbd or rgb"),
     };
-    let (scene, object, mesh, points) = open(args)?;
+    let (scene, object, mesh, points, model_colours) = open(args)?;
     let model_points = ModelPoints::new(points);
     let detector = match args.detector.as_str() {
         "dataset" => None,
@@ -289,8 +310,29 @@ pub(crate) fn run(args: &RunArgs, out: &mut impl Write) -> Result<()> {
             .and_then(|o| o.label),
         flip_axis: Some(longest_axis(&mesh)),
     };
-    let depth_evidence = Arc::new(DepthEvidence::new(&mesh, DepthEvidenceParams::default()));
-    let evidence: Arc<dyn EvidenceModel> = depth_evidence.clone();
+    let detect = |frame: &mut Frame| {
+        if let Some(detector) = &detector {
+            let (detections, estimates) = detector.detect(frame, &[detector_object]);
+            frame.detections = detections;
+            frame.pose_estimates = estimates;
+        }
+        if rgb_mode {
+            // RGB mode: nothing downstream may use depth.
+            frame.depth = None;
+        }
+    };
+    let (evidence, depth_evidence): (Arc<dyn EvidenceModel>, Option<Arc<DepthEvidence>>) =
+        if rgb_mode {
+            let colours = match model_colours {
+                Some(c) => c,
+                None => learn_colours(scene.as_ref(), &object, &detect)?,
+            };
+            let model = RgbEvidence::new(&mesh, colours, RgbEvidenceParams::default());
+            (Arc::new(model), None)
+        } else {
+            let model = Arc::new(DepthEvidence::new(&mesh, DepthEvidenceParams::default()));
+            (model.clone(), Some(model))
+        };
     let mut filters = Vec::new();
     let mut all = Vec::new();
     for mut config in tracker_configs(args)? {
@@ -323,6 +365,7 @@ pub(crate) fn run(args: &RunArgs, out: &mut impl Write) -> Result<()> {
     )?;
     let recorder = match args.record_target(&object) {
         Some(target) => Some(super::open_recorder(
+            args,
             &target,
             &args.recording_name(&object),
             out,
@@ -357,11 +400,7 @@ pub(crate) fn run(args: &RunArgs, out: &mut impl Write) -> Result<()> {
             }
             recorder.log_frame(&frame)?;
         }
-        if let Some(detector) = &detector {
-            let (detections, estimates) = detector.detect(&frame, &[detector_object]);
-            frame.detections = detections;
-            frame.pose_estimates = estimates;
-        }
+        detect(&mut frame);
         let truth = frame.ground_truth(&object).copied();
         for (k, (filter, metrics)) in filters.iter_mut().zip(all.iter_mut()).enumerate() {
             let start = Instant::now();
@@ -386,6 +425,7 @@ pub(crate) fn run(args: &RunArgs, out: &mut impl Write) -> Result<()> {
                     recorder.log_error(&report.tracker, add, add_s)?;
                 }
                 if args.explain
+                    && let Some(depth_evidence) = &depth_evidence
                     && let Some(best) = report.best()
                     && let Some(explanation) =
                         depth_evidence.explain(&frame, &best.camera_from_object)?
@@ -439,6 +479,31 @@ pub(crate) fn run(args: &RunArgs, out: &mut impl Write) -> Result<()> {
         bail!("interrupted after {index} of {n} frames");
     }
     Ok(())
+}
+
+/// The object's colours learnt from what the first frame's detection box shows (its
+/// central half), for models without colours.
+fn learn_colours(
+    scene: &dyn Sequence,
+    object: &str,
+    detect: &impl Fn(&mut Frame),
+) -> Result<ColourModel> {
+    let mut first = scene
+        .frame(0)
+        .context("reading frame 0 to learn the object's colours")?;
+    detect(&mut first);
+    let rgb = first
+        .rgb
+        .as_ref()
+        .context("--mode rgb needs colour images, and frame 0 has none")?;
+    let detection = first.detection(object).with_context(|| {
+        format!(
+            "--mode rgb: the model of `{object}` has no colours, and frame 0 has no detection box of it to learn them from"
+        )
+    })?;
+    ColourModel::from_box(rgb, &detection.bbox, 0.5).with_context(|| {
+        format!("--mode rgb: frame 0's detection box of `{object}` holds no pixel")
+    })
 }
 
 /// Writes what a run has so far — metrics, reports — and flushes its recording: at the

@@ -20,17 +20,13 @@
 //! renders no pixel (behind the camera, or off the image) gets `(0, 0, 1)`: nothing
 //! supports or refutes it.
 
-use std::sync::Mutex;
-
-use glam::{Vec2, Vec3};
-use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
 
+use super::crop::CropRenderer;
 use super::{Evidence, EvidenceError, EvidenceModel};
 use crate::dataset::{DepthImage, Frame};
 use crate::geometry::{BoxPx, PinholeCamera, Pose};
-use crate::mesh::{TriangleMesh, simplify_to_budget};
-use crate::render::{CpuRenderer, CropCameras, DepthCrops, Renderer};
+use crate::mesh::TriangleMesh;
 
 /// Parameters of [`DepthEvidence`].
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -63,28 +59,17 @@ impl Default for DepthEvidenceParams {
     }
 }
 
-/// The reusable buffers of one scoring call.
-struct Buffers {
-    renderer: CpuRenderer,
-    crops: DepthCrops,
-    cameras: Vec<PinholeCamera>,
-    boxes: Vec<Option<BoxPx>>,
-}
-
 /// Depth free-space evidence for one object mesh.
 pub struct DepthEvidence {
     params: DepthEvidenceParams,
-    mesh: TriangleMesh,
-    center: Vec3,
-    radius_m: f32,
-    buffers: Mutex<Buffers>,
+    crops: CropRenderer,
 }
 
 impl std::fmt::Debug for DepthEvidence {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
         f.debug_struct("DepthEvidence")
             .field("params", &self.params)
-            .field("triangles", &self.mesh.triangle_count())
+            .field("crops", &self.crops)
             .finish()
     }
 }
@@ -92,44 +77,13 @@ impl std::fmt::Debug for DepthEvidence {
 impl DepthEvidence {
     /// The model for `mesh` (object frame, metres), simplified to the triangle budget.
     pub fn new(mesh: &TriangleMesh, params: DepthEvidenceParams) -> Self {
-        let mesh = simplify_to_budget(mesh, params.render_triangles.max(4));
-        let center = mesh.bounds().map(|b| b.center()).unwrap_or(Vec3::ZERO);
-        let radius_m = mesh
-            .positions
-            .iter()
-            .map(|p| p.distance(center))
-            .fold(0.0f32, f32::max);
-        Self {
-            params,
-            mesh,
-            center,
-            radius_m,
-            buffers: Mutex::new(Buffers {
-                renderer: CpuRenderer::new(),
-                crops: DepthCrops::new(),
-                cameras: Vec::new(),
-                boxes: Vec::new(),
-            }),
-        }
+        let crops = CropRenderer::new(mesh, params.render_triangles, params.crop_px, params.margin);
+        Self { params, crops }
     }
 
     /// The parameters.
     pub fn params(&self) -> &DepthEvidenceParams {
         &self.params
-    }
-
-    /// The crop box of a hypothesis in image coordinates, `None` when its bounding
-    /// sphere does not lie in front of the camera.
-    fn crop_box(&self, camera: &PinholeCamera, hypothesis: &Pose) -> Option<BoxPx> {
-        let c = hypothesis.transform_point(self.center);
-        if c.z <= self.radius_m + 0.01 {
-            return None;
-        }
-        let uv = camera.project(c)?;
-        let half = (self.params.margin as f32) * camera.fx.max(camera.fy) * self.radius_m / c.z;
-        let b = BoxPx::new(uv.x - half, uv.y - half, uv.x + half, uv.y + half);
-        // A crop entirely off the image has nothing to compare with.
-        b.clipped(camera.width, camera.height).map(|_| b)
     }
 
     /// Classifies every pixel of one hypothesis' rendered crop (`rendered`, the crop of
@@ -143,18 +97,14 @@ impl DepthEvidence {
         rendered: &[f32],
         mut visit: impl FnMut(usize, PixelClass),
     ) -> Evidence {
-        let side = self.params.crop_px.max(1);
         let tau = self.params.tolerance_m as f32;
-        let scale = b.width() / side as f32;
         let mut counts = Counts::default();
         for (k, &r) in rendered.iter().enumerate() {
             if r <= 0.0 {
                 visit(k, PixelClass::Background);
                 continue;
             }
-            let (col, row) = ((k as u32 % side) as f32, (k as u32 / side) as f32);
-            // Centre of crop pixel (col, row) in image coordinates.
-            let p = Vec2::new(b.x1 + (col + 0.5) * scale, b.y1 + (row + 0.5) * scale);
+            let p = self.crops.pixel_centre(b, k);
             let observed = camera.pixel_of(p).and_then(|(x, y)| depth.at(x, y));
             let class = match observed {
                 Some(d) if (d - r).abs() <= tau => {
@@ -193,30 +143,20 @@ impl DepthEvidence {
         hypothesis: &Pose,
     ) -> Result<Option<Explanation>, EvidenceError> {
         let depth = Self::checked_depth(frame)?;
-        let camera = frame.camera;
-        let Some(b) = self.crop_box(&camera, hypothesis) else {
+        let Some((b, rendered)) = self
+            .crops
+            .render_one(&frame.camera, hypothesis, frame.index)?
+        else {
             return Ok(None);
         };
-        let side = self.params.crop_px.max(1);
-        let mut crops = DepthCrops::new();
-        CpuRenderer::new()
-            .render(
-                &self.mesh,
-                CropCameras::Shared(&camera.crop(&b, side, side)),
-                std::slice::from_ref(hypothesis),
-                &mut crops,
-            )
-            .map_err(|e| EvidenceError::MissingInput {
-                frame: frame.index,
-                what: format!("rendering failed: {e}"),
-            })?;
-        let rendered = crops.crop(0);
+        let camera = frame.camera;
+        let side = self.crops.side();
         let mut classes = vec![PixelClass::Background; rendered.len()];
-        let evidence = self.classify_crop(&camera, depth, &b, rendered, |k, c| classes[k] = c);
+        let evidence = self.classify_crop(&camera, depth, &b, &rendered, |k, c| classes[k] = c);
         Ok(Some(Explanation {
             crop: b,
             side_px: side,
-            rendered_depth_m: rendered.to_vec(),
+            rendered_depth_m: rendered,
             classes,
             evidence,
         }))
@@ -318,54 +258,10 @@ impl EvidenceModel for DepthEvidence {
         EvidenceError::check_buffer(hypotheses.len(), out.len())?;
         let depth = Self::checked_depth(frame)?;
         let camera = frame.camera;
-        let mut guard = self
-            .buffers
-            .lock()
-            .unwrap_or_else(std::sync::PoisonError::into_inner);
-        let Buffers {
-            renderer,
-            crops,
-            cameras,
-            boxes,
-        } = &mut *guard;
-        let side = self.params.crop_px.max(1);
-        boxes.clear();
-        boxes.extend(hypotheses.iter().map(|h| self.crop_box(&camera, h)));
-        cameras.clear();
-        cameras.extend(boxes.iter().map(|b| match b {
-            Some(b) => camera.crop(b, side, side),
-            // A valid camera whose crop is never compared.
-            None => PinholeCamera {
-                fx: 1.0,
-                fy: 1.0,
-                cx: 0.0,
-                cy: 0.0,
-                width: side,
-                height: side,
-            },
-        }));
-        renderer
-            .render(
-                &self.mesh,
-                CropCameras::PerHypothesis(cameras),
-                hypotheses,
-                crops,
-            )
-            .map_err(|e| EvidenceError::MissingInput {
-                frame: frame.index,
-                what: format!("rendering failed: {e}"),
+        self.crops
+            .score_each(&camera, hypotheses, out, frame.index, |b, rendered| {
+                self.classify_crop(&camera, depth, b, rendered, |_, _| {})
             })?;
-        let crops = &*crops;
-        out.par_iter_mut()
-            .enumerate()
-            .zip(boxes.par_iter())
-            .with_min_len(16)
-            .for_each(|((i, e), b)| {
-                *e = match b {
-                    Some(b) => self.classify_crop(&camera, depth, b, crops.crop(i), |_, _| {}),
-                    None => Evidence::new(0.0, 0.0, 1.0),
-                };
-            });
         Ok(())
     }
 }

@@ -104,6 +104,7 @@ const GT_RGBA: [u8; 4] = [60, 200, 90, 110];
 pub struct Recorder {
     stream: RecordingStream,
     target: String,
+    images: bool,
 }
 
 impl std::fmt::Debug for Recorder {
@@ -144,7 +145,15 @@ impl Recorder {
         Ok(Self {
             stream,
             target: description,
+            images: true,
         })
+    }
+
+    /// Whether frames' RGB and depth images go into the recording (default: yes). Without
+    /// them a recording is a fraction of the size and of the cost per frame.
+    pub fn with_images(mut self, images: bool) -> Self {
+        self.images = images;
+        self
     }
 
     /// Where the recording goes, in words.
@@ -219,13 +228,13 @@ impl Recorder {
     pub fn log_frame(&self, frame: &Frame) -> Result<(), RecordError> {
         self.stream.set_time_sequence("frame", frame.index as i64);
         self.stream.set_duration_secs("sensor_time", frame.time_s);
-        if let Some(rgb) = &frame.rgb {
+        if let Some(rgb) = frame.rgb.as_ref().filter(|_| self.images) {
             self.log(
                 "world/camera/rgb",
                 &rerun::Image::from_rgb24(rgb.rgb.clone(), [rgb.width, rgb.height]),
             )?;
         }
-        if let Some(depth) = &frame.depth {
+        if let Some(depth) = frame.depth.as_ref().filter(|_| self.images) {
             // Millimetres in 16 bits (the sensors' own resolution, half the size of
             // floats); the viewer shows metres through `meter`.
             let bytes: Vec<u8> = depth

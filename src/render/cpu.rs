@@ -14,7 +14,7 @@
 
 use rayon::prelude::*;
 
-use super::{CropCameras, DepthCrops, RenderError, Renderer, prepare_batch};
+use super::{CropCameras, DepthCrops, RenderError, Renderer, prepare_batch, validate_batch};
 use crate::geometry::{PinholeCamera, Pose};
 use crate::mesh::TriangleMesh;
 
@@ -73,6 +73,51 @@ impl Renderer for CpuRenderer {
                         &mut scratch,
                         crop,
                     );
+                }
+            });
+        Ok(())
+    }
+}
+
+impl CpuRenderer {
+    /// Renders each hypothesis and hands its depth crop (metres, row-major, `0` where the
+    /// object is absent) to `reduce` while it is still in cache, storing what `reduce`
+    /// returns in `out[i]`: rendering fused with whatever consumes the crop (the depth
+    /// evidence model's comparison), without a batch of crops in memory. Parallel across
+    /// hypotheses; each result depends only on its hypothesis.
+    pub fn render_reduce<T: Send>(
+        &self,
+        mesh: &TriangleMesh,
+        cameras: CropCameras<'_>,
+        camera_from_object: &[Pose],
+        out: &mut [T],
+        reduce: impl Fn(usize, &[f32]) -> T + Sync,
+    ) -> Result<(), RenderError> {
+        let (width, height) = validate_batch(&cameras, camera_from_object)?;
+        if out.len() != camera_from_object.len() {
+            return Err(RenderError::BatchSize {
+                hypotheses: camera_from_object.len(),
+                outputs: out.len(),
+            });
+        }
+        let pixels = width as usize * height as usize;
+        let threads = rayon::current_num_threads().max(1);
+        let block = camera_from_object.len().div_ceil(threads * 4).max(1);
+        out.par_chunks_mut(block)
+            .enumerate()
+            .for_each(|(b, chunk)| {
+                let mut scratch = Scratch::default();
+                let mut crop = vec![0.0f32; pixels];
+                for (k, slot) in chunk.iter_mut().enumerate() {
+                    let i = b * block + k;
+                    render_one(
+                        mesh,
+                        cameras.get(i),
+                        &camera_from_object[i],
+                        &mut scratch,
+                        &mut crop,
+                    );
+                    *slot = reduce(i, &crop);
                 }
             });
         Ok(())

@@ -46,6 +46,14 @@ pub enum RenderError {
         /// Its index.
         index: usize,
     },
+    /// The output slots do not match the hypotheses.
+    #[error("{outputs} output slots for {hypotheses} hypotheses")]
+    BatchSize {
+        /// Hypotheses given.
+        hypotheses: usize,
+        /// Output slots given.
+        outputs: usize,
+    },
     /// The GPU backend failed (no adapter, device lost, readback failed).
     #[error("GPU renderer: {0}")]
     Gpu(String),
@@ -174,12 +182,20 @@ pub fn prepare_batch(
     camera_from_object: &[Pose],
     out: &mut DepthCrops,
 ) -> Result<(u32, u32), RenderError> {
-    let n = camera_from_object.len();
-    let (width, height) = cameras.validate(n)?;
+    let (width, height) = validate_batch(cameras, camera_from_object)?;
+    out.resize(camera_from_object.len(), width, height);
+    Ok((width, height))
+}
+
+/// Checks a batch (cameras against hypotheses, finite poses); returns the crop size.
+pub fn validate_batch(
+    cameras: &CropCameras<'_>,
+    camera_from_object: &[Pose],
+) -> Result<(u32, u32), RenderError> {
+    let (width, height) = cameras.validate(camera_from_object.len())?;
     if let Some(index) = camera_from_object.iter().position(|p| !p.is_finite()) {
         return Err(RenderError::NonFinitePose { index });
     }
-    out.resize(n, width, height);
     Ok((width, height))
 }
 

@@ -1,0 +1,155 @@
+//! What the image evidence models share: a square crop per hypothesis around the
+//! projection of the object's bounding sphere, the hypothesis rendered into it (fused
+//! with the model's per-crop comparison), and the mapping from crop pixels to image
+//! pixels.
+
+use std::sync::Mutex;
+
+use glam::{Vec2, Vec3};
+
+use super::{Evidence, EvidenceError};
+use crate::geometry::{BoxPx, PinholeCamera, Pose};
+use crate::mesh::{TriangleMesh, simplify_to_budget};
+use crate::render::{CpuRenderer, CropCameras, DepthCrops, Renderer};
+
+/// A mesh ready for crop rendering, with reusable per-batch buffers.
+pub(crate) struct CropRenderer {
+    pub(crate) mesh: TriangleMesh,
+    center: Vec3,
+    radius_m: f32,
+    margin: f32,
+    side: u32,
+    buffers: Mutex<(Vec<PinholeCamera>, Vec<Option<BoxPx>>)>,
+}
+
+impl CropRenderer {
+    /// `mesh` simplified to `triangles`, crops of `side` pixels spanning `margin` times
+    /// the bounding sphere's projected diameter.
+    pub(crate) fn new(mesh: &TriangleMesh, triangles: usize, side: u32, margin: f64) -> Self {
+        let mesh = simplify_to_budget(mesh, triangles.max(4));
+        let center = mesh.bounds().map(|b| b.center()).unwrap_or(Vec3::ZERO);
+        let radius_m = mesh
+            .positions
+            .iter()
+            .map(|p| p.distance(center))
+            .fold(0.0f32, f32::max);
+        Self {
+            mesh,
+            center,
+            radius_m,
+            margin: margin as f32,
+            side: side.max(1),
+            buffers: Mutex::new((Vec::new(), Vec::new())),
+        }
+    }
+
+    /// Side of the crops, pixels.
+    pub(crate) fn side(&self) -> u32 {
+        self.side
+    }
+
+    /// The crop box of a hypothesis in image coordinates, `None` when its bounding
+    /// sphere does not lie in front of the camera or the crop is off the image.
+    pub(crate) fn crop_box(&self, camera: &PinholeCamera, hypothesis: &Pose) -> Option<BoxPx> {
+        let c = hypothesis.transform_point(self.center);
+        if c.z <= self.radius_m + 0.01 {
+            return None;
+        }
+        let uv = camera.project(c)?;
+        let half = self.margin * camera.fx.max(camera.fy) * self.radius_m / c.z;
+        let b = BoxPx::new(uv.x - half, uv.y - half, uv.x + half, uv.y + half);
+        b.clipped(camera.width, camera.height).map(|_| b)
+    }
+
+    /// The image position of the centre of crop pixel `k` (row-major) of crop `b`.
+    #[inline]
+    pub(crate) fn pixel_centre(&self, b: &BoxPx, k: usize) -> Vec2 {
+        let scale = b.width() / self.side as f32;
+        let (col, row) = ((k as u32 % self.side) as f32, (k as u32 / self.side) as f32);
+        Vec2::new(b.x1 + (col + 0.5) * scale, b.y1 + (row + 0.5) * scale)
+    }
+
+    /// Renders every hypothesis into its crop and sets `out[i] = compare(box, crop)`;
+    /// hypotheses without a crop get `(0, 0, 1)`: nothing supports or refutes them.
+    pub(crate) fn score_each(
+        &self,
+        camera: &PinholeCamera,
+        hypotheses: &[Pose],
+        out: &mut [Evidence],
+        frame: usize,
+        compare: impl Fn(&BoxPx, &[f32]) -> Evidence + Sync,
+    ) -> Result<(), EvidenceError> {
+        let mut guard = self
+            .buffers
+            .lock()
+            .unwrap_or_else(std::sync::PoisonError::into_inner);
+        let (cameras, boxes) = &mut *guard;
+        let side = self.side;
+        boxes.clear();
+        boxes.extend(hypotheses.iter().map(|h| self.crop_box(camera, h)));
+        cameras.clear();
+        cameras.extend(boxes.iter().map(|b| match b {
+            Some(b) => camera.crop(b, side, side),
+            // A valid camera whose crop is never compared.
+            None => PinholeCamera {
+                fx: 1.0,
+                fy: 1.0,
+                cx: 0.0,
+                cy: 0.0,
+                width: side,
+                height: side,
+            },
+        }));
+        let boxes = &*boxes;
+        // Rendering fused with the comparison: each crop is compared while in cache.
+        CpuRenderer::new()
+            .render_reduce(
+                &self.mesh,
+                CropCameras::PerHypothesis(cameras),
+                hypotheses,
+                out,
+                |i, rendered| match &boxes[i] {
+                    Some(b) => compare(b, rendered),
+                    None => Evidence::new(0.0, 0.0, 1.0),
+                },
+            )
+            .map_err(|e| EvidenceError::MissingInput {
+                frame,
+                what: format!("rendering failed: {e}"),
+            })
+    }
+
+    /// One hypothesis' crop box and rendered crop, `None` without a crop.
+    pub(crate) fn render_one(
+        &self,
+        camera: &PinholeCamera,
+        hypothesis: &Pose,
+        frame: usize,
+    ) -> Result<Option<(BoxPx, Vec<f32>)>, EvidenceError> {
+        let Some(b) = self.crop_box(camera, hypothesis) else {
+            return Ok(None);
+        };
+        let mut crops = DepthCrops::new();
+        CpuRenderer::new()
+            .render(
+                &self.mesh,
+                CropCameras::Shared(&camera.crop(&b, self.side, self.side)),
+                std::slice::from_ref(hypothesis),
+                &mut crops,
+            )
+            .map_err(|e| EvidenceError::MissingInput {
+                frame,
+                what: format!("rendering failed: {e}"),
+            })?;
+        Ok(Some((b, crops.crop(0).to_vec())))
+    }
+}
+
+impl std::fmt::Debug for CropRenderer {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("CropRenderer")
+            .field("triangles", &self.mesh.triangle_count())
+            .field("side", &self.side)
+            .finish()
+    }
+}
