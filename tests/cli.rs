@@ -243,3 +243,62 @@ fn rgb_mode_runs_without_depth_and_says_so_in_the_metrics() {
     assert!(!ok && stderr.contains("expected rgbd or rgb"), "{stderr}");
     let _ = std::fs::remove_dir_all(dir);
 }
+
+#[test]
+fn eval_writes_one_row_per_run_and_agrees_with_run() {
+    let dir = std::env::temp_dir().join(format!("beliefscope-cli-eval-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&dir);
+    std::fs::create_dir_all(&dir).unwrap();
+    let out = dir.join("eval");
+    let common = ["--particles", "20", "--frames", "3"];
+    let mut args = vec![
+        "eval",
+        "--sequences",
+        "builtin:bench-00",
+        "builtin:bench-05",
+        "--trackers",
+        "chpf,none",
+        "--seeds",
+        "2",
+        "--out",
+        out.to_str().unwrap(),
+    ];
+    args.extend(common);
+    let (ok, stdout, stderr) = beliefscope(&args);
+    assert!(ok, "{stderr}");
+    assert!(stdout.contains("| chpf |"), "{stdout}");
+    let csv = std::fs::read_to_string(out.join("results.csv")).unwrap();
+    let lines: Vec<&str> = csv.lines().collect();
+    assert!(lines[0].starts_with("sequence,object,tracker,mode,seed,occluded,auc_add,auc_add_s"));
+    assert_eq!(lines.len(), 1 + 2 * 2 * 2);
+    let table = std::fs::read_to_string(out.join("table.md")).unwrap();
+    assert!(table.contains("occluded (1 sequences)") && table.contains("unoccluded (1 sequences)"));
+
+    // The same run by hand gives the same AUC.
+    let metrics = dir.join("m.json");
+    let mut run = vec![
+        "run",
+        "--sequence",
+        "builtin:bench-05",
+        "--tracker",
+        "chpf,none",
+        "--seed",
+        "1",
+        "--metrics",
+        metrics.to_str().unwrap(),
+    ];
+    run.extend(common);
+    let (ok, _, stderr) = beliefscope(&run);
+    assert!(ok, "{stderr}");
+    let m: serde_json::Value =
+        serde_json::from_slice(&std::fs::read(dir.join("m-chpf.json")).unwrap()).unwrap();
+    let row = lines
+        .iter()
+        .find(|l| l.starts_with("builtin:bench-05,") && l.contains(",chpf,rgbd,1,"))
+        .expect("a row for bench-05, chpf, seed 1");
+    let cells: Vec<&str> = row.split(',').collect();
+    assert_eq!(cells[5], "true", "bench-05 has an occluder");
+    let auc_add_s: f64 = cells[7].parse().unwrap();
+    assert!((auc_add_s - m["auc_add_s"].as_f64().unwrap()).abs() < 1e-6);
+    let _ = std::fs::remove_dir_all(dir);
+}

@@ -1,6 +1,8 @@
 //! Subcommands of the `beliefscope` binary.
 
 mod bench;
+mod eval;
+mod plots;
 mod real;
 
 use std::io::Write;
@@ -28,6 +30,9 @@ struct Cli {
 enum Command {
     /// Run trackers on a sequence and print a summary per tracker.
     Run(Box<RunArgs>),
+    /// Run trackers over sequences × modes × seeds in parallel and write `results.csv`
+    /// and `table.md` (AUCs per tracker, by occlusion and mode, mean ± std over seeds).
+    Eval(Box<eval::EvalArgs>),
     /// List every reinvigoration rule with its parameters and defaults.
     Rules,
     /// Measure the renderer and the filter bookkeeping on this machine and print the
@@ -134,6 +139,9 @@ pub(crate) struct RunArgs {
     /// for small files: particles, estimates and plots only).
     #[arg(long, default_value_t = true, action = clap::ArgAction::Set)]
     record_images: bool,
+    /// No progress bar (set by `eval`, which runs many of these at once).
+    #[arg(skip)]
+    quiet: bool,
     /// Also record each tracker's best particle's rendered depth and its
     /// support/doubt/ambiguity image (on by default; `--explain false` to skip).
     #[arg(long, default_value_t = true, action = clap::ArgAction::Set)]
@@ -210,6 +218,7 @@ pub fn main() -> ExitCode {
     let mut out = std::io::stdout().lock();
     let result = match cli.command {
         Command::Run(args) => run(&args, &mut out),
+        Command::Eval(args) => eval::eval(&args, &mut out),
 
         Command::Rules => write!(out, "{}", rules_text()).map_err(Into::into),
         Command::Bench { json, seconds } => bench::run(json, seconds, &mut out),

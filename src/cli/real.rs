@@ -33,13 +33,13 @@ use super::{RunArgs, tracker_configs};
 
 /// One frame of a metrics file.
 #[derive(Debug, Serialize)]
-struct FrameMetrics {
-    frame: usize,
+pub(crate) struct FrameMetrics {
+    pub(crate) frame: usize,
     /// ADD, metres (`null` when the frame has no ground truth for the object).
-    add: Option<f64>,
+    pub(crate) add: Option<f64>,
     /// ADD-S, metres.
-    add_s: Option<f64>,
-    rate: f64,
+    pub(crate) add_s: Option<f64>,
+    pub(crate) rate: f64,
     ess: f64,
     step_ms: f64,
     /// The estimate, a row-major 4×4 matrix in metres.
@@ -51,16 +51,16 @@ struct FrameMetrics {
 
 /// A metrics file: one tracker on one sequence.
 #[derive(Debug, Serialize)]
-struct Metrics {
-    sequence: String,
-    object: String,
-    tracker: String,
-    mode: String,
-    seed: u64,
-    particles: usize,
-    auc_add: f64,
-    auc_add_s: f64,
-    frames: Vec<FrameMetrics>,
+pub(crate) struct Metrics {
+    pub(crate) sequence: String,
+    pub(crate) object: String,
+    pub(crate) tracker: String,
+    pub(crate) mode: String,
+    pub(crate) seed: u64,
+    pub(crate) particles: usize,
+    pub(crate) auc_add: f64,
+    pub(crate) auc_add_s: f64,
+    pub(crate) frames: Vec<FrameMetrics>,
 }
 
 impl Metrics {
@@ -285,6 +285,11 @@ pub(crate) fn write_synth(
 
 /// Runs the trackers on a recorded or built-in sequence.
 pub(crate) fn run(args: &RunArgs, out: &mut impl Write) -> Result<()> {
+    run_collect(args, out).map(|_| ())
+}
+
+/// Runs the trackers and returns their finished metrics (AUCs computed).
+pub(crate) fn run_collect(args: &RunArgs, out: &mut impl Write) -> Result<Vec<Metrics>> {
     let (depth_source, rgb_mode) = match args.mode.as_str() {
         "rgbd" => (DepthSource::Measured, false),
         "rgb" => (DepthSource::Uniform, true),
@@ -374,7 +379,7 @@ pub(crate) fn run(args: &RunArgs, out: &mut impl Write) -> Result<()> {
     };
     let tracker_names: Vec<String> = filters.iter().map(|f| f.name().to_string()).collect();
     let mut reports: Vec<Vec<StepReport>> = vec![Vec::new(); filters.len()];
-    let mut progress = Progress::new(n);
+    let mut progress = Progress::new(if args.quiet { 0 } else { n });
     let mut stopped_at = None;
     for index in 0..n {
         if super::interrupted() {
@@ -478,7 +483,7 @@ pub(crate) fn run(args: &RunArgs, out: &mut impl Write) -> Result<()> {
         )?;
         bail!("interrupted after {index} of {n} frames");
     }
-    Ok(())
+    Ok(all)
 }
 
 /// The object's colours learnt from what the first frame's detection box shows (its

@@ -447,8 +447,9 @@ fn mesh3d(mesh: &TriangleMesh) -> rerun::Mesh3D {
         .with_triangle_indices(mesh.triangles.iter().copied())
 }
 
-/// A colour per tracker, distinct for the first eight.
-fn tracker_rgb(index: usize) -> [u8; 3] {
+/// A colour per tracker (by its position in a run), distinct for the first eight; the
+/// recordings and `eval`'s plots use the same ones.
+pub fn tracker_rgb(index: usize) -> [u8; 3] {
     const COLOURS: [[u8; 3]; 8] = [
         [230, 120, 20],
         [40, 120, 230],
