@@ -177,3 +177,52 @@ fn a_frame_that_fails_midway_keeps_the_frames_done() {
     );
     let _ = std::fs::remove_dir_all(&dir);
 }
+
+/// Chapter 3's pinned case: CH-PF on the real 0049 frames, started from the detection box
+/// (no ground truth), gets the sugar box under 2 cm ADD-S within the 20 frames, and its
+/// rate falls as it converges.
+#[test]
+fn chpf_gets_the_sugar_box_under_two_centimetres_within_twenty_frames() {
+    let Some(scene) = common::shared_path("data/ycbv/scenes/0049") else {
+        return;
+    };
+    let dir = scratch("chpf-0049");
+    let metrics = dir.join("m.json");
+    let out = Command::new(env!("CARGO_BIN_EXE_beliefscope"))
+        .args(["run", "--sequence"])
+        .arg(&scene)
+        .args([
+            "--object",
+            "004_sugar_box",
+            "--tracker",
+            "chpf",
+            "--particles",
+            "200",
+            "--metrics",
+        ])
+        .arg(&metrics)
+        .output()
+        .unwrap();
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let m: serde_json::Value = serde_json::from_slice(&std::fs::read(&metrics).unwrap()).unwrap();
+    let frames = m["frames"].as_array().unwrap();
+    let add_s: Vec<f64> = frames
+        .iter()
+        .map(|f| f["add_s"].as_f64().unwrap())
+        .collect();
+    let rate: Vec<f64> = frames.iter().map(|f| f["rate"].as_f64().unwrap()).collect();
+    assert!(
+        add_s.iter().any(|&d| d < 0.02) && *add_s.last().unwrap() < 0.02,
+        "ADD-S per frame: {add_s:?}"
+    );
+    let (early, late) = (
+        rate[1..5].iter().sum::<f64>() / 4.0,
+        rate[15..].iter().sum::<f64>() / 5.0,
+    );
+    assert!(late < early, "rate early {early}, late {late}: {rate:?}");
+    let _ = std::fs::remove_dir_all(dir);
+}

@@ -24,7 +24,10 @@ pub(crate) struct EvalArgs {
     #[arg(long, num_args = 1.., required = true)]
     sequences: Vec<String>,
     /// Comma-separated trackers.
-    #[arg(long, default_value = "chpf,none,fixed,srl,augmcl,anneal,e2e")]
+    #[arg(
+        long,
+        default_value = "chpf,none,fixed,srl,augmcl,anneal,e2e,rbpf,rbpf++"
+    )]
     trackers: String,
     /// Number of seeds (0, 1, …, K − 1).
     #[arg(long, default_value_t = 5)]

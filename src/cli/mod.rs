@@ -101,7 +101,8 @@ pub(crate) struct RunArgs {
     /// sequences; with several trackers, one file each, named FILE-TRACKER.json).
     #[arg(long)]
     metrics: Option<PathBuf>,
-    /// Comma-separated rules to run side by side.
+    /// Comma-separated trackers to run side by side: the rules of `beliefscope rules`, and
+    /// on image sequences `rbpf` / `rbpf++` (the PoseRBPF-style baselines).
     #[arg(long, default_value = "chpf,none,fixed,srl,augmcl,anneal,e2e")]
     tracker: String,
     /// Tracker config file (TOML); its rule section applies when its rule is in --tracker.
@@ -286,7 +287,7 @@ pub(crate) fn tracker_configs(args: &RunArgs) -> Result<Vec<TrackerConfig>> {
         .tracker
         .split(',')
         .map(str::trim)
-        .filter(|s| !s.is_empty())
+        .filter(|s| !s.is_empty() && !RBPF_NAMES.contains(s))
     {
         let rule = if base.rule.name() == name && args.config.is_some() {
             base.rule.clone()
@@ -313,10 +314,27 @@ pub(crate) fn tracker_configs(args: &RunArgs) -> Result<Vec<TrackerConfig>> {
         }
         configs.push(config);
     }
-    if configs.is_empty() {
+    if configs.is_empty() && rbpf_trackers(args).is_empty() {
         bail!("--tracker names no tracker");
     }
     Ok(configs)
+}
+
+/// The PoseRBPF-style baselines: `rbpf` (PoseRBPF) and `rbpf++` (half the particles
+/// redrawn from the detection box every frame).
+pub(crate) const RBPF_NAMES: [&str; 2] = ["rbpf", "rbpf++"];
+
+/// The PoseRBPF baselines `--tracker` names, with their reinvigorated share.
+pub(crate) fn rbpf_trackers(args: &RunArgs) -> Vec<(&'static str, f64)> {
+    args.tracker
+        .split(',')
+        .map(str::trim)
+        .filter_map(|s| match s {
+            "rbpf" => Some(("rbpf", 0.0)),
+            "rbpf++" => Some(("rbpf++", 0.5)),
+            _ => None,
+        })
+        .collect()
 }
 
 fn run(args: &RunArgs, out: &mut impl Write) -> Result<()> {
@@ -336,6 +354,12 @@ fn run(args: &RunArgs, out: &mut impl Write) -> Result<()> {
     let object = scenario.params.object.clone();
     let model: Arc<dyn EvidenceModel> = Arc::new(scenario.evidence.clone());
     let configs = tracker_configs(args)?;
+    if !rbpf_trackers(args).is_empty() {
+        bail!(
+            "the PoseRBPF baselines (rbpf, rbpf++) compare depth templates and need image sequences (builtin:NAME, YCB-Video or BOP), not {}",
+            args.sequence
+        );
+    }
 
     writeln!(
         out,

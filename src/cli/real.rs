@@ -20,7 +20,9 @@ use beliefscope::eval::{ModelPoints, vocap_auc};
 use beliefscope::evidence::{
     ColourModel, DepthEvidence, DepthEvidenceParams, RgbEvidence, RgbEvidenceParams,
 };
-use beliefscope::filter::DepthSource;
+use beliefscope::filter::{
+    CodebookCandidate, DepthSource, RbpfParams, RbpfTracker, RotationSource,
+};
 use beliefscope::mesh::{TriangleMesh, load_obj, load_ply, load_xyz};
 use beliefscope::record::Recorder;
 use beliefscope::{EvidenceModel, ParticleFilter, StepReport};
@@ -354,13 +356,42 @@ pub(crate) fn run_collect(args: &RunArgs, out: &mut impl Write) -> Result<Vec<Me
             auc_add_s: 0.0,
             frames: Vec::new(),
         });
-        filters.push(ParticleFilter::new(
-            name,
-            config,
-            &object,
-            evidence.clone(),
-            args.seed,
-        )?);
+        let codebook = (config.candidate.rotations == RotationSource::Codebook && !rgb_mode)
+            .then(|| config.candidate.clone());
+        let mut filter = ParticleFilter::new(name, config, &object, evidence.clone(), args.seed)?;
+        if let Some(params) = codebook {
+            filter = filter.with_box_candidate(Box::new(CodebookCandidate::new(
+                &object,
+                &mesh,
+                params,
+                &RbpfParams::default(),
+            )));
+        }
+        filters.push(AnyTracker::Filter(Box::new(filter)));
+    }
+    for (name, reinvigorate) in super::rbpf_trackers(args) {
+        if rgb_mode {
+            bail!("tracker `{name}` compares depth templates and needs --mode rgbd");
+        }
+        let params = RbpfParams {
+            particles: args.particles.unwrap_or(RbpfParams::default().particles),
+            reinvigorate,
+            ..RbpfParams::default()
+        };
+        all.push(Metrics {
+            sequence: args.sequence.clone(),
+            object: object.clone(),
+            tracker: name.to_string(),
+            mode: args.mode.clone(),
+            seed: args.seed,
+            particles: params.particles,
+            auc_add: 0.0,
+            auc_add_s: 0.0,
+            frames: Vec::new(),
+        });
+        filters.push(AnyTracker::Rbpf(Box::new(RbpfTracker::new(
+            name, &object, &mesh, params, args.seed,
+        ))));
     }
     let n = args.frames.unwrap_or(scene.len()).min(scene.len());
     writeln!(
@@ -509,6 +540,29 @@ fn learn_colours(
     ColourModel::from_box(rgb, &detection.bbox, 0.5).with_context(|| {
         format!("--mode rgb: frame 0's detection box of `{object}` holds no pixel")
     })
+}
+
+/// A tracker `run` steps: a particle filter with a reinvigoration rule, or the
+/// PoseRBPF-style baseline.
+enum AnyTracker {
+    Filter(Box<ParticleFilter>),
+    Rbpf(Box<RbpfTracker>),
+}
+
+impl AnyTracker {
+    fn name(&self) -> &str {
+        match self {
+            AnyTracker::Filter(f) => f.name(),
+            AnyTracker::Rbpf(r) => r.name(),
+        }
+    }
+
+    fn step(&mut self, frame: &Frame) -> Result<StepReport> {
+        match self {
+            AnyTracker::Filter(f) => Ok(f.step(frame)?),
+            AnyTracker::Rbpf(r) => r.step(frame).map_err(|e| anyhow::anyhow!(e)),
+        }
+    }
 }
 
 /// Writes what a run has so far — metrics, reports — and flushes its recording: at the

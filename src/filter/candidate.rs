@@ -50,6 +50,23 @@ pub struct BoxCandidateParams {
     pub surface_to_center_m: f64,
     /// Share of the box, around its centre, that candidate pixels are drawn from.
     pub box_scale: f64,
+    /// Where candidate rotations come from: `uniform` over SO(3), or `codebook`: in
+    /// proportion to how well rendered templates of the object match the observed depth at
+    /// the box ([`CodebookCandidate`](super::CodebookCandidate)). The codebook needs the
+    /// object's mesh and a depth image: `beliefscope run` and `eval` use it on RGB-D image
+    /// sequences and uniform rotations elsewhere (analytic sequences, RGB mode).
+    pub rotations: RotationSource,
+}
+
+/// Where [`BoxCandidateParams::rotations`] come from.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum RotationSource {
+    /// Uniform over SO(3).
+    Uniform,
+    /// From the object's template codebook, matched against the observed depth.
+    #[default]
+    Codebook,
 }
 
 impl Default for BoxCandidateParams {
@@ -61,6 +78,7 @@ impl Default for BoxCandidateParams {
             depth_sigma_m: 0.03,
             surface_to_center_m: 0.02,
             box_scale: 0.5,
+            rotations: RotationSource::Codebook,
         }
     }
 }

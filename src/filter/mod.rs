@@ -19,6 +19,7 @@
 mod candidate;
 mod motion;
 mod particle;
+mod rbpf;
 mod report;
 mod resample;
 mod rules;
@@ -27,10 +28,11 @@ mod weights;
 
 pub use candidate::{
     BoxCandidate, BoxCandidateParams, CandidateDistribution, DepthSource, EstimateCandidate,
-    GaussianCandidate, GaussianParams,
+    GaussianCandidate, GaussianParams, RotationSource,
 };
 pub use motion::{ConstantVelocity, MotionConfig, MotionModel, RandomWalk};
 pub use particle::{Origin, Particle};
+pub use rbpf::{CodebookCandidate, RbpfError, RbpfParams, RbpfTracker};
 pub use report::{StepReport, StepTimings};
 pub use resample::{ResamplingScheme, multinomial, residual, stratified, systematic};
 pub use rules::{

@@ -109,7 +109,7 @@ pub struct ParticleFilter {
     seed: u64,
     rule: Box<dyn Reinvigoration>,
     motion: Box<dyn MotionModel>,
-    box_candidate: BoxCandidate,
+    box_candidate: Box<dyn CandidateDistribution>,
     estimate_candidate: EstimateCandidate,
     initial: Option<Box<dyn CandidateDistribution>>,
     evidence_model: Arc<dyn EvidenceModel>,
@@ -160,7 +160,7 @@ impl ParticleFilter {
             motion: config.motion.build(),
             config,
             seed,
-            box_candidate,
+            box_candidate: Box::new(box_candidate),
             estimate_candidate,
             initial: None,
             evidence_model,
@@ -184,6 +184,15 @@ impl ParticleFilter {
     /// start from a given guess, e.g. a wrong one in a recovery test).
     pub fn with_initial(mut self, initial: Box<dyn CandidateDistribution>) -> Self {
         self.initial = Some(initial);
+        self
+    }
+
+    /// Draws detection-box candidates (at the first frame and when reinvigorating) from
+    /// `candidate` instead of the default [`BoxCandidate`] (e.g. a
+    /// [`CodebookCandidate`](super::CodebookCandidate), whose rotations match the
+    /// observed depth).
+    pub fn with_box_candidate(mut self, candidate: Box<dyn CandidateDistribution>) -> Self {
+        self.box_candidate = candidate;
         self
     }
 

@@ -1,0 +1,621 @@
+//! A PoseRBPF-style baseline (Deng et al.; METHODS.md): particles over translation, each
+//! carrying a discrete posterior over a grid of rotations, scored against a codebook.
+//!
+//! Without an autoencoder, the codebook holds a rendered depth template per rotation bin:
+//! the object at a canonical distance on the optical axis, depth relative to its centre.
+//! Each particle cuts the observed depth around its projection, scaled by its distance,
+//! and compares it with every template: the score of bin `k` is
+//! `(1 − mean clamp(|Δ| / τ, 0, 1)) × visible share` over the template's pixels, as in
+//! PoseRBPF's depth term. Per frame: translations move by `N(0, pixel_sigma)` in the
+//! image and `N(0, depth_sigma_m)` in depth, rotation posteriors are blurred over each
+//! bin's nearest neighbours, multiplied by `exp(−(1 − s/s_max)² / 2σ²)`, and each
+//! particle is weighted by its posterior's mass before systematic resampling. The
+//! estimate is the weighted mean translation with the rotation bin of largest pooled
+//! posterior. PoseRBPF++ redraws a share of the particles from the detection box every
+//! frame. The grid is coarse by default (`viewpoints × in_plane` = 80 × 12 bins, ≈ 25°
+//! apart, against the original's 191,808 bins of 5°).
+//!
+//! The step reports each particle at its most probable bin, with the evidence triple
+//! `(posterior mass, 0, 1 − visible share)`: PoseRBPF has no doubt.
+
+use std::time::Instant;
+
+use glam::{Quat, Vec2, Vec3};
+use rand::{Rng, SeedableRng};
+use rayon::prelude::*;
+use serde::{Deserialize, Serialize};
+
+use std::sync::Arc;
+
+use super::candidate::{BoxCandidate, BoxCandidateParams, CandidateDistribution};
+use super::report::{StepReport, StepTimings};
+use super::resample::systematic;
+use super::rules::{CandidateSource, Plan};
+use super::weights::effective_sample_size;
+use super::{FilterRng, Origin, Particle};
+use crate::dataset::{DepthImage, Frame};
+use crate::evidence::Evidence;
+use crate::geometry::{PinholeCamera, Pose, gaussian_rotation, standard_normal};
+use crate::mesh::{TriangleMesh, simplify_to_budget};
+use crate::render::{CpuRenderer, CropCameras, DepthCrops, Renderer};
+
+/// Parameters of [`RbpfTracker`].
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct RbpfParams {
+    /// Number of translation particles.
+    pub particles: usize,
+    /// Viewing directions of the rotation grid (a Fibonacci sphere).
+    pub viewpoints: usize,
+    /// In-plane angles per viewing direction.
+    pub in_plane: usize,
+    /// Side of the templates and observation crops, pixels.
+    pub crop_px: u32,
+    /// Depth tolerance τ of the template comparison, metres.
+    pub tolerance_m: f64,
+    /// σ of the rotation likelihood on the normalised score.
+    pub sigma: f64,
+    /// Translation noise in the image, pixels per frame.
+    pub pixel_sigma: f64,
+    /// Translation noise in depth, metres per frame.
+    pub depth_sigma_m: f64,
+    /// Share of a bin's posterior moved to its neighbours each frame.
+    pub blur: f64,
+    /// Share of the particles redrawn from the detection box each frame (0: PoseRBPF,
+    /// 0.5: PoseRBPF++).
+    pub reinvigorate: f64,
+    /// Half-width of the initial spread around the box centre, pixels.
+    pub init_pixel_spread: f64,
+    /// Half-width of the initial spread around the box's median depth, metres.
+    pub init_depth_spread_m: f64,
+    /// Distance from the visible surface to the object's centre, metres.
+    pub surface_to_center_m: f64,
+}
+
+impl Default for RbpfParams {
+    fn default() -> Self {
+        Self {
+            particles: 50,
+            viewpoints: 80,
+            in_plane: 12,
+            crop_px: 32,
+            tolerance_m: 0.02,
+            sigma: 0.05,
+            pixel_sigma: 5.0,
+            depth_sigma_m: 0.015,
+            blur: 0.3,
+            reinvigorate: 0.0,
+            init_pixel_spread: 20.0,
+            init_depth_spread_m: 0.1,
+            surface_to_center_m: 0.02,
+        }
+    }
+}
+
+/// Number of nearest neighbours each bin's posterior is blurred over.
+const NEIGHBOURS: usize = 6;
+/// Distance of the templates from the camera, metres.
+const CANONICAL_DEPTH_M: f32 = 0.7;
+
+/// The rendered templates of every rotation bin.
+struct Codebook {
+    rotations: Vec<Quat>,
+    /// `bins × side²` depths relative to the object's centre, metres; `NaN` off the object.
+    relative_depth_m: Vec<f32>,
+    /// Per bin: the crop pixels the object covers.
+    pixels: Vec<Vec<u32>>,
+    neighbours: Vec<[u32; NEIGHBOURS]>,
+    /// Focal length of the template camera, pixels.
+    focal: f32,
+    side: u32,
+}
+
+impl Codebook {
+    fn build(mesh: &TriangleMesh, params: &RbpfParams) -> Self {
+        let mesh = simplify_to_budget(mesh, 3000);
+        let center = mesh.bounds().map(|b| b.center()).unwrap_or(Vec3::ZERO);
+        let radius = mesh
+            .positions
+            .iter()
+            .map(|p| p.distance(center))
+            .fold(1e-3f32, f32::max);
+        let side = params.crop_px.max(8);
+        // The bounding sphere spans 90 % of the crop.
+        let focal = 0.45 * side as f32 * CANONICAL_DEPTH_M / radius;
+        let camera = PinholeCamera {
+            fx: focal,
+            fy: focal,
+            cx: 0.5 * side as f32 - 0.5,
+            cy: 0.5 * side as f32 - 0.5,
+            width: side,
+            height: side,
+        };
+        let m = params.viewpoints.max(1);
+        let golden = std::f32::consts::PI * (3.0 - 5f32.sqrt());
+        let mut rotations = Vec::new();
+        for j in 0..m {
+            let z = 1.0 - 2.0 * (j as f32 + 0.5) / m as f32;
+            let r = (1.0 - z * z).max(0.0).sqrt();
+            let phi = golden * j as f32;
+            // The direction from the object towards the camera, in the object frame.
+            let towards_camera = Vec3::new(r * phi.cos(), r * phi.sin(), z);
+            let view = Quat::from_rotation_arc(towards_camera, Vec3::NEG_Z);
+            for p in 0..params.in_plane.max(1) {
+                let angle = std::f32::consts::TAU * p as f32 / params.in_plane.max(1) as f32;
+                rotations.push(Quat::from_rotation_z(angle) * view);
+            }
+        }
+        let poses: Vec<Pose> = rotations
+            .iter()
+            .map(|q| {
+                let t = Vec3::new(0.0, 0.0, CANONICAL_DEPTH_M) - *q * center;
+                Pose::new(*q, t)
+            })
+            .collect();
+        let mut crops = DepthCrops::new();
+        // The poses are finite and the camera valid: rendering cannot fail.
+        let rendered = CpuRenderer::new()
+            .render(&mesh, CropCameras::Shared(&camera), &poses, &mut crops)
+            .is_ok();
+        let n = (side * side) as usize;
+        let mut relative_depth_m = vec![f32::NAN; rotations.len() * n];
+        let mut pixels = vec![Vec::new(); rotations.len()];
+        if rendered {
+            for (k, px) in pixels.iter_mut().enumerate() {
+                for (i, &d) in crops.crop(k).iter().enumerate() {
+                    if d > 0.0 {
+                        relative_depth_m[k * n + i] = d - CANONICAL_DEPTH_M;
+                        px.push(i as u32);
+                    }
+                }
+            }
+        }
+        let neighbours = rotations
+            .iter()
+            .map(|q| {
+                let mut by_angle: Vec<(f32, u32)> = rotations
+                    .iter()
+                    .enumerate()
+                    .map(|(k, r)| (q.angle_between(*r), k as u32))
+                    .collect();
+                by_angle.sort_by(|a, b| a.0.total_cmp(&b.0).then(a.1.cmp(&b.1)));
+                let mut out = [0u32; NEIGHBOURS];
+                for (o, (_, k)) in out.iter_mut().zip(by_angle.iter().skip(1)) {
+                    *o = *k;
+                }
+                out
+            })
+            .collect();
+        Self {
+            rotations,
+            relative_depth_m,
+            pixels,
+            neighbours,
+            focal,
+            side,
+        }
+    }
+
+    fn bins(&self) -> usize {
+        self.rotations.len()
+    }
+
+    /// The score and the visible share of every bin for the object centred at
+    /// `translation_m`: the observed depth around its projection, scaled by its distance,
+    /// against each template.
+    fn scores(
+        &self,
+        camera: &PinholeCamera,
+        depth: &DepthImage,
+        translation_m: Vec3,
+        tau: f32,
+    ) -> (Vec<f32>, Vec<f32>) {
+        let side = self.side as usize;
+        let t = translation_m;
+        let mut observed = vec![f32::NAN; side * side];
+        if let Some(uv) = camera.project(t).filter(|_| t.z > 0.05) {
+            // Image pixels per template pixel at this distance.
+            let scale = camera.fx / self.focal * CANONICAL_DEPTH_M / t.z;
+            let c = 0.5 * side as f32 - 0.5;
+            for (i, o) in observed.iter_mut().enumerate() {
+                let (col, row) = ((i % side) as f32, (i / side) as f32);
+                let px = uv + Vec2::new((col - c) * scale, (row - c) * scale);
+                if let Some(d) = camera.pixel_of(px).and_then(|(x, y)| depth.at(x, y)) {
+                    *o = d - t.z;
+                }
+            }
+        }
+        let mut score = vec![0f32; self.bins()];
+        let mut visible = vec![0f32; self.bins()];
+        for k in 0..self.bins() {
+            let template = &self.relative_depth_m[k * side * side..(k + 1) * side * side];
+            let (mut seen, mut error) = (0u32, 0f32);
+            for &i in &self.pixels[k] {
+                let o = observed[i as usize];
+                let r = template[i as usize];
+                // Missing, or something in front of the surface: not seen.
+                if o.is_finite() && o > r - tau {
+                    seen += 1;
+                    error += ((o - r).abs() / tau).min(1.0);
+                }
+            }
+            let total = self.pixels[k].len().max(1) as f32;
+            if seen > 0 {
+                let share = seen as f32 / total;
+                score[k] = (1.0 - error / seen as f32) * share;
+                visible[k] = share;
+            }
+        }
+        (score, visible)
+    }
+
+    /// Bin `k`'s rotation for an object centred at `translation_m`: the template's
+    /// rotation turned so that the template's optical axis points along the ray to it.
+    fn rotation_at(&self, k: usize, translation_m: Vec3) -> Quat {
+        let ray = translation_m.normalize_or(Vec3::Z);
+        Quat::from_rotation_arc(Vec3::Z, ray) * self.rotations[k]
+    }
+}
+
+/// The detection-box candidate distribution with rotations from the codebook instead of
+/// uniform: translations as [`BoxCandidate`] draws them, rotation bins drawn in
+/// proportion to how well their templates match the observed depth at the box centre
+/// (the likelihood of [`RbpfTracker`]), each perturbed within its bin. Without a depth
+/// image or a detection it falls back to uniform rotations.
+pub struct CodebookCandidate {
+    codebook: Arc<Codebook>,
+    translations: BoxCandidate,
+    sigma: f64,
+    tolerance_m: f32,
+    jitter_rad: f32,
+}
+
+impl std::fmt::Debug for CodebookCandidate {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("CodebookCandidate")
+            .field("bins", &self.codebook.bins())
+            .field("translations", &self.translations)
+            .finish()
+    }
+}
+
+impl CodebookCandidate {
+    /// Candidates for `object` with `mesh`'s codebook (grid, tolerance and σ from
+    /// `rbpf`), translations from `params`.
+    pub fn new(
+        object: impl Into<String>,
+        mesh: &TriangleMesh,
+        params: BoxCandidateParams,
+        rbpf: &RbpfParams,
+    ) -> Self {
+        let codebook = Codebook::build(mesh, rbpf);
+        // Half the typical spacing of the grid's viewing directions.
+        let spacing = (4.0 * std::f32::consts::PI / rbpf.viewpoints.max(1) as f32).sqrt();
+        Self {
+            codebook: Arc::new(codebook),
+            translations: BoxCandidate {
+                object: object.into(),
+                params,
+            },
+            sigma: rbpf.sigma,
+            tolerance_m: rbpf.tolerance_m as f32,
+            jitter_rad: 0.5 * spacing,
+        }
+    }
+}
+
+impl CandidateDistribution for CodebookCandidate {
+    fn sample(&self, frame: &Frame, n: usize, rng: &mut FilterRng, out: &mut Vec<Particle>) {
+        let first = out.len();
+        self.translations.sample(frame, n, rng, out);
+        let (Some(depth), Some(detection)) = (
+            frame.depth.as_ref(),
+            frame.detection(&self.translations.object),
+        ) else {
+            return;
+        };
+        let Some(median) = depth.median_in_box(&detection.bbox) else {
+            return;
+        };
+        let centre = frame.camera.back_project(
+            detection.bbox.center(),
+            median + self.translations.params.surface_to_center_m as f32,
+        );
+        let (score, _) = self
+            .codebook
+            .scores(&frame.camera, depth, centre, self.tolerance_m);
+        let s_max = score.iter().copied().fold(0f32, f32::max);
+        if s_max <= 0.0 {
+            return;
+        }
+        let sigma = self.sigma.max(1e-6);
+        let mut cumulative = Vec::with_capacity(score.len());
+        let mut total = 0.0;
+        for &s in &score {
+            let x = 1.0 - f64::from(s / s_max);
+            total += (-(x * x) / (2.0 * sigma * sigma)).exp();
+            cumulative.push(total);
+        }
+        for p in &mut out[first..] {
+            let u = rng.random::<f64>() * total;
+            let k = cumulative.partition_point(|&c| c <= u).min(score.len() - 1);
+            let t = p.camera_from_object.translation;
+            p.camera_from_object.rotation = (self.codebook.rotation_at(k, t)
+                * gaussian_rotation(self.jitter_rad, rng))
+            .normalize();
+        }
+    }
+}
+
+/// One translation particle and its rotation posterior.
+#[derive(Debug, Clone)]
+struct RbParticle {
+    translation_m: Vec3,
+    posterior: Vec<f64>,
+}
+
+/// The PoseRBPF-style tracker ([`RbpfParams`]).
+pub struct RbpfTracker {
+    name: String,
+    object: String,
+    params: RbpfParams,
+    codebook: Codebook,
+    seed: u64,
+    rng: FilterRng,
+    particles: Vec<RbParticle>,
+}
+
+impl std::fmt::Debug for RbpfTracker {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("RbpfTracker")
+            .field("name", &self.name)
+            .field("params", &self.params)
+            .field("bins", &self.codebook.bins())
+            .finish()
+    }
+}
+
+/// Why the baseline cannot run on a frame.
+#[derive(Debug, thiserror::Error)]
+#[non_exhaustive]
+pub enum RbpfError {
+    /// The frame has no depth image (the codebook compares depth).
+    #[error(
+        "frame {frame}: the PoseRBPF baseline compares depth templates and needs a depth image (RGB mode is not supported)"
+    )]
+    NoDepth {
+        /// Frame index.
+        frame: usize,
+    },
+    /// The first frame has no detection box to start from.
+    #[error("frame {frame}: no detection box of `{object}` to initialise the PoseRBPF baseline")]
+    NoDetection {
+        /// Frame index.
+        frame: usize,
+        /// The object.
+        object: String,
+    },
+}
+
+impl RbpfTracker {
+    /// A tracker of `object` with `mesh`'s templates, seeded by `seed`.
+    pub fn new(
+        name: impl Into<String>,
+        object: impl Into<String>,
+        mesh: &TriangleMesh,
+        params: RbpfParams,
+        seed: u64,
+    ) -> Self {
+        let codebook = Codebook::build(mesh, &params);
+        Self {
+            name: name.into(),
+            object: object.into(),
+            params,
+            codebook,
+            seed,
+            rng: FilterRng::seed_from_u64(seed),
+            particles: Vec::new(),
+        }
+    }
+
+    /// The tracker's name.
+    pub fn name(&self) -> &str {
+        &self.name
+    }
+
+    /// Number of rotation bins.
+    pub fn bins(&self) -> usize {
+        self.codebook.bins()
+    }
+
+    /// Forgets the belief and re-seeds.
+    pub fn reset(&mut self) {
+        self.rng = FilterRng::seed_from_u64(self.seed);
+        self.particles.clear();
+    }
+
+    /// A particle drawn around the detection box with a uniform rotation posterior.
+    fn draw_from_box(&mut self, frame: &Frame, depth_m: f32, center_px: Vec2) -> RbParticle {
+        let p = &self.params;
+        let u = center_px.x + self.rng.random_range(-1.0..=1.0) * p.init_pixel_spread as f32;
+        let v = center_px.y + self.rng.random_range(-1.0..=1.0) * p.init_pixel_spread as f32;
+        let z = depth_m
+            + p.surface_to_center_m as f32
+            + self.rng.random_range(-1.0..=1.0) * p.init_depth_spread_m as f32;
+        let bins = self.codebook.bins();
+        RbParticle {
+            translation_m: frame.camera.back_project(Vec2::new(u, v), z.max(0.05)),
+            posterior: vec![1.0 / bins as f64; bins],
+        }
+    }
+
+    /// One frame: move, score against the codebook, weigh, resample.
+    pub fn step(
+        &mut self,
+        frame: &Frame,
+    ) -> Result<StepReport, Box<dyn std::error::Error + Send + Sync>> {
+        let start = Instant::now();
+        let depth = frame
+            .depth
+            .as_ref()
+            .ok_or(RbpfError::NoDepth { frame: frame.index })?;
+        let camera = frame.camera;
+        let n = self.params.particles.max(1);
+        let detection = frame
+            .detection(&self.object)
+            .map(|d| (depth.median_in_box(&d.bbox).unwrap_or(1.0), d.bbox.center()));
+        let mut origins = vec![Origin::Belief { ancestor: 0 }; n];
+        let mut from_candidates = 0;
+        if self.particles.is_empty() {
+            let (d, c) = detection.ok_or_else(|| RbpfError::NoDetection {
+                frame: frame.index,
+                object: self.object.clone(),
+            })?;
+            self.particles = (0..n).map(|_| self.draw_from_box(frame, d, c)).collect();
+            origins.fill(Origin::Candidate);
+            from_candidates = n;
+        } else {
+            // Motion: translation noise, and a blur of each rotation posterior.
+            let (ps, zs) = (
+                self.params.pixel_sigma as f32,
+                self.params.depth_sigma_m as f32,
+            );
+            let blur = self.params.blur.clamp(0.0, 1.0);
+            let neighbours = &self.codebook.neighbours;
+            for (i, p) in self.particles.iter_mut().enumerate() {
+                let t = p.translation_m;
+                let uv = camera.project(t).unwrap_or(Vec2::new(camera.cx, camera.cy));
+                let du = standard_normal(&mut self.rng) * ps;
+                let dv = standard_normal(&mut self.rng) * ps;
+                let dz = standard_normal(&mut self.rng) * zs;
+                p.translation_m = camera.back_project(uv + Vec2::new(du, dv), (t.z + dz).max(0.05));
+                let old = p.posterior.clone();
+                for (k, post) in p.posterior.iter_mut().enumerate() {
+                    let spread: f64 = neighbours[k].iter().map(|&j| old[j as usize]).sum::<f64>()
+                        / NEIGHBOURS as f64;
+                    *post = (1.0 - blur) * old[k] + blur * spread;
+                }
+                origins[i] = Origin::Belief { ancestor: i as u32 };
+            }
+            // PoseRBPF++: a share redrawn from the detection box.
+            let redraw = ((self.params.reinvigorate.clamp(0.0, 1.0)) * n as f64).round() as usize;
+            if let Some((d, c)) = detection {
+                for (i, origin) in origins.iter_mut().enumerate().take(redraw.min(n)) {
+                    self.particles[i] = self.draw_from_box(frame, d, c);
+                    *origin = Origin::Candidate;
+                }
+                from_candidates = redraw.min(n);
+            }
+        }
+        let rule_done = start.elapsed();
+
+        // Score every particle against every bin.
+        let cb = &self.codebook;
+        let tau = self.params.tolerance_m as f32;
+        let scores: Vec<(Vec<f32>, Vec<f32>)> = self
+            .particles
+            .par_iter()
+            .map(|p| cb.scores(&camera, depth, p.translation_m, tau))
+            .collect();
+        let score_done = start.elapsed();
+        let s_max = scores
+            .iter()
+            .flat_map(|(s, _)| s.iter().copied())
+            .fold(0f32, f32::max)
+            .max(1e-6);
+        let sigma = self.params.sigma.max(1e-6);
+        let mut masses = Vec::with_capacity(n);
+        let mut evidence = Vec::with_capacity(n);
+        for (p, (score, visible)) in self.particles.iter_mut().zip(&scores) {
+            let mut mass = 0.0;
+            for (post, &s) in p.posterior.iter_mut().zip(score) {
+                let x = 1.0 - f64::from(s / s_max);
+                *post *= (-(x * x) / (2.0 * sigma * sigma)).exp();
+                mass += *post;
+            }
+            if mass > 0.0 {
+                p.posterior.iter_mut().for_each(|q| *q /= mass);
+            } else {
+                let bins = p.posterior.len() as f64;
+                p.posterior.iter_mut().for_each(|q| *q = 1.0 / bins);
+            }
+            let best = argmax(&p.posterior);
+            masses.push(mass);
+            evidence.push(Evidence::new(mass, 0.0, 1.0 - f64::from(visible[best])));
+        }
+        let total: f64 = masses.iter().sum();
+        let weights: Vec<f64> = if total > 0.0 {
+            masses.iter().map(|m| m / total).collect()
+        } else {
+            vec![1.0 / n as f64; n]
+        };
+        let ess = effective_sample_size(&weights);
+        // The estimate: weighted mean translation, the bin with the largest pooled posterior.
+        let translation = self
+            .particles
+            .iter()
+            .zip(&weights)
+            .fold(Vec3::ZERO, |acc, (p, &w)| acc + p.translation_m * w as f32);
+        let mut pooled = vec![0f64; cb.bins()];
+        for (p, &w) in self.particles.iter().zip(&weights) {
+            for (a, q) in pooled.iter_mut().zip(&p.posterior) {
+                *a += w * q;
+            }
+        }
+        let rotation = self.codebook.rotations[argmax(&pooled)];
+        let estimate = Pose::new(rotation, translation);
+        let reported: Vec<Particle> = self
+            .particles
+            .iter()
+            .map(|p| {
+                Particle::at_rest(Pose::new(
+                    self.codebook.rotations[argmax(&p.posterior)],
+                    p.translation_m,
+                ))
+            })
+            .collect();
+        let best_index = argmax(&weights);
+        // Resample (systematic), carrying each particle's posterior.
+        let mut picks = Vec::with_capacity(n);
+        systematic(&weights, n, &mut self.rng, &mut picks);
+        self.particles = picks.iter().map(|&i| self.particles[i].clone()).collect();
+        let total_us = start.elapsed().as_secs_f64() * 1e6;
+        Ok(StepReport {
+            tracker: self.name.clone(),
+            frame: frame.index,
+            time_s: frame.time_s,
+            particles: reported,
+            origins,
+            evidence,
+            weights,
+            plan: Plan {
+                rate: from_candidates as f64 / n as f64,
+                source: CandidateSource::DetectionBox,
+                temperature: 1.0,
+                diagnostics: vec![("max_score", f64::from(s_max))],
+            },
+            from_candidates,
+            from_belief: n - from_candidates,
+            ess,
+            log_mean_weight: (total > 0.0).then(|| (total / n as f64).ln()),
+            estimate,
+            best_index,
+            timings: StepTimings {
+                rule_us: rule_done.as_secs_f64() * 1e6,
+                score_us: (score_done - rule_done).as_secs_f64() * 1e6,
+                total_us,
+                ..StepTimings::default()
+            },
+        })
+    }
+}
+
+fn argmax(values: &[f64]) -> usize {
+    values
+        .iter()
+        .enumerate()
+        .fold((0, f64::NEG_INFINITY), |best, (i, &v)| {
+            if v > best.1 { (i, v) } else { best }
+        })
+        .0
+}

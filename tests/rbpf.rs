@@ -1,0 +1,185 @@
+//! The PoseRBPF-style baseline: it finds and follows the object's pose from the detection
+//! box on a built-in sequence and on the real YCB-Video frames, deterministically, and
+//! says clearly when a frame has no depth or no detection.
+
+#![allow(clippy::unwrap_used, clippy::expect_used)] // test code: a failed expectation is the failure
+
+mod common;
+
+use beliefscope::dataset::Sequence;
+use beliefscope::dataset::synth::{SynthScenario, SynthSequence};
+use beliefscope::dataset::ycb::YcbVideoScene;
+use beliefscope::eval::ModelPoints;
+use beliefscope::filter::{RbpfParams, RbpfTracker};
+use beliefscope::mesh::{load_obj, load_xyz};
+
+fn params(particles: usize) -> RbpfParams {
+    RbpfParams {
+        particles,
+        ..RbpfParams::default()
+    }
+}
+
+#[test]
+fn it_tracks_a_built_in_object_from_the_detection_box() {
+    let sequence = SynthSequence::new(SynthScenario::named("banana-flip").unwrap()).unwrap();
+    let mesh = sequence.mesh("banana").unwrap().clone();
+    let points = ModelPoints::new(mesh.positions.clone());
+    let mut tracker = RbpfTracker::new("rbpf", "banana", &mesh, params(30), 1);
+    assert_eq!(tracker.bins(), 80 * 12);
+    let mut errors = Vec::new();
+    // The banana is half hidden for the first frames; it is found once the board passes.
+    for i in 0..24 {
+        let frame = sequence.frame(i).unwrap();
+        let report = tracker.step(&frame).unwrap();
+        assert_eq!(report.particles.len(), 30);
+        assert!((report.weights.iter().sum::<f64>() - 1.0).abs() < 1e-9);
+        let truth = frame.ground_truth("banana").unwrap();
+        errors.push(points.add_s(&report.estimate, truth));
+    }
+    let late: f64 = errors[20..].iter().sum::<f64>() / 4.0;
+    assert!(
+        late < 0.015,
+        "ADD-S over the last frames {late} m: {errors:?}"
+    );
+    assert!(errors[0] > late, "{errors:?}");
+}
+
+#[test]
+fn the_same_seed_gives_the_same_reports_and_missing_inputs_are_errors() {
+    let sequence = SynthSequence::new(SynthScenario::named("occluded-mug").unwrap()).unwrap();
+    let mesh = sequence.mesh("mug").unwrap().clone();
+    let run = |seed| {
+        let mut t = RbpfTracker::new(
+            "rbpf++",
+            "mug",
+            &mesh,
+            RbpfParams {
+                reinvigorate: 0.5,
+                ..params(20)
+            },
+            seed,
+        );
+        (0..3)
+            .map(|i| {
+                t.step(&sequence.frame(i).unwrap())
+                    .unwrap()
+                    .without_timings()
+            })
+            .collect::<Vec<_>>()
+    };
+    let a = run(4);
+    assert_eq!(a, run(4));
+    assert_ne!(a, run(5));
+    // Half the set redrawn from the box after the first frame.
+    assert_eq!(a[1].from_candidates, 10);
+
+    let mut frame = sequence.frame(0).unwrap();
+    frame.depth = None;
+    let mut t = RbpfTracker::new("rbpf", "mug", &mesh, params(10), 0);
+    let e = t.step(&frame).unwrap_err().to_string();
+    assert!(e.contains("needs a depth image"), "{e}");
+    let mut frame = sequence.frame(0).unwrap();
+    frame.detections.clear();
+    let e = t.step(&frame).unwrap_err().to_string();
+    assert!(e.contains("no detection box"), "{e}");
+}
+
+#[test]
+fn on_the_real_sugar_box_it_is_under_two_centimetres_within_twenty_frames() {
+    let Some(dir) = common::shared_path("data/ycbv/scenes/0049") else {
+        return;
+    };
+    let scene = YcbVideoScene::open(&dir, None).unwrap();
+    let object = "004_sugar_box";
+    let model = scene.model_dir(object);
+    let mesh = load_obj(&model.join("textured_simple.obj")).unwrap();
+    let points = ModelPoints::new(load_xyz(&model.join("points.xyz")).unwrap());
+    let mut tracker = RbpfTracker::new("rbpf", object, &mesh, params(50), 0);
+    let errors: Vec<f64> = (0..scene.len().min(20))
+        .map(|i| {
+            let frame = scene.frame(i).unwrap();
+            let report = tracker.step(&frame).unwrap();
+            points.add_s(&report.estimate, frame.ground_truth(object).unwrap())
+        })
+        .collect();
+    let last = *errors.last().unwrap();
+    assert!(last < 0.02, "final ADD-S {last} m: {errors:?}");
+}
+
+#[test]
+fn it_never_reads_the_ground_truth() {
+    let sequence = SynthSequence::new(SynthScenario::named("can-pole").unwrap()).unwrap();
+    let object = sequence.objects()[0].name.clone();
+    let mesh = sequence.mesh(&object).unwrap().clone();
+    let mut with = RbpfTracker::new("rbpf", &object, &mesh, params(15), 2);
+    let mut without = RbpfTracker::new("rbpf", &object, &mesh, params(15), 2);
+    for i in 0..3 {
+        let frame = sequence.frame(i).unwrap();
+        let mut blind = frame.clone();
+        blind.ground_truth.clear();
+        assert_eq!(
+            with.step(&frame).unwrap().without_timings(),
+            without.step(&blind).unwrap().without_timings()
+        );
+    }
+}
+
+#[test]
+fn codebook_candidates_concentrate_near_the_true_rotation() {
+    // The mug and the banana (a box seen face-on, or a can or a bowl, match many
+    // rotations equally well: the codebook has nothing to prefer there).
+    for name in ["bench-02", "bench-04"] {
+        codebook_near_truth(name);
+    }
+}
+
+fn codebook_near_truth(name: &str) {
+    use beliefscope::filter::{
+        BoxCandidate, BoxCandidateParams, CandidateDistribution, CodebookCandidate, FilterRng,
+    };
+    use rand::SeedableRng;
+    let sequence = SynthSequence::new(SynthScenario::named(name).unwrap()).unwrap();
+    let object = sequence.objects()[0].name.clone();
+    let mesh = sequence.mesh(&object).unwrap().clone();
+    let frame = sequence.frame(0).unwrap();
+    let truth = *frame.ground_truth(&object).unwrap();
+    let codebook = CodebookCandidate::new(
+        &object,
+        &mesh,
+        BoxCandidateParams::default(),
+        &RbpfParams::default(),
+    );
+    let uniform = BoxCandidate {
+        object: object.clone(),
+        params: BoxCandidateParams::default(),
+    };
+    // Count a draw as near when it or a half-turn about an axis is within 30° (the
+    // banana looks alike flipped).
+    let near = |c: &dyn CandidateDistribution| {
+        let mut out = Vec::new();
+        c.sample(&frame, 400, &mut FilterRng::seed_from_u64(3), &mut out);
+        assert_eq!(out.len(), 400);
+        let flips = [
+            glam::Quat::IDENTITY,
+            glam::Quat::from_rotation_x(std::f32::consts::PI),
+            glam::Quat::from_rotation_y(std::f32::consts::PI),
+            glam::Quat::from_rotation_z(std::f32::consts::PI),
+        ];
+        out.iter()
+            .filter(|p| {
+                flips.iter().any(|f| {
+                    p.camera_from_object
+                        .rotation
+                        .angle_between(truth.rotation * *f)
+                        < 0.52
+                })
+            })
+            .count()
+    };
+    let (from_codebook, from_uniform) = (near(&codebook), near(&uniform));
+    assert!(
+        from_codebook > 4 * from_uniform.max(5),
+        "{name}: codebook {from_codebook}/400 near the truth, uniform {from_uniform}/400"
+    );
+}
