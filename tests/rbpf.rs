@@ -183,3 +183,24 @@ fn codebook_near_truth(name: &str) {
         "{name}: codebook {from_codebook}/400 near the truth, uniform {from_uniform}/400"
     );
 }
+
+#[test]
+fn without_depth_it_scores_by_colour() {
+    use beliefscope::evidence::ColourModel;
+    let scenario = SynthScenario::named("banana-flip").unwrap();
+    let colour = scenario.objects[0].color;
+    let sequence = SynthSequence::new(scenario).unwrap();
+    let mesh = sequence.mesh("banana").unwrap().clone();
+    let points = ModelPoints::new(mesh.positions.clone());
+    let mut tracker = RbpfTracker::new("rbpf", "banana", &mesh, params(30), 1)
+        .with_colours(ColourModel::from_material(&[colour]).unwrap());
+    let mut errors = Vec::new();
+    for i in 0..8 {
+        let mut frame = sequence.frame(i).unwrap();
+        frame.depth = None;
+        let report = tracker.step(&frame).unwrap();
+        errors.push(points.add_s(&report.estimate, frame.ground_truth("banana").unwrap()));
+    }
+    let mean = errors.iter().sum::<f64>() / errors.len() as f64;
+    assert!(mean < 0.03, "ADD-S {errors:?}");
+}

@@ -226,3 +226,50 @@ fn chpf_gets_the_sugar_box_under_two_centimetres_within_twenty_frames() {
     assert!(late < early, "rate early {early}, late {late}: {rate:?}");
     let _ = std::fs::remove_dir_all(dir);
 }
+
+/// Every tracker runs on the real 0049 frames, on the sugar box and on the bowl the box
+/// occludes, with depth and without.
+#[test]
+fn every_tracker_runs_on_the_sugar_box_and_the_bowl_in_both_modes() {
+    let Some(scene) = common::shared_path("data/ycbv/scenes/0049") else {
+        return;
+    };
+    for object in ["004_sugar_box", "024_bowl"] {
+        for (mode, trackers) in [
+            ("rgbd", "chpf,none,fixed,srl,augmcl,anneal,e2e,rbpf,rbpf++"),
+            ("rgb", "chpf,none,fixed,srl,augmcl,anneal,e2e,rbpf,rbpf++"),
+        ] {
+            let out = Command::new(env!("CARGO_BIN_EXE_beliefscope"))
+                .args(["run", "--sequence"])
+                .arg(&scene)
+                .args([
+                    "--object",
+                    object,
+                    "--mode",
+                    mode,
+                    "--tracker",
+                    trackers,
+                    "--particles",
+                    "20",
+                    "--frames",
+                    "3",
+                ])
+                .output()
+                .unwrap();
+            let stdout = String::from_utf8_lossy(&out.stdout);
+            assert!(
+                out.status.success(),
+                "{object} {mode}: {}",
+                String::from_utf8_lossy(&out.stderr)
+            );
+            for t in trackers.split(',') {
+                assert!(
+                    stdout
+                        .lines()
+                        .any(|l| l.split_whitespace().next() == Some(t)),
+                    "{object} {mode}: no row for {t}:\n{stdout}"
+                );
+            }
+        }
+    }
+}

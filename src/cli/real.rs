@@ -328,13 +328,17 @@ pub(crate) fn run_collect(args: &RunArgs, out: &mut impl Write) -> Result<Vec<Me
             frame.depth = None;
         }
     };
+    let colours = if rgb_mode {
+        Some(match model_colours {
+            Some(c) => c,
+            None => learn_colours(scene.as_ref(), &object, &detect)?,
+        })
+    } else {
+        None
+    };
     let (evidence, depth_evidence): (Arc<dyn EvidenceModel>, Option<Arc<DepthEvidence>>) =
-        if rgb_mode {
-            let colours = match model_colours {
-                Some(c) => c,
-                None => learn_colours(scene.as_ref(), &object, &detect)?,
-            };
-            let model = RgbEvidence::new(&mesh, colours, RgbEvidenceParams::default());
+        if let Some(colours) = &colours {
+            let model = RgbEvidence::new(&mesh, colours.clone(), RgbEvidenceParams::default());
             (Arc::new(model), None)
         } else {
             let model = Arc::new(DepthEvidence::new(&mesh, DepthEvidenceParams::default()));
@@ -370,9 +374,6 @@ pub(crate) fn run_collect(args: &RunArgs, out: &mut impl Write) -> Result<Vec<Me
         filters.push(AnyTracker::Filter(Box::new(filter)));
     }
     for (name, reinvigorate) in super::rbpf_trackers(args) {
-        if rgb_mode {
-            bail!("tracker `{name}` compares depth templates and needs --mode rgbd");
-        }
         let params = RbpfParams {
             particles: args.particles.unwrap_or(RbpfParams::default().particles),
             reinvigorate,
@@ -389,9 +390,11 @@ pub(crate) fn run_collect(args: &RunArgs, out: &mut impl Write) -> Result<Vec<Me
             auc_add_s: 0.0,
             frames: Vec::new(),
         });
-        filters.push(AnyTracker::Rbpf(Box::new(RbpfTracker::new(
-            name, &object, &mesh, params, args.seed,
-        ))));
+        let mut tracker = RbpfTracker::new(name, &object, &mesh, params, args.seed);
+        if let Some(colours) = &colours {
+            tracker = tracker.with_colours(colours.clone());
+        }
+        filters.push(AnyTracker::Rbpf(Box::new(tracker)));
     }
     let n = args.frames.unwrap_or(scene.len()).min(scene.len());
     writeln!(

@@ -33,8 +33,8 @@ use super::resample::systematic;
 use super::rules::{CandidateSource, Plan};
 use super::weights::effective_sample_size;
 use super::{FilterRng, Origin, Particle};
-use crate::dataset::{DepthImage, Frame};
-use crate::evidence::Evidence;
+use crate::dataset::{DepthImage, Frame, RgbImage};
+use crate::evidence::{ColourModel, Evidence};
 use crate::geometry::{PinholeCamera, Pose, gaussian_rotation, standard_normal};
 use crate::mesh::{TriangleMesh, simplify_to_budget};
 use crate::render::{CpuRenderer, CropCameras, DepthCrops, Renderer};
@@ -91,6 +91,19 @@ impl Default for RbpfParams {
         }
     }
 }
+
+/// What a frame is scored on.
+enum Observation<'a> {
+    Depth(&'a DepthImage),
+    Colour {
+        image: &'a RgbImage,
+        object: ColourModel,
+        background: ColourModel,
+    },
+}
+
+/// The depth range initial translations are drawn from without depth, metres.
+const RGB_DEPTH_RANGE_M: (f32, f32) = (0.5, 1.5);
 
 /// Number of nearest neighbours each bin's posterior is blurred over.
 const NEIGHBOURS: usize = 6;
@@ -211,20 +224,8 @@ impl Codebook {
         tau: f32,
     ) -> (Vec<f32>, Vec<f32>) {
         let side = self.side as usize;
-        let t = translation_m;
-        let mut observed = vec![f32::NAN; side * side];
-        if let Some(uv) = camera.project(t).filter(|_| t.z > 0.05) {
-            // Image pixels per template pixel at this distance.
-            let scale = camera.fx / self.focal * CANONICAL_DEPTH_M / t.z;
-            let c = 0.5 * side as f32 - 0.5;
-            for (i, o) in observed.iter_mut().enumerate() {
-                let (col, row) = ((i % side) as f32, (i / side) as f32);
-                let px = uv + Vec2::new((col - c) * scale, (row - c) * scale);
-                if let Some(d) = camera.pixel_of(px).and_then(|(x, y)| depth.at(x, y)) {
-                    *o = d - t.z;
-                }
-            }
-        }
+        let z = translation_m.z;
+        let observed = self.observe(camera, translation_m, |x, y| depth.at(x, y).map(|d| d - z));
         let mut score = vec![0f32; self.bins()];
         let mut visible = vec![0f32; self.bins()];
         for k in 0..self.bins() {
@@ -245,6 +246,86 @@ impl Codebook {
                 score[k] = (1.0 - error / seen as f32) * share;
                 visible[k] = share;
             }
+        }
+        (score, visible)
+    }
+
+    /// The observed crop around the projection of `translation_m`, scaled by its
+    /// distance: `sample(x, y)` at each crop pixel's image pixel, `NaN` off the image.
+    fn observe(
+        &self,
+        camera: &PinholeCamera,
+        translation_m: Vec3,
+        mut sample: impl FnMut(u32, u32) -> Option<f32>,
+    ) -> Vec<f32> {
+        let side = self.side as usize;
+        let t = translation_m;
+        let mut observed = vec![f32::NAN; side * side];
+        if let Some(uv) = camera.project(t).filter(|_| t.z > 0.05) {
+            // Image pixels per template pixel at this distance.
+            let scale = camera.fx / self.focal * CANONICAL_DEPTH_M / t.z;
+            let c = 0.5 * side as f32 - 0.5;
+            for (i, o) in observed.iter_mut().enumerate() {
+                let (col, row) = ((i % side) as f32, (i / side) as f32);
+                let px = uv + Vec2::new((col - c) * scale, (row - c) * scale);
+                if let Some(v) = camera.pixel_of(px).and_then(|(x, y)| sample(x, y)) {
+                    *o = v;
+                }
+            }
+        }
+        observed
+    }
+
+    /// The colour score of every bin: the mean object-colour posterior inside the
+    /// template's silhouette minus the mean outside it, in the crop; and the share of the
+    /// silhouette on the image.
+    fn colour_scores(
+        &self,
+        camera: &PinholeCamera,
+        image: &RgbImage,
+        object: &ColourModel,
+        background: &ColourModel,
+        translation_m: Vec3,
+    ) -> (Vec<f32>, Vec<f32>) {
+        let width = image.width as usize;
+        let other = 8.0 / crate::evidence::COLOUR_BINS as f32;
+        let q = self.observe(camera, translation_m, |x, y| {
+            let i = 3 * (y as usize * width + x as usize);
+            let c = [
+                *image.rgb.get(i)?,
+                *image.rgb.get(i + 1)?,
+                *image.rgb.get(i + 2)?,
+            ];
+            let (o, b) = (object.probability(c), background.probability(c));
+            Some(o / (o + b + other))
+        });
+        let (total_sum, total_n) = q
+            .iter()
+            .filter(|v| v.is_finite())
+            .fold((0f32, 0u32), |(s, n), v| (s + v, n + 1));
+        let mut score = vec![0f32; self.bins()];
+        let mut visible = vec![0f32; self.bins()];
+        for k in 0..self.bins() {
+            let (mut inside, mut n_in) = (0f32, 0u32);
+            for &i in &self.pixels[k] {
+                let v = q[i as usize];
+                if v.is_finite() {
+                    inside += v;
+                    n_in += 1;
+                }
+            }
+            if n_in == 0 {
+                continue;
+            }
+            let n_out = total_n - n_in;
+            let mean_in = inside / n_in as f32;
+            let mean_out = if n_out > 0 {
+                (total_sum - inside) / n_out as f32
+            } else {
+                0.0
+            };
+            score[k] = (mean_in - mean_out).max(0.0);
+            visible[k] = n_in as f32 / self.pixels[k].len().max(1) as f32;
         }
         (score, visible)
     }
@@ -363,6 +444,8 @@ pub struct RbpfTracker {
     seed: u64,
     rng: FilterRng,
     particles: Vec<RbParticle>,
+    /// The object's colours, for RGB-only frames.
+    colours: Option<ColourModel>,
 }
 
 impl std::fmt::Debug for RbpfTracker {
@@ -381,7 +464,7 @@ impl std::fmt::Debug for RbpfTracker {
 pub enum RbpfError {
     /// The frame has no depth image (the codebook compares depth).
     #[error(
-        "frame {frame}: the PoseRBPF baseline compares depth templates and needs a depth image (RGB mode is not supported)"
+        "frame {frame}: the PoseRBPF baseline needs a depth image, or a colour image and the object's colours (RbpfTracker::with_colours) for RGB mode"
     )]
     NoDepth {
         /// Frame index.
@@ -415,7 +498,16 @@ impl RbpfTracker {
             seed,
             rng: FilterRng::seed_from_u64(seed),
             particles: Vec::new(),
+            colours: None,
         }
+    }
+
+    /// Scores frames without depth by colour: the object-colour posterior of the image
+    /// (as [`RgbEvidence`](crate::evidence::RgbEvidence) has it, against the frame's own
+    /// colours) inside each template's silhouette against outside it.
+    pub fn with_colours(mut self, colours: ColourModel) -> Self {
+        self.colours = Some(colours);
+        self
     }
 
     /// The tracker's name.
@@ -435,13 +527,25 @@ impl RbpfTracker {
     }
 
     /// A particle drawn around the detection box with a uniform rotation posterior.
-    fn draw_from_box(&mut self, frame: &Frame, depth_m: f32, center_px: Vec2) -> RbParticle {
+    fn draw_from_box(
+        &mut self,
+        frame: &Frame,
+        depth_m: Option<f32>,
+        center_px: Vec2,
+    ) -> RbParticle {
         let p = &self.params;
         let u = center_px.x + self.rng.random_range(-1.0..=1.0) * p.init_pixel_spread as f32;
         let v = center_px.y + self.rng.random_range(-1.0..=1.0) * p.init_pixel_spread as f32;
-        let z = depth_m
-            + p.surface_to_center_m as f32
-            + self.rng.random_range(-1.0..=1.0) * p.init_depth_spread_m as f32;
+        let z = match depth_m {
+            Some(d) => {
+                d + p.surface_to_center_m as f32
+                    + self.rng.random_range(-1.0..=1.0) * p.init_depth_spread_m as f32
+            }
+            // RGB: uniform over the range, as the box candidates draw it.
+            None => self
+                .rng
+                .random_range(RGB_DEPTH_RANGE_M.0..=RGB_DEPTH_RANGE_M.1),
+        };
         let bins = self.codebook.bins();
         RbParticle {
             translation_m: frame.camera.back_project(Vec2::new(u, v), z.max(0.05)),
@@ -455,15 +559,28 @@ impl RbpfTracker {
         frame: &Frame,
     ) -> Result<StepReport, Box<dyn std::error::Error + Send + Sync>> {
         let start = Instant::now();
-        let depth = frame
-            .depth
-            .as_ref()
-            .ok_or(RbpfError::NoDepth { frame: frame.index })?;
+        let observation = match (&frame.depth, &frame.rgb, self.colours.clone()) {
+            (_, Some(image), Some(colours)) => {
+                let background = ColourModel::of_image(image)
+                    .ok_or(RbpfError::NoDepth { frame: frame.index })?;
+                Observation::Colour {
+                    image,
+                    object: colours,
+                    background,
+                }
+            }
+            (Some(depth), _, _) => Observation::Depth(depth),
+            _ => return Err(RbpfError::NoDepth { frame: frame.index }.into()),
+        };
         let camera = frame.camera;
         let n = self.params.particles.max(1);
-        let detection = frame
-            .detection(&self.object)
-            .map(|d| (depth.median_in_box(&d.bbox).unwrap_or(1.0), d.bbox.center()));
+        let detection = frame.detection(&self.object).map(|d| {
+            let depth = match &observation {
+                Observation::Depth(depth) => Some(depth.median_in_box(&d.bbox).unwrap_or(1.0)),
+                Observation::Colour { .. } => None,
+            };
+            (depth, d.bbox.center())
+        });
         let mut origins = vec![Origin::Belief { ancestor: 0 }; n];
         let mut from_candidates = 0;
         if self.particles.is_empty() {
@@ -515,7 +632,14 @@ impl RbpfTracker {
         let scores: Vec<(Vec<f32>, Vec<f32>)> = self
             .particles
             .par_iter()
-            .map(|p| cb.scores(&camera, depth, p.translation_m, tau))
+            .map(|p| match &observation {
+                Observation::Depth(depth) => cb.scores(&camera, depth, p.translation_m, tau),
+                Observation::Colour {
+                    image,
+                    object,
+                    background,
+                } => cb.colour_scores(&camera, image, object, background, p.translation_m),
+            })
             .collect();
         let score_done = start.elapsed();
         let s_max = scores
