@@ -24,7 +24,7 @@ use std::path::{Path, PathBuf};
 
 use serde::{Deserialize, Serialize};
 
-use crate::filter::{BoxCandidateParams, MotionConfig, ResamplingScheme, RuleConfig};
+use crate::filter::{BoxCandidateParams, MotionConfig, RbpfParams, ResamplingScheme, RuleConfig};
 
 /// A problem with a tracker config.
 #[derive(Debug, thiserror::Error)]
@@ -72,6 +72,9 @@ pub struct TrackerConfig {
     pub motion: MotionConfig,
     /// The detection-box candidate distribution.
     pub candidate: BoxCandidateParams,
+    /// The rotation grid and the likelihood of the template codebook (used by
+    /// `candidate.rotations = "codebook"`) and the PoseRBPF baselines' parameters.
+    pub rbpf: RbpfParams,
 }
 
 impl Default for TrackerConfig {
@@ -82,6 +85,7 @@ impl Default for TrackerConfig {
             rule: RuleConfig::default(),
             motion: MotionConfig::default(),
             candidate: BoxCandidateParams::default(),
+            rbpf: RbpfParams::default(),
         }
     }
 }

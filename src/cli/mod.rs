@@ -337,6 +337,22 @@ pub(crate) fn rbpf_trackers(args: &RunArgs) -> Vec<(&'static str, f64)> {
         .collect()
 }
 
+/// The config's `[rbpf]` parameters with the run's particle count (`--particles`, else the
+/// config's `particles`).
+pub(crate) fn rbpf_params(args: &RunArgs) -> Result<beliefscope::filter::RbpfParams> {
+    let base = match &args.config {
+        Some(path) => TrackerConfig::load(path)?,
+        None => TrackerConfig {
+            particles: beliefscope::filter::RbpfParams::default().particles,
+            ..TrackerConfig::default()
+        },
+    };
+    Ok(beliefscope::filter::RbpfParams {
+        particles: args.particles.unwrap_or(base.particles),
+        ..base.rbpf
+    })
+}
+
 fn run(args: &RunArgs, out: &mut impl Write) -> Result<()> {
     let Some(name) = args.sequence.strip_prefix("analytic:") else {
         return real::run(args, out);

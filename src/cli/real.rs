@@ -361,23 +361,19 @@ pub(crate) fn run_collect(args: &RunArgs, out: &mut impl Write) -> Result<Vec<Me
             frames: Vec::new(),
         });
         let codebook = (config.candidate.rotations == RotationSource::Codebook && !rgb_mode)
-            .then(|| config.candidate.clone());
+            .then(|| (config.candidate.clone(), config.rbpf.clone()));
         let mut filter = ParticleFilter::new(name, config, &object, evidence.clone(), args.seed)?;
-        if let Some(params) = codebook {
+        if let Some((params, grid)) = codebook {
             filter = filter.with_box_candidate(Box::new(CodebookCandidate::new(
-                &object,
-                &mesh,
-                params,
-                &RbpfParams::default(),
+                &object, &mesh, params, &grid,
             )));
         }
         filters.push(AnyTracker::Filter(Box::new(filter)));
     }
     for (name, reinvigorate) in super::rbpf_trackers(args) {
         let params = RbpfParams {
-            particles: args.particles.unwrap_or(RbpfParams::default().particles),
             reinvigorate,
-            ..RbpfParams::default()
+            ..super::rbpf_params(args)?
         };
         all.push(Metrics {
             sequence: args.sequence.clone(),

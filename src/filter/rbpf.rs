@@ -43,7 +43,8 @@ use crate::render::{CpuRenderer, CropCameras, DepthCrops, Renderer};
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
 pub struct RbpfParams {
-    /// Number of translation particles.
+    /// Number of translation particles (set from the config's top-level `particles`).
+    #[serde(skip)]
     pub particles: usize,
     /// Viewing directions of the rotation grid (a Fibonacci sphere).
     pub viewpoints: usize,
@@ -61,8 +62,9 @@ pub struct RbpfParams {
     pub depth_sigma_m: f64,
     /// Share of a bin's posterior moved to its neighbours each frame.
     pub blur: f64,
-    /// Share of the particles redrawn from the detection box each frame (0: PoseRBPF,
-    /// 0.5: PoseRBPF++).
+    /// Share of the particles redrawn from the detection box each frame (set by the
+    /// tracker's name: 0 for `rbpf`, 0.5 for `rbpf++`).
+    #[serde(skip)]
     pub reinvigorate: f64,
     /// Half-width of the initial spread around the box centre, pixels.
     pub init_pixel_spread: f64,
