@@ -122,15 +122,7 @@ fn track_figures(seconds: f64) -> Result<Vec<TrackFigure>> {
             ..TrackerConfig::with_rule(RuleConfig::default_for("chpf").context("chpf")?)
         };
         let mut filter = ParticleFilter::new("chpf", config, &object, model.clone(), 0)?;
-        let mut f = frame.clone();
-        let next = |f: &mut Frame| {
-            f.index += 1;
-            f.time_s += 1.0 / 30.0;
-        };
-        for _ in 0..10 {
-            filter.step(&f)?;
-            next(&mut f);
-        }
+        let mut f = warm_up(&mut filter, &frame)?;
         let t = median_time(seconds, || {
             filter.step(&f)?;
             next(&mut f);
@@ -166,15 +158,7 @@ fn record_figures(seconds: f64) -> Result<Vec<RecordFigure>> {
         ..TrackerConfig::with_rule(RuleConfig::default_for("chpf").context("chpf")?)
     };
     let mut filter = ParticleFilter::new("chpf", config, &object, model, 0)?;
-    let mut f = frame.clone();
-    let next = |f: &mut Frame| {
-        f.index += 1;
-        f.time_s += 1.0 / 30.0;
-    };
-    for _ in 0..10 {
-        filter.step(&f)?;
-        next(&mut f);
-    }
+    let mut f = warm_up(&mut filter, &frame)?;
     let step = median_time(seconds, || {
         filter.step(&f)?;
         next(&mut f);
@@ -220,6 +204,23 @@ fn record_figures(seconds: f64) -> Result<Vec<RecordFigure>> {
         });
     }
     Ok(out)
+}
+
+/// The next frame in time: the same images one step of 30 Hz later.
+fn next(f: &mut Frame) {
+    f.index += 1;
+    f.time_s += 1.0 / 30.0;
+}
+
+/// Runs `filter` ten frames on `frame` (repeated), so that it is measured converged;
+/// returns the frame to go on with.
+fn warm_up(filter: &mut ParticleFilter, frame: &Frame) -> Result<Frame> {
+    let mut f = frame.clone();
+    for _ in 0..10 {
+        filter.step(&f)?;
+        next(&mut f);
+    }
+    Ok(f)
 }
 
 /// Repeats `f` for about `seconds` (at least three times) and returns the median duration

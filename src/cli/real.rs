@@ -346,20 +346,21 @@ pub(crate) fn run_collect(args: &RunArgs, out: &mut impl Write) -> Result<Vec<Me
         };
     let mut filters = Vec::new();
     let mut all = Vec::new();
+    let empty_metrics = |tracker: &str, particles: usize| Metrics {
+        sequence: args.sequence.clone(),
+        object: object.clone(),
+        tracker: tracker.to_string(),
+        mode: args.mode.clone(),
+        seed: args.seed,
+        particles,
+        auc_add: 0.0,
+        auc_add_s: 0.0,
+        frames: Vec::new(),
+    };
     for mut config in tracker_configs(args)? {
         config.candidate.depth_source = depth_source;
         let name = config.rule.name();
-        all.push(Metrics {
-            sequence: args.sequence.clone(),
-            object: object.clone(),
-            tracker: name.to_string(),
-            mode: args.mode.clone(),
-            seed: args.seed,
-            particles: config.particles,
-            auc_add: 0.0,
-            auc_add_s: 0.0,
-            frames: Vec::new(),
-        });
+        all.push(empty_metrics(name, config.particles));
         let codebook = (config.candidate.rotations == RotationSource::Codebook && !rgb_mode)
             .then(|| (config.candidate.clone(), config.rbpf.clone()));
         let mut filter = ParticleFilter::new(name, config, &object, evidence.clone(), args.seed)?;
@@ -375,17 +376,7 @@ pub(crate) fn run_collect(args: &RunArgs, out: &mut impl Write) -> Result<Vec<Me
             reinvigorate,
             ..super::rbpf_params(args)?
         };
-        all.push(Metrics {
-            sequence: args.sequence.clone(),
-            object: object.clone(),
-            tracker: name.to_string(),
-            mode: args.mode.clone(),
-            seed: args.seed,
-            particles: params.particles,
-            auc_add: 0.0,
-            auc_add_s: 0.0,
-            frames: Vec::new(),
-        });
+        all.push(empty_metrics(name, params.particles));
         let mut tracker = RbpfTracker::new(name, &object, &mesh, params, args.seed);
         if let Some(colours) = &colours {
             tracker = tracker.with_colours(colours.clone());

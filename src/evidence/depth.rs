@@ -23,7 +23,7 @@
 use serde::{Deserialize, Serialize};
 
 use super::crop::CropRenderer;
-use super::{Evidence, EvidenceError, EvidenceModel};
+use super::{Evidence, EvidenceError, EvidenceModel, unexplained_likelihood};
 use crate::dataset::{DepthImage, Frame};
 use crate::geometry::{BoxPx, PinholeCamera, Pose};
 use crate::mesh::TriangleMesh;
@@ -126,12 +126,10 @@ impl DepthEvidence {
         if total == 0 {
             return Evidence::new(0.0, 0.0, 1.0);
         }
-        let sigma = self.params.support_sigma.max(1e-6);
-        let peak = 1.0 / (sigma * (2.0 * std::f64::consts::PI).sqrt());
         let n = f64::from(total);
         let (c, a) = (f64::from(counts.doubt) / n, f64::from(counts.ambiguity) / n);
         let u = c + self.params.ambiguity_weight * a;
-        Evidence::new(peak * (-(u * u) / (2.0 * sigma * sigma)).exp(), c, a)
+        Evidence::new(unexplained_likelihood(u, self.params.support_sigma), c, a)
     }
 
     /// Why `hypothesis` gets the evidence it gets on `frame`: its rendered depth crop and

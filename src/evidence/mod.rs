@@ -26,6 +26,13 @@ use serde::{Deserialize, Serialize};
 use crate::dataset::Frame;
 use crate::geometry::Pose;
 
+/// The likelihood the image models give a hypothesis whose observation leaves a share `u`
+/// unexplained: the Gaussian density `N(u; 0, σ)`, peak `1/(σ√2π)` at full agreement.
+pub(crate) fn unexplained_likelihood(u: f64, sigma: f64) -> f64 {
+    let sigma = sigma.max(1e-6);
+    (-(u * u) / (2.0 * sigma * sigma)).exp() / (sigma * (2.0 * std::f64::consts::PI).sqrt())
+}
+
 /// The evidence triple of one hypothesis.
 #[derive(Debug, Clone, Copy, PartialEq, Default, Serialize, Deserialize)]
 pub struct Evidence {

@@ -34,7 +34,7 @@
 use serde::{Deserialize, Serialize};
 
 use super::crop::CropRenderer;
-use super::{Evidence, EvidenceError, EvidenceModel};
+use super::{Evidence, EvidenceError, EvidenceModel, unexplained_likelihood};
 use crate::dataset::{Frame, RgbImage};
 use crate::geometry::{BoxPx, Pose};
 use crate::mesh::TriangleMesh;
@@ -277,9 +277,7 @@ impl EvidenceModel for RgbEvidence {
             })?;
         let classes = self.class_table(&background);
         let w_out = self.params.outside_weight;
-        let sigma = self.params.support_sigma.max(1e-6);
-        let peak = 1.0 / (sigma * (2.0 * std::f64::consts::PI).sqrt());
-        let w_a = self.params.ambiguity_weight;
+        let (w_a, sigma) = (self.params.ambiguity_weight, self.params.support_sigma);
         let width = image.width as usize;
         self.crops
             .score_each(&camera, hypotheses, out, frame.index, |b, rendered| {
@@ -313,7 +311,7 @@ impl EvidenceModel for RgbEvidence {
                 let c = (f64::from(doubt) + o) / n;
                 let a = f64::from(ambiguous) / n;
                 let u = c + w_a * a;
-                Evidence::new(peak * (-(u * u) / (2.0 * sigma * sigma)).exp(), c, a)
+                Evidence::new(unexplained_likelihood(u, sigma), c, a)
             })
     }
 }
