@@ -125,6 +125,11 @@ pub(crate) fn eval(args: &EvalArgs, out: &mut impl Write) -> Result<()> {
     if let Some(m) = modes.iter().find(|m| !matches!(**m, "rgbd" | "rgb")) {
         bail!("--mode `{m}`: expected rgbd, rgb or both (rgbd,rgb)");
     }
+    if let Some(s) = sequences.iter().find(|s| s.starts_with("analytic:")) {
+        bail!(
+            "eval runs image sequences (builtin:NAME, YCB-Video or BOP folders); `{s}` is analytic: use `beliefscope run --sequence {s}`"
+        );
+    }
     if args.seeds == 0 {
         bail!("--seeds must be at least 1");
     }
