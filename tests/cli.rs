@@ -273,6 +273,17 @@ fn eval_writes_one_row_per_run_and_agrees_with_run() {
     assert_eq!(lines.len(), 1 + 2 * 2 * 2);
     let table = std::fs::read_to_string(out.join("table.md")).unwrap();
     assert!(table.contains("occluded (1 sequences)") && table.contains("unoccluded (1 sequences)"));
+    for plot in ["auc_add_s.png", "accuracy_add_s.png", "rate.png"] {
+        let bytes = std::fs::read(out.join(plot)).unwrap();
+        assert!(
+            bytes.starts_with(b"\x89PNG") && bytes.len() > 1000,
+            "{plot}"
+        );
+    }
+    assert!(
+        table.contains("| chpf | #"),
+        "the plots' key is in the table"
+    );
 
     // The same run by hand gives the same AUC.
     let metrics = dir.join("m.json");

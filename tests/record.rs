@@ -212,12 +212,9 @@ fn a_recording_reads_back_with_the_reports_it_came_from() {
     }
 
     let all_frames: Vec<u64> = (0..frames as u64).collect();
+    // Every per-frame entity has every frame (the meshes' entities too: a static mesh
+    // plus a transform per frame).
     for e in expected.iter().skip(2) {
-        if e.starts_with("/world/gt") || e.ends_with("estimate") {
-            // Static mesh plus a transform per frame.
-            assert_eq!(frames_of(&summary, e), all_frames, "{e}");
-            continue;
-        }
         assert_eq!(frames_of(&summary, e), all_frames, "{e}");
     }
 

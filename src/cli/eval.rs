@@ -66,8 +66,6 @@ struct Row {
     occluded: Option<bool>,
     auc_add: f64,
     auc_add_s: f64,
-    mean_rate: f64,
-    frames: usize,
     /// Per frame: ADD-S in metres (`∞` without ground truth) and the rate.
     add_s_m: Vec<f64>,
     rates: Vec<f64>,
@@ -227,8 +225,6 @@ fn rows(metrics: &[Metrics], occluded: Option<bool>) -> Vec<Row> {
             occluded,
             auc_add: m.auc_add,
             auc_add_s: m.auc_add_s,
-            mean_rate: m.frames.iter().map(|f| f.rate).sum::<f64>() / m.frames.len().max(1) as f64,
-            frames: m.frames.len(),
             add_s_m: m
                 .frames
                 .iter()
@@ -306,8 +302,8 @@ fn write_csv(path: &Path, rows: &[Row]) -> Result<()> {
             r.occluded.map_or("", |o| if o { "true" } else { "false" }),
             r.auc_add,
             r.auc_add_s,
-            r.mean_rate,
-            r.frames
+            mean_std(&r.rates).0,
+            r.rates.len()
         ));
     }
     std::fs::write(path, text).with_context(|| format!("writing {}", path.display()))

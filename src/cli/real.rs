@@ -357,17 +357,24 @@ pub(crate) fn run_collect(args: &RunArgs, out: &mut impl Write) -> Result<Vec<Me
         auc_add_s: 0.0,
         frames: Vec::new(),
     };
+    let mut codebook: Option<CodebookCandidate> = None;
     for mut config in tracker_configs(args)? {
         config.candidate.depth_source = depth_source;
         let name = config.rule.name();
         all.push(empty_metrics(name, config.particles));
-        let codebook = (config.candidate.rotations == RotationSource::Codebook && !rgb_mode)
-            .then(|| (config.candidate.clone(), config.rbpf.clone()));
+        let use_codebook = config.candidate.rotations == RotationSource::Codebook && !rgb_mode;
+        // Every tracker's candidate and grid parameters come from the same base config:
+        // one codebook serves them all.
+        let candidate = use_codebook.then(|| {
+            codebook
+                .get_or_insert_with(|| {
+                    CodebookCandidate::new(&object, &mesh, config.candidate.clone(), &config.rbpf)
+                })
+                .clone()
+        });
         let mut filter = ParticleFilter::new(name, config, &object, evidence.clone(), args.seed)?;
-        if let Some((params, grid)) = codebook {
-            filter = filter.with_box_candidate(Box::new(CodebookCandidate::new(
-                &object, &mesh, params, &grid,
-            )));
+        if let Some(candidate) = candidate {
+            filter = filter.with_box_candidate(Box::new(candidate));
         }
         filters.push(AnyTracker::Filter(Box::new(filter)));
     }
@@ -400,7 +407,7 @@ pub(crate) fn run_collect(args: &RunArgs, out: &mut impl Write) -> Result<Vec<Me
     };
     let tracker_names: Vec<String> = filters.iter().map(|f| f.name().to_string()).collect();
     let mut reports: Vec<Vec<StepReport>> = vec![Vec::new(); filters.len()];
-    let mut progress = Progress::new(if args.quiet { 0 } else { n });
+    let mut progress = Progress::new(n, !args.quiet);
     let mut stopped_at = None;
     for index in 0..n {
         if super::interrupted() {
@@ -582,11 +589,12 @@ struct Progress {
 }
 
 impl Progress {
-    fn new(total: usize) -> Self {
+    /// A bar for `total` frames, drawn when `wanted` and stderr is a terminal.
+    fn new(total: usize, wanted: bool) -> Self {
         Self {
             total,
             started: Instant::now(),
-            shown: std::io::IsTerminal::is_terminal(&std::io::stderr()),
+            shown: wanted && std::io::IsTerminal::is_terminal(&std::io::stderr()),
         }
     }
 

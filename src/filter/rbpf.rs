@@ -344,7 +344,8 @@ impl Codebook {
 /// uniform: translations as [`BoxCandidate`] draws them, rotation bins drawn in
 /// proportion to how well their templates match the observed depth at the box centre
 /// (the likelihood of [`RbpfTracker`]), each perturbed within its bin. Without a depth
-/// image or a detection it falls back to uniform rotations.
+/// image or a detection it falls back to uniform rotations. Clones share one codebook.
+#[derive(Clone)]
 pub struct CodebookCandidate {
     codebook: Arc<Codebook>,
     translations: BoxCandidate,
@@ -446,6 +447,10 @@ pub struct RbpfTracker {
     seed: u64,
     rng: FilterRng,
     particles: Vec<RbParticle>,
+    /// The set being resampled into, swapped with `particles` (its posteriors reused).
+    next: Vec<RbParticle>,
+    /// One posterior's copy while it is blurred.
+    scratch: Vec<f64>,
     /// The object's colours, for RGB-only frames.
     colours: Option<ColourModel>,
 }
@@ -500,6 +505,8 @@ impl RbpfTracker {
             seed,
             rng: FilterRng::seed_from_u64(seed),
             particles: Vec::new(),
+            next: Vec::new(),
+            scratch: Vec::new(),
             colours: None,
         }
     }
@@ -608,7 +615,8 @@ impl RbpfTracker {
                 let dv = standard_normal(&mut self.rng) * ps;
                 let dz = standard_normal(&mut self.rng) * zs;
                 p.translation_m = camera.back_project(uv + Vec2::new(du, dv), (t.z + dz).max(0.05));
-                let old = p.posterior.clone();
+                self.scratch.clone_from(&p.posterior);
+                let old = &self.scratch;
                 for (k, post) in p.posterior.iter_mut().enumerate() {
                     let spread: f64 = neighbours[k].iter().map(|&j| old[j as usize]).sum::<f64>()
                         / NEIGHBOURS as f64;
@@ -704,7 +712,19 @@ impl RbpfTracker {
         // Resample (systematic), carrying each particle's posterior.
         let mut picks = Vec::with_capacity(n);
         systematic(&weights, n, &mut self.rng, &mut picks);
-        self.particles = picks.iter().map(|&i| self.particles[i].clone()).collect();
+        self.next.truncate(n);
+        for (j, &i) in picks.iter().enumerate() {
+            let from = &self.particles[i];
+            match self.next.get_mut(j) {
+                // `clone_from` reuses the slot's posterior buffer.
+                Some(slot) => {
+                    slot.translation_m = from.translation_m;
+                    slot.posterior.clone_from(&from.posterior);
+                }
+                None => self.next.push(from.clone()),
+            }
+        }
+        std::mem::swap(&mut self.particles, &mut self.next);
         let total_us = start.elapsed().as_secs_f64() * 1e6;
         Ok(StepReport {
             tracker: self.name.clone(),
