@@ -5,6 +5,7 @@
 //! [`dataset`] → [`filter`] (with [`evidence`] scoring the hypotheses, on [`geometry`]) →
 //! [`filter::StepReport`], which everything downstream reads. See `ARCHITECTURE.md`.
 
+pub mod app;
 pub mod config;
 pub mod dataset;
 pub mod eval;
@@ -14,6 +15,7 @@ pub mod geometry;
 pub mod mesh;
 pub mod record;
 pub mod render;
+pub mod session;
 
 pub use config::{ConfigError, TrackerConfig};
 pub use evidence::{Evidence, EvidenceModel};

@@ -4,6 +4,7 @@ mod bench;
 mod eval;
 mod plots;
 mod real;
+mod view;
 
 use std::io::Write;
 use std::path::PathBuf;
@@ -33,6 +34,13 @@ enum Command {
     /// Run trackers over sequences × modes × seeds in parallel and write `results.csv`
     /// and `table.md` (AUCs per tracker, by occlusion and mode, mean ± std over seeds).
     Eval(Box<eval::EvalArgs>),
+    /// Open the interactive debugger: step and scrub through a sequence, watch the
+    /// trackers run, inspect particles, edit a rule and re-run from the current frame
+    /// (with no arguments: CH-PF, SRL and AugMCL on `builtin:occluded-mug`).
+    View(Box<view::ViewArgs>),
+    /// Render the debugger's views for one frame offscreen to a PNG (wgpu; works without
+    /// a display, e.g. on Mesa's lavapipe).
+    Snapshot(Box<view::SnapshotArgs>),
     /// List every reinvigoration rule with its parameters and defaults.
     Rules,
     /// Measure the renderer and the filter bookkeeping on this machine and print the
@@ -220,6 +228,8 @@ pub fn main() -> ExitCode {
     let result = match cli.command {
         Command::Run(args) => run(&args, &mut out),
         Command::Eval(args) => eval::eval(&args, &mut out),
+        Command::View(args) => view::view(&args),
+        Command::Snapshot(args) => view::snapshot_png(&args, &mut out),
 
         Command::Rules => write!(out, "{}", rules_text()).map_err(Into::into),
         Command::Bench { json, seconds } => bench::run(json, seconds, &mut out),

@@ -4,31 +4,25 @@
 
 use std::io::Write;
 use std::path::{Path, PathBuf};
-use std::sync::Arc;
 use std::time::Instant;
 
 use anyhow::{Context, Result, bail};
 use beliefscope::dataset::Frame;
 use beliefscope::dataset::Sequence;
-use beliefscope::dataset::bop::{BopScene, write_bop_scene};
+use beliefscope::dataset::bop::write_bop_scene;
 use beliefscope::dataset::detector::{
     DetectorObject, DetectorParams, SimulatedDetector, longest_axis,
 };
 use beliefscope::dataset::synth::{SynthScenario, SynthSequence};
-use beliefscope::dataset::ycb::{YcbVideoScene, write_ycb_scene};
+use beliefscope::dataset::ycb::write_ycb_scene;
 use beliefscope::eval::{ModelPoints, vocap_auc};
-use beliefscope::evidence::{
-    ColourModel, DepthEvidence, DepthEvidenceParams, RgbEvidence, RgbEvidenceParams,
-};
 use beliefscope::filter::{
     CodebookCandidate, DepthSource, RbpfParams, RbpfTracker, RotationSource,
 };
-use beliefscope::mesh::{TriangleMesh, load_obj, load_ply, load_xyz};
+use beliefscope::mesh::TriangleMesh;
 use beliefscope::record::Recorder;
-use beliefscope::{EvidenceModel, ParticleFilter, StepReport};
-use glam::Vec3;
-use rand::SeedableRng;
-use rand_xoshiro::Xoshiro256PlusPlus;
+use beliefscope::session::{Mode, OpenedSequence, evidence_model, learn_colours, open_sequence};
+use beliefscope::{ParticleFilter, StepReport};
 use serde::Serialize;
 
 use super::{RunArgs, tracker_configs};
@@ -104,97 +98,14 @@ fn write_metrics(args: &RunArgs, all: &mut [Metrics], out: &mut impl Write) -> R
     Ok(())
 }
 
-/// The sequence, the tracked object, its mesh, its model points for ADD, and its model
-/// colours when the model has them (for the RGB evidence model).
-type Opened = (
-    Box<dyn Sequence>,
-    String,
-    TriangleMesh,
-    Vec<Vec3>,
-    Option<ColourModel>,
-);
-
-fn pick_object(sequence: &dyn Sequence, wanted: Option<&String>, source: &str) -> Result<String> {
-    match wanted {
-        Some(o) => {
-            if !sequence.objects().iter().any(|x| &x.name == o) {
-                bail!(
-                    "object `{o}` is not in {source}; it has {}",
-                    sequence
-                        .objects()
-                        .iter()
-                        .map(|x| x.name.as_str())
-                        .collect::<Vec<_>>()
-                        .join(", ")
-                );
-            }
-            Ok(o.clone())
-        }
-        None => sequence
-            .objects()
-            .first()
-            .map(|o| o.name.clone())
-            .context("the sequence lists no objects"),
-    }
-}
-
-fn open(args: &RunArgs) -> Result<Opened> {
-    if let Some(name) = args.sequence.strip_prefix("builtin:") {
-        let scenario = SynthScenario::named(name).with_context(|| {
-            format!("unknown built-in sequence `{name}`; `beliefscope synth --list` lists them")
-        })?;
-        let sequence = SynthSequence::new(scenario)?;
-        let object = pick_object(&sequence, args.object.as_ref(), &args.sequence)?;
-        let mesh = sequence
-            .mesh(&object)
-            .cloned()
-            .context("the built-in object has no mesh")?;
-        // Model points for ADD: a fixed area-uniform sample of the surface.
-        let points = mesh.sample_surface(2000, &mut Xoshiro256PlusPlus::seed_from_u64(0));
-        // A built-in object is made of one material: its colour is its model colour.
-        let colours = sequence
-            .scenario()
-            .objects
-            .iter()
-            .find(|o| o.name == object)
-            .and_then(|o| ColourModel::from_material(&[o.color]));
-        return Ok((Box::new(sequence), object, mesh, points, colours));
-    }
-    let dir = Path::new(&args.sequence);
-    if !dir.is_dir() {
-        bail!(
-            "sequence `{}` is not a folder, builtin:NAME or analytic:NAME (`beliefscope synth --list` lists the built-in ones)",
-            args.sequence
-        );
-    }
-    if dir.join("scene_gt.json").exists() {
-        let scene = BopScene::open(dir, args.models.as_deref())
-            .with_context(|| format!("opening {} as a BOP scene", dir.display()))?;
-        let object = pick_object(&scene, args.object.as_ref(), &args.sequence)?;
-        if !scene.has_depth() && args.mode == "rgbd" {
-            bail!(
-                "{} has no depth/ folder: it is an RGB-only release, and --mode rgbd needs depth",
-                dir.display()
-            );
-        }
-        let ply = load_ply(&scene.model_path(&object), 0.001)?;
-        // BOP evaluates ADD on the model's vertices.
-        let points = ply.mesh.positions.clone();
-        let colours = ply
-            .colors
-            .as_ref()
-            .and_then(|c| ColourModel::from_colours(c.iter().copied(), 0.02));
-        return Ok((Box::new(scene), object, ply.mesh, points, colours));
-    }
-    let scene = YcbVideoScene::open(dir, args.models.as_deref())
-        .with_context(|| format!("opening {} as a YCB-Video scene", dir.display()))?;
-    let object = pick_object(&scene, args.object.as_ref(), &args.sequence)?;
-    let model_dir = scene.model_dir(&object);
-    let mesh = load_obj(&model_dir.join("textured_simple.obj"))?;
-    let points = load_xyz(&model_dir.join("points.xyz"))?;
-    // `textured_simple.obj` refers to a texture the YCB-Video release does not always
-    // ship; the RGB model then learns the colours from the first detection.
-    Ok((Box::new(scene), object, mesh, points, None))
+fn open(args: &RunArgs) -> Result<OpenedSequence> {
+    let mode = Mode::parse(&args.mode)?;
+    Ok(open_sequence(
+        &args.sequence,
+        args.object.as_deref(),
+        args.models.as_deref(),
+        mode,
+    )?)
 }
 
 /// Prints the built-in synthetic sequences.
@@ -297,7 +208,13 @@ pub(crate) fn run_collect(args: &RunArgs, out: &mut impl Write) -> Result<Vec<Me
         "rgb" => (DepthSource::Uniform, true),
         other => bail!("--mode `{other}`: expected rgbd or rgb"),
     };
-    let (scene, object, mesh, points, model_colours) = open(args)?;
+    let OpenedSequence {
+        sequence: scene,
+        object,
+        mesh,
+        model_points: points,
+        colours: model_colours,
+    } = open(args)?;
     let model_points = ModelPoints::new(points);
     let detector = match args.detector.as_str() {
         "dataset" => None,
@@ -331,19 +248,18 @@ pub(crate) fn run_collect(args: &RunArgs, out: &mut impl Write) -> Result<Vec<Me
     let colours = if rgb_mode {
         Some(match model_colours {
             Some(c) => c,
-            None => learn_colours(scene.as_ref(), &object, &detect)?,
+            None => {
+                let mut first = scene
+                    .frame(0)
+                    .context("reading frame 0 to learn the object's colours")?;
+                detect(&mut first);
+                learn_colours(&first, &object)?
+            }
         })
     } else {
         None
     };
-    let (evidence, depth_evidence): (Arc<dyn EvidenceModel>, Option<Arc<DepthEvidence>>) =
-        if let Some(colours) = &colours {
-            let model = RgbEvidence::new(&mesh, colours.clone(), RgbEvidenceParams::default());
-            (Arc::new(model), None)
-        } else {
-            let model = Arc::new(DepthEvidence::new(&mesh, DepthEvidenceParams::default()));
-            (model.clone(), Some(model))
-        };
+    let (evidence, depth_evidence) = evidence_model(&mesh, colours.as_ref());
     let mut filters = Vec::new();
     let mut all = Vec::new();
     let empty_metrics = |tracker: &str, particles: usize| Metrics {
@@ -512,31 +428,6 @@ pub(crate) fn run_collect(args: &RunArgs, out: &mut impl Write) -> Result<Vec<Me
         bail!("interrupted after {index} of {n} frames");
     }
     Ok(all)
-}
-
-/// The object's colours learnt from what the first frame's detection box shows (its
-/// central half), for models without colours.
-fn learn_colours(
-    scene: &dyn Sequence,
-    object: &str,
-    detect: &impl Fn(&mut Frame),
-) -> Result<ColourModel> {
-    let mut first = scene
-        .frame(0)
-        .context("reading frame 0 to learn the object's colours")?;
-    detect(&mut first);
-    let rgb = first
-        .rgb
-        .as_ref()
-        .context("--mode rgb needs colour images, and frame 0 has none")?;
-    let detection = first.detection(object).with_context(|| {
-        format!(
-            "--mode rgb: the model of `{object}` has no colours, and frame 0 has no detection box of it to learn them from"
-        )
-    })?;
-    ColourModel::from_box(rgb, &detection.bbox, 0.5).with_context(|| {
-        format!("--mode rgb: frame 0's detection box of `{object}` holds no pixel")
-    })
 }
 
 /// A tracker `run` steps: a particle filter with a reinvigoration rule, or the

@@ -40,7 +40,7 @@ pub use rules::{
     CounterHypothetical, E2eParams, EstimateProposal, EvidenceTotals, FixedParams, FixedRate,
     NoReinvigoration, Plan, Reinvigoration, RuleConfig, RuleError, SensorResetting, SrlParams,
 };
-pub use tracker::{FilterError, ParticleFilter};
+pub use tracker::{FilterCheckpoint, FilterError, ParticleFilter};
 pub use weights::{effective_sample_size, normalize_likelihoods, normalize_log_weights};
 
 /// The filter's random number generator: small, fast, and the same stream on every

@@ -113,6 +113,19 @@ pub trait Reinvigoration: Send {
     /// The plan for the next frame, from the evidence of the previous frame's set (one
     /// triple per particle, in the set's order).
     fn plan(&mut self, previous: &[Evidence]) -> Result<Plan, RuleError>;
+
+    /// The rule's running state as numbers (empty for a rule without state), so that a
+    /// filter can be checkpointed and a rule rebuilt with new parameters can go on from
+    /// where the old one was.
+    fn state(&self) -> Vec<f64> {
+        Vec::new()
+    }
+
+    /// Restores a state returned by [`Reinvigoration::state`] of the same rule; a state of
+    /// the wrong length is ignored (the rule keeps its own).
+    fn set_state(&mut self, state: &[f64]) {
+        let _ = state;
+    }
 }
 
 /// Sums of the evidence of a set, validated.
@@ -282,6 +295,15 @@ impl Reinvigoration for AugmentedMcl {
         };
         Ok(plan)
     }
+    fn state(&self) -> Vec<f64> {
+        self.averages.map(|(s, f)| vec![s, f]).unwrap_or_default()
+    }
+    fn set_state(&mut self, state: &[f64]) {
+        self.averages = match state {
+            [s, f] => Some((*s, *f)),
+            _ => None,
+        };
+    }
 }
 
 /// Annealing: no injection; the weights are tempered `L^(1/T)` with `T` falling
@@ -335,6 +357,14 @@ impl Reinvigoration for Annealing {
             temperature: self.temperature_at(self.frame),
             ..Plan::with_rate(0.0)
         })
+    }
+    fn state(&self) -> Vec<f64> {
+        vec![self.frame as f64]
+    }
+    fn set_state(&mut self, state: &[f64]) {
+        if let [frame] = state {
+            self.frame = *frame as usize;
+        }
     }
 }
 

@@ -102,6 +102,33 @@ struct Pending {
     timings: StepTimings,
 }
 
+/// Everything a [`ParticleFilter`] carries from one frame to the next: its particle set
+/// with their evidence and weights, the RNG, the previous frame's time and the rule's
+/// state. Restoring one ([`ParticleFilter::restore`]) and stepping on gives, bit for bit,
+/// what the filter gave after the step it was taken at.
+#[derive(Debug, Clone, PartialEq)]
+pub struct FilterCheckpoint {
+    rng: FilterRng,
+    particles: Vec<Particle>,
+    evidence: Vec<Evidence>,
+    weights: Vec<f64>,
+    previous_time_s: Option<f64>,
+    rule: &'static str,
+    rule_state: Vec<f64>,
+}
+
+impl FilterCheckpoint {
+    /// The number of particles in the set.
+    pub fn len(&self) -> usize {
+        self.particles.len()
+    }
+
+    /// True before the first frame.
+    pub fn is_empty(&self) -> bool {
+        self.particles.is_empty()
+    }
+}
+
 /// A particle filter for the 6D pose of one object.
 pub struct ParticleFilter {
     name: String,
@@ -220,6 +247,58 @@ impl ParticleFilter {
     /// The current particle set (after the last update).
     pub fn particles(&self) -> &[Particle] {
         &self.particles
+    }
+
+    /// The state after the last step (see [`FilterCheckpoint`]).
+    pub fn checkpoint(&self) -> FilterCheckpoint {
+        FilterCheckpoint {
+            rng: self.rng.clone(),
+            particles: self.particles.clone(),
+            evidence: self.evidence.clone(),
+            weights: self.weights.clone(),
+            previous_time_s: self.previous_time_s,
+            rule: self.rule.name(),
+            rule_state: self.rule.state(),
+        }
+    }
+
+    /// Puts the filter back in the state of `checkpoint`; a pending prediction is dropped.
+    /// The rule's state is restored when the checkpoint was taken with the same rule.
+    pub fn restore(&mut self, checkpoint: &FilterCheckpoint) {
+        self.rng = checkpoint.rng.clone();
+        self.particles.clone_from(&checkpoint.particles);
+        self.evidence.clone_from(&checkpoint.evidence);
+        self.weights.clone_from(&checkpoint.weights);
+        self.previous_time_s = checkpoint.previous_time_s;
+        self.pending = None;
+        self.rule.start();
+        if checkpoint.rule == self.rule.name() {
+            self.rule.set_state(&checkpoint.rule_state);
+        }
+    }
+
+    /// Replaces the reinvigoration rule (e.g. new parameters) from the next step on. A rule
+    /// of the same kind keeps the running state of the old one (AugMCL's averages, the
+    /// annealing cycle); another kind starts fresh. The particle set is kept.
+    pub fn set_rule(&mut self, rule: crate::filter::RuleConfig) -> Result<(), FilterError> {
+        let config = TrackerConfig {
+            rule,
+            ..self.config.clone()
+        };
+        config
+            .validate()
+            .map_err(|(key, reason)| FilterError::Config { key, reason })?;
+        let state = self.rule.state();
+        let same_kind = config.rule.name() == self.rule.name();
+        let mut built = config.rule.build();
+        built.start();
+        if same_kind {
+            built.set_state(&state);
+        }
+        self.estimate_candidate.params = config.rule.estimate_spread().unwrap_or_default();
+        self.rule = built;
+        self.config = config;
+        Ok(())
     }
 
     /// Steps 1–3 for `frame`: plan, draw and move. The hypotheses to score are then

@@ -1,0 +1,752 @@
+//! The interactive debugger: an egui app that steps and scrubs through a sequence, runs
+//! the trackers live on a worker thread ([`engine`]), shows each particle's support, doubt
+//! and ambiguity on the image, in 3D ([`view3d`]) and over time, and lets the user edit a
+//! rule's parameters, which re-runs that tracker from the current frame.
+//!
+//! [`App`] draws into any `egui::Ui`: eframe's window ([`run_native`], `beliefscope view`)
+//! or egui_kittest's offscreen harness ([`snapshot`], `beliefscope snapshot`, the tests).
+
+pub mod engine;
+mod panels;
+pub mod view3d;
+
+use std::collections::HashMap;
+use std::path::PathBuf;
+use std::sync::Arc;
+
+use glam::Vec3;
+use serde::{Deserialize, Serialize};
+
+pub use engine::{Engine, EngineError, EngineSpec, EngineWorker, StepRecord};
+pub use view3d::{OrbitCamera, PointPipeline, PointsCallback, ScenePoint};
+
+use crate::TrackerConfig;
+use crate::dataset::Frame;
+use crate::evidence::{DepthEvidence, Explanation};
+use crate::filter::RuleConfig;
+use crate::mesh::{TriangleMesh, simplify_to_budget};
+use crate::session::{Mode, open_sequence};
+use engine::{Command, Update};
+
+/// What the app opens: the same names as `beliefscope run`.
+#[derive(Debug, Clone, PartialEq)]
+pub struct AppOptions {
+    /// The sequence spec (`builtin:NAME`, a YCB-Video or BOP scene folder).
+    pub sequence: String,
+    /// The tracked object (default: the sequence's first).
+    pub object: Option<String>,
+    /// Folder of the object models.
+    pub models: Option<PathBuf>,
+    /// The trackers (rule names).
+    pub trackers: Vec<String>,
+    /// A tracker config file; its rule applies to the tracker of that rule.
+    pub config: Option<PathBuf>,
+    /// Particles per tracker (overrides the config).
+    pub particles: Option<usize>,
+    /// The seed.
+    pub seed: u64,
+    /// RGB-D or RGB evidence.
+    pub mode: Mode,
+}
+
+impl Default for AppOptions {
+    /// The embedded default: the occluded mug, CH-PF against SRL and AugMCL, N = 200.
+    fn default() -> Self {
+        Self {
+            sequence: "builtin:occluded-mug".into(),
+            object: None,
+            models: None,
+            trackers: vec!["chpf".into(), "srl".into(), "augmcl".into()],
+            config: None,
+            particles: Some(200),
+            seed: 0,
+            mode: Mode::Rgbd,
+        }
+    }
+}
+
+impl AppOptions {
+    /// Each tracker's config: the defaults, the file's rule for the tracker of that rule,
+    /// the particle count.
+    pub fn tracker_configs(&self) -> Result<Vec<(String, TrackerConfig)>, EngineError> {
+        let base = match &self.config {
+            Some(path) => {
+                TrackerConfig::load(path).map_err(|e| EngineError::Config(e.to_string()))?
+            }
+            None => TrackerConfig::default(),
+        };
+        let mut out = Vec::new();
+        for name in &self.trackers {
+            let rule = if self.config.is_some() && base.rule.name() == name {
+                base.rule.clone()
+            } else {
+                RuleConfig::default_for(name).ok_or_else(|| {
+                    EngineError::Config(format!(
+                        "unknown tracker `{name}` (the app runs the rules of `beliefscope rules`)"
+                    ))
+                })?
+            };
+            let mut config = TrackerConfig {
+                rule,
+                ..base.clone()
+            };
+            if let Some(n) = self.particles {
+                config.particles = n;
+            }
+            config.validate().map_err(|(key, reason)| {
+                EngineError::Config(format!("`{name}`: {key} {reason}"))
+            })?;
+            out.push((name.clone(), config));
+        }
+        if out.is_empty() {
+            return Err(EngineError::Config("no tracker to run".into()));
+        }
+        Ok(out)
+    }
+
+    /// Opens the sequence and builds the engine.
+    pub fn engine(&self) -> Result<Engine, EngineError> {
+        let opened = open_sequence(
+            &self.sequence,
+            self.object.as_deref(),
+            self.models.as_deref(),
+            self.mode,
+        )
+        .map_err(|e| EngineError::Open(e.to_string()))?;
+        let spec = EngineSpec {
+            trackers: self.tracker_configs()?,
+            seed: self.seed,
+            mode: self.mode,
+        };
+        Engine::new(opened, &spec)
+    }
+}
+
+/// Which per-particle value colours the particles.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+pub enum Channel {
+    /// Weight relative to the largest.
+    #[default]
+    Weight,
+    /// Support `L`.
+    Likelihood,
+    /// Doubt `C`.
+    Doubt,
+    /// Ambiguity `A`.
+    Ambiguity,
+}
+
+impl Channel {
+    /// All channels, in menu order.
+    pub const ALL: [Channel; 4] = [
+        Channel::Weight,
+        Channel::Likelihood,
+        Channel::Doubt,
+        Channel::Ambiguity,
+    ];
+
+    /// The name shown.
+    pub fn label(self) -> &'static str {
+        match self {
+            Channel::Weight => "weight",
+            Channel::Likelihood => "likelihood (L)",
+            Channel::Doubt => "doubt (C)",
+            Channel::Ambiguity => "ambiguity (A)",
+        }
+    }
+
+    /// Each particle's value in `[0, 1]` for this channel.
+    pub fn values(self, report: &crate::StepReport) -> Vec<f64> {
+        match self {
+            Channel::Weight => {
+                let max = report.weights.iter().copied().fold(0.0, f64::max);
+                report
+                    .weights
+                    .iter()
+                    .map(|w| if max > 0.0 { w / max } else { 0.0 })
+                    .collect()
+            }
+            Channel::Likelihood => report.evidence.iter().map(|e| e.likelihood).collect(),
+            Channel::Doubt => report.evidence.iter().map(|e| e.doubt).collect(),
+            Channel::Ambiguity => report.evidence.iter().map(|e| e.ambiguity).collect(),
+        }
+    }
+}
+
+/// Which image the image view shows.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+pub enum ImageKind {
+    /// The colour image.
+    #[default]
+    Rgb,
+    /// The depth image (near bright, far dark, missing black).
+    Depth,
+}
+
+/// What persists between launches (eframe storage); the run itself does not.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(default)]
+pub struct Settings {
+    /// The channel colouring the particles.
+    pub channel: Channel,
+    /// RGB or depth in the image view.
+    pub image: ImageKind,
+    /// Particle marker size, points.
+    pub point_size: f32,
+    /// Draw the ground truth's outline and object.
+    pub show_truth: bool,
+    /// Draw the estimates' outlines and objects.
+    pub show_estimates: bool,
+    /// Playback speed, frames per second.
+    pub playback_fps: f32,
+    /// The 3D view's camera.
+    pub orbit: OrbitCamera,
+    /// The config file of the rule panels' Load / Save.
+    pub config_path: String,
+    /// Where "Save .rrd" writes.
+    pub recording_path: String,
+}
+
+impl Default for Settings {
+    fn default() -> Self {
+        Self {
+            channel: Channel::Weight,
+            image: ImageKind::Rgb,
+            point_size: 3.0,
+            show_truth: true,
+            show_estimates: true,
+            playback_fps: 15.0,
+            orbit: OrbitCamera::default(),
+            config_path: "tracker.toml".into(),
+            recording_path: "recordings/view.rrd".into(),
+        }
+    }
+}
+
+/// The storage key of [`Settings`].
+pub const SETTINGS_KEY: &str = "beliefscope.settings";
+
+/// A particle the user clicked: its tracker, frame and index, with its explanation.
+#[derive(Clone)]
+struct Selection {
+    tracker: usize,
+    frame: usize,
+    particle: usize,
+    explanation: Option<Explanation>,
+    texture: Option<egui::TextureHandle>,
+}
+
+/// The app's state: what the worker has produced so far and what the user looks at.
+pub struct App {
+    worker: EngineWorker,
+    names: Vec<String>,
+    configs: Vec<TrackerConfig>,
+    /// Per tracker, its records by frame.
+    history: Vec<Vec<Arc<StepRecord>>>,
+    len: usize,
+    sequence: String,
+    object: String,
+    /// The object's mesh simplified for outlines.
+    outline_mesh: TriangleMesh,
+    /// Surface samples of the object (object frame) for the 3D view.
+    surface: Vec<Vec3>,
+    depth_evidence: Option<Arc<DepthEvidence>>,
+    current: usize,
+    playing: bool,
+    last_advance_s: Option<f64>,
+    requested_to: Option<usize>,
+    frames: HashMap<usize, Arc<Frame>>,
+    frame_requested: Option<usize>,
+    image_texture: Option<(usize, ImageKind, egui::TextureHandle)>,
+    outlines: Option<(usize, Vec<Outline>)>,
+    selection: Option<Selection>,
+    /// The tracker whose L / C / A the plots show.
+    focus: usize,
+    messages: Vec<String>,
+    show_timings: bool,
+    orbit_centred: bool,
+    /// The user's settings.
+    pub settings: Settings,
+}
+
+/// A silhouette outline: boundary points in image pixels, and whose it is.
+#[derive(Debug, Clone)]
+struct Outline {
+    /// `None` for the ground truth, else the tracker.
+    tracker: Option<usize>,
+    points_px: Vec<glam::Vec2>,
+}
+
+impl App {
+    /// Opens the app on `options`; `wake` is called when the worker has news (eframe passes
+    /// `request_repaint`).
+    pub fn new(
+        options: &AppOptions,
+        wake: impl Fn() + Send + 'static,
+    ) -> Result<Self, EngineError> {
+        let engine = options.engine()?;
+        let names = engine.tracker_names();
+        let configs = (0..names.len())
+            .filter_map(|t| engine.config(t).cloned())
+            .collect();
+        let len = engine.len();
+        let object = engine.object().to_string();
+        let outline_mesh = simplify_to_budget(engine.mesh(), 1500);
+        let mut rng = <rand_xoshiro::Xoshiro256PlusPlus as rand::SeedableRng>::seed_from_u64(0);
+        let surface = engine.mesh().sample_surface(300, &mut rng);
+        let depth_evidence = engine.depth_evidence();
+        let n = names.len();
+        let mut app = Self {
+            worker: EngineWorker::spawn(engine, wake),
+            names,
+            configs,
+            history: vec![Vec::new(); n],
+            len,
+            sequence: options.sequence.clone(),
+            object,
+            outline_mesh,
+            surface,
+            depth_evidence,
+            current: 0,
+            playing: false,
+            last_advance_s: None,
+            requested_to: None,
+            frames: HashMap::new(),
+            frame_requested: None,
+            image_texture: None,
+            outlines: None,
+            selection: None,
+            focus: 0,
+            messages: Vec::new(),
+            show_timings: true,
+            orbit_centred: false,
+            settings: Settings::default(),
+        };
+        app.request_current();
+        Ok(app)
+    }
+
+    /// Hides wall-clock figures (for snapshots, which must not change between runs).
+    pub fn with_timings(mut self, show: bool) -> Self {
+        self.show_timings = show;
+        self
+    }
+
+    /// The number of frames of the sequence.
+    pub fn len(&self) -> usize {
+        self.len
+    }
+
+    /// True for an empty sequence.
+    pub fn is_empty(&self) -> bool {
+        self.len == 0
+    }
+
+    /// The frame the user is on.
+    pub fn current_frame(&self) -> usize {
+        self.current
+    }
+
+    /// The trackers' names.
+    pub fn tracker_names(&self) -> &[String] {
+        &self.names
+    }
+
+    /// Tracker `t`'s current config (as its rule panel shows it).
+    pub fn config(&self, t: usize) -> Option<&TrackerConfig> {
+        self.configs.get(t)
+    }
+
+    /// Tracker `t`'s records received so far.
+    pub fn records(&self, t: usize) -> &[Arc<StepRecord>] {
+        self.history.get(t).map_or(&[], |h| h.as_slice())
+    }
+
+    /// Messages shown in the status line (errors, files written).
+    pub fn messages(&self) -> &[String] {
+        &self.messages
+    }
+
+    /// True while the worker has queued work.
+    pub fn busy(&self) -> bool {
+        self.worker.busy()
+    }
+
+    /// Goes to frame `index` (clamped), asking the worker for it if it is not run yet.
+    pub fn go_to(&mut self, index: usize) {
+        self.current = index.min(self.len.saturating_sub(1));
+        self.request_current();
+    }
+
+    /// One frame forward.
+    pub fn step_forward(&mut self) {
+        self.go_to(self.current + 1);
+    }
+
+    /// One frame back.
+    pub fn step_back(&mut self) {
+        self.go_to(self.current.saturating_sub(1));
+    }
+
+    /// Starts or stops playback.
+    pub fn toggle_play(&mut self) {
+        self.playing = !self.playing;
+        self.last_advance_s = None;
+    }
+
+    /// True while playing.
+    pub fn playing(&self) -> bool {
+        self.playing
+    }
+
+    /// Replaces tracker `t`'s rule from the current frame on: its frames before stay, the
+    /// rest are re-run on the worker.
+    pub fn set_rule(&mut self, t: usize, rule: RuleConfig) {
+        let Some(config) = self.configs.get_mut(t) else {
+            return;
+        };
+        let candidate = TrackerConfig {
+            rule: rule.clone(),
+            ..config.clone()
+        };
+        if let Err((key, reason)) = candidate.validate() {
+            self.messages
+                .push(format!("{}: `{key}` {reason}", self.names[t]));
+            return;
+        }
+        *config = candidate;
+        let rerun_to = self.requested_to.unwrap_or(self.current).max(self.current);
+        self.worker.send(Command::SetRule {
+            tracker: t,
+            from: self.current,
+            rule,
+            rerun_to,
+        });
+        self.requested_to = Some(rerun_to);
+    }
+
+    /// Writes a Rerun recording of everything run so far to `path`, on the worker.
+    pub fn save_recording(&mut self, path: PathBuf) {
+        self.worker
+            .send(Command::Record(crate::record::RecordTarget::Save(path)));
+    }
+
+    /// Streams everything run so far to a Rerun viewer started for it.
+    pub fn open_in_rerun(&mut self) {
+        self.worker
+            .send(Command::Record(crate::record::RecordTarget::Spawn));
+    }
+
+    /// Applies what the worker has sent, without waiting.
+    pub fn poll(&mut self) {
+        let updates = self.worker.poll();
+        self.apply(updates);
+    }
+
+    /// Waits for the worker to finish everything asked so far and applies it (tests,
+    /// snapshots).
+    pub fn wait_idle(&mut self) {
+        loop {
+            let updates = self.worker.wait_idle();
+            self.apply(updates);
+            // Applying may ask for more (the current frame's image).
+            if !self.worker.busy() {
+                break;
+            }
+        }
+    }
+
+    fn apply(&mut self, updates: Vec<Update>) {
+        for u in updates {
+            match u {
+                Update::Step { tracker, record } => {
+                    if let Some(h) = self.history.get_mut(tracker) {
+                        let frame = record.report.frame;
+                        h.truncate(frame);
+                        if h.len() == frame {
+                            h.push(record);
+                        }
+                    }
+                    if self
+                        .outlines
+                        .as_ref()
+                        .is_some_and(|(f, _)| *f == self.current)
+                    {
+                        self.outlines = None;
+                    }
+                }
+                Update::Truncate { tracker, from } => {
+                    if let Some(h) = self.history.get_mut(tracker) {
+                        h.truncate(from);
+                    }
+                    self.outlines = None;
+                    if self
+                        .selection
+                        .as_ref()
+                        .is_some_and(|s| s.tracker == tracker && s.frame >= from)
+                    {
+                        self.selection = None;
+                    }
+                }
+                Update::Frame(frame) => {
+                    // The 3D view looks at the object from the first frame it sees.
+                    if !self.orbit_centred
+                        && let Some(t) = frame.ground_truth(&self.object)
+                    {
+                        self.settings.orbit.target_m = t.translation.to_array();
+                        self.orbit_centred = true;
+                    }
+                    self.frames.insert(frame.index, frame);
+                    // Keep a few frames around the current one.
+                    let current = self.current;
+                    self.frames
+                        .retain(|&k, _| k + 3 >= current && k <= current + 3);
+                }
+                Update::Error(message) | Update::Message(message) => {
+                    self.messages.push(message);
+                    if self.messages.len() > 20 {
+                        self.messages.remove(0);
+                    }
+                }
+                Update::Done(_) => {}
+            }
+        }
+    }
+
+    fn request_current(&mut self) {
+        if !self.frames.contains_key(&self.current) && self.frame_requested != Some(self.current) {
+            self.worker.send(Command::LoadFrame(self.current));
+            self.frame_requested = Some(self.current);
+        }
+        let wanted = if self.playing {
+            self.current + 1
+        } else {
+            self.current
+        }
+        .min(self.len.saturating_sub(1));
+        if self.requested_to.is_none_or(|r| r < wanted) {
+            self.worker.send(Command::RunTo(wanted));
+            self.requested_to = Some(wanted);
+        }
+    }
+
+    /// True when every tracker has a record for `frame`.
+    fn frame_done(&self, frame: usize) -> bool {
+        self.history.iter().all(|h| h.len() > frame)
+    }
+
+    /// Advances playback when its time has come and the next frame is done.
+    fn advance_playback(&mut self, now_s: f64) {
+        if !self.playing {
+            return;
+        }
+        if self.current + 1 >= self.len {
+            self.playing = false;
+            return;
+        }
+        let due = self
+            .last_advance_s
+            .is_none_or(|t| now_s - t >= 1.0 / f64::from(self.settings.playback_fps.max(0.1)));
+        if due && self.frame_done(self.current + 1) {
+            self.current += 1;
+            self.last_advance_s = Some(now_s);
+        }
+        self.request_current();
+    }
+
+    /// Draws the whole app into `ui`.
+    pub fn ui(&mut self, ui: &mut egui::Ui) {
+        self.poll();
+        let now_s = ui.input(|i| i.time);
+        self.advance_playback(now_s);
+        self.handle_keys(ui.ctx());
+        self.request_current();
+        panels::main(self, ui);
+        if self.playing || self.worker.busy() {
+            ui.ctx().request_repaint();
+        }
+    }
+
+    fn handle_keys(&mut self, ctx: &egui::Context) {
+        if ctx.text_edit_focused() {
+            return;
+        }
+        let (space, left, right, home, end) = ctx.input(|i| {
+            (
+                i.key_pressed(egui::Key::Space),
+                i.key_pressed(egui::Key::ArrowLeft),
+                i.key_pressed(egui::Key::ArrowRight),
+                i.key_pressed(egui::Key::Home),
+                i.key_pressed(egui::Key::End),
+            )
+        });
+        if space {
+            self.toggle_play();
+        }
+        if left {
+            self.step_back();
+        }
+        if right {
+            self.step_forward();
+        }
+        if home {
+            self.go_to(0);
+        }
+        if end {
+            self.go_to(self.len.saturating_sub(1));
+        }
+    }
+}
+
+/// The app in eframe: settings from storage, the 3D pipeline on eframe's wgpu device.
+struct EframeApp {
+    app: App,
+}
+
+impl eframe::App for EframeApp {
+    fn ui(&mut self, ui: &mut egui::Ui, _frame: &mut eframe::Frame) {
+        self.app.ui(ui);
+    }
+
+    fn save(&mut self, storage: &mut dyn eframe::Storage) {
+        eframe::set_value(storage, SETTINGS_KEY, &self.app.settings);
+    }
+}
+
+/// Opens the app in a window (`beliefscope view`).
+pub fn run_native(options: AppOptions) -> Result<(), EngineError> {
+    let native = eframe::NativeOptions {
+        viewport: egui::ViewportBuilder::default()
+            .with_inner_size([1400.0, 900.0])
+            .with_title("beliefscope"),
+        renderer: eframe::Renderer::Wgpu,
+        ..Default::default()
+    };
+    let mut failure: Option<EngineError> = None;
+    let failure_slot = &mut failure;
+    let result = eframe::run_native(
+        "beliefscope",
+        native,
+        Box::new(move |cc| {
+            if let Some(render_state) = &cc.wgpu_render_state {
+                PointPipeline::install(render_state);
+            }
+            let ctx = cc.egui_ctx.clone();
+            let mut app = match App::new(&options, move || ctx.request_repaint()) {
+                Ok(app) => app,
+                Err(e) => {
+                    *failure_slot = Some(e.clone());
+                    return Err(Box::new(e));
+                }
+            };
+            if let Some(storage) = cc.storage
+                && let Some(settings) = eframe::get_value::<Settings>(storage, SETTINGS_KEY)
+            {
+                app.settings = settings;
+            }
+            Ok(Box::new(EframeApp { app }))
+        }),
+    );
+    if let Some(e) = failure {
+        return Err(e);
+    }
+    result.map_err(|e| EngineError::Open(format!("the window could not be opened: {e}")))
+}
+
+/// Which part of the app a snapshot shows.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Panel {
+    /// The whole window.
+    Main,
+    /// The timeline bar.
+    Timeline,
+    /// The image with the particles' projections.
+    Image,
+    /// The 3D view.
+    View3d,
+    /// The plots over frames.
+    Plots,
+    /// The rule panels.
+    Rules,
+    /// The selected particle's inspector.
+    Inspector,
+}
+
+impl Panel {
+    /// Parses a panel name (`main`, `timeline`, `image`, `3d`, `plots`, `rules`,
+    /// `inspector`).
+    pub fn parse(name: &str) -> Option<Self> {
+        Some(match name {
+            "main" => Panel::Main,
+            "timeline" => Panel::Timeline,
+            "image" => Panel::Image,
+            "3d" => Panel::View3d,
+            "plots" => Panel::Plots,
+            "rules" => Panel::Rules,
+            "inspector" => Panel::Inspector,
+            _ => return None,
+        })
+    }
+
+    /// Draws this part of `app` into `ui`.
+    pub fn show(self, app: &mut App, ui: &mut egui::Ui) {
+        app.poll();
+        app.request_current();
+        match self {
+            Panel::Main => app.ui(ui),
+            Panel::Timeline => panels::timeline(app, ui),
+            Panel::Image => panels::image_view(app, ui),
+            Panel::View3d => panels::view_3d(app, ui),
+            Panel::Plots => panels::plots(app, ui),
+            Panel::Rules => panels::rules(app, ui),
+            Panel::Inspector => panels::inspector(app, ui),
+        }
+    }
+}
+
+/// Selects particle `particle` of tracker `tracker` at the current frame (as a click on
+/// it does) and computes its support/doubt/ambiguity image.
+pub fn select_particle(app: &mut App, tracker: usize, particle: usize) {
+    panels::select(app, tracker, particle);
+}
+
+/// A headless renderer for snapshots: egui_kittest's wgpu renderer on the first adapter
+/// (Mesa's lavapipe on a machine without a GPU), with the 3D view's pipeline installed.
+pub fn snapshot_renderer() -> egui_kittest::wgpu::WgpuTestRenderer {
+    let state = egui_kittest::wgpu::create_render_state(
+        egui_kittest::wgpu::default_wgpu_setup(),
+        eframe::egui_wgpu::RendererOptions::PREDICTABLE,
+    );
+    PointPipeline::install(&state);
+    egui_kittest::wgpu::WgpuTestRenderer::from_render_state(state)
+}
+
+/// A kittest harness showing `panel` of `app` at `size` points, rendered with
+/// [`snapshot_renderer`].
+pub fn harness(app: App, panel: Panel, size: [f32; 2]) -> egui_kittest::Harness<'static, App> {
+    egui_kittest::Harness::builder()
+        .with_size(egui::vec2(size[0], size[1]))
+        .renderer(snapshot_renderer())
+        .build_ui_state(move |ui, app: &mut App| panel.show(app, ui), app)
+}
+
+/// Renders `panel` of the app on `options` at frame `frame` to RGBA pixels (width,
+/// height, bytes): the trackers are run up to that frame first.
+pub fn snapshot(
+    options: &AppOptions,
+    frame: usize,
+    panel: Panel,
+    size: [f32; 2],
+) -> Result<(u32, u32, Vec<u8>), EngineError> {
+    let mut app = App::new(options, || {})?.with_timings(false);
+    app.go_to(frame);
+    app.wait_idle();
+    let mut harness = harness(app, panel, size);
+    harness.run_steps(2);
+    harness.state_mut().wait_idle();
+    harness.run_steps(2);
+    let image = harness
+        .render()
+        .map_err(|e| EngineError::Open(format!("rendering the snapshot: {e}")))?;
+    Ok((image.width(), image.height(), image.into_raw()))
+}

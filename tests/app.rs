@@ -1,0 +1,235 @@
+//! The debugger app: the engine's re-run from an edited frame (earlier frames and other
+//! trackers untouched, checkpoints exact), the UI driven through egui_kittest (keys,
+//! buttons, a rule parameter edited in its panel), and snapshots of the main window and
+//! each panel rendered with wgpu (Mesa's lavapipe in CI) against `tests/snapshots/`.
+//! `UPDATE_SNAPSHOTS=1 cargo test --test app` regenerates the pictures.
+#![allow(clippy::unwrap_used, clippy::expect_used)] // test code: a failed expectation is the failure
+
+use beliefscope::StepReport;
+use beliefscope::app::{App, AppOptions, Panel, harness, select_particle};
+use beliefscope::filter::{FixedParams, RuleConfig};
+use beliefscope::render::WgpuRenderer;
+use egui_kittest::SnapshotOptions;
+use egui_kittest::kittest::Queryable;
+
+fn options(trackers: &[&str], particles: usize) -> AppOptions {
+    AppOptions {
+        sequence: "builtin:occluded-mug".into(),
+        trackers: trackers.iter().map(|s| s.to_string()).collect(),
+        particles: Some(particles),
+        ..AppOptions::default()
+    }
+}
+
+fn reports(app: &App, t: usize) -> Vec<StepReport> {
+    app.records(t)
+        .iter()
+        .map(|r| r.report.without_timings())
+        .collect()
+}
+
+#[test]
+fn editing_a_rule_reruns_that_tracker_from_the_frame_only() {
+    let opts = options(&["chpf", "fixed"], 40);
+    let mut engine = opts.engine().expect("engine");
+    engine.run_to(9, |_, _| {}).expect("run");
+    let before: Vec<Vec<StepReport>> = (0..2)
+        .map(|t| {
+            engine
+                .steps(t)
+                .iter()
+                .map(|r| r.report.without_timings())
+                .collect()
+        })
+        .collect();
+    assert_eq!(before[1].len(), 10);
+
+    // The same rule put back at frame 4: the checkpoint restores the filter exactly, so
+    // the re-run is bit for bit the original run.
+    let same = engine.config(1).expect("config").rule.clone();
+    engine.set_rule(1, 4, same).expect("same rule");
+    assert_eq!(engine.steps(1).len(), 4);
+    engine.run_to(9, |_, _| {}).expect("re-run");
+    let again: Vec<StepReport> = engine
+        .steps(1)
+        .iter()
+        .map(|r| r.report.without_timings())
+        .collect();
+    assert_eq!(again, before[1]);
+
+    // A new rate from frame 6: frames 0..6 unchanged, 6.. re-run with the new rate, and
+    // the other tracker untouched.
+    engine
+        .set_rule(1, 6, RuleConfig::Fixed(FixedParams { rate: 0.7 }))
+        .expect("new rule");
+    engine.run_to(9, |_, _| {}).expect("re-run");
+    let edited: Vec<StepReport> = engine
+        .steps(1)
+        .iter()
+        .map(|r| r.report.without_timings())
+        .collect();
+    assert_eq!(edited.len(), 10);
+    assert_eq!(edited[..6], before[1][..6]);
+    for r in &edited[6..] {
+        assert_eq!(r.plan.rate, 0.7);
+        assert_eq!(r.from_candidates, 28);
+    }
+    assert_ne!(edited[6..], before[1][6..]);
+    let chpf: Vec<StepReport> = engine
+        .steps(0)
+        .iter()
+        .map(|r| r.report.without_timings())
+        .collect();
+    assert_eq!(chpf, before[0]);
+    assert!(matches!(
+        engine.config(1).map(|c| &c.rule),
+        Some(RuleConfig::Fixed(FixedParams { rate })) if *rate == 0.7
+    ));
+}
+
+#[test]
+fn a_bad_parameter_is_refused_with_its_key() {
+    let mut engine = options(&["fixed"], 20).engine().expect("engine");
+    engine.run_to(2, |_, _| {}).expect("run");
+    let err = engine
+        .set_rule(0, 1, RuleConfig::Fixed(FixedParams { rate: 1.5 }))
+        .expect_err("rate 1.5 is out of range");
+    assert!(err.to_string().contains("rule.rate"), "{err}");
+}
+
+#[test]
+fn unknown_trackers_and_sequences_are_clear_errors() {
+    let err = options(&["nonsense"], 20).engine().err().expect("unknown");
+    assert!(err.to_string().contains("nonsense"), "{err}");
+    let mut bad = options(&["chpf"], 20);
+    bad.sequence = "builtin:no-such".into();
+    let err = bad.engine().err().expect("unknown sequence");
+    assert!(err.to_string().contains("no-such"), "{err}");
+}
+
+/// Drives the whole window through the harness (no renderer needed): keys and buttons
+/// step, a parameter typed into the rule panel re-runs that tracker from the frame.
+#[test]
+fn the_ui_steps_and_a_rule_edit_reruns_from_the_current_frame() {
+    let mut app = App::new(&options(&["chpf", "fixed"], 40), || {}).expect("app");
+    app.wait_idle();
+    let mut h = egui_kittest::Harness::builder()
+        .with_size(egui::vec2(1400.0, 900.0))
+        .build_ui_state(|ui, app: &mut App| Panel::Main.show(app, ui), app);
+    h.run_steps(2);
+    for _ in 0..2 {
+        h.key_press(egui::Key::ArrowRight);
+        h.run_steps(2);
+        h.state_mut().wait_idle();
+    }
+    h.get_by_label(">").click();
+    h.run_steps(2);
+    h.state_mut().wait_idle();
+    h.run_steps(2);
+    assert_eq!(h.state().current_frame(), 3);
+    let before = reports(h.state(), 1);
+    let chpf_before = reports(h.state(), 0);
+    assert_eq!(before.len(), 4);
+    assert_eq!(before[3].plan.rate, 0.5, "the fixed rule's default rate");
+
+    // Edit `rate` in the fixed tracker's panel.
+    h.get_by_label("rate").set_value_accesskit(0.15);
+    h.run_steps(2);
+    h.state_mut().wait_idle();
+    h.run_steps(2);
+    let after = reports(h.state(), 1);
+    assert_eq!(after.len(), 4);
+    assert_eq!(after[..3], before[..3], "earlier frames are unchanged");
+    assert_eq!(after[3].plan.rate, 0.15, "frame 3 re-ran with the new rate");
+    assert_eq!(
+        reports(h.state(), 0),
+        chpf_before,
+        "the other tracker is untouched"
+    );
+    match &h.state().config(1).expect("config").rule {
+        RuleConfig::Fixed(p) => assert_eq!(p.rate, 0.15),
+        other => panic!("rule is {other:?}"),
+    }
+
+    // Home and End jump; Left steps back without re-running anything.
+    h.key_press(egui::Key::ArrowLeft);
+    h.run_steps(2);
+    assert_eq!(h.state().current_frame(), 2);
+    assert_eq!(reports(h.state(), 1), after);
+    h.key_press(egui::Key::Home);
+    h.run_steps(2);
+    assert_eq!(h.state().current_frame(), 0);
+}
+
+fn gpu_available() -> bool {
+    match WgpuRenderer::new() {
+        Ok(_) => true,
+        Err(e) if std::env::var("BELIEFSCOPE_REQUIRE_GPU").as_deref() == Ok("1") => {
+            panic!("BELIEFSCOPE_REQUIRE_GPU=1 but {e}")
+        }
+        Err(e) => {
+            eprintln!("skipped: no wgpu adapter for the snapshots ({e})");
+            false
+        }
+    }
+}
+
+fn snapshot_options() -> SnapshotOptions {
+    // Renders on one software rasteriser are identical; a few pixels of slack for text
+    // anti-aliasing on another driver.
+    SnapshotOptions::new().threshold(0.6).max_failed_pixels(20)
+}
+
+/// The app at frame 5 with a particle of CH-PF selected, shown as `panel`.
+fn snapshot_of(panel: Panel, size: [f32; 2], name: &str) {
+    if !gpu_available() {
+        return;
+    }
+    let mut app = App::new(&options(&["chpf", "srl", "augmcl"], 60), || {})
+        .expect("app")
+        .with_timings(false);
+    app.go_to(5);
+    app.wait_idle();
+    let best = app.records(0)[5].report.best_index;
+    select_particle(&mut app, 0, best);
+    let mut h = harness(app, panel, size);
+    h.run_steps(3);
+    h.state_mut().wait_idle();
+    h.run_steps(3);
+    h.snapshot_options(name, &snapshot_options());
+}
+
+#[test]
+fn snapshot_main_window() {
+    snapshot_of(Panel::Main, [1100.0, 720.0], "main_window");
+}
+
+#[test]
+fn snapshot_timeline() {
+    snapshot_of(Panel::Timeline, [900.0, 32.0], "timeline");
+}
+
+#[test]
+fn snapshot_image_view() {
+    snapshot_of(Panel::Image, [400.0, 340.0], "image_view");
+}
+
+#[test]
+fn snapshot_3d_view() {
+    snapshot_of(Panel::View3d, [400.0, 320.0], "view_3d");
+}
+
+#[test]
+fn snapshot_plots() {
+    snapshot_of(Panel::Plots, [900.0, 200.0], "plots");
+}
+
+#[test]
+fn snapshot_rules() {
+    snapshot_of(Panel::Rules, [280.0, 620.0], "rules");
+}
+
+#[test]
+fn snapshot_inspector() {
+    snapshot_of(Panel::Inspector, [240.0, 420.0], "inspector");
+}
