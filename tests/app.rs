@@ -192,7 +192,7 @@ fn snapshot_of(panel: Panel, size: [f32; 2], name: &str) {
     app.wait_idle();
     let best = app.records(0)[5].report.best_index;
     select_particle(&mut app, 0, best);
-    let mut h = harness(app, panel, size);
+    let mut h = harness(app, panel, size).expect("an adapter");
     h.run_steps(3);
     h.state_mut().wait_idle();
     h.run_steps(3);

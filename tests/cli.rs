@@ -20,7 +20,7 @@ fn beliefscope(args: &[&str]) -> (bool, String, String) {
 fn help_lists_the_subcommands() {
     let (ok, out, _) = beliefscope(&["--help"]);
     assert!(ok);
-    for sub in ["run", "rules", "config"] {
+    for sub in ["run", "view", "snapshot", "eval", "rules", "config"] {
         assert!(
             out.lines().any(|l| l.trim_start().starts_with(sub)),
             "{sub} missing in:\n{out}"
@@ -199,6 +199,72 @@ fn bench_prints_computed_figures_as_json() {
         }
         assert!(t["fps"].as_f64().expect("number") > 0.0);
     }
+    let app = &json["app"];
+    assert_eq!(app["trackers"].as_u64(), Some(3), "{app}");
+    assert!(app["ui_frames"].as_u64().expect("number") > 0, "{app}");
+    assert!(
+        app["ui_frame_ms_max"].as_f64().expect("number") > 0.0,
+        "{app}"
+    );
+}
+
+#[test]
+fn snapshot_writes_a_png_of_the_app_and_refuses_bad_arguments() {
+    let dir = std::env::temp_dir().join(format!("beliefscope-snapshot-{}", std::process::id()));
+    let png = dir.join("image.png");
+    let png_arg = png.to_string_lossy().into_owned();
+    let (ok, out, err) = beliefscope(&[
+        "snapshot",
+        "--frame",
+        "2",
+        "--panel",
+        "image",
+        "--particles",
+        "30",
+        "--width",
+        "320",
+        "--height",
+        "260",
+        "--out",
+        &png_arg,
+    ]);
+    if ok {
+        assert!(out.contains("wrote"), "{out}");
+        let decoder = png::Decoder::new(std::io::BufReader::new(
+            std::fs::File::open(&png).expect("the PNG is there"),
+        ));
+        let reader = decoder.read_info().expect("a PNG");
+        let info = reader.info();
+        assert_eq!((info.width, info.height), (320, 260));
+    } else {
+        assert!(
+            !wgpu_required(),
+            "BELIEFSCOPE_REQUIRE_GPU=1 but snapshot failed: {err}"
+        );
+        assert!(err.contains("adapter"), "a clear error, not a panic: {err}");
+        eprintln!("skipped: snapshot needs a wgpu adapter ({err})");
+    }
+    let (ok, _, err) = beliefscope(&["snapshot", "--panel", "nope", "--out", &png_arg]);
+    assert!(!ok);
+    assert!(err.contains("--panel `nope`"), "{err}");
+    let (ok, _, err) = beliefscope(&["view", "--tracker", "rbpf"]);
+    assert!(!ok);
+    assert!(err.contains("`rbpf` runs with `beliefscope run`"), "{err}");
+    let (ok, _, err) = beliefscope(&[
+        "snapshot",
+        "--sequence",
+        "builtin:nothing-here",
+        "--out",
+        &png_arg,
+    ]);
+    assert!(!ok);
+    assert!(err.contains("nothing-here"), "{err}");
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+/// True when CI demands the wgpu tests (`BELIEFSCOPE_REQUIRE_GPU=1`).
+fn wgpu_required() -> bool {
+    std::env::var("BELIEFSCOPE_REQUIRE_GPU").as_deref() == Ok("1")
 }
 
 #[test]

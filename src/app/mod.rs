@@ -712,22 +712,31 @@ pub fn select_particle(app: &mut App, tracker: usize, particle: usize) {
 
 /// A headless renderer for snapshots: egui_kittest's wgpu renderer on the first adapter
 /// (Mesa's lavapipe on a machine without a GPU), with the 3D view's pipeline installed.
-pub fn snapshot_renderer() -> egui_kittest::wgpu::WgpuTestRenderer {
+pub fn snapshot_renderer() -> Result<egui_kittest::wgpu::WgpuTestRenderer, EngineError> {
+    // Ask for an adapter first: egui_kittest panics without one.
+    crate::render::WgpuRenderer::new()
+        .map_err(|e| EngineError::Open(format!("rendering offscreen needs a wgpu adapter: {e}")))?;
     let state = egui_kittest::wgpu::create_render_state(
         egui_kittest::wgpu::default_wgpu_setup(),
         eframe::egui_wgpu::RendererOptions::PREDICTABLE,
     );
     PointPipeline::install(&state);
-    egui_kittest::wgpu::WgpuTestRenderer::from_render_state(state)
+    Ok(egui_kittest::wgpu::WgpuTestRenderer::from_render_state(
+        state,
+    ))
 }
 
 /// A kittest harness showing `panel` of `app` at `size` points, rendered with
 /// [`snapshot_renderer`].
-pub fn harness(app: App, panel: Panel, size: [f32; 2]) -> egui_kittest::Harness<'static, App> {
-    egui_kittest::Harness::builder()
+pub fn harness(
+    app: App,
+    panel: Panel,
+    size: [f32; 2],
+) -> Result<egui_kittest::Harness<'static, App>, EngineError> {
+    Ok(egui_kittest::Harness::builder()
         .with_size(egui::vec2(size[0], size[1]))
-        .renderer(snapshot_renderer())
-        .build_ui_state(move |ui, app: &mut App| panel.show(app, ui), app)
+        .renderer(snapshot_renderer()?)
+        .build_ui_state(move |ui, app: &mut App| panel.show(app, ui), app))
 }
 
 /// Renders `panel` of the app on `options` at frame `frame` to RGBA pixels (width,
@@ -741,7 +750,7 @@ pub fn snapshot(
     let mut app = App::new(options, || {})?.with_timings(false);
     app.go_to(frame);
     app.wait_idle();
-    let mut harness = harness(app, panel, size);
+    let mut harness = harness(app, panel, size)?;
     harness.run_steps(2);
     harness.state_mut().wait_idle();
     harness.run_steps(2);

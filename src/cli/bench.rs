@@ -63,6 +63,20 @@ struct RecordFigure {
 }
 
 #[derive(Serialize)]
+struct AppFigure {
+    trackers: usize,
+    particles: usize,
+    /// UI frames drawn while the trackers ran on the worker.
+    ui_frames: usize,
+    /// One UI frame (layout and tessellation of the whole window, no GPU), milliseconds.
+    ui_frame_ms_median: f64,
+    /// The slowest UI frame, milliseconds.
+    ui_frame_ms_max: f64,
+    /// Frames all trackers finished per second meanwhile.
+    tracked_frames_per_s: f64,
+}
+
+#[derive(Serialize)]
 struct Figures {
     threads: usize,
     /// The adapter the wgpu figures come from (`None`: no adapter, no wgpu figures).
@@ -71,6 +85,7 @@ struct Figures {
     filter: Vec<FilterFigure>,
     track: Vec<TrackFigure>,
     record: Vec<RecordFigure>,
+    app: AppFigure,
 }
 
 /// A frame and its object's mesh: a real YCB-Video frame when `../shared/data` is there
@@ -321,6 +336,39 @@ fn filter_figures(seconds: f64) -> Result<Vec<FilterFigure>> {
 }
 
 /// Measures and prints the figures.
+/// The debugger playing the built-in default (three trackers, N = 200) as fast as they
+/// track, in egui_kittest's harness: how long each UI frame takes while the worker steps.
+fn app_figure(seconds: f64) -> Result<AppFigure> {
+    use beliefscope::app::{App, AppOptions, Panel};
+    let options = AppOptions::default();
+    let mut app = App::new(&options, || {})?;
+    app.settings.playback_fps = 1000.0;
+    app.toggle_play();
+    let trackers = app.tracker_names().len();
+    let mut harness = egui_kittest::Harness::builder()
+        .with_size(egui::vec2(1400.0, 900.0))
+        .build_ui_state(|ui, app: &mut App| Panel::Main.show(app, ui), app);
+    let started = Instant::now();
+    let mut frame_ms = Vec::new();
+    let duration = seconds.max(2.0);
+    while started.elapsed().as_secs_f64() < duration && harness.state().playing() {
+        let t = Instant::now();
+        harness.step();
+        frame_ms.push(t.elapsed().as_secs_f64() * 1e3);
+    }
+    let elapsed = started.elapsed().as_secs_f64();
+    let tracked = harness.state().current_frame();
+    frame_ms.sort_by(f64::total_cmp);
+    Ok(AppFigure {
+        trackers,
+        particles: options.particles.unwrap_or_default(),
+        ui_frames: frame_ms.len(),
+        ui_frame_ms_median: frame_ms.get(frame_ms.len() / 2).copied().unwrap_or(0.0),
+        ui_frame_ms_max: frame_ms.last().copied().unwrap_or(0.0),
+        tracked_frames_per_s: tracked as f64 / elapsed,
+    })
+}
+
 pub(crate) fn run(json: bool, seconds: f64, out: &mut impl Write) -> Result<()> {
     let seconds = seconds.clamp(0.01, 60.0);
     let mut render = Vec::new();
@@ -343,6 +391,7 @@ pub(crate) fn run(json: bool, seconds: f64, out: &mut impl Write) -> Result<()> 
         filter: filter_figures(seconds)?,
         track: track_figures(seconds)?,
         record: record_figures(seconds)?,
+        app: app_figure(seconds)?,
     };
     if json {
         writeln!(out, "{}", serde_json::to_string_pretty(&figures)?)?;
@@ -423,5 +472,16 @@ pub(crate) fn run(json: bool, seconds: f64, out: &mut impl Write) -> Result<()> 
             100.0 * r.record_share
         )?;
     }
+    let a = &figures.app;
+    writeln!(
+        out,
+        "debugger playing builtin:occluded-mug, {} trackers at N = {}: {} UI frames, median {:.2} ms, slowest {:.2} ms, {:.1} frames tracked/s",
+        a.trackers,
+        a.particles,
+        a.ui_frames,
+        a.ui_frame_ms_median,
+        a.ui_frame_ms_max,
+        a.tracked_frames_per_s
+    )?;
     Ok(())
 }

@@ -84,7 +84,20 @@ impl WgpuRenderer {
                     e,
                 )
             })?;
-        let adapter_name = adapter.get_info().name;
+        let info = adapter.get_info();
+        let adapter_name = info.name.clone();
+        // Depth is rendered into an R32Float target; a downlevel adapter (e.g. a fallback
+        // with no real driver) cannot, and must say so instead of failing validation.
+        let renderable = adapter
+            .get_texture_format_features(wgpu::TextureFormat::R32Float)
+            .allowed_usages
+            .contains(wgpu::TextureUsages::RENDER_ATTACHMENT);
+        if info.backend == wgpu::Backend::Noop || !renderable {
+            return Err(RenderError::Gpu(format!(
+                "the adapter `{adapter_name}` ({:?}) cannot render R32Float depth targets (install a Vulkan driver, e.g. Mesa's lavapipe)",
+                info.backend
+            )));
+        }
         let limits = wgpu::Limits::default().using_resolution(adapter.limits());
         let max_dimension = limits.max_texture_dimension_2d.min(8192);
         let (device, queue) = adapter
