@@ -601,11 +601,27 @@ impl App {
 /// The app in eframe: settings from storage, the 3D pipeline on eframe's wgpu device.
 struct EframeApp {
     app: App,
+    /// The settings last written to storage, and when.
+    saved: Settings,
+    saved_at_s: f64,
 }
 
 impl eframe::App for EframeApp {
-    fn ui(&mut self, ui: &mut egui::Ui, _frame: &mut eframe::Frame) {
+    fn ui(&mut self, ui: &mut egui::Ui, frame: &mut eframe::Frame) {
         self.app.ui(ui);
+        // Settings are written when they change (at most once a second), not only at a
+        // clean exit, so a killed window keeps them too.
+        let now_s = ui.input(|i| i.time);
+        if self.app.settings != self.saved && now_s - self.saved_at_s >= 1.0 {
+            if let Some(storage) = frame.storage_mut() {
+                eframe::set_value(storage, SETTINGS_KEY, &self.app.settings);
+                storage.flush();
+            }
+            self.saved = self.app.settings.clone();
+            self.saved_at_s = now_s;
+        } else if self.app.settings != self.saved {
+            ui.ctx().request_repaint_after(std::time::Duration::from_secs(1));
+        }
     }
 
     fn save(&mut self, storage: &mut dyn eframe::Storage) {
@@ -644,7 +660,12 @@ pub fn run_native(options: AppOptions) -> Result<(), EngineError> {
             {
                 app.settings = settings;
             }
-            Ok(Box::new(EframeApp { app }))
+            let saved = app.settings.clone();
+            Ok(Box::new(EframeApp {
+                app,
+                saved,
+                saved_at_s: 0.0,
+            }))
         }),
     );
     if let Some(e) = failure {

@@ -70,6 +70,8 @@ struct AppFigure {
     ui_frames: usize,
     /// One UI frame (layout and tessellation of the whole window, no GPU), milliseconds.
     ui_frame_ms_median: f64,
+    /// The 99th percentile, milliseconds.
+    ui_frame_ms_p99: f64,
     /// The slowest UI frame, milliseconds.
     ui_frame_ms_max: f64,
     /// Frames all trackers finished per second meanwhile.
@@ -348,6 +350,10 @@ fn app_figure(seconds: f64) -> Result<AppFigure> {
     let mut harness = egui_kittest::Harness::builder()
         .with_size(egui::vec2(1400.0, 900.0))
         .build_ui_state(|ui, app: &mut App| Panel::Main.show(app, ui), app);
+    // The first frames build the font atlas and upload the first images: not counted.
+    for _ in 0..5 {
+        harness.step();
+    }
     let started = Instant::now();
     let mut frame_ms = Vec::new();
     let duration = seconds.max(2.0);
@@ -364,6 +370,10 @@ fn app_figure(seconds: f64) -> Result<AppFigure> {
         particles: options.particles.unwrap_or_default(),
         ui_frames: frame_ms.len(),
         ui_frame_ms_median: frame_ms.get(frame_ms.len() / 2).copied().unwrap_or(0.0),
+        ui_frame_ms_p99: frame_ms
+            .get(frame_ms.len() * 99 / 100)
+            .copied()
+            .unwrap_or(0.0),
         ui_frame_ms_max: frame_ms.last().copied().unwrap_or(0.0),
         tracked_frames_per_s: tracked as f64 / elapsed,
     })
@@ -475,11 +485,12 @@ pub(crate) fn run(json: bool, seconds: f64, out: &mut impl Write) -> Result<()> 
     let a = &figures.app;
     writeln!(
         out,
-        "debugger playing builtin:occluded-mug, {} trackers at N = {}: {} UI frames, median {:.2} ms, slowest {:.2} ms, {:.1} frames tracked/s",
+        "debugger playing builtin:occluded-mug, {} trackers at N = {}: {} UI frames, median {:.2} ms, p99 {:.2} ms, slowest {:.2} ms, {:.1} frames tracked/s",
         a.trackers,
         a.particles,
         a.ui_frames,
         a.ui_frame_ms_median,
+        a.ui_frame_ms_p99,
         a.ui_frame_ms_max,
         a.tracked_frames_per_s
     )?;
