@@ -620,7 +620,8 @@ impl eframe::App for EframeApp {
             self.saved = self.app.settings.clone();
             self.saved_at_s = now_s;
         } else if self.app.settings != self.saved {
-            ui.ctx().request_repaint_after(std::time::Duration::from_secs(1));
+            ui.ctx()
+                .request_repaint_after(std::time::Duration::from_secs(1));
         }
     }
 
