@@ -6,6 +6,7 @@
 //! [`filter::StepReport`], which everything downstream reads. See `ARCHITECTURE.md`.
 
 pub mod app;
+pub mod bp;
 pub mod config;
 pub mod dataset;
 pub mod eval;
@@ -15,6 +16,7 @@ pub mod geometry;
 pub mod mesh;
 pub mod record;
 pub mod render;
+pub mod robot;
 pub mod session;
 
 pub use config::{ConfigError, TrackerConfig};

@@ -379,3 +379,114 @@ fn eval_writes_one_row_per_run_and_agrees_with_run() {
     assert!((auc_add_s - m["auc_add_s"].as_f64().unwrap()).abs() < 1e-6);
     let _ = std::fs::remove_dir_all(dir);
 }
+
+#[test]
+fn articulated_run_and_eval_write_per_link_errors_and_the_joint_curve() {
+    let dir = std::env::temp_dir().join(format!("beliefscope-articulated-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&dir);
+    std::fs::create_dir_all(&dir).unwrap();
+    let potentials = dir.join("potentials.json");
+    let pot = potentials.to_string_lossy().into_owned();
+    let metrics = dir.join("m.json");
+    let m = metrics.to_string_lossy().into_owned();
+    let (ok, out, err) = beliefscope(&[
+        "run",
+        "--sequence",
+        "builtin:lumber/pole/lateral-walk",
+        "--frames",
+        "3",
+        "--particles",
+        "20",
+        "--potentials",
+        &pot,
+        "--metrics",
+        &m,
+    ]);
+    assert!(ok, "{err}");
+    assert!(out.contains("learnt the pairwise potentials"), "{out}");
+    assert!(potentials.exists(), "the potentials are cached");
+    for tracker in ["dnbp", "wager"] {
+        let path = dir.join(format!("m-{tracker}.json"));
+        let json: serde_json::Value =
+            serde_json::from_str(&std::fs::read_to_string(&path).unwrap()).unwrap();
+        let frames = json["frames"].as_array().unwrap();
+        assert_eq!(frames.len(), 3);
+        assert_eq!(frames[0]["link_errors_m"].as_array().unwrap().len(), 29);
+        let shares = frames[2]["shares"].as_array().unwrap();
+        for s in shares {
+            let abc: f64 = s[1]
+                .as_array()
+                .unwrap()
+                .iter()
+                .map(|v| v.as_f64().unwrap())
+                .sum();
+            assert!((abc - 1.0).abs() < 1e-9, "{s}");
+        }
+    }
+    // A second run reads the cache instead of learning again.
+    let (ok, out, err) = beliefscope(&[
+        "run",
+        "--sequence",
+        "builtin:lumber/pole/lateral-walk",
+        "--frames",
+        "1",
+        "--particles",
+        "10",
+        "--tracker",
+        "wager",
+        "--potentials",
+        &pot,
+    ]);
+    assert!(ok, "{err}");
+    assert!(!out.contains("learnt"), "{out}");
+
+    let eval_dir = dir.join("eval");
+    let (ok, out, err) = beliefscope(&[
+        "eval",
+        "--sequences",
+        "builtin:lumber/whiteboard-wide/turning",
+        "--trackers",
+        "dnbp,wager",
+        "--seeds",
+        "2",
+        "--frames",
+        "2",
+        "--particles",
+        "15",
+        "--potentials",
+        &pot,
+        "--out",
+        &eval_dir.to_string_lossy(),
+    ]);
+    assert!(ok, "{err}");
+    assert!(out.contains("joint_curve.png"), "{out}");
+    let csv = std::fs::read_to_string(eval_dir.join("joint_curve.csv")).unwrap();
+    let mut lines = csv.lines();
+    assert_eq!(lines.next(), Some("tracker,threshold_m,fraction_below"));
+    let rows: Vec<Vec<String>> = lines
+        .map(|l| l.split(',').map(String::from).collect())
+        .collect();
+    assert_eq!(rows.len(), 2 * 19);
+    for tracker in ["dnbp", "wager"] {
+        let fractions: Vec<f64> = rows
+            .iter()
+            .filter(|r| r[0] == tracker)
+            .map(|r| r[2].parse().unwrap())
+            .collect();
+        assert_eq!(fractions.len(), 19);
+        assert_eq!(fractions[0], 0.0);
+        assert!(fractions.windows(2).all(|w| w[0] <= w[1]), "{fractions:?}");
+        assert!(fractions[18] <= 1.0);
+    }
+    assert!(eval_dir.join("joint_curve.png").exists());
+    let (ok, _, err) = beliefscope(&[
+        "run",
+        "--sequence",
+        "builtin:lumber/nowhere/lateral-walk",
+        "--potentials",
+        &pot,
+    ]);
+    assert!(!ok);
+    assert!(err.contains("lumber/nowhere"), "{err}");
+    let _ = std::fs::remove_dir_all(&dir);
+}

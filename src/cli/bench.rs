@@ -63,6 +63,16 @@ struct RecordFigure {
 }
 
 #[derive(Serialize)]
+struct BpFigure {
+    tracker: String,
+    /// Particles per node.
+    particles: usize,
+    /// Nodes (links) of the graph.
+    nodes: usize,
+    fps: f64,
+}
+
+#[derive(Serialize)]
 struct AppFigure {
     trackers: usize,
     particles: usize,
@@ -88,6 +98,7 @@ struct Figures {
     track: Vec<TrackFigure>,
     record: Vec<RecordFigure>,
     app: AppFigure,
+    articulated: Vec<BpFigure>,
 }
 
 /// A frame and its object's mesh: a real YCB-Video frame when `../shared/data` is there
@@ -338,6 +349,45 @@ fn filter_figures(seconds: f64) -> Result<Vec<FilterFigure>> {
 }
 
 /// Measures and prints the figures.
+/// WAGER-DNBP on the humanoid's 29-link graph (`builtin:lumber/pole/lateral-walk`, the
+/// potentials learnt from the training split), whole frames after three warm-up frames.
+fn bp_figures(seconds: f64) -> Result<Vec<BpFigure>> {
+    use beliefscope::bp::{BpParams, BpRule, BpTracker, PairwiseModel};
+    use beliefscope::dataset::lumber::{LumberScenario, LumberSynthSequence};
+    let robot = beliefscope::robot::humanoid()?;
+    let model = PairwiseModel::learn_lumber_train(&robot)?;
+    let scenario = LumberScenario::named("lumber/pole/lateral-walk")
+        .context("the built-in LUMBER sequence")?;
+    let seq = LumberSynthSequence::new(scenario, robot.clone());
+    let frames: Vec<Frame> = (0..8).map(|k| seq.frame(k)).collect::<Result<_, _>>()?;
+    let mut out = Vec::new();
+    for particles in [100, 200] {
+        let params = BpParams {
+            particles,
+            ..BpParams::default()
+        };
+        let mut t = BpTracker::new("wager", &robot, model.clone(), BpRule::Wager, params, 0)?;
+        for f in &frames[..3] {
+            t.step(f)?;
+        }
+        let mut k = 3;
+        let started = Instant::now();
+        let mut steps = 0usize;
+        while steps == 0 || started.elapsed().as_secs_f64() < seconds {
+            t.step(&frames[k])?;
+            k = if k + 1 < frames.len() { k + 1 } else { 3 };
+            steps += 1;
+        }
+        out.push(BpFigure {
+            tracker: "wager".into(),
+            particles,
+            nodes: robot.links.len(),
+            fps: steps as f64 / started.elapsed().as_secs_f64(),
+        });
+    }
+    Ok(out)
+}
+
 /// The debugger playing the built-in default (three trackers, N = 200) as fast as they
 /// track, in egui_kittest's harness: how long each UI frame takes while the worker steps.
 fn app_figure(seconds: f64) -> Result<AppFigure> {
@@ -402,6 +452,7 @@ pub(crate) fn run(json: bool, seconds: f64, out: &mut impl Write) -> Result<()> 
         track: track_figures(seconds)?,
         record: record_figures(seconds)?,
         app: app_figure(seconds)?,
+        articulated: bp_figures(seconds)?,
     };
     if json {
         writeln!(out, "{}", serde_json::to_string_pretty(&figures)?)?;
@@ -480,6 +531,13 @@ pub(crate) fn run(json: bool, seconds: f64, out: &mut impl Write) -> Result<()> 
             r.step_ms,
             r.recorded_step_ms,
             100.0 * r.record_share
+        )?;
+    }
+    for b in &figures.articulated {
+        writeln!(
+            out,
+            "articulated: {} on the {}-link graph, {} particles per node: {:.2} frames/s",
+            b.tracker, b.nodes, b.particles, b.fps
         )?;
     }
     let a = &figures.app;

@@ -50,9 +50,13 @@ pub(crate) struct EvalArgs {
     /// `dataset` or `sim` (see `run --detector`).
     #[arg(long, default_value = "dataset")]
     detector: String,
-    /// Where `results.csv` and `table.md` go.
+    /// Where `results.csv` and `table.md` go (`joint_curve.csv` and `.png` for the
+    /// articulated sequences, `builtin:lumber-test` or `builtin:lumber/<setup>/<motion>`).
     #[arg(long)]
     out: PathBuf,
+    /// The articulated trackers' pairwise potentials (as for `run --potentials`).
+    #[arg(long)]
+    potentials: Option<PathBuf>,
 }
 
 /// One row of `results.csv`.
@@ -78,6 +82,11 @@ fn expand(specs: &[String]) -> Vec<String> {
         .flat_map(|s| {
             if s == "builtin:bench-occlusion" {
                 (0..20).map(|i| format!("builtin:bench-{i:02}")).collect()
+            } else if let Some(split) = s
+                .strip_prefix("builtin:")
+                .and_then(beliefscope::dataset::lumber::LumberScenario::split)
+            {
+                split.into_iter().map(|n| format!("builtin:{n}")).collect()
             } else {
                 vec![s.clone()]
             }
@@ -113,12 +122,25 @@ fn run_args(eval: &EvalArgs, sequence: &str, mode: &str, seed: u64) -> RunArgs {
         record_images: false,
         quiet: true,
         explain: false,
+        potentials: eval.potentials.clone(),
     }
 }
 
 /// Runs the evaluation and writes its files.
 pub(crate) fn eval(args: &EvalArgs, out: &mut impl Write) -> Result<()> {
     let sequences = expand(&args.sequences);
+    if sequences.iter().any(|s| s.starts_with("builtin:lumber")) {
+        return super::articulated::eval(
+            &sequences,
+            &args.trackers,
+            args.seeds,
+            args.particles,
+            args.frames,
+            args.potentials.as_deref(),
+            &args.out,
+            out,
+        );
+    }
     let modes: Vec<&str> = args.mode.split(',').map(str::trim).collect();
     if let Some(m) = modes.iter().find(|m| !matches!(**m, "rgbd" | "rgb")) {
         bail!("--mode `{m}`: expected rgbd, rgb or both (rgbd,rgb)");

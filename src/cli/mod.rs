@@ -1,5 +1,6 @@
 //! Subcommands of the `beliefscope` binary.
 
+mod articulated;
 mod bench;
 mod eval;
 mod plots;
@@ -60,7 +61,8 @@ enum Command {
         /// List them with their objects, occluders and lengths.
         #[arg(long)]
         list: bool,
-        /// The sequence to write (a name from --list).
+        /// The sequence to write (a name from --list; or `lumber/<setup>/<motion>`,
+        /// `lumber-train`, `lumber-test` for humanoid sequences in the LUMBER layout).
         name: Option<String>,
         /// Write it here: `OUT/models/` and `OUT/test/000000/` (BOP) or `OUT/data/0000/`
         /// (YCB-Video).
@@ -109,8 +111,10 @@ pub(crate) struct RunArgs {
     /// sequences; with several trackers, one file each, named FILE-TRACKER.json).
     #[arg(long)]
     metrics: Option<PathBuf>,
-    /// Comma-separated trackers to run side by side: the rules of `beliefscope rules`, and
-    /// on image sequences `rbpf` / `rbpf++` (the PoseRBPF-style baselines).
+    /// Comma-separated trackers to run side by side: the rules of `beliefscope rules`, on
+    /// image sequences `rbpf` / `rbpf++` (the PoseRBPF-style baselines), and on
+    /// articulated sequences (`builtin:lumber/<setup>/<motion>`, LUMBER folders) `dnbp` and
+    /// `wager` (the default there).
     #[arg(long, default_value = "chpf,none,fixed,srl,augmcl,anneal,e2e")]
     tracker: String,
     /// Tracker config file (TOML); its rule section applies when its rule is in --tracker.
@@ -151,6 +155,11 @@ pub(crate) struct RunArgs {
     /// No progress bar (set by `eval`, which runs many of these at once).
     #[arg(skip)]
     quiet: bool,
+    /// The learned pairwise potentials of the articulated trackers (`dnbp`, `wager`):
+    /// read from this JSON file, or learnt from `builtin:lumber-train` and written there
+    /// when it is absent (default `potentials/lumber-train.json`).
+    #[arg(long)]
+    potentials: Option<PathBuf>,
     /// Also record each tracker's best particle's rendered depth and its
     /// support/doubt/ambiguity image (on by default; `--explain false` to skip).
     #[arg(long, default_value_t = true, action = clap::ArgAction::Set)]
@@ -364,6 +373,9 @@ pub(crate) fn rbpf_params(args: &RunArgs) -> Result<beliefscope::filter::RbpfPar
 }
 
 fn run(args: &RunArgs, out: &mut impl Write) -> Result<()> {
+    if articulated::wanted(&args.sequence, &args.tracker) {
+        return articulated::run(args, out);
+    }
     let Some(name) = args.sequence.strip_prefix("analytic:") else {
         return real::run(args, out);
     };

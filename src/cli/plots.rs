@@ -140,6 +140,21 @@ pub(crate) fn write_plots(dir: &Path, series: &[TrackerSeries]) -> Result<Vec<Pa
     Ok(written)
 }
 
+/// Writes `joint_curve.png`: per tracker, the share of link estimates below each
+/// threshold from 0 to 0.90 m (fig. 5.4), one line each in the trackers' colours.
+pub(crate) fn write_joint_curve(path: &Path, curves: &[Vec<(f64, f64)>]) -> Result<()> {
+    let err = |e| anyhow!("drawing: {e}");
+    let area = BitMapBackend::new(path, SIZE).into_drawing_area();
+    frame(&area, 18)?;
+    for (i, c) in curves.iter().enumerate() {
+        let points: Vec<(i32, i32)> = c.iter().map(|&(t, f)| at(t / 0.9, f)).collect();
+        area.draw(&PathElement::new(points, colour(i, 0.0).stroke_width(2)))
+            .map_err(err)?;
+    }
+    area.present().map_err(err)?;
+    Ok(())
+}
+
 /// The key to the plots, for `table.md`.
 pub(crate) fn legend(series: &[String]) -> String {
     let mut text = String::from(
@@ -156,4 +171,10 @@ pub(crate) fn legend(series: &[String]) -> String {
         text.push_str(&format!("| {t} | #{r:02x}{g:02x}{b:02x} |\n"));
     }
     text
+}
+
+/// A tracker's plot colour as `#rrggbb`.
+pub(crate) fn colour_name(i: usize) -> String {
+    let [r, g, b] = tracker_rgb(i);
+    format!("#{r:02x}{g:02x}{b:02x}")
 }

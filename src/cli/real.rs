@@ -126,6 +126,12 @@ pub(crate) fn list_synth(out: &mut impl Write) -> Result<()> {
             s.occluders.len()
         )?;
     }
+    writeln!(
+        out,
+        "builtin:lumber/<setup>/<motion>  the built-in humanoid (29 links), 60 frames at 15 Hz, 640×360 (Azure Kinect intrinsics halved); setups: {}; motions: {}; splits builtin:lumber-train, builtin:lumber-test",
+        beliefscope::dataset::lumber::SETUPS.join(", "),
+        beliefscope::dataset::lumber::MOTIONS.join(", ")
+    )?;
     Ok(())
 }
 
@@ -138,6 +144,9 @@ pub(crate) fn write_synth(
     mesh: Option<&Path>,
     out: &mut impl Write,
 ) -> Result<()> {
+    if name.starts_with("lumber") {
+        return write_lumber(name, dir, frames, out);
+    }
     let mut scenario = SynthScenario::named(name).with_context(|| {
         format!("unknown built-in sequence `{name}`; `beliefscope synth --list` lists them")
     })?;
@@ -193,6 +202,34 @@ pub(crate) fn write_synth(
             .collect::<Vec<_>>()
             .join(", ")
     )?;
+    Ok(())
+}
+
+/// Writes built-in humanoid sequences in the LUMBER layout: one (`lumber/<setup>/<motion>`)
+/// or a split (`lumber-train`, `lumber-test`), as `DIR/<setup>/<motion>/`.
+fn write_lumber(name: &str, dir: &Path, frames: Option<usize>, out: &mut impl Write) -> Result<()> {
+    use beliefscope::dataset::lumber::{
+        LumberScenario, LumberSynthSequence, write_lumber_sequence,
+    };
+    let names = LumberScenario::split(name).unwrap_or_else(|| vec![name.to_string()]);
+    let robot = beliefscope::robot::humanoid()?;
+    for n in &names {
+        let scenario = LumberScenario::named(n).with_context(|| {
+            format!("unknown LUMBER sequence `{n}`: expected lumber/<setup>/<motion>, lumber-train or lumber-test")
+        })?;
+        let target = dir.join(&scenario.setup).join(&scenario.motion);
+        let seq = LumberSynthSequence::new(scenario, robot.clone());
+        let count = frames.unwrap_or(seq.len()).min(seq.len());
+        let written = write_lumber_sequence(
+            &target,
+            (0..count).map(|k| Ok((seq.frame(k)?, seq.labels(k)?.1))),
+        )?;
+        writeln!(
+            out,
+            "wrote {written} frames of builtin:{n} to {}",
+            target.display()
+        )?;
+    }
     Ok(())
 }
 

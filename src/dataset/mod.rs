@@ -10,6 +10,7 @@ pub mod bop;
 pub mod detector;
 mod frame;
 mod image;
+pub mod lumber;
 pub mod mat;
 pub mod synth;
 pub mod ycb;

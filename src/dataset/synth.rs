@@ -634,7 +634,7 @@ pub fn load_mesh_file(path: &std::path::Path) -> Result<TriangleMesh, crate::mes
 }
 
 /// The mesh of an occluder at time `t_s` (in its own frame).
-fn occluder_mesh(o: &Occluder, t_s: f32) -> TriangleMesh {
+pub(crate) fn occluder_mesh(o: &Occluder, t_s: f32) -> TriangleMesh {
     match o.shape {
         OccluderShape::Box => builtin::cuboid(o.size),
         OccluderShape::Bag => builtin::icosphere(2, o.size),
@@ -671,7 +671,7 @@ fn occluder_mesh(o: &Occluder, t_s: f32) -> TriangleMesh {
 
 /// Depth with axial noise growing with z², quantisation, dropout at discontinuities and
 /// holes; 0 marks a missing measurement.
-fn noisy_depth(
+pub(crate) fn noisy_depth(
     camera: &PinholeCamera,
     clean: &[f32],
     noise: &DepthNoise,
@@ -729,7 +729,7 @@ fn noisy_depth(
 }
 
 /// Lambert-like shading from the clean depth's normals, object colours by label.
-fn shade(
+pub(crate) fn shade(
     camera: &PinholeCamera,
     depth: &[f32],
     labels: &[u16],

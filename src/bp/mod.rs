@@ -1,0 +1,958 @@
+//! Nonparametric belief propagation over a robot's kinematic tree, after DNBP and
+//! WAGER-DNBP (dissertation ch. 5).
+//!
+//! Each node is a link; its state is the link's centre (the middle of its geometry,
+//! [`Robot::link_centres`]) in the camera frame, represented by `N` weighted particles. Per frame:
+//!
+//! 1. **proposal**: the node's new particles come from its previous belief moved by the
+//!    learned time sampler, from its neighbours' beliefs moved by the learned pairwise
+//!    samplers, or uniformly from the scene bounds. DNBP takes a share `1 − λ^t` from the
+//!    belief and the rest uniform; WAGER-DNBP takes `α_s` (eq. 5.4, from the previous
+//!    frame's support `L` and doubt `C`), `β_s` from the neighbours in proportion to their
+//!    `α` (eq. 5.5) and `γ_s = 1 − α_s − β_s` uniform (eq. 5.6), as integer counts
+//!    summing to `N`;
+//! 2. **unary**: each particle's evidence triple from the depth image ([`SphereEvidence`]:
+//!    the link's geometry as a sphere of its size, classified pixel by pixel as the depth
+//!    model does: support, doubt where the sensor sees behind it, ambiguity in front or
+//!    missing);
+//! 3. **messages**: `m_rs(x_s) = Σ_j ω_r^j ψ_rs(x_s − x_r^j)` with
+//!    `ω_r^j ∝ φ_r(x_r^j) Π_{u ∈ ρ(r)∖s} m_ur(x_r^j)`, times `(1 − A_r^j)` for WAGER
+//!    (eq. 5.7); two passes; the belief weight of a particle is
+//!    `φ_s(x_s) Π_r m_rs(x_s)` (computed in log space). The belief is thus evaluated on
+//!    the node's own particles, which are themselves the union of the belief, neighbour
+//!    (message) and uniform samples — particle BP in the sense of Ihler & McAllester,
+//!    where DNBP keeps separate message particle sets;
+//! 4. **estimate**: the weighted mean of the node's particles.
+//!
+//! The pairwise densities `ψ` and samplers, and the time sampler, are kernel density
+//! estimates over displacements learned from labelled sequences ([`PairwiseModel`]); the
+//! graph knows which links are connected, not how far apart they are.
+
+use std::path::Path;
+
+use glam::Vec3;
+use rand::{Rng, SeedableRng};
+use serde::{Deserialize, Serialize};
+
+use crate::dataset::Frame;
+use crate::evidence::{Evidence, unexplained_likelihood};
+use crate::filter::FilterRng;
+use crate::geometry::{NormalSampler, PinholeCamera};
+use crate::robot::Robot;
+
+/// Kernel centres kept per learned density.
+const KDE_CENTRES: usize = 96;
+
+/// Particles within this distance of a node's heaviest particle make its estimate.
+const ESTIMATE_RADIUS_M: f32 = 0.12;
+
+/// A failure of belief propagation.
+#[derive(Debug, thiserror::Error)]
+#[non_exhaustive]
+pub enum BpError {
+    /// The frame has no depth image, or one of the wrong size.
+    #[error("frame {frame}: {message}")]
+    Frame {
+        /// The frame.
+        frame: usize,
+        /// What is wrong.
+        message: String,
+    },
+    /// The learned model does not fit the graph.
+    #[error("pairwise model: {0}")]
+    Model(String),
+    /// Reading or writing the model failed.
+    #[error("{path}: {message}")]
+    Io {
+        /// The file.
+        path: std::path::PathBuf,
+        /// What went wrong.
+        message: String,
+    },
+}
+
+/// A kernel density estimate over 3D displacements: `K` centres and an isotropic
+/// bandwidth. Also a sampler: a centre at random plus Gaussian noise of the bandwidth.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct Kde {
+    /// The kernel centres, metres.
+    pub centres: Vec<[f32; 3]>,
+    /// The bandwidth, metres.
+    pub bandwidth_m: f32,
+}
+
+impl Kde {
+    /// A KDE of at most `max_centres` of `samples` (evenly subsampled), bandwidth by
+    /// Scott's rule on them with a floor of `min_bandwidth_m`.
+    pub fn fit(samples: &[Vec3], max_centres: usize, min_bandwidth_m: f32) -> Self {
+        // A fixed pseudo-random subset: every k-th sample would alias with periodic
+        // motions (a gait), keeping one phase only.
+        let mut centres: Vec<Vec3> = samples.to_vec();
+        let mut rng = FilterRng::seed_from_u64(0x5EED);
+        for i in 0..centres.len().min(max_centres) {
+            let j = rng.random_range(i..centres.len());
+            centres.swap(i, j);
+        }
+        centres.truncate(max_centres.max(1));
+        let n = centres.len().max(1) as f32;
+        let mean = centres.iter().copied().sum::<Vec3>() / n;
+        let var = centres
+            .iter()
+            .map(|c| (*c - mean) * (*c - mean))
+            .sum::<Vec3>()
+            / n;
+        let sigma = (var.x.sqrt() + var.y.sqrt() + var.z.sqrt()) / 3.0;
+        let bandwidth_m = (sigma * n.powf(-1.0 / 7.0)).max(min_bandwidth_m);
+        Self {
+            centres: centres.iter().map(|c| c.to_array()).collect(),
+            bandwidth_m,
+        }
+    }
+
+    /// The density at `d`, up to the normalising constant (mean of the kernels), with a
+    /// floor of [`Kde::FLOOR`]: a pair far from every training displacement is unlikely,
+    /// not impossible (DNBP's pairwise network has a floor too), so that one bad
+    /// neighbour cannot veto a node's evidence.
+    pub fn density(&self, d: Vec3) -> f64 {
+        self.raw_density(d).max(Self::FLOOR)
+    }
+
+    /// The floor of [`Kde::density`], relative to a kernel's peak.
+    pub const FLOOR: f64 = 1e-8;
+
+    fn raw_density(&self, d: Vec3) -> f64 {
+        let inv = 1.0 / (2.0 * self.bandwidth_m * self.bandwidth_m);
+        let cut = 9.0 * 2.0 * self.bandwidth_m * self.bandwidth_m;
+        let mut s = 0.0f64;
+        for c in &self.centres {
+            let r2 = (d - Vec3::from(*c)).length_squared();
+            if r2 < cut {
+                s += f64::from((-r2 * inv).exp());
+            }
+        }
+        s / self.centres.len().max(1) as f64
+    }
+
+    /// A displacement drawn from the estimate (`sign` −1 for the reverse direction).
+    pub fn sample(&self, rng: &mut FilterRng, normals: &mut NormalSampler, sign: f32) -> Vec3 {
+        if self.centres.is_empty() {
+            return Vec3::ZERO;
+        }
+        let c = Vec3::from(self.centres[rng.random_range(0..self.centres.len())]);
+        let (a, b) = normals.pair(rng);
+        let noise = Vec3::new(a, b, normals.one(rng)) * self.bandwidth_m;
+        sign * c + noise
+    }
+}
+
+/// What is learned from labelled sequences: per edge (parent → child) a KDE of the child's
+/// position minus the parent's, and per node a KDE of its frame-to-frame motion.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct PairwiseModel {
+    /// The links, by name, in node order.
+    pub links: Vec<String>,
+    /// The edges `(parent, child)` with their displacement KDEs.
+    pub edges: Vec<(usize, usize, Kde)>,
+    /// Each node's motion KDE.
+    pub time: Vec<Kde>,
+    /// Training frames used.
+    pub frames: usize,
+}
+
+impl PairwiseModel {
+    /// Learns the model from sequences of link positions (each a list of frames, each a
+    /// position per link in node order) on the graph of `robot`.
+    pub fn learn(robot: &Robot, sequences: &[Vec<Vec<Vec3>>]) -> Self {
+        let edges: Vec<(usize, usize)> = robot.edges();
+        let n = robot.links.len();
+        let mut pair_samples = vec![Vec::new(); edges.len()];
+        let mut time_samples = vec![Vec::new(); n];
+        let mut frames = 0;
+        for seq in sequences {
+            for (k, x) in seq.iter().enumerate() {
+                frames += 1;
+                for (e, &(p, c)) in edges.iter().enumerate() {
+                    pair_samples[e].push(x[c] - x[p]);
+                }
+                if k > 0 {
+                    for s in 0..n {
+                        time_samples[s].push(x[s] - seq[k - 1][s]);
+                    }
+                }
+            }
+        }
+        Self {
+            links: robot.links.iter().map(|l| l.name.clone()).collect(),
+            edges: edges
+                .iter()
+                .zip(&pair_samples)
+                .map(|(&(p, c), s)| (p, c, Kde::fit(s, KDE_CENTRES, 0.02)))
+                .collect(),
+            time: time_samples
+                .iter()
+                .map(|s| Kde::fit(s, KDE_CENTRES, 0.01))
+                .collect(),
+            frames,
+        }
+    }
+
+    /// Learns the model from the built-in training split (`builtin:lumber-train`: the eight
+    /// training setups, every motion) of `robot`, from the labels alone (no rendering).
+    pub fn learn_lumber_train(robot: &Robot) -> Result<Self, BpError> {
+        use crate::dataset::Sequence;
+        use crate::dataset::lumber::{LumberScenario, LumberSynthSequence};
+        let mut sequences = Vec::new();
+        for name in LumberScenario::split("lumber-train").unwrap_or_default() {
+            let Some(scenario) = LumberScenario::named(&name) else {
+                continue;
+            };
+            let seq = LumberSynthSequence::new(scenario, robot.clone());
+            let mut frames = Vec::with_capacity(seq.len());
+            for k in 0..seq.len() {
+                let (poses, _) = seq
+                    .labels(k)
+                    .map_err(|e| BpError::Model(format!("{name}: {e}")))?;
+                frames.push(robot.link_centres(&poses));
+            }
+            sequences.push(frames);
+        }
+        Ok(Self::learn(robot, &sequences))
+    }
+
+    /// The model cached at `path`, or learnt from `builtin:lumber-train` and written
+    /// there when the file is absent (so that runs and evals do not retrain).
+    pub fn cached(path: &Path, robot: &Robot) -> Result<(Self, bool), BpError> {
+        if path.exists() {
+            let model = Self::load(path)?;
+            if model.links == robot.link_names() {
+                return Ok((model, false));
+            }
+        }
+        let model = Self::learn_lumber_train(robot)?;
+        model.save(path)?;
+        Ok((model, true))
+    }
+
+    /// Reads a model written by [`PairwiseModel::save`].
+    pub fn load(path: &Path) -> Result<Self, BpError> {
+        let text = std::fs::read_to_string(path).map_err(|e| BpError::Io {
+            path: path.to_path_buf(),
+            message: e.to_string(),
+        })?;
+        serde_json::from_str(&text).map_err(|e| BpError::Io {
+            path: path.to_path_buf(),
+            message: format!("not a pairwise model: {e}"),
+        })
+    }
+
+    /// Writes the model as JSON.
+    pub fn save(&self, path: &Path) -> Result<(), BpError> {
+        let io = |e: &dyn std::fmt::Display| BpError::Io {
+            path: path.to_path_buf(),
+            message: e.to_string(),
+        };
+        if let Some(dir) = path.parent().filter(|d| !d.as_os_str().is_empty()) {
+            std::fs::create_dir_all(dir).map_err(|e| io(&e))?;
+        }
+        let json = serde_json::to_string(self).map_err(|e| io(&e))?;
+        std::fs::write(path, json).map_err(|e| io(&e))
+    }
+}
+
+/// The unary evidence of a link position: the link as a sphere of radius `r` at the
+/// position, sampled on a grid of pixels over its projected disc.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct SphereEvidence {
+    /// Support tolerance τ, metres.
+    pub tolerance_m: f64,
+    /// Width of the likelihood in the unexplained share.
+    pub support_sigma: f64,
+    /// Weight of ambiguous pixels in the unexplained share.
+    pub ambiguity_weight: f64,
+    /// Grid samples per side of the disc.
+    pub samples: usize,
+}
+
+impl Default for SphereEvidence {
+    fn default() -> Self {
+        Self {
+            tolerance_m: 0.04,
+            support_sigma: 0.2,
+            ambiguity_weight: 0.3,
+            samples: 7,
+        }
+    }
+}
+
+impl SphereEvidence {
+    /// `(L, C, A)` of a sphere of `radius_m` at `centre` (camera frame) on `depth_m`.
+    pub fn score(
+        &self,
+        camera: &PinholeCamera,
+        depth_m: &[f32],
+        centre: Vec3,
+        radius_m: f32,
+    ) -> Evidence {
+        let none = Evidence::new(0.0, 0.0, 1.0);
+        if centre.z <= radius_m + 0.05 {
+            return none;
+        }
+        let Some(c_px) = camera.project(centre) else {
+            return none;
+        };
+        let rho = camera.fx * radius_m / centre.z;
+        let k = self.samples.max(2);
+        let (w, h) = (camera.width as i64, camera.height as i64);
+        let tau = self.tolerance_m as f32;
+        let (mut support, mut doubt, mut ambiguity) = (0u32, 0u32, 0u32);
+        let c2 = centre.length_squared() - radius_m * radius_m;
+        for a in 0..k {
+            for b in 0..k {
+                // The disc's core (half its radius): a thin link seen a little off its
+                // axis still has its core on the link, where the rim would be background.
+                let u = (2.0 * (a as f32 + 0.5) / k as f32 - 1.0) * 0.5;
+                let v = (2.0 * (b as f32 + 0.5) / k as f32 - 1.0) * 0.5;
+                if u * u + v * v > 0.25 {
+                    continue;
+                }
+                let px = c_px + glam::Vec2::new(u, v) * rho;
+                let (x, y) = (px.x.round() as i64, px.y.round() as i64);
+                if x < 0 || y < 0 || x >= w || y >= h {
+                    ambiguity += 1;
+                    continue;
+                }
+                // The ray through the pixel meets the sphere's front at depth z.
+                let ray = camera.back_project(px, 1.0).normalize_or_zero();
+                let dc = ray.dot(centre);
+                let disc = dc * dc - c2;
+                if disc < 0.0 {
+                    continue;
+                }
+                let z = (dc - disc.sqrt()) * ray.z;
+                let d = depth_m[(y * w + x) as usize];
+                if !(d.is_finite() && d > 0.0) {
+                    ambiguity += 1;
+                } else if (d - z).abs() <= tau {
+                    support += 1;
+                } else if d > z + tau {
+                    doubt += 1;
+                } else {
+                    ambiguity += 1;
+                }
+            }
+        }
+        let total = support + doubt + ambiguity;
+        if total == 0 {
+            return none;
+        }
+        let n = f64::from(total);
+        let (c, a) = (f64::from(doubt) / n, f64::from(ambiguity) / n);
+        Evidence::new(
+            unexplained_likelihood(c + self.ambiguity_weight * a, self.support_sigma),
+            c,
+            a,
+        )
+    }
+}
+
+/// The reinvigoration scheme.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(tag = "name", rename_all = "lowercase")]
+pub enum BpRule {
+    /// DNBP's fixed schedule: a share `1 − λ^t` from the belief, the rest uniform.
+    Dnbp {
+        /// λ.
+        lambda: f64,
+    },
+    /// WAGER-DNBP: α, β, γ from the evidence (eqs. 5.4–5.6), messages weighted by 1 − A.
+    Wager,
+}
+
+impl BpRule {
+    /// The rule's name (`dnbp`, `wager`).
+    pub fn name(&self) -> &'static str {
+        match self {
+            BpRule::Dnbp { .. } => "dnbp",
+            BpRule::Wager => "wager",
+        }
+    }
+
+    /// The rule called `name`, with defaults.
+    pub fn named(name: &str) -> Option<Self> {
+        match name {
+            "dnbp" => Some(BpRule::Dnbp { lambda: 0.9 }),
+            "wager" => Some(BpRule::Wager),
+            _ => None,
+        }
+    }
+}
+
+/// Parameters of a BP tracker.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct BpParams {
+    /// Particles per node.
+    pub particles: usize,
+    /// Pairs of message sweeps per frame (leaves → root → leaves; one is exact on a tree
+    /// for the current particles).
+    pub passes: usize,
+    /// The scene bounds of uniform samples (camera frame), metres: min corner.
+    pub bounds_min_m: [f32; 3],
+    /// Max corner.
+    pub bounds_max_m: [f32; 3],
+    /// The unary evidence.
+    pub evidence: SphereEvidence,
+}
+
+impl Default for BpParams {
+    fn default() -> Self {
+        Self {
+            particles: 100,
+            passes: 1,
+            bounds_min_m: [-1.6, -1.2, 1.6],
+            bounds_max_m: [1.6, 1.3, 4.0],
+            evidence: SphereEvidence::default(),
+        }
+    }
+}
+
+/// The shares of eq. 5.4–5.6 for a node: `α` from its support and doubt sums, `β` from its
+/// neighbours' `α`, `γ = 1 − α − β`.
+pub fn wager_shares(sum_l: f64, sum_c: f64, neighbour_alphas: &[f64]) -> (f64, f64, f64) {
+    let alpha = if sum_l + sum_c > 0.0 {
+        (sum_l / (sum_l + sum_c)).clamp(0.0, 1.0)
+    } else {
+        0.0
+    };
+    let mean_n = if neighbour_alphas.is_empty() {
+        0.0
+    } else {
+        neighbour_alphas.iter().sum::<f64>() / neighbour_alphas.len() as f64
+    };
+    let beta = (1.0 - alpha) * mean_n.clamp(0.0, 1.0);
+    let gamma = (1.0 - alpha - beta).max(0.0);
+    (alpha, beta, gamma)
+}
+
+/// Integer counts for shares summing to one, summing to `n` (largest remainders; ties to
+/// the earlier share).
+pub fn split_counts(shares: [f64; 3], n: usize) -> [usize; 3] {
+    let total: f64 = shares.iter().map(|s| s.max(0.0)).sum();
+    if total <= 0.0 {
+        return [0, 0, n];
+    }
+    let exact: Vec<f64> = shares
+        .iter()
+        .map(|s| s.max(0.0) / total * n as f64)
+        .collect();
+    let mut counts = [0usize; 3];
+    for k in 0..3 {
+        counts[k] = exact[k].floor() as usize;
+    }
+    let mut left = n - counts.iter().sum::<usize>();
+    let mut order = [0usize, 1, 2];
+    order.sort_by(|&a, &b| {
+        let ra = exact[a] - exact[a].floor();
+        let rb = exact[b] - exact[b].floor();
+        rb.total_cmp(&ra).then(a.cmp(&b))
+    });
+    for &k in order.iter().cycle() {
+        if left == 0 {
+            break;
+        }
+        counts[k] += 1;
+        left -= 1;
+    }
+    counts
+}
+
+/// One node's outcome of a frame.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct NodeReport {
+    /// The link.
+    pub link: String,
+    /// Its particles (camera frame, metres).
+    pub particles: Vec<[f32; 3]>,
+    /// Their belief weights (summing to one).
+    pub weights: Vec<f64>,
+    /// Their evidence triples.
+    pub evidence: Vec<Evidence>,
+    /// Share of the particles from the node's own belief.
+    pub alpha: f64,
+    /// Share from the neighbours.
+    pub beta: f64,
+    /// Share uniform.
+    pub gamma: f64,
+    /// The estimate (camera frame, metres).
+    pub estimate: [f32; 3],
+}
+
+/// One frame of a BP tracker.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct BpReport {
+    /// The tracker's name.
+    pub tracker: String,
+    /// The frame.
+    pub frame: usize,
+    /// Its time, seconds.
+    pub time_s: f64,
+    /// Per node.
+    pub nodes: Vec<NodeReport>,
+}
+
+#[derive(Debug, Clone, Default)]
+struct NodeSet {
+    particles: Vec<Vec3>,
+    weights: Vec<f64>,
+    evidence: Vec<Evidence>,
+}
+
+/// Belief propagation tracking of a robot's links.
+pub struct BpTracker {
+    name: String,
+    rule: BpRule,
+    params: BpParams,
+    model: PairwiseModel,
+    radii_m: Vec<f32>,
+    /// Per node: (neighbour, edge, sign of the edge's displacement from the neighbour).
+    neighbours: Vec<Vec<(usize, usize, f32)>>,
+    /// Directed messages `(from, to)` in the order they are computed: leaves to root,
+    /// then root to leaves.
+    schedule: Vec<(usize, usize)>,
+    /// Nodes breadth-first from the root, and each node's parent with the edge to it.
+    bfs: Vec<usize>,
+    parent: Vec<Option<(usize, usize)>>,
+    nodes: Vec<NodeSet>,
+    rng: FilterRng,
+    normals: NormalSampler,
+    frames_done: usize,
+}
+
+impl BpTracker {
+    /// A tracker of `robot`'s links with a learned `model` (its links must be the robot's).
+    pub fn new(
+        name: impl Into<String>,
+        robot: &Robot,
+        model: PairwiseModel,
+        rule: BpRule,
+        params: BpParams,
+        seed: u64,
+    ) -> Result<Self, BpError> {
+        let names: Vec<String> = robot.links.iter().map(|l| l.name.clone()).collect();
+        if model.links != names || model.time.len() != names.len() {
+            return Err(BpError::Model(
+                "it was learned for another robot (its links differ)".into(),
+            ));
+        }
+        let mut neighbours = vec![Vec::new(); names.len()];
+        for (e, (p, c, _)) in model.edges.iter().enumerate() {
+            if *p >= names.len() || *c >= names.len() {
+                return Err(BpError::Model(format!("edge {e} names a missing link")));
+            }
+            // Child = parent + δ: from the parent's side the sign is +1.
+            neighbours[*c].push((*p, e, 1.0));
+            neighbours[*p].push((*c, e, -1.0));
+        }
+        // Breadth-first from the root (the node that is no edge's child).
+        let root = (0..names.len())
+            .find(|&v| model.edges.iter().all(|(_, c, _)| *c != v))
+            .unwrap_or(0);
+        let mut bfs = vec![root];
+        let mut seen = vec![false; names.len()];
+        seen[root] = true;
+        let mut k = 0;
+        while k < bfs.len() {
+            let v = bfs[k];
+            for &(u, _, _) in &neighbours[v] {
+                if !seen[u] {
+                    seen[u] = true;
+                    bfs.push(u);
+                }
+            }
+            k += 1;
+        }
+        let parent_of = |v: usize| {
+            model
+                .edges
+                .iter()
+                .find(|(_, c, _)| *c == v)
+                .map(|(p, _, _)| *p)
+        };
+        let mut schedule: Vec<(usize, usize)> = bfs
+            .iter()
+            .rev()
+            .filter_map(|&v| parent_of(v).map(|p| (v, p)))
+            .collect();
+        schedule.extend(bfs.iter().filter_map(|&v| parent_of(v).map(|p| (p, v))));
+        let parent: Vec<Option<(usize, usize)>> = (0..names.len())
+            .map(|v| {
+                model
+                    .edges
+                    .iter()
+                    .position(|(_, c, _)| *c == v)
+                    .map(|e| (model.edges[e].0, e))
+            })
+            .collect();
+        // A link's size: half its middle extent, within [3, 10] cm.
+        let radii_m = robot
+            .links
+            .iter()
+            .map(|l| {
+                let e = l.mesh.bounds().map_or(Vec3::splat(0.06), |b| b.extent());
+                let mut v: [f32; 3] = [e.x, e.y, e.z];
+                v.sort_by(f32::total_cmp);
+                (0.5 * v[1]).clamp(0.03, 0.1)
+            })
+            .collect();
+        Ok(Self {
+            name: name.into(),
+            rule,
+            params,
+            model,
+            radii_m,
+            neighbours,
+            schedule,
+            parent,
+            bfs,
+            nodes: vec![NodeSet::default(); names.len()],
+            rng: FilterRng::seed_from_u64(seed),
+            normals: NormalSampler::new(),
+            frames_done: 0,
+        })
+    }
+
+    /// The tracker's name.
+    pub fn name(&self) -> &str {
+        &self.name
+    }
+
+    /// Moves every particle of the given nodes by `offset_m` (to start them far from the
+    /// truth in experiments).
+    pub fn displace(&mut self, nodes: &[usize], offset_m: Vec3) {
+        for &s in nodes {
+            if let Some(n) = self.nodes.get_mut(s) {
+                for p in &mut n.particles {
+                    *p += offset_m;
+                }
+            }
+        }
+    }
+
+    /// A "random" sample of node `s`: a pixel uniformly over the image, at the sensor's
+    /// depth there plus the link's radius (the link's centre behind the surface seen);
+    /// where there is no depth within the bounds, a depth uniformly within them. The
+    /// analogue of DNBP's uniform samples over the image, for a 3D state.
+    fn uniform(&mut self, s: usize, camera: &PinholeCamera, depth_m: &[f32]) -> Vec3 {
+        let lo = Vec3::from(self.params.bounds_min_m);
+        let hi = Vec3::from(self.params.bounds_max_m);
+        let r = self.radii_m.get(s).copied().unwrap_or(0.05);
+        // Pixels whose surface lies inside the bounds, by rejection (a few tries).
+        let (mut x, mut y, mut d) = (0, 0, 0.0f32);
+        for _ in 0..24 {
+            x = self.rng.random_range(0..camera.width.max(1));
+            y = self.rng.random_range(0..camera.height.max(1));
+            d = depth_m
+                .get((y * camera.width + x) as usize)
+                .copied()
+                .unwrap_or(0.0);
+            if d.is_finite() && d > 0.0 && d + r <= hi.z && d >= lo.z {
+                break;
+            }
+        }
+        let z = if d.is_finite() && d >= lo.z && d + r <= hi.z {
+            d + r
+        } else {
+            lo.z + (hi.z - lo.z) * self.rng.random::<f32>()
+        };
+        camera.back_project(glam::Vec2::new(x as f32, y as f32), z)
+    }
+
+    fn draw_from(&mut self, s: usize) -> Vec3 {
+        let set = &self.nodes[s];
+        let u: f64 = self.rng.random();
+        let mut acc = 0.0;
+        let mut pick = set.particles.len().saturating_sub(1);
+        for (i, w) in set.weights.iter().enumerate() {
+            acc += w;
+            if u < acc {
+                pick = i;
+                break;
+            }
+        }
+        set.particles.get(pick).copied().unwrap_or(Vec3::ZERO)
+    }
+
+    /// One frame: proposal, unary, messages, beliefs, estimates.
+    pub fn step(&mut self, frame: &Frame) -> Result<BpReport, BpError> {
+        let depth = frame.depth.as_ref().ok_or_else(|| BpError::Frame {
+            frame: frame.index,
+            message: "belief propagation needs a depth image".into(),
+        })?;
+        let camera = frame.camera;
+        if (depth.width(), depth.height()) != (camera.width, camera.height) {
+            return Err(BpError::Frame {
+                frame: frame.index,
+                message: format!(
+                    "depth image is {}×{} but the camera is {}×{}",
+                    depth.width(),
+                    depth.height(),
+                    camera.width,
+                    camera.height
+                ),
+            });
+        }
+        let n_nodes = self.nodes.len();
+        let n = self.params.particles.max(1);
+        let first = self.frames_done == 0;
+        // 1. Shares and proposals, from the previous frame's sets.
+        let alphas_prev: Vec<f64> = self
+            .nodes
+            .iter()
+            .map(|set| {
+                let l: f64 = set.evidence.iter().map(|e| e.likelihood).sum();
+                let c: f64 = set.evidence.iter().map(|e| e.doubt).sum();
+                wager_shares(l, c, &[]).0
+            })
+            .collect();
+        let shares: Vec<(f64, f64, f64)> = (0..n_nodes)
+            .map(|s| {
+                if first {
+                    (0.0, 0.0, 1.0)
+                } else {
+                    match self.rule {
+                        BpRule::Dnbp { lambda } => {
+                            let keep = 1.0 - lambda.powi(self.frames_done as i32);
+                            (keep, 0.0, 1.0 - keep)
+                        }
+                        BpRule::Wager => {
+                            let set = &self.nodes[s];
+                            let l: f64 = set.evidence.iter().map(|e| e.likelihood).sum();
+                            let c: f64 = set.evidence.iter().map(|e| e.doubt).sum();
+                            let na: Vec<f64> = self.neighbours[s]
+                                .iter()
+                                .map(|&(r, _, _)| alphas_prev[r])
+                                .collect();
+                            wager_shares(l, c, &na)
+                        }
+                    }
+                }
+            })
+            .collect();
+        let mut proposed: Vec<Vec<Vec3>> = vec![Vec::new(); n_nodes];
+        if first {
+            // The first frame, from the root down: the root uniformly, each other node
+            // half uniformly and half from its parent's particles (in proportion to their
+            // likelihood) moved by the learned pairwise sampler, so that the first beliefs
+            // are chains hanging from a located root rather than scattered parts.
+            let mut unary: Vec<Vec<f64>> = vec![Vec::new(); n_nodes];
+            for &s in &self.bfs.clone() {
+                let mut next = Vec::with_capacity(n);
+                if let Some((p, e)) = self.parent[s] {
+                    let total: f64 = unary[p].iter().sum();
+                    let kde = self.model.edges[e].2.clone();
+                    for _ in 0..n / 2 {
+                        let u = self.rng.random::<f64>() * total;
+                        let mut acc = 0.0;
+                        let mut j = 0;
+                        for (i, w) in unary[p].iter().enumerate() {
+                            acc += w;
+                            j = i;
+                            if u < acc {
+                                break;
+                            }
+                        }
+                        let from = proposed[p].get(j).copied().unwrap_or(Vec3::ZERO);
+                        next.push(from + kde.sample(&mut self.rng, &mut self.normals, 1.0));
+                    }
+                }
+                while next.len() < n {
+                    let x = self.uniform(s, &camera, depth.depth_m());
+                    next.push(x);
+                }
+                unary[s] = next
+                    .iter()
+                    .map(|&x| {
+                        self.params
+                            .evidence
+                            .score(&camera, depth.depth_m(), x, self.radii_m[s])
+                            .likelihood
+                    })
+                    .collect();
+                proposed[s] = next;
+            }
+        }
+        for s in 0..n_nodes {
+            if first {
+                break;
+            }
+            let (a, b, g) = shares[s];
+            let [n_prop, n_pair, _] = split_counts([a, b, g], n);
+            let mut next = Vec::with_capacity(n);
+            for _ in 0..n_prop {
+                let x = self.draw_from(s);
+                let d = self.model.time[s].sample(&mut self.rng, &mut self.normals, 1.0);
+                next.push(x + d);
+            }
+            for _ in 0..n_pair {
+                // A neighbour chosen in proportion to its α (uniformly when all are 0).
+                let nb = self.neighbours[s].clone();
+                let total: f64 = nb.iter().map(|&(r, _, _)| alphas_prev[r]).sum();
+                let u: f64 =
+                    self.rng.random::<f64>() * if total > 0.0 { total } else { nb.len() as f64 };
+                let mut acc = 0.0;
+                let mut pick = nb.last().copied();
+                for &(r, e, sign) in &nb {
+                    acc += if total > 0.0 { alphas_prev[r] } else { 1.0 };
+                    if u < acc {
+                        pick = Some((r, e, sign));
+                        break;
+                    }
+                }
+                let x = match pick {
+                    Some((r, e, sign)) => {
+                        let from = self.draw_from(r);
+                        let kde = self.model.edges[e].2.clone();
+                        from + kde.sample(&mut self.rng, &mut self.normals, sign)
+                    }
+                    None => self.uniform(s, &camera, depth.depth_m()),
+                };
+                next.push(x);
+            }
+            while next.len() < n {
+                let x = self.uniform(s, &camera, depth.depth_m());
+                next.push(x);
+            }
+            proposed[s] = next;
+        }
+        // 2. Unary evidence.
+        let evidence: Vec<Vec<Evidence>> = proposed
+            .iter()
+            .enumerate()
+            .map(|(s, ps)| {
+                ps.iter()
+                    .map(|&x| {
+                        self.params
+                            .evidence
+                            .score(&camera, depth.depth_m(), x, self.radii_m[s])
+                    })
+                    .collect()
+            })
+            .collect();
+        // 3. Messages, in log space: log m[s][k][i] for the k-th neighbour of s.
+        let wager = self.rule == BpRule::Wager;
+        let log_unary: Vec<Vec<f64>> = evidence
+            .iter()
+            .map(|es| es.iter().map(|e| e.likelihood.max(1e-300).ln()).collect())
+            .collect();
+        let mut log_messages: Vec<Vec<Vec<f64>>> = (0..n_nodes)
+            .map(|s| vec![vec![0.0; n]; self.neighbours[s].len()])
+            .collect();
+        // On a tree, one sweep from the leaves to the root and one back computes every
+        // message exactly (given the particles); `passes` repeats the pair of sweeps.
+        for _ in 0..self.params.passes.max(1) {
+            for &(r, s) in self.schedule.iter() {
+                let Some(k) = self.neighbours[s].iter().position(|&(u, _, _)| u == r) else {
+                    continue;
+                };
+                let (_, e, sign) = self.neighbours[s][k];
+                // Sender weights: unary × messages from r's other neighbours (× 1 − A).
+                let mut log_w: Vec<f64> = (0..n)
+                    .map(|j| {
+                        let mut v = log_unary[r][j];
+                        for (kk, &(u, _, _)) in self.neighbours[r].iter().enumerate() {
+                            if u != s {
+                                v += log_messages[r][kk][j];
+                            }
+                        }
+                        if wager {
+                            v += (1.0 - evidence[r][j].ambiguity).max(1e-6).ln();
+                        }
+                        v
+                    })
+                    .collect();
+                let max = log_w.iter().copied().fold(f64::NEG_INFINITY, f64::max);
+                let mut total = 0.0;
+                for v in &mut log_w {
+                    *v = (*v - max).exp();
+                    total += *v;
+                }
+                let kde = &self.model.edges[e].2;
+                for i in 0..n {
+                    let xs = proposed[s][i];
+                    let mut m = 0.0;
+                    for j in 0..n {
+                        if log_w[j] > 1e-12 * total {
+                            // δ from r to s: child − parent = sign · (x_s − x_r).
+                            m += log_w[j] * kde.density(sign * (xs - proposed[r][j]));
+                        }
+                    }
+                    log_messages[s][k][i] = (m / total.max(1e-300)).max(1e-300).ln();
+                }
+            }
+        }
+        // 4. Beliefs and estimates.
+        let mut reports = Vec::with_capacity(n_nodes);
+        for s in 0..n_nodes {
+            let mut log_b: Vec<f64> = (0..n)
+                .map(|i| log_unary[s][i] + log_messages[s].iter().map(|m| m[i]).sum::<f64>())
+                .collect();
+            let max = log_b.iter().copied().fold(f64::NEG_INFINITY, f64::max);
+            let mut total = 0.0;
+            for v in &mut log_b {
+                *v = if max.is_finite() {
+                    (*v - max).exp()
+                } else {
+                    1.0
+                };
+                total += *v;
+            }
+            let weights: Vec<f64> = log_b.iter().map(|v| v / total.max(1e-300)).collect();
+            // The estimate: the weighted mean of the particles near the heaviest one (a
+            // mode, not the mean of several).
+            let best = weights
+                .iter()
+                .enumerate()
+                .fold((0, f64::NEG_INFINITY), |(bi, bw), (i, &w)| {
+                    if w > bw { (i, w) } else { (bi, bw) }
+                })
+                .0;
+            let mode = proposed[s][best];
+            let (sum, mass) =
+                proposed[s]
+                    .iter()
+                    .zip(&weights)
+                    .fold((Vec3::ZERO, 0.0f64), |(acc, m), (x, w)| {
+                        if (*x - mode).length() <= ESTIMATE_RADIUS_M {
+                            (acc + *x * (*w as f32), m + w)
+                        } else {
+                            (acc, m)
+                        }
+                    });
+            let estimate = if mass > 0.0 { sum / mass as f32 } else { mode };
+            let (a, b, g) = shares[s];
+            reports.push(NodeReport {
+                link: self.model.links[s].clone(),
+                particles: proposed[s].iter().map(|p| p.to_array()).collect(),
+                weights: weights.clone(),
+                evidence: evidence[s].clone(),
+                alpha: a,
+                beta: b,
+                gamma: g,
+                estimate: estimate.to_array(),
+            });
+            self.nodes[s] = NodeSet {
+                particles: proposed[s].clone(),
+                weights,
+                evidence: evidence[s].clone(),
+            };
+        }
+        self.frames_done += 1;
+        Ok(BpReport {
+            tracker: self.name.clone(),
+            frame: frame.index,
+            time_s: frame.time_s,
+            nodes: reports,
+        })
+    }
+}
