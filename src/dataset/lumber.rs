@@ -17,7 +17,8 @@ use rand_xoshiro::Xoshiro256PlusPlus;
 use serde::{Deserialize, Serialize};
 
 use super::synth::{
-    DepthNoise, Occluder, OccluderShape, SynthObject, Trajectory, noisy_depth, occluder_mesh, shade,
+    DepthNoise, Occluder, OccluderShape, SynthObject, Trajectory, noisy_depth, occluder_mesh,
+    render_scene, shade,
 };
 use super::{
     DatasetError, DepthImage, Frame, LabelImage, ObjectInfo, ObjectPose, Sequence, load_depth_png,
@@ -25,7 +26,6 @@ use super::{
 };
 use crate::geometry::{PinholeCamera, Pose};
 use crate::mesh::TriangleMesh;
-use crate::render::{CpuRenderer, CropCameras, DepthCrops, Renderer};
 use crate::robot::Robot;
 
 /// The Azure Kinect's colour camera as LUMBER records it (1280×720).
@@ -187,6 +187,20 @@ pub fn read_npy_u8(path: &Path) -> Result<(u32, u32, Vec<u8>), DatasetError> {
     Ok((w, h, data.to_vec()))
 }
 
+/// A robot's links as a sequence's objects, labelled 1, 2, … in link order (the ids of
+/// `seg/`).
+fn link_objects(robot: &Robot) -> Vec<ObjectInfo> {
+    robot
+        .links
+        .iter()
+        .enumerate()
+        .map(|(i, l)| ObjectInfo {
+            name: l.name.clone(),
+            label: Some(i as u16 + 1),
+        })
+        .collect()
+}
+
 /// A sequence folder in the LUMBER layout.
 pub struct LumberSequence {
     dir: PathBuf,
@@ -223,15 +237,7 @@ impl LumberSequence {
             })
             .collect();
         stems.sort();
-        let links = robot
-            .links
-            .iter()
-            .enumerate()
-            .map(|(i, l)| ObjectInfo {
-                name: l.name.clone(),
-                label: Some(i as u16 + 1),
-            })
-            .collect();
+        let links = link_objects(robot);
         Ok(Self {
             name: dir
                 .file_name()
@@ -609,15 +615,7 @@ impl LumberSynthSequence {
             .iter()
             .map(|o| occluder_mesh(o, 0.0))
             .collect();
-        let links = robot
-            .links
-            .iter()
-            .enumerate()
-            .map(|(i, l)| ObjectInfo {
-                name: l.name.clone(),
-                label: Some(i as u16 + 1),
-            })
-            .collect();
+        let links = link_objects(&robot);
         // Dark grey links with a lighter torso, as Digit looks.
         let colours = robot
             .links
@@ -701,51 +699,23 @@ impl Sequence for LumberSynthSequence {
             });
         }
         let camera = s.camera;
-        let (w, h) = (camera.width as usize, camera.height as usize);
         let t = (index as f64 / s.fps) as f32;
         let (poses, _) = self.labels(index)?;
-        let background_m = 4.5;
-        let mut depth = vec![background_m; w * h];
-        let mut labels = vec![0u16; w * h];
-        let mut crops = DepthCrops::new();
-        let mut renderer = CpuRenderer::new();
-        let mut draw =
-            |mesh: &TriangleMesh, pose: Pose, label: u16, depth: &mut [f32], labels: &mut [u16]| {
-                if mesh.triangles.is_empty() {
-                    return;
-                }
-                if renderer
-                    .render(mesh, CropCameras::Shared(&camera), &[pose], &mut crops)
-                    .is_ok()
-                {
-                    for (k, &d) in crops.crop(0).iter().enumerate() {
-                        if d > 0.0 && d < depth[k] {
-                            depth[k] = d;
-                            labels[k] = label;
-                        }
-                    }
-                }
-            };
-        for (i, (link, pose)) in self.robot.links.iter().zip(&poses).enumerate() {
-            draw(&link.mesh, *pose, i as u16 + 1, &mut depth, &mut labels);
-        }
         // The floor below the robot's feet is left out: LUMBER's depth sees the floor, but
         // a flat floor adds nothing to the links' evidence.
-        for (mesh, o) in self.occluder_meshes.iter().zip(s.occluders()) {
-            let waving;
-            let mesh = if matches!(o.shape, OccluderShape::Sheet { .. }) {
-                waving = occluder_mesh(&o, t);
-                &waving
-            } else {
-                mesh
-            };
-            draw(mesh, o.trajectory.at(t), u16::MAX, &mut depth, &mut labels);
-        }
-        for l in labels.iter_mut() {
-            if *l == u16::MAX {
-                *l = 0;
-            }
-        }
+        let (depth, labels) = render_scene(
+            &camera,
+            4.5,
+            self.robot
+                .links
+                .iter()
+                .zip(&poses)
+                .enumerate()
+                .map(|(i, (link, pose))| (&link.mesh, *pose, i as u16 + 1)),
+            &s.occluders(),
+            &self.occluder_meshes,
+            t,
+        );
         let mut rng = Xoshiro256PlusPlus::seed_from_u64(
             s.seed ^ (index as u64).wrapping_mul(0x9E37_79B9_7F4A_7C15),
         );

@@ -512,52 +512,23 @@ impl Sequence for SynthSequence {
             });
         }
         let camera = s.camera;
-        let (w, h) = (camera.width as usize, camera.height as usize);
         let t = (index as f64 / s.fps) as f32;
         let mut rng = Xoshiro256PlusPlus::seed_from_u64(
             s.seed ^ (index as u64).wrapping_mul(0xA24B_AED4_963E_E407),
         );
-        // Clean depth and labels: the front-most surface per pixel.
-        let mut depth = vec![s.background_m; w * h];
-        let mut labels = vec![0u16; w * h];
-        let mut crops = DepthCrops::new();
-        let mut renderer = CpuRenderer::new();
-        let mut draw =
-            |mesh: &TriangleMesh, pose: Pose, label: u16, depth: &mut [f32], labels: &mut [u16]| {
-                // The only failure is a non-finite pose, which trajectories never make.
-                if renderer
-                    .render(mesh, CropCameras::Shared(&camera), &[pose], &mut crops)
-                    .is_ok()
-                {
-                    for (k, &d) in crops.crop(0).iter().enumerate() {
-                        if d > 0.0 && d < depth[k] {
-                            depth[k] = d;
-                            labels[k] = label;
-                        }
-                    }
-                }
-            };
         let truths: Vec<Pose> = s.objects.iter().map(|o| o.trajectory.at(t)).collect();
-        for (i, (mesh, pose)) in self.meshes.iter().zip(&truths).enumerate() {
-            draw(mesh, *pose, i as u16 + 1, &mut depth, &mut labels);
-        }
-        // Occluders carry label 0 like the background.
-        for (mesh, o) in self.occluder_meshes.iter().zip(&s.occluders) {
-            // Sheets deform every frame; rigid shapes keep their mesh.
-            let waving;
-            let mesh = if matches!(o.shape, OccluderShape::Sheet { .. }) {
-                waving = occluder_mesh(o, t);
-                &waving
-            } else {
-                mesh
-            };
-            draw(mesh, o.trajectory.at(t), u16::MAX, &mut depth, &mut labels);
-        }
-        for l in labels.iter_mut() {
-            if *l == u16::MAX {
-                *l = 0;
-            }
-        }
+        let (depth, labels) = render_scene(
+            &camera,
+            s.background_m,
+            self.meshes
+                .iter()
+                .zip(&truths)
+                .enumerate()
+                .map(|(i, (mesh, pose))| (mesh, *pose, i as u16 + 1)),
+            &s.occluders,
+            &self.occluder_meshes,
+            t,
+        );
         let rgb = shade(&camera, &depth, &labels, &s.objects, &mut rng);
         let measured = noisy_depth(&camera, &depth, &s.noise, &mut rng);
         let ground_truth: Vec<ObjectPose> = s
@@ -614,6 +585,62 @@ impl Sequence for SynthSequence {
         Ok(frame)
     }
 }
+/// The clean depth (metres) and labels of a scene at time `t_s`: the front-most surface
+/// per pixel of `objects` (mesh, pose, label) and of the occluders (label 0, sheets
+/// waving), over a background at `background_m`.
+pub(crate) fn render_scene<'a>(
+    camera: &PinholeCamera,
+    background_m: f32,
+    objects: impl IntoIterator<Item = (&'a TriangleMesh, Pose, u16)>,
+    occluders: &[Occluder],
+    occluder_meshes: &[TriangleMesh],
+    t_s: f32,
+) -> (Vec<f32>, Vec<u16>) {
+    let (w, h) = (camera.width as usize, camera.height as usize);
+    let mut depth = vec![background_m; w * h];
+    let mut labels = vec![0u16; w * h];
+    let mut crops = DepthCrops::new();
+    let mut renderer = CpuRenderer::new();
+    let mut draw = |mesh: &TriangleMesh, pose: Pose, label: u16| {
+        if mesh.triangles.is_empty() {
+            return;
+        }
+        // The only failure is a non-finite pose, which trajectories never make.
+        if renderer
+            .render(mesh, CropCameras::Shared(camera), &[pose], &mut crops)
+            .is_ok()
+        {
+            for (k, &d) in crops.crop(0).iter().enumerate() {
+                if d > 0.0 && d < depth[k] {
+                    depth[k] = d;
+                    labels[k] = label;
+                }
+            }
+        }
+    };
+    for (mesh, pose, label) in objects {
+        draw(mesh, pose, label);
+    }
+    // Occluders carry label 0 like the background.
+    for (mesh, o) in occluder_meshes.iter().zip(occluders) {
+        // Sheets deform every frame; rigid shapes keep their mesh.
+        let waving;
+        let mesh = if matches!(o.shape, OccluderShape::Sheet { .. }) {
+            waving = occluder_mesh(o, t_s);
+            &waving
+        } else {
+            mesh
+        };
+        draw(mesh, o.trajectory.at(t_s), u16::MAX);
+    }
+    for l in labels.iter_mut() {
+        if *l == u16::MAX {
+            *l = 0;
+        }
+    }
+    (depth, labels)
+}
+
 /// Loads a mesh by its file extension: `.obj`, `.ply` (millimetres, as BOP ships them),
 /// `.gltf` or `.glb`.
 pub fn load_mesh_file(path: &std::path::Path) -> Result<TriangleMesh, crate::mesh::MeshError> {
