@@ -149,8 +149,14 @@ fn generated_frames_show_every_visible_link_where_its_label_says() {
     let evidence = SphereEvidence::default();
     let depth = f.depth.as_ref().unwrap().depth_m();
     let torso = centre(&f, seq.robot(), "torso");
-    let at_truth = evidence.score(&f.camera, depth, torso, 0.1);
-    let off = evidence.score(&f.camera, depth, torso + Vec3::new(0.0, 0.0, -0.6), 0.1);
+    let at_truth = evidence.score(&f.camera, depth, torso, 0.1, false);
+    let off = evidence.score(
+        &f.camera,
+        depth,
+        torso + Vec3::new(0.0, 0.0, -0.6),
+        0.1,
+        false,
+    );
     assert!(
         at_truth.likelihood > off.likelihood,
         "{at_truth:?} vs {off:?}"

@@ -286,13 +286,15 @@ impl Default for SphereEvidence {
 }
 
 impl SphereEvidence {
-    /// `(L, C, A)` of a sphere of `radius_m` at `centre` (camera frame) on `depth_m`.
+    /// `(L, C, A)` of a sphere of `radius_m` at `centre` (camera frame) on `depth_m`; a
+    /// `thin` link also counts the same surface beside it as doubt.
     pub fn score(
         &self,
         camera: &PinholeCamera,
         depth_m: &[f32],
         centre: Vec3,
         radius_m: f32,
+        thin: bool,
     ) -> Evidence {
         let none = Evidence::new(0.0, 0.0, 1.0);
         if centre.z <= radius_m + 0.05 {
@@ -339,6 +341,24 @@ impl SphereEvidence {
                     doubt += 1;
                 } else {
                     ambiguity += 1;
+                }
+            }
+        }
+        // A thin link (a shin, a forearm) is narrow: beside it, at a few radii, the sensor
+        // sees something else. The same surface there says the hypothesis sits on a wider
+        // part (the torso), which is evidence against it, counted as doubt.
+        if thin && support > 0 {
+            let centre_depth = centre.z - radius_m;
+            for k in 0..8 {
+                let angle = std::f32::consts::TAU * k as f32 / 8.0;
+                let px = c_px + glam::Vec2::new(angle.cos(), angle.sin()) * (2.5 * rho).max(2.0);
+                let (x, y) = (px.x.round() as i64, px.y.round() as i64);
+                if x < 0 || y < 0 || x >= w || y >= h {
+                    continue;
+                }
+                let d = depth_m[(y * w + x) as usize];
+                if d.is_finite() && d > 0.0 && (d - centre_depth).abs() <= tau {
+                    doubt += 1;
                 }
             }
         }
@@ -515,6 +535,9 @@ pub struct BpTracker {
     params: BpParams,
     model: PairwiseModel,
     radii_m: Vec<f32>,
+    /// Per node: whether its link is long and narrow (longest extent over 2.5 × the
+    /// middle one).
+    thin: Vec<bool>,
     /// Per node: (neighbour, edge, sign of the edge's displacement from the neighbour).
     neighbours: Vec<Vec<(usize, usize, f32)>>,
     /// Directed messages `(from, to)` in the order they are computed: leaves to root,
@@ -594,6 +617,16 @@ impl BpTracker {
                     .map(|e| (model.edges[e].0, e))
             })
             .collect();
+        let thin = robot
+            .links
+            .iter()
+            .map(|l| {
+                let e = l.mesh.bounds().map_or(Vec3::splat(0.06), |b| b.extent());
+                let mut v: [f32; 3] = [e.x, e.y, e.z];
+                v.sort_by(f32::total_cmp);
+                v[2] > 2.5 * v[1]
+            })
+            .collect();
         // A link's size: half its middle extent, within [3, 10] cm.
         let radii_m = robot
             .links
@@ -611,6 +644,7 @@ impl BpTracker {
             params,
             model,
             radii_m,
+            thin,
             neighbours,
             schedule,
             parent,
@@ -775,7 +809,7 @@ impl BpTracker {
                     .map(|&x| {
                         self.params
                             .evidence
-                            .score(&camera, depth.depth_m(), x, self.radii_m[s])
+                            .score(&camera, depth.depth_m(), x, self.radii_m[s], self.thin[s])
                             .likelihood
                     })
                     .collect();
@@ -832,9 +866,13 @@ impl BpTracker {
             .map(|(s, ps)| {
                 ps.iter()
                     .map(|&x| {
-                        self.params
-                            .evidence
-                            .score(&camera, depth.depth_m(), x, self.radii_m[s])
+                        self.params.evidence.score(
+                            &camera,
+                            depth.depth_m(),
+                            x,
+                            self.radii_m[s],
+                            self.thin[s],
+                        )
                     })
                     .collect()
             })
