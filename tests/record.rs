@@ -459,3 +459,46 @@ fn spawn_without_a_viewer_says_how_to_install_one() {
     assert!(stderr.contains("rerun-sdk==0.36.3"), "{stderr}");
     let _ = std::fs::remove_dir_all(dir);
 }
+
+/// The debugger's "Save .rrd": what the engine has run, frames and steps, read back.
+#[test]
+fn the_debuggers_engine_saves_what_it_ran() {
+    let Some(python) = python_with_rerun() else {
+        return;
+    };
+    let options = beliefscope::app::AppOptions {
+        trackers: vec!["chpf".into(), "fixed".into()],
+        particles: Some(30),
+        ..beliefscope::app::AppOptions::default()
+    };
+    let mut engine = options.engine().unwrap();
+    engine.run_to(3, |_, _| {}).unwrap();
+    let dir = scratch("app");
+    let file = dir.join("nested").join("view.rrd");
+    let target = engine.record(&RecordTarget::Save(file.clone())).unwrap();
+    assert!(target.contains("view.rrd"), "{target}");
+    verify(&python, &file);
+    let summary = read(
+        &python,
+        &file,
+        &["/trackers/fixed/particles", "/trackers/fixed/rate"],
+    );
+    assert_eq!(
+        frames_of(&summary, "/trackers/fixed/particles"),
+        vec![0, 1, 2, 3]
+    );
+    for record in engine.steps(1) {
+        let report = &record.report;
+        let f = report.frame;
+        assert_eq!(
+            column(&summary, "/trackers/fixed/rate", "Scalars:scalars", f),
+            vec![report.plan.rate]
+        );
+        let likelihood: Vec<f64> = report.evidence.iter().map(|e| e.likelihood).collect();
+        assert_eq!(
+            column(&summary, "/trackers/fixed/particles", "likelihood", f),
+            likelihood
+        );
+    }
+    let _ = std::fs::remove_dir_all(dir);
+}
