@@ -502,3 +502,55 @@ fn the_debuggers_engine_saves_what_it_ran() {
     }
     let _ = std::fs::remove_dir_all(dir);
 }
+
+/// An articulated run's recording: every link's particles with L, C, A and weight, and
+/// its node's α, β, γ, on every frame.
+#[test]
+fn an_articulated_run_records_every_links_particles_and_shares() {
+    let Some(python) = python_with_rerun() else {
+        return;
+    };
+    let dir = scratch("bp");
+    let file = dir.join("bp.rrd");
+    let potentials = dir.join("potentials.json");
+    let status = beliefscope(
+        &[
+            "run",
+            "--sequence",
+            "builtin:lumber/pole/lateral-walk",
+            "--frames",
+            "2",
+            "--particles",
+            "12",
+            "--tracker",
+            "wager",
+            "--potentials",
+            &potentials.to_string_lossy(),
+            "--save",
+            &file.to_string_lossy(),
+        ],
+        &dir,
+    )
+    .output()
+    .unwrap();
+    assert!(
+        status.status.success(),
+        "{}",
+        String::from_utf8_lossy(&status.stderr)
+    );
+    verify(&python, &file);
+    let particles = "/trackers/wager/links/left_elbow/particles";
+    let alpha = "/trackers/wager/links/left_elbow/alpha";
+    let summary = read(&python, &file, &[particles, alpha]);
+    assert_eq!(frames_of(&summary, particles), vec![0, 1]);
+    assert_eq!(frames_of(&summary, alpha), vec![0, 1]);
+    for f in 0..2 {
+        let l = column(&summary, particles, "likelihood", f);
+        assert_eq!(l.len(), 12);
+        assert!(l.iter().all(|v| v.is_finite() && *v >= 0.0));
+        let w = column(&summary, particles, "weight", f);
+        assert!((w.iter().sum::<f64>() - 1.0).abs() < 1e-9);
+    }
+    assert_eq!(column(&summary, alpha, "Scalars:scalars", 0), vec![0.0]);
+    let _ = std::fs::remove_dir_all(dir);
+}

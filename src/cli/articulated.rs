@@ -117,6 +117,7 @@ pub(crate) fn run_one(
     frames: Option<usize>,
     model: &PairwiseModel,
     robot: &Robot,
+    recorder: Option<&beliefscope::record::Recorder>,
 ) -> Result<Vec<BpMetrics>> {
     let sequence = open(spec, robot)?;
     let mut runs = Vec::new();
@@ -154,10 +155,19 @@ pub(crate) fn run_one(
             .map(|l| frame.ground_truth(&l.name).copied())
             .collect();
         let truth = poses.map(|p| robot.link_centres(&p));
-        for (tracker, metrics) in &mut runs {
+        if let Some(r) = recorder {
+            if index == 0 {
+                r.log_scene(&frame.camera, &[], &[])?;
+            }
+            r.log_frame(&frame)?;
+        }
+        for (k, (tracker, metrics)) in runs.iter_mut().enumerate() {
             let start = Instant::now();
             let report = tracker.step(&frame)?;
             let step_ms = start.elapsed().as_secs_f64() * 1e3;
+            if let Some(r) = recorder {
+                r.log_bp_step(&report, k)?;
+            }
             let mut link_errors_m = Vec::new();
             if let Some(truth) = &truth {
                 for (node, t) in report.nodes.iter().zip(truth) {
@@ -234,6 +244,7 @@ pub(crate) fn eval(
                     frames,
                     &model,
                     &robot,
+                    None,
                 )
                 .with_context(|| format!("{s}, seed {seed}"))
             })
@@ -301,7 +312,16 @@ pub(crate) fn run(args: &super::RunArgs, out: &mut impl Write) -> Result<()> {
     } else {
         BP_NAMES.join(",")
     };
-    let all = run_one(
+    let recorder = match args.record_target("humanoid") {
+        Some(target) => Some(super::open_recorder(
+            args,
+            &target,
+            &args.recording_name("humanoid"),
+            out,
+        )?),
+        None => None,
+    };
+    let result = run_one(
         &args.sequence,
         &trackers,
         particles,
@@ -309,7 +329,14 @@ pub(crate) fn run(args: &super::RunArgs, out: &mut impl Write) -> Result<()> {
         args.frames,
         &model,
         &robot,
-    )?;
+        recorder.as_ref(),
+    );
+    // The recording is flushed whatever happened: the frames done so far stay readable.
+    if let Some(r) = &recorder {
+        r.flush()?;
+        writeln!(out, "wrote the recording to {}", r.target())?;
+    }
+    let all = result?;
     writeln!(
         out,
         "sequence {} ({} links), seed {}, {particles} particles per node",

@@ -369,6 +369,70 @@ impl Recorder {
         Ok(())
     }
 
+    /// One frame of an articulated tracker (`dnbp`, `wager`): per link its particles
+    /// (coloured by weight, with L, C, A and weight per point) at
+    /// `trackers/<t>/links/<link>/particles`, its estimate, and its node's α, β, γ as
+    /// scalars; all estimates together, labelled by link, at `trackers/<t>/estimates`.
+    pub fn log_bp_step(
+        &self,
+        report: &crate::bp::BpReport,
+        tracker_index: usize,
+    ) -> Result<(), RecordError> {
+        let t = &report.tracker;
+        for node in &report.nodes {
+            let max_weight = node.weights.iter().copied().fold(0.0f64, f64::max);
+            let colors: Vec<rerun::Color> = node
+                .weights
+                .iter()
+                .map(|w| {
+                    let [r, g, b] = weight_rgb(if max_weight > 0.0 {
+                        w / max_weight
+                    } else {
+                        0.0
+                    });
+                    rerun::Color::from_rgb(r, g, b)
+                })
+                .collect();
+            let column = |f: fn(&crate::Evidence) -> f64| -> Vec<f64> {
+                node.evidence.iter().map(f).collect()
+            };
+            let path = format!("trackers/{t}/links/{}/particles", node.link);
+            self.log(
+                &path,
+                &rerun::Points3D::new(node.particles.iter().copied())
+                    .with_colors(colors)
+                    .with_radii([0.004f32]),
+            )?;
+            self.log(
+                &path,
+                &rerun::AnyValues::default()
+                    .with_component::<rerun::components::Scalar>(
+                        "likelihood",
+                        column(|e| e.likelihood),
+                    )
+                    .with_component::<rerun::components::Scalar>("doubt", column(|e| e.doubt))
+                    .with_component::<rerun::components::Scalar>(
+                        "ambiguity",
+                        column(|e| e.ambiguity),
+                    )
+                    .with_component::<rerun::components::Scalar>("weight", node.weights.clone()),
+            )?;
+            let link = format!("trackers/{t}/links/{}", node.link);
+            self.scalar(&format!("{link}/alpha"), node.alpha)?;
+            self.scalar(&format!("{link}/beta"), node.beta)?;
+            self.scalar(&format!("{link}/gamma"), node.gamma)?;
+        }
+        let [r, g, b] = tracker_rgb(tracker_index);
+        self.log(
+            &format!("trackers/{t}/estimates"),
+            &rerun::Points3D::new(report.nodes.iter().map(|n| n.estimate))
+                .with_colors([rerun::Color::from_rgb(r, g, b)])
+                .with_radii([0.015f32])
+                .with_labels(report.nodes.iter().map(|n| n.link.as_str())),
+        )?;
+        Ok(())
+    }
+
     /// The best particle's rendering and its support/doubt/ambiguity image.
     pub fn log_explanation(
         &self,
