@@ -233,3 +233,49 @@ fn snapshot_rules() {
 fn snapshot_inspector() {
     snapshot_of(Panel::Inspector, [240.0, 420.0], "inspector");
 }
+
+/// An edit sent while the worker runs a long stretch stops that run early and goes first;
+/// either way the result is the run with the edit at its frame, bit for bit.
+#[test]
+fn an_edit_during_a_long_run_gives_the_same_result_as_in_order() {
+    use beliefscope::app::EngineWorker;
+    use beliefscope::app::engine::{Command, Update};
+    let opts = options(&["chpf", "fixed"], 30);
+    let edit = RuleConfig::Fixed(FixedParams { rate: 0.7 });
+
+    let mut reference = opts.engine().expect("engine");
+    reference.run_to(4, |_, _| {}).expect("run");
+    reference.set_rule(1, 5, edit.clone()).expect("edit");
+    reference.run_to(30, |_, _| {}).expect("run");
+
+    let mut worker = EngineWorker::spawn(opts.engine().expect("engine"), || {});
+    worker.send(Command::RunTo(30));
+    worker.send(Command::SetRule {
+        tracker: 1,
+        from: 5,
+        rule: edit,
+        rerun_to: 30,
+    });
+    let mut history: Vec<Vec<StepReport>> = vec![Vec::new(); 2];
+    for u in worker.wait_idle() {
+        match u {
+            Update::Step { tracker, record } => {
+                let h = &mut history[tracker];
+                h.truncate(record.report.frame);
+                h.push(record.report.without_timings());
+            }
+            Update::Truncate { tracker, from } => history[tracker].truncate(from),
+            Update::Error(e) => panic!("{e}"),
+            _ => {}
+        }
+    }
+    for (t, h) in history.iter().enumerate() {
+        let want: Vec<StepReport> = reference
+            .steps(t)
+            .iter()
+            .map(|r| r.report.without_timings())
+            .collect();
+        assert_eq!(h.len(), 31);
+        assert_eq!(*h, want, "tracker {t}");
+    }
+}

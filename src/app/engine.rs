@@ -7,6 +7,7 @@
 
 use std::collections::VecDeque;
 use std::sync::Arc;
+use std::sync::atomic::{AtomicUsize, Ordering};
 use std::sync::mpsc::{Receiver, Sender, channel};
 
 use crate::config::TrackerConfig;
@@ -91,6 +92,8 @@ pub struct Engine {
     trackers: Vec<TrackerRun>,
     mode: Mode,
     frames: VecDeque<Arc<Frame>>,
+    /// Set while the user waits on an edit: a long run stops at the next frame.
+    interrupt: Option<Arc<AtomicUsize>>,
 }
 
 impl Engine {
@@ -140,6 +143,7 @@ impl Engine {
             trackers,
             mode: spec.mode,
             frames: VecDeque::new(),
+            interrupt: None,
         })
     }
 
@@ -224,6 +228,15 @@ impl Engine {
             .min()
             .unwrap_or(0);
         for index in start..=last {
+            if self
+                .interrupt
+                .as_ref()
+                .is_some_and(|f| f.load(Ordering::SeqCst) > 0)
+            {
+                // An edit is waiting: it runs next, and re-runs up to where this run was
+                // going (see `EngineWorker`).
+                break;
+            }
             if self.trackers.iter().all(|t| t.steps.len() > index) {
                 continue;
             }
@@ -407,6 +420,9 @@ pub enum Update {
 /// An [`Engine`] on its own thread.
 pub struct EngineWorker {
     commands: Option<Sender<(u64, Command)>>,
+    /// Rule edits sent and not yet started: while there is one, a running `RunTo` stops
+    /// early so that the edit does not wait behind it.
+    edits: Arc<AtomicUsize>,
     updates: Receiver<Update>,
     sent: u64,
     done: u64,
@@ -416,6 +432,9 @@ pub struct EngineWorker {
 impl EngineWorker {
     /// Starts `engine` on a thread; `wake` is called after each update (to repaint the UI).
     pub fn spawn(mut engine: Engine, wake: impl Fn() + Send + 'static) -> Self {
+        let edits = Arc::new(AtomicUsize::new(0));
+        engine.interrupt = Some(edits.clone());
+        let pending = edits.clone();
         let (command_tx, command_rx) = channel::<(u64, Command)>();
         let (update_tx, update_rx) = channel::<Update>();
         let thread = std::thread::Builder::new()
@@ -453,21 +472,32 @@ impl EngineWorker {
                             from,
                             rule,
                             rerun_to,
-                        } => match engine.set_rule(tracker, from, rule) {
-                            Ok(()) => {
-                                send(Update::Truncate { tracker, from });
-                                let result = engine.run_to(rerun_to, |t, record| {
-                                    send(Update::Step {
-                                        tracker: t,
-                                        record: record.clone(),
-                                    });
+                        } => {
+                            pending.fetch_sub(1, Ordering::SeqCst);
+                            let forward = |t: usize, record: &Arc<StepRecord>| {
+                                send(Update::Step {
+                                    tracker: t,
+                                    record: record.clone(),
                                 });
-                                if let Err(e) = result {
-                                    send(Update::Error(e.to_string()));
-                                }
+                            };
+                            // The edit applies from `from`: the frames before it are run
+                            // first (a run cut short for this edit may not have reached
+                            // them), so the result does not depend on when it arrived.
+                            if let Some(last) = from.checked_sub(1)
+                                && let Err(e) = engine.run_to(last, forward)
+                            {
+                                send(Update::Error(e.to_string()));
                             }
-                            Err(e) => send(Update::Error(e.to_string())),
-                        },
+                            match engine.set_rule(tracker, from, rule) {
+                                Ok(()) => {
+                                    send(Update::Truncate { tracker, from });
+                                    if let Err(e) = engine.run_to(rerun_to, forward) {
+                                        send(Update::Error(e.to_string()));
+                                    }
+                                }
+                                Err(e) => send(Update::Error(e.to_string())),
+                            }
+                        }
                     }
                     send(Update::Done(seq));
                 }
@@ -475,6 +505,7 @@ impl EngineWorker {
             .ok();
         Self {
             commands: Some(command_tx),
+            edits,
             updates: update_rx,
             sent: 0,
             done: 0,
@@ -485,6 +516,9 @@ impl EngineWorker {
     /// Queues a command.
     pub fn send(&mut self, command: Command) {
         self.sent += 1;
+        if matches!(command, Command::SetRule { .. }) {
+            self.edits.fetch_add(1, Ordering::SeqCst);
+        }
         if let Some(tx) = &self.commands {
             let _ = tx.send((self.sent, command));
         }
