@@ -99,6 +99,22 @@ impl TrackerConfig {
         }
     }
 
+    /// The config of the tracker of rule `name`, from a base config: the base's own rule
+    /// when the base came from a file and names that rule (its parameters were set there),
+    /// else that rule's defaults; everything else from the base. `None` for an unknown
+    /// rule.
+    pub fn for_rule(&self, name: &str, from_file: bool) -> Option<Self> {
+        let rule = if from_file && self.rule.name() == name {
+            self.rule.clone()
+        } else {
+            RuleConfig::default_for(name)?
+        };
+        Some(Self {
+            rule,
+            ..self.clone()
+        })
+    }
+
     /// Reads and validates a config file.
     pub fn load(path: &Path) -> Result<Self, ConfigError> {
         let text = std::fs::read_to_string(path).map_err(|source| ConfigError::Read {

@@ -79,6 +79,10 @@ fn rule_state_round_trips_and_survives_a_parameter_change() {
         .expect("valid");
     let kept = filter.checkpoint();
     assert_eq!(kept, before, "same kind: state kept");
+    assert!(
+        matches!(filter.config().rule, RuleConfig::Augmcl(p) if p.alpha_fast == 0.5),
+        "the new parameters are in force"
+    );
     filter
         .set_rule(RuleConfig::default_for("anneal").expect("rule"))
         .expect("valid");

@@ -77,19 +77,11 @@ impl AppOptions {
         };
         let mut out = Vec::new();
         for name in &self.trackers {
-            let rule = if self.config.is_some() && base.rule.name() == name {
-                base.rule.clone()
-            } else {
-                RuleConfig::default_for(name).ok_or_else(|| {
-                    EngineError::Config(format!(
-                        "unknown tracker `{name}` (the app runs the rules of `beliefscope rules`)"
-                    ))
-                })?
-            };
-            let mut config = TrackerConfig {
-                rule,
-                ..base.clone()
-            };
+            let mut config = base.for_rule(name, self.config.is_some()).ok_or_else(|| {
+                EngineError::Config(format!(
+                    "unknown tracker `{name}` (the app runs the rules of `beliefscope rules`)"
+                ))
+            })?;
             if let Some(n) = self.particles {
                 config.particles = n;
             }
@@ -712,10 +704,15 @@ impl Panel {
 
     /// Draws this part of `app` into `ui`.
     pub fn show(self, app: &mut App, ui: &mut egui::Ui) {
+        if self == Panel::Main {
+            // The whole window polls the worker, plays and reads the keys itself.
+            app.ui(ui);
+            return;
+        }
         app.poll();
         app.request_current();
         match self {
-            Panel::Main => app.ui(ui),
+            Panel::Main => {}
             Panel::Timeline => panels::timeline(app, ui),
             Panel::Image => panels::image_view(app, ui),
             Panel::View3d => panels::view_3d(app, ui),

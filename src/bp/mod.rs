@@ -455,6 +455,30 @@ pub fn wager_shares(sum_l: f64, sum_c: f64, neighbour_alphas: &[f64]) -> (f64, f
     (alpha, beta, gamma)
 }
 
+/// The first index whose cumulative weight exceeds `threshold` (the last one when none
+/// does; 0 for no weights): sampling in proportion to `weights` with a uniform
+/// `threshold` in `[0, Σ weights)`.
+fn pick(weights: impl IntoIterator<Item = f64>, threshold: f64) -> usize {
+    let mut acc = 0.0;
+    let mut last = 0;
+    for (i, w) in weights.into_iter().enumerate() {
+        acc += w;
+        last = i;
+        if threshold < acc {
+            return i;
+        }
+    }
+    last
+}
+
+/// A mesh's bounding-box extents, smallest first.
+fn sorted_extents(mesh: &crate::mesh::TriangleMesh) -> [f32; 3] {
+    let e = mesh.bounds().map_or(Vec3::splat(0.06), |b| b.extent());
+    let mut v = [e.x, e.y, e.z];
+    v.sort_by(f32::total_cmp);
+    v
+}
+
 /// Integer counts for shares summing to one, summing to `n` (largest remainders; ties to
 /// the earlier share).
 pub fn split_counts(shares: [f64; 3], n: usize) -> [usize; 3] {
@@ -595,19 +619,6 @@ impl BpTracker {
             }
             k += 1;
         }
-        let parent_of = |v: usize| {
-            model
-                .edges
-                .iter()
-                .find(|(_, c, _)| *c == v)
-                .map(|(p, _, _)| *p)
-        };
-        let mut schedule: Vec<(usize, usize)> = bfs
-            .iter()
-            .rev()
-            .filter_map(|&v| parent_of(v).map(|p| (v, p)))
-            .collect();
-        schedule.extend(bfs.iter().filter_map(|&v| parent_of(v).map(|p| (p, v))));
         let parent: Vec<Option<(usize, usize)>> = (0..names.len())
             .map(|v| {
                 model
@@ -617,26 +628,22 @@ impl BpTracker {
                     .map(|e| (model.edges[e].0, e))
             })
             .collect();
-        let thin = robot
-            .links
+        let mut schedule: Vec<(usize, usize)> = bfs
             .iter()
-            .map(|l| {
-                let e = l.mesh.bounds().map_or(Vec3::splat(0.06), |b| b.extent());
-                let mut v: [f32; 3] = [e.x, e.y, e.z];
-                v.sort_by(f32::total_cmp);
-                v[2] > 2.5 * v[1]
-            })
+            .rev()
+            .filter_map(|&v| parent[v].map(|(p, _)| (v, p)))
             .collect();
-        // A link's size: half its middle extent, within [3, 10] cm.
-        let radii_m = robot
+        schedule.extend(bfs.iter().filter_map(|&v| parent[v].map(|(p, _)| (p, v))));
+        let extents: Vec<[f32; 3]> = robot
             .links
             .iter()
-            .map(|l| {
-                let e = l.mesh.bounds().map_or(Vec3::splat(0.06), |b| b.extent());
-                let mut v: [f32; 3] = [e.x, e.y, e.z];
-                v.sort_by(f32::total_cmp);
-                (0.5 * v[1]).clamp(0.03, 0.1)
-            })
+            .map(|l| sorted_extents(&l.mesh))
+            .collect();
+        let thin = extents.iter().map(|v| v[2] > 2.5 * v[1]).collect();
+        // A link's size: half its middle extent, within [3, 10] cm.
+        let radii_m = extents
+            .iter()
+            .map(|v| (0.5 * v[1]).clamp(0.03, 0.1))
             .collect();
         Ok(Self {
             name: name.into(),
@@ -703,18 +710,10 @@ impl BpTracker {
     }
 
     fn draw_from(&mut self, s: usize) -> Vec3 {
-        let set = &self.nodes[s];
         let u: f64 = self.rng.random();
-        let mut acc = 0.0;
-        let mut pick = set.particles.len().saturating_sub(1);
-        for (i, w) in set.weights.iter().enumerate() {
-            acc += w;
-            if u < acc {
-                pick = i;
-                break;
-            }
-        }
-        set.particles.get(pick).copied().unwrap_or(Vec3::ZERO)
+        let set = &self.nodes[s];
+        let i = pick(set.weights.iter().copied(), u);
+        set.particles.get(i).copied().unwrap_or(Vec3::ZERO)
     }
 
     /// One frame: proposal, unary, messages, beliefs, estimates.
@@ -740,81 +739,79 @@ impl BpTracker {
         let n = self.params.particles.max(1);
         let first = self.frames_done == 0;
         // 1. Shares and proposals, from the previous frame's sets.
-        let alphas_prev: Vec<f64> = self
+        // Each node's support and doubt sums of the previous frame, and its α (eq. 5.4).
+        let sums: Vec<(f64, f64)> = self
             .nodes
             .iter()
             .map(|set| {
-                let l: f64 = set.evidence.iter().map(|e| e.likelihood).sum();
-                let c: f64 = set.evidence.iter().map(|e| e.doubt).sum();
-                wager_shares(l, c, &[]).0
+                set.evidence
+                    .iter()
+                    .fold((0.0, 0.0), |(l, c), e| (l + e.likelihood, c + e.doubt))
             })
             .collect();
+        let alphas_prev: Vec<f64> = sums
+            .iter()
+            .map(|&(l, c)| wager_shares(l, c, &[]).0)
+            .collect();
         let shares: Vec<(f64, f64, f64)> = (0..n_nodes)
-            .map(|s| {
-                if first {
-                    (0.0, 0.0, 1.0)
-                } else {
-                    match self.rule {
-                        BpRule::Dnbp { lambda } => {
-                            let keep = 1.0 - lambda.powi(self.frames_done as i32);
-                            (keep, 0.0, 1.0 - keep)
-                        }
-                        BpRule::Wager => {
-                            let set = &self.nodes[s];
-                            let l: f64 = set.evidence.iter().map(|e| e.likelihood).sum();
-                            let c: f64 = set.evidence.iter().map(|e| e.doubt).sum();
-                            let na: Vec<f64> = self.neighbours[s]
-                                .iter()
-                                .map(|&(r, _, _)| alphas_prev[r])
-                                .collect();
-                            wager_shares(l, c, &na)
-                        }
-                    }
+            .map(|s| match (first, self.rule) {
+                (true, _) => (0.0, 0.0, 1.0),
+                (false, BpRule::Dnbp { lambda }) => {
+                    let keep = 1.0 - lambda.powi(self.frames_done as i32);
+                    (keep, 0.0, 1.0 - keep)
+                }
+                (false, BpRule::Wager) => {
+                    let na: Vec<f64> = self.neighbours[s]
+                        .iter()
+                        .map(|&(r, _, _)| alphas_prev[r])
+                        .collect();
+                    wager_shares(sums[s].0, sums[s].1, &na)
                 }
             })
             .collect();
         let mut proposed: Vec<Vec<Vec3>> = vec![Vec::new(); n_nodes];
+        // The first frame scores its particles as it draws them; later frames score after.
+        let mut first_evidence: Option<Vec<Vec<Evidence>>> = None;
         if first {
             // The first frame, from the root down: the root uniformly, each other node
             // half uniformly and half from its parent's particles (in proportion to their
             // likelihood) moved by the learned pairwise sampler, so that the first beliefs
             // are chains hanging from a located root rather than scattered parts.
-            let mut unary: Vec<Vec<f64>> = vec![Vec::new(); n_nodes];
-            for &s in &self.bfs.clone() {
+            let mut scored: Vec<Vec<Evidence>> = vec![Vec::new(); n_nodes];
+            for k in 0..self.bfs.len() {
+                let s = self.bfs[k];
                 let mut next = Vec::with_capacity(n);
                 if let Some((p, e)) = self.parent[s] {
-                    let total: f64 = unary[p].iter().sum();
-                    let kde = self.model.edges[e].2.clone();
+                    let total: f64 = scored[p].iter().map(|x| x.likelihood).sum();
                     for _ in 0..n / 2 {
                         let u = self.rng.random::<f64>() * total;
-                        let mut acc = 0.0;
-                        let mut j = 0;
-                        for (i, w) in unary[p].iter().enumerate() {
-                            acc += w;
-                            j = i;
-                            if u < acc {
-                                break;
-                            }
-                        }
+                        let j = pick(scored[p].iter().map(|x| x.likelihood), u);
                         let from = proposed[p].get(j).copied().unwrap_or(Vec3::ZERO);
-                        next.push(from + kde.sample(&mut self.rng, &mut self.normals, 1.0));
+                        let d = self.model.edges[e]
+                            .2
+                            .sample(&mut self.rng, &mut self.normals, 1.0);
+                        next.push(from + d);
                     }
                 }
                 while next.len() < n {
                     let x = self.uniform(s, &camera, depth.depth_m());
                     next.push(x);
                 }
-                unary[s] = next
+                scored[s] = next
                     .iter()
                     .map(|&x| {
-                        self.params
-                            .evidence
-                            .score(&camera, depth.depth_m(), x, self.radii_m[s], self.thin[s])
-                            .likelihood
+                        self.params.evidence.score(
+                            &camera,
+                            depth.depth_m(),
+                            x,
+                            self.radii_m[s],
+                            self.thin[s],
+                        )
                     })
                     .collect();
                 proposed[s] = next;
             }
+            first_evidence = Some(scored);
         }
         for s in 0..n_nodes {
             if first {
@@ -828,28 +825,30 @@ impl BpTracker {
                 let d = self.model.time[s].sample(&mut self.rng, &mut self.normals, 1.0);
                 next.push(x + d);
             }
+            // Neighbours are chosen in proportion to their α (uniformly when all are 0).
+            let total: f64 = self.neighbours[s]
+                .iter()
+                .map(|&(r, _, _)| alphas_prev[r])
+                .sum();
+            let weights: Vec<f64> = self.neighbours[s]
+                .iter()
+                .map(|&(r, _, _)| if total > 0.0 { alphas_prev[r] } else { 1.0 })
+                .collect();
+            let span = if total > 0.0 {
+                total
+            } else {
+                weights.len() as f64
+            };
             for _ in 0..n_pair {
-                // A neighbour chosen in proportion to its α (uniformly when all are 0).
-                let nb = self.neighbours[s].clone();
-                let total: f64 = nb.iter().map(|&(r, _, _)| alphas_prev[r]).sum();
-                let u: f64 =
-                    self.rng.random::<f64>() * if total > 0.0 { total } else { nb.len() as f64 };
-                let mut acc = 0.0;
-                let mut pick = nb.last().copied();
-                for &(r, e, sign) in &nb {
-                    acc += if total > 0.0 { alphas_prev[r] } else { 1.0 };
-                    if u < acc {
-                        pick = Some((r, e, sign));
-                        break;
-                    }
-                }
-                let x = match pick {
-                    Some((r, e, sign)) => {
-                        let from = self.draw_from(r);
-                        let kde = self.model.edges[e].2.clone();
-                        from + kde.sample(&mut self.rng, &mut self.normals, sign)
-                    }
-                    None => self.uniform(s, &camera, depth.depth_m()),
+                let u: f64 = self.rng.random::<f64>() * span;
+                let x = if weights.is_empty() {
+                    self.uniform(s, &camera, depth.depth_m())
+                } else {
+                    let (r, e, sign) = self.neighbours[s][pick(weights.iter().copied(), u)];
+                    let from = self.draw_from(r);
+                    from + self.model.edges[e]
+                        .2
+                        .sample(&mut self.rng, &mut self.normals, sign)
                 };
                 next.push(x);
             }
@@ -860,23 +859,25 @@ impl BpTracker {
             proposed[s] = next;
         }
         // 2. Unary evidence.
-        let evidence: Vec<Vec<Evidence>> = proposed
-            .iter()
-            .enumerate()
-            .map(|(s, ps)| {
-                ps.iter()
-                    .map(|&x| {
-                        self.params.evidence.score(
-                            &camera,
-                            depth.depth_m(),
-                            x,
-                            self.radii_m[s],
-                            self.thin[s],
-                        )
-                    })
-                    .collect()
-            })
-            .collect();
+        let evidence: Vec<Vec<Evidence>> = first_evidence.unwrap_or_else(|| {
+            proposed
+                .iter()
+                .enumerate()
+                .map(|(s, ps)| {
+                    ps.iter()
+                        .map(|&x| {
+                            self.params.evidence.score(
+                                &camera,
+                                depth.depth_m(),
+                                x,
+                                self.radii_m[s],
+                                self.thin[s],
+                            )
+                        })
+                        .collect()
+                })
+                .collect()
+        });
         // 3. Messages, in log space: log m[s][k][i] for the k-th neighbour of s.
         let wager = self.rule == BpRule::Wager;
         let log_unary: Vec<Vec<f64>> = evidence

@@ -312,15 +312,7 @@ pub(crate) fn run(args: &super::RunArgs, out: &mut impl Write) -> Result<()> {
     } else {
         BP_NAMES.join(",")
     };
-    let recorder = match args.record_target("humanoid") {
-        Some(target) => Some(super::open_recorder(
-            args,
-            &target,
-            &args.recording_name("humanoid"),
-            out,
-        )?),
-        None => None,
-    };
+    let recorder = super::open_recorder(args, "humanoid", out)?;
     let result = run_one(
         &args.sequence,
         &trackers,

@@ -308,17 +308,9 @@ pub(crate) fn tracker_configs(args: &RunArgs) -> Result<Vec<TrackerConfig>> {
         .map(str::trim)
         .filter(|s| !s.is_empty() && !RBPF_NAMES.contains(s))
     {
-        let rule = if base.rule.name() == name && args.config.is_some() {
-            base.rule.clone()
-        } else {
-            RuleConfig::default_for(name).with_context(|| {
-                format!("unknown tracker `{name}`; `beliefscope rules` lists them")
-            })?
-        };
-        let mut config = TrackerConfig {
-            rule,
-            ..base.clone()
-        };
+        let mut config = base
+            .for_rule(name, args.config.is_some())
+            .with_context(|| format!("unknown tracker `{name}`; `beliefscope rules` lists them"))?;
         if let Some(n) = args.particles {
             config.particles = n;
         }
@@ -418,15 +410,7 @@ fn run(args: &RunArgs, out: &mut impl Write) -> Result<()> {
         "mean_ess",
         "step_us"
     )?;
-    let recorder = match args.record_target(&object) {
-        Some(target) => Some(open_recorder(
-            args,
-            &target,
-            &args.recording_name(&object),
-            out,
-        )?),
-        None => None,
-    };
+    let recorder = open_recorder(args, &object, out)?;
     if let (Some(recorder), Some(first)) = (&recorder, scenario.frames.first()) {
         let names: Vec<&str> = configs.iter().map(|c| c.rule.name()).collect();
         let pairs: Vec<(&str, &str)> = names.iter().map(|t| (*t, object.as_str())).collect();
@@ -510,22 +494,25 @@ fn run(args: &RunArgs, out: &mut impl Write) -> Result<()> {
     Ok(())
 }
 
-/// Opens a recording (creating the folder of a file) and says where it goes.
+/// Opens the recording `args` ask for, if any (creating the folder of a file), named by
+/// sequence, `object`, trackers and seed, and says where it goes.
 pub(crate) fn open_recorder(
     args: &RunArgs,
-    target: &beliefscope::record::RecordTarget,
-    name: &str,
+    object: &str,
     out: &mut impl Write,
-) -> Result<beliefscope::record::Recorder> {
-    if let beliefscope::record::RecordTarget::Save(path) = target
+) -> Result<Option<beliefscope::record::Recorder>> {
+    let Some(target) = args.record_target(object) else {
+        return Ok(None);
+    };
+    if let beliefscope::record::RecordTarget::Save(path) = &target
         && let Some(dir) = path.parent().filter(|d| !d.as_os_str().is_empty())
     {
         std::fs::create_dir_all(dir).with_context(|| format!("creating {}", dir.display()))?;
     }
-    let recorder =
-        beliefscope::record::Recorder::open(target, name)?.with_images(args.record_images);
+    let recorder = beliefscope::record::Recorder::open(&target, &args.recording_name(object))?
+        .with_images(args.record_images);
     writeln!(out, "recording to {}", recorder.target())?;
-    Ok(recorder)
+    Ok(Some(recorder))
 }
 
 /// Writes the reports of every tracker (one array per tracker) when `--reports` asks.

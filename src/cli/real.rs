@@ -349,15 +349,7 @@ pub(crate) fn run_collect(args: &RunArgs, out: &mut impl Write) -> Result<Vec<Me
         "sequence {} ({n} frames), object {object}, mode {}, seed {}",
         args.sequence, args.mode, args.seed
     )?;
-    let recorder = match args.record_target(&object) {
-        Some(target) => Some(super::open_recorder(
-            args,
-            &target,
-            &args.recording_name(&object),
-            out,
-        )?),
-        None => None,
-    };
+    let recorder = super::open_recorder(args, &object, out)?;
     let tracker_names: Vec<String> = filters.iter().map(|f| f.name().to_string()).collect();
     let mut reports: Vec<Vec<StepReport>> = vec![Vec::new(); filters.len()];
     let mut progress = Progress::new(n, !args.quiet);

@@ -276,27 +276,12 @@ impl Recorder {
         tracker_index: usize,
     ) -> Result<(), RecordError> {
         let t = &report.tracker;
-        let max_weight = report.weights.iter().copied().fold(0.0f64, f64::max);
-        let colors: Vec<rerun::Color> = report
-            .weights
-            .iter()
-            .map(|w| {
-                let [r, g, b] = weight_rgb(if max_weight > 0.0 {
-                    w / max_weight
-                } else {
-                    0.0
-                });
-                rerun::Color::from_rgb(r, g, b)
-            })
-            .collect();
+        let colors = weight_colors(&report.weights);
         let positions: Vec<[f32; 3]> = report
             .particles
             .iter()
             .map(|p| p.camera_from_object.translation.to_array())
             .collect();
-        let column = |f: fn(&crate::Evidence) -> f64| -> Vec<f64> {
-            report.evidence.iter().map(f).collect()
-        };
         let origins: Vec<f64> = report
             .origins
             .iter()
@@ -306,11 +291,7 @@ impl Recorder {
                 Origin::Estimate => 2.0,
             })
             .collect();
-        let per_point = rerun::AnyValues::default()
-            .with_component::<rerun::components::Scalar>("likelihood", column(|e| e.likelihood))
-            .with_component::<rerun::components::Scalar>("doubt", column(|e| e.doubt))
-            .with_component::<rerun::components::Scalar>("ambiguity", column(|e| e.ambiguity))
-            .with_component::<rerun::components::Scalar>("weight", report.weights.clone())
+        let per_point = evidence_values(&report.evidence, &report.weights)
             .with_component::<rerun::components::Scalar>("origin", origins);
         let points = rerun::Points3D::new(positions)
             .with_colors(colors.clone())
@@ -380,43 +361,14 @@ impl Recorder {
     ) -> Result<(), RecordError> {
         let t = &report.tracker;
         for node in &report.nodes {
-            let max_weight = node.weights.iter().copied().fold(0.0f64, f64::max);
-            let colors: Vec<rerun::Color> = node
-                .weights
-                .iter()
-                .map(|w| {
-                    let [r, g, b] = weight_rgb(if max_weight > 0.0 {
-                        w / max_weight
-                    } else {
-                        0.0
-                    });
-                    rerun::Color::from_rgb(r, g, b)
-                })
-                .collect();
-            let column = |f: fn(&crate::Evidence) -> f64| -> Vec<f64> {
-                node.evidence.iter().map(f).collect()
-            };
             let path = format!("trackers/{t}/links/{}/particles", node.link);
             self.log(
                 &path,
                 &rerun::Points3D::new(node.particles.iter().copied())
-                    .with_colors(colors)
+                    .with_colors(weight_colors(&node.weights))
                     .with_radii([0.004f32]),
             )?;
-            self.log(
-                &path,
-                &rerun::AnyValues::default()
-                    .with_component::<rerun::components::Scalar>(
-                        "likelihood",
-                        column(|e| e.likelihood),
-                    )
-                    .with_component::<rerun::components::Scalar>("doubt", column(|e| e.doubt))
-                    .with_component::<rerun::components::Scalar>(
-                        "ambiguity",
-                        column(|e| e.ambiguity),
-                    )
-                    .with_component::<rerun::components::Scalar>("weight", node.weights.clone()),
-            )?;
+            self.log(&path, &evidence_values(&node.evidence, &node.weights))?;
             let link = format!("trackers/{t}/links/{}", node.link);
             self.scalar(&format!("{link}/alpha"), node.alpha)?;
             self.scalar(&format!("{link}/beta"), node.beta)?;
@@ -509,6 +461,28 @@ fn mesh3d(mesh: &TriangleMesh) -> rerun::Mesh3D {
     let mesh = simplify_to_budget(mesh, MESH_TRIANGLES);
     rerun::Mesh3D::new(mesh.positions.iter().map(|p| p.to_array()))
         .with_triangle_indices(mesh.triangles.iter().copied())
+}
+
+/// Each particle's colour: its weight relative to the largest, on [`weight_rgb`]'s ramp.
+fn weight_colors(weights: &[f64]) -> Vec<rerun::Color> {
+    let max = weights.iter().copied().fold(0.0f64, f64::max);
+    weights
+        .iter()
+        .map(|w| {
+            let [r, g, b] = weight_rgb(if max > 0.0 { w / max } else { 0.0 });
+            rerun::Color::from_rgb(r, g, b)
+        })
+        .collect()
+}
+
+/// The per-point values of a particle set: `likelihood`, `doubt`, `ambiguity`, `weight`.
+fn evidence_values(evidence: &[crate::Evidence], weights: &[f64]) -> rerun::AnyValues {
+    let column = |f: fn(&crate::Evidence) -> f64| -> Vec<f64> { evidence.iter().map(f).collect() };
+    rerun::AnyValues::default()
+        .with_component::<rerun::components::Scalar>("likelihood", column(|e| e.likelihood))
+        .with_component::<rerun::components::Scalar>("doubt", column(|e| e.doubt))
+        .with_component::<rerun::components::Scalar>("ambiguity", column(|e| e.ambiguity))
+        .with_component::<rerun::components::Scalar>("weight", weights.to_vec())
 }
 
 /// A colour per tracker (by its position in a run), distinct for the first eight; the
