@@ -709,6 +709,23 @@ impl BpTracker {
         camera.back_project(glam::Vec2::new(x as f32, y as f32), z)
     }
 
+    /// The unary evidence of node `s`'s particles `xs`.
+    fn score_node(
+        &self,
+        s: usize,
+        xs: &[Vec3],
+        camera: &PinholeCamera,
+        depth_m: &[f32],
+    ) -> Vec<Evidence> {
+        xs.iter()
+            .map(|&x| {
+                self.params
+                    .evidence
+                    .score(camera, depth_m, x, self.radii_m[s], self.thin[s])
+            })
+            .collect()
+    }
+
     fn draw_from(&mut self, s: usize) -> Vec3 {
         let u: f64 = self.rng.random();
         let set = &self.nodes[s];
@@ -797,18 +814,7 @@ impl BpTracker {
                     let x = self.uniform(s, &camera, depth.depth_m());
                     next.push(x);
                 }
-                scored[s] = next
-                    .iter()
-                    .map(|&x| {
-                        self.params.evidence.score(
-                            &camera,
-                            depth.depth_m(),
-                            x,
-                            self.radii_m[s],
-                            self.thin[s],
-                        )
-                    })
-                    .collect();
+                scored[s] = self.score_node(s, &next, &camera, depth.depth_m());
                 proposed[s] = next;
             }
             first_evidence = Some(scored);
@@ -863,19 +869,7 @@ impl BpTracker {
             proposed
                 .iter()
                 .enumerate()
-                .map(|(s, ps)| {
-                    ps.iter()
-                        .map(|&x| {
-                            self.params.evidence.score(
-                                &camera,
-                                depth.depth_m(),
-                                x,
-                                self.radii_m[s],
-                                self.thin[s],
-                            )
-                        })
-                        .collect()
-                })
+                .map(|(s, ps)| self.score_node(s, ps, &camera, depth.depth_m()))
                 .collect()
         });
         // 3. Messages, in log space: log m[s][k][i] for the k-th neighbour of s.
