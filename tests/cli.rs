@@ -166,11 +166,24 @@ fn bench_prints_computed_figures_as_json() {
     assert!(ok, "{err}");
     let json: serde_json::Value = serde_json::from_str(&out).expect("json");
     let render = json["render"].as_array().expect("render figures");
-    // Nine CPU figures, and nine more when a wgpu adapter exists.
+    // Nine CPU figures, and nine more when a wgpu adapter exists; plus one for the
+    // baseline instructions where the CPU has wider ones.
+    let cpu: Vec<_> = render.iter().filter(|r| r["backend"] == "cpu").collect();
     assert!(
-        render.len() == 9 || render.len() == 18,
+        cpu.len() == 9 || cpu.len() == 10,
+        "{} CPU figures",
+        cpu.len()
+    );
+    assert!(
+        render.len() == cpu.len() || render.len() == cpu.len() + 9,
         "{} figures",
         render.len()
+    );
+    assert!(
+        cpu.iter()
+            .all(|r| ["baseline", "avx2", "avx512"]
+                .contains(&r["instructions"].as_str().unwrap_or(""))),
+        "every CPU figure names its instructions"
     );
     for r in render {
         for key in [

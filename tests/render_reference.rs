@@ -404,3 +404,134 @@ fn the_fused_render_hands_each_hypothesis_the_crop_render_would_give() {
             .is_err()
     );
 }
+
+#[test]
+fn every_instruction_set_gives_the_same_depth_bit_for_bit() {
+    // The reference case and a mug close up (large triangles, drawn row by row), at three
+    // crop sizes, including one whose width is not a multiple of the block width.
+    let detected = CpuRenderer::new();
+    println!("detected instruction set: {}", detected.instructions());
+    let mut cases: Vec<_> = [37u32, 64, 128]
+        .into_iter()
+        .map(|crop| reference_case(crop, 60, 11))
+        .collect();
+    let mut rng = Xoshiro256PlusPlus::seed_from_u64(9);
+    let close = PinholeCamera {
+        fx: 900.0,
+        fy: 900.0,
+        cx: 60.0,
+        cy: 50.0,
+        width: 121,
+        height: 99,
+    };
+    let poses = (0..20)
+        .map(|_| Pose::new(uniform_rotation(&mut rng), Vec3::new(0.01, -0.02, 0.5)))
+        .collect();
+    cases.push((builtin::by_name("mug").unwrap(), close, poses));
+    for (mesh, camera, poses) in cases {
+        let crop = camera.width;
+        let mut fast = DepthCrops::new();
+        let mut baseline = DepthCrops::new();
+        detected
+            .clone()
+            .render(&mesh, CropCameras::Shared(&camera), &poses, &mut fast)
+            .unwrap();
+        CpuRenderer::baseline()
+            .render(&mesh, CropCameras::Shared(&camera), &poses, &mut baseline)
+            .unwrap();
+        for i in 0..poses.len() {
+            let same = fast
+                .crop(i)
+                .iter()
+                .zip(baseline.crop(i))
+                .all(|(a, b)| a.to_bits() == b.to_bits());
+            assert!(same, "crop {crop} px, hypothesis {i}: the depths differ");
+        }
+        assert!(fast.mask_count(0) > 0, "nothing drawn at {crop} px");
+    }
+}
+
+#[test]
+fn a_reused_buffer_holds_exactly_what_a_fresh_one_would() {
+    // Each slot is cleared only where its previous render drew: render one batch, then
+    // another with other poses (some far off to the side, some behind the camera) into
+    // the same buffer, and compare with a fresh buffer; then the first batch again.
+    let (mesh, camera, first) = reference_case(96, 40, 3);
+    let (_, _, mut second) = reference_case(96, 40, 4);
+    for (k, pose) in second.iter_mut().enumerate() {
+        match k % 4 {
+            0 => pose.translation.x += 0.12,
+            1 => pose.translation.z = -0.5,
+            _ => {}
+        }
+    }
+    let fresh = |poses: &[Pose]| {
+        let mut crops = DepthCrops::new();
+        CpuRenderer::new()
+            .render(&mesh, CropCameras::Shared(&camera), poses, &mut crops)
+            .unwrap();
+        crops
+    };
+    let mut reused = fresh(&first);
+    let mut r = CpuRenderer::new();
+    r.render(&mesh, CropCameras::Shared(&camera), &second, &mut reused)
+        .unwrap();
+    assert_eq!(reused, fresh(&second));
+    r.render(&mesh, CropCameras::Shared(&camera), &first, &mut reused)
+        .unwrap();
+    assert_eq!(reused, fresh(&first));
+    // Writing through the public buffer makes the renderer clear everything next time.
+    reused.depth_m_mut().fill(7.0);
+    r.render(&mesh, CropCameras::Shared(&camera), &first, &mut reused)
+        .unwrap();
+    assert_eq!(reused, fresh(&first));
+}
+
+#[test]
+fn an_oversized_crop_is_an_error() {
+    let (mesh, camera, poses) = reference_case(64, 2, 1);
+    let huge = PinholeCamera {
+        width: beliefscope::render::MAX_CROP_PX + 1,
+        ..camera
+    };
+    let err = CpuRenderer::new()
+        .render(
+            &mesh,
+            CropCameras::Shared(&huge),
+            &poses,
+            &mut DepthCrops::new(),
+        )
+        .unwrap_err();
+    assert!(err.to_string().contains("larger than"), "{err}");
+}
+
+#[test]
+fn culling_groups_that_face_away_changes_no_pixel() {
+    // The icosphere's consecutive triangles are neighbours, so whole groups of them are
+    // culled when they face away; shuffled, no group has a narrow normal cone and nothing
+    // is culled early. The depth must be the same bit for bit: the z-buffer keeps the
+    // largest 1/z whatever the order.
+    let (mesh, camera, poses) = reference_case(128, 80, 21);
+    let mut shuffled = mesh.clone();
+    let mut rng = Xoshiro256PlusPlus::seed_from_u64(2);
+    for i in (1..shuffled.triangles.len()).rev() {
+        let j = rng.random_range(0..=i);
+        shuffled.triangles.swap(i, j);
+    }
+    let render = |mesh: &TriangleMesh| {
+        let mut crops = DepthCrops::new();
+        CpuRenderer::new()
+            .render(mesh, CropCameras::Shared(&camera), &poses, &mut crops)
+            .unwrap();
+        crops
+    };
+    let (ordered, unordered) = (render(&mesh), render(&shuffled));
+    for i in 0..poses.len() {
+        let same = ordered
+            .crop(i)
+            .iter()
+            .zip(unordered.crop(i))
+            .all(|(a, b)| a.to_bits() == b.to_bits());
+        assert!(same, "hypothesis {i}: culling changed the depth");
+    }
+}

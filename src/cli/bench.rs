@@ -23,6 +23,10 @@ use serde::Serialize;
 #[derive(Serialize)]
 struct RenderFigure {
     backend: String,
+    /// The vector instructions the CPU renderer uses (`baseline`, `avx2`, `avx512`);
+    /// absent for the wgpu renderer.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    instructions: Option<String>,
     crop: u32,
     particles: usize,
     triangles: usize,
@@ -273,10 +277,12 @@ fn render_figures(
     seconds: f64,
     out: &mut Vec<RenderFigure>,
     renderer: &mut dyn Renderer,
+    instructions: Option<&str>,
+    configurations: &[(u32, usize)],
 ) -> Result<()> {
     let mut crops = DepthCrops::new();
-    for crop in [64u32, 128, 256] {
-        for n in [50usize, 200, 1000] {
+    for &(crop, n) in configurations {
+        {
             let (mesh, camera, poses) = reference_case(crop, n, 7);
             let t = median_time(seconds, || {
                 renderer
@@ -285,6 +291,7 @@ fn render_figures(
             })?;
             out.push(RenderFigure {
                 backend: renderer.name().to_string(),
+                instructions: instructions.map(str::to_string),
                 crop,
                 particles: n,
                 triangles: mesh.triangle_count(),
@@ -432,11 +439,29 @@ fn app_figure(seconds: f64) -> Result<AppFigure> {
 pub(crate) fn run(json: bool, seconds: f64, out: &mut impl Write) -> Result<()> {
     let seconds = seconds.clamp(0.01, 60.0);
     let mut render = Vec::new();
-    render_figures(seconds, &mut render, &mut CpuRenderer::new())?;
+    // Every crop size with every batch size.
+    let all: Vec<(u32, usize)> = [64u32, 128, 256]
+        .into_iter()
+        .flat_map(|crop| [50usize, 200, 1000].map(|n| (crop, n)))
+        .collect();
+    let mut cpu = CpuRenderer::new();
+    let instructions = cpu.instructions();
+    render_figures(seconds, &mut render, &mut cpu, Some(instructions), &all)?;
+    if instructions != "baseline" {
+        // The same code without wider vector instructions, as on a CPU that lacks them.
+        let mut baseline = CpuRenderer::baseline();
+        render_figures(
+            seconds,
+            &mut render,
+            &mut baseline,
+            Some("baseline"),
+            &[(128, 200)],
+        )?;
+    }
     let gpu_adapter = match WgpuRenderer::new() {
         Ok(mut gpu) => {
             let name = gpu.adapter_name().to_string();
-            render_figures(seconds, &mut render, &mut gpu)?;
+            render_figures(seconds, &mut render, &mut gpu, None, &all)?;
             Some(name)
         }
         Err(e) => {
@@ -470,14 +495,21 @@ pub(crate) fn run(json: bool, seconds: f64, out: &mut impl Write) -> Result<()> 
     )?;
     writeln!(
         out,
-        "{:<8} {:>5} {:>9} {:>9} {:>16}",
+        "{:<11} {:>5} {:>9} {:>9} {:>16}",
         "backend", "crop", "particles", "triangles", "hypotheses/s"
     )?;
     for r in &figures.render {
         writeln!(
             out,
-            "{:<8} {:>5} {:>9} {:>9} {:>16.0}",
-            r.backend, r.crop, r.particles, r.triangles, r.hypotheses_per_s
+            "{:<11} {:>5} {:>9} {:>9} {:>16.0}",
+            match &r.instructions {
+                Some(i) => format!("{}/{i}", r.backend),
+                None => r.backend.clone(),
+            },
+            r.crop,
+            r.particles,
+            r.triangles,
+            r.hypotheses_per_s
         )?;
     }
     writeln!(

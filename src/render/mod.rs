@@ -40,6 +40,16 @@ pub enum RenderError {
         /// Expected height.
         height: u32,
     },
+    /// The crop is larger than a renderer draws.
+    #[error(
+        "a {width}×{height} crop is larger than the {MAX_CROP_PX} pixels a side renderers draw"
+    )]
+    CropTooLarge {
+        /// Its width.
+        width: u32,
+        /// Its height.
+        height: u32,
+    },
     /// A hypothesis is not a finite pose.
     #[error("hypothesis {index} is not a finite pose")]
     NonFinitePose {
@@ -96,6 +106,12 @@ impl CropCameras<'_> {
             }
         };
         let (w, h) = (first.width, first.height);
+        if w > MAX_CROP_PX || h > MAX_CROP_PX {
+            return Err(RenderError::CropTooLarge {
+                width: w,
+                height: h,
+            });
+        }
         let count = match self {
             CropCameras::Shared(_) => 1,
             CropCameras::PerHypothesis(cs) => cs.len(),
@@ -114,13 +130,33 @@ impl CropCameras<'_> {
     }
 }
 
-/// Depth crops of a batch of hypotheses, hypothesis-major, row-major within a crop.
-#[derive(Debug, Clone, Default, PartialEq)]
+/// Depth crops of a batch of hypotheses, hypothesis-major, row-major within a crop. Two
+/// batches are equal when their sizes and depths are.
+#[derive(Debug, Clone, Default)]
 pub struct DepthCrops {
     width: u32,
     height: u32,
     len: usize,
     depth_m: Vec<f32>,
+    /// Per crop, the pixels outside of which it is known to be all zeros: first and last
+    /// column, first and last row (empty when the first is past the last). A renderer
+    /// that keeps it up to date clears only this rectangle before drawing.
+    support: Vec<[i32; 4]>,
+}
+
+/// The largest crop side renderers draw, pixels (the CPU rasteriser's integer pixel
+/// bounds are computed in `f32`, exact up to 2²²).
+pub const MAX_CROP_PX: u32 = 1 << 16;
+
+/// A support rectangle with no pixels.
+pub(crate) const NO_SUPPORT: [i32; 4] = [0, -1, 0, -1];
+
+impl PartialEq for DepthCrops {
+    fn eq(&self, other: &Self) -> bool {
+        (self.width, self.height, self.len) == (other.width, other.height, other.len)
+            && self.depth_m[..self.len * self.width as usize * self.height as usize]
+                == other.depth_m[..other.len * other.width as usize * other.height as usize]
+    }
 }
 
 impl DepthCrops {
@@ -131,11 +167,18 @@ impl DepthCrops {
 
     /// Makes room for `len` crops of `width × height` (contents unspecified).
     pub fn resize(&mut self, len: usize, width: u32, height: u32) {
+        let whole = [0, width as i32 - 1, 0, height as i32 - 1];
+        if (width, height) != (self.width, self.height) {
+            // The crops' pixels have moved: nothing is known about them any more.
+            self.support.iter_mut().for_each(|s| *s = whole);
+        }
         self.width = width;
         self.height = height;
         self.len = len;
         self.depth_m
             .resize(len * width as usize * height as usize, 0.0);
+        // New crops are zero-filled.
+        self.support.resize(len, NO_SUPPORT);
     }
 
     /// Number of crops.
@@ -166,7 +209,15 @@ impl DepthCrops {
 
     /// All crops' depths, for writing.
     pub fn depth_m_mut(&mut self) -> &mut [f32] {
+        let whole = [0, self.width as i32 - 1, 0, self.height as i32 - 1];
+        self.support.iter_mut().for_each(|s| *s = whole);
         &mut self.depth_m
+    }
+
+    /// All crops' depths and their support rectangles, for a renderer that keeps the
+    /// rectangles true.
+    pub(crate) fn depth_m_and_support_mut(&mut self) -> (&mut [f32], &mut [[i32; 4]]) {
+        (&mut self.depth_m, &mut self.support[..self.len])
     }
 
     /// The number of object pixels of crop `i`.
