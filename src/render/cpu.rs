@@ -539,14 +539,8 @@ fn set_up(
             // How it is drawn: 0 not at all, 1 one block of 8 × 2, 2 up to four of them, 3 row
             // by row.
             let one_block = small & (y1 - y0 < 2) & (x1 < xs + 8);
-            // Bits first..=last of each row of the block that the bounds reach (shifts kept in
-            // range for the triangles drawn otherwise).
-            let (first, last) = ((x0 - xs).clamp(0, 7) as u32, (x1 - xs).clamp(0, 7) as u32);
-            let row = (2u32.wrapping_shl(last).wrapping_sub(1)
-                & !1u32.wrapping_shl(first).wrapping_sub(1))
-                & 0xff;
-            let rows = (y1 - y0).clamp(0, 3) as u32;
-            lanes[i] = row * (0x0101_0101 & (2u32.wrapping_shl(8 * rows).wrapping_sub(1)));
+            // Which pixels of the block's first 8 columns are in the bounds.
+            lanes[i] = block_lanes(x0 - xs, x1 - xs, y1 - y0);
             drawn[i] = if !visible {
                 0
             } else if one_block {
@@ -611,11 +605,32 @@ impl Setup {
     }
 }
 
-/// Draws rows `first_row` and `first_row + 1` (0 or 2) of the first 8 columns of a small
-/// triangle's block, all at once, keeping the largest `1/z`: the pixels are masked by the
-/// set-up's lane bits, so every one is tested the same way, without branches.
+/// Which pixels of a window of 8 columns × 4 rows are in a triangle's bounds, a bit each,
+/// row-major: columns `first..=last` of rows `0..=rows` (each clamped into the window).
 #[inline(always)]
-fn draw_block(buffer: &mut [f32], stride: usize, setup: &Setup, i: usize, first_row: usize) {
+fn block_lanes(first: i32, last: i32, rows: i32) -> u32 {
+    let (first, last) = (first.clamp(0, 7) as u32, last.clamp(0, 7) as u32);
+    let row = 2u32.wrapping_shl(last).wrapping_sub(1) & !1u32.wrapping_shl(first).wrapping_sub(1);
+    let rows = 0x0101_0101
+        & 2u32
+            .wrapping_shl(8 * rows.clamp(0, 3) as u32)
+            .wrapping_sub(1);
+    (row & 0xff) * rows
+}
+
+/// Draws rows `first_row` and `first_row + 1` (0 or 2) of the 8 columns from
+/// `first_column` (0 or 8) of a small triangle's block, all at once, keeping the largest
+/// `1/z`: the pixels are masked by `lanes` (see [`block_lanes`]), so every one is tested
+/// the same way, without branches.
+#[inline(always)]
+fn draw_block(
+    buffer: &mut [f32],
+    stride: usize,
+    setup: &Setup,
+    i: usize,
+    [first_column, first_row]: [usize; 2],
+    lanes: u32,
+) {
     const COLUMN: [f32; 16] = [
         0.0, 1.0, 2.0, 3.0, 4.0, 5.0, 6.0, 7.0, 0.0, 1.0, 2.0, 3.0, 4.0, 5.0, 6.0, 7.0,
     ];
@@ -625,73 +640,21 @@ fn draw_block(buffer: &mut [f32], stride: usize, setup: &Setup, i: usize, first_
     let (xs, ys) = (setup.origin[0][i], setup.origin[1][i]);
     let e = |k: usize| setup.edges[k][i];
     let (z_origin, z_dx, z_dy) = (setup.plane[0][i], setup.plane[1][i], setup.plane[2][i]);
-    let lanes = setup.lanes[i] >> (8 * first_row);
-    let start = (ys as usize + first_row) * stride + xs as usize;
+    let lanes = lanes >> (8 * first_row);
+    let start = (ys as usize + first_row) * stride + xs as usize + first_column;
     let next = start + stride;
     let mut current = [0.0f32; 16];
     current[..8].copy_from_slice(&buffer[start..start + 8]);
     current[8..].copy_from_slice(&buffer[next..next + 8]);
     let mut drawn = [0.0f32; 16];
-    let row_offset = first_row as f32;
+    let (column_offset, row_offset) = (first_column as f32, first_row as f32);
     for k in 0..16 {
-        let (dx, dy) = (COLUMN[k], ROW[k] + row_offset);
+        let (dx, dy) = (COLUMN[k] + column_offset, ROW[k] + row_offset);
         let e0 = e(2) + dx * e(0) + dy * e(1);
         let e1 = e(5) + dx * e(3) + dy * e(4);
         let e2 = e(8) + dx * e(6) + dy * e(7);
         let inv_z = z_origin + dx * z_dx + dy * z_dy;
         let inside = (e0 >= 0.0) & (e1 >= 0.0) & (e2 >= 0.0) & ((lanes >> k) & 1 != 0);
-        drawn[k] = if inside & (inv_z > current[k]) {
-            inv_z
-        } else {
-            current[k]
-        };
-    }
-    buffer[start..start + 8].copy_from_slice(&drawn[..8]);
-    buffer[next..next + 8].copy_from_slice(&drawn[8..]);
-}
-
-/// Draws two rows of a small triangle's block, from row `first_row` of it (0 or 2), as
-/// 8 × 2 pixels at once, keeping the largest `1/z`. The pixels are masked to the
-/// triangle's bounds, so every one is tested the same way, without branches.
-#[inline(always)]
-fn draw_block_rows(
-    buffer: &mut [f32],
-    stride: usize,
-    setup: &Setup,
-    i: usize,
-    first_column: i32,
-    first_row: i32,
-) {
-    const COLUMN: [i32; 16] = [0, 1, 2, 3, 4, 5, 6, 7, 0, 1, 2, 3, 4, 5, 6, 7];
-    const ROW: [i32; 16] = [0, 0, 0, 0, 0, 0, 0, 0, 1, 1, 1, 1, 1, 1, 1, 1];
-    let [x0, x1, y0, y1] = setup.bounds(i);
-    let (xs, ys) = (setup.origin[0][i], setup.origin[1][i]);
-    let e = |k: usize| setup.edges[k][i];
-    let (z_origin, z_dx, z_dy) = (setup.plane[0][i], setup.plane[1][i], setup.plane[2][i]);
-    let (x, y) = (xs + first_column, ys + first_row);
-    let start = y as usize * stride + x as usize;
-    let next = start + stride;
-    let mut current = [0.0f32; 16];
-    current[..8].copy_from_slice(&buffer[start..start + 8]);
-    current[8..].copy_from_slice(&buffer[next..next + 8]);
-    let mut drawn = [0.0f32; 16];
-    for k in 0..16 {
-        let (dx, dy) = (
-            (COLUMN[k] + first_column) as f32,
-            (ROW[k] + first_row) as f32,
-        );
-        let e0 = e(2) + dx * e(0) + dy * e(1);
-        let e1 = e(5) + dx * e(3) + dy * e(4);
-        let e2 = e(8) + dx * e(6) + dy * e(7);
-        let inv_z = z_origin + dx * z_dx + dy * z_dy;
-        let (px, py) = (x + COLUMN[k], y + ROW[k]);
-        let inside = (e0 >= 0.0)
-            & (e1 >= 0.0)
-            & (e2 >= 0.0)
-            & (px >= x0)
-            & (px <= x1)
-            & (py >= y0)
-            & (py <= y1);
         drawn[k] = if inside & (inv_z > current[k]) {
             inv_z
         } else {
@@ -891,11 +854,13 @@ fn render_one_with(
         // triangles far apart in the list seldom do, so the CPU overlaps their draws.
         let half = n_blocks / 2;
         for (&i, &j) in blocks[..half].iter().zip(&blocks[half..n_blocks]) {
-            draw_block(buffer, stride, setup, i as usize, 0);
-            draw_block(buffer, stride, setup, j as usize, 0);
+            let (i, j) = (i as usize, j as usize);
+            draw_block(buffer, stride, setup, i, [0, 0], setup.lanes[i]);
+            draw_block(buffer, stride, setup, j, [0, 0], setup.lanes[j]);
         }
         if n_blocks % 2 == 1 {
-            draw_block(buffer, stride, setup, blocks[n_blocks - 1] as usize, 0);
+            let i = blocks[n_blocks - 1] as usize;
+            draw_block(buffer, stride, setup, i, [0, 0], setup.lanes[i]);
         }
         for &i in &others[..n_others] {
             let i = i as usize;
@@ -906,15 +871,18 @@ fn render_one_with(
             let [_, x1, y0, y1] = setup.bounds(i);
             // The block's second 8 columns and last 2 rows only where the bounds reach
             // into them.
-            let (wide, tall) = (x1 >= setup.origin[0][i] + 8, y1 - y0 >= 2);
-            draw_block(buffer, stride, setup, i, 0);
+            let right = x1 - (setup.origin[0][i] + 8);
+            let (wide, tall) = (right >= 0, y1 - y0 >= 2);
+            let lanes = setup.lanes[i];
+            draw_block(buffer, stride, setup, i, [0, 0], lanes);
             if tall {
-                draw_block(buffer, stride, setup, i, 2);
+                draw_block(buffer, stride, setup, i, [0, 2], lanes);
             }
             if wide {
-                draw_block_rows(buffer, stride, setup, i, 8, 0);
+                let lanes = block_lanes(0, right, y1 - y0);
+                draw_block(buffer, stride, setup, i, [8, 0], lanes);
                 if tall {
-                    draw_block_rows(buffer, stride, setup, i, 8, 2);
+                    draw_block(buffer, stride, setup, i, [8, 2], lanes);
                 }
             }
         }
