@@ -409,8 +409,10 @@ fn the_fused_render_hands_each_hypothesis_the_crop_render_would_give() {
 fn every_instruction_set_gives_the_same_depth_bit_for_bit() {
     // The reference case and a mug close up (large triangles, drawn row by row), at three
     // crop sizes, including one whose width is not a multiple of the block width.
-    let detected = CpuRenderer::new();
-    println!("detected instruction set: {}", detected.instructions());
+    let renderers = CpuRenderer::every_instruction_set();
+    let names: Vec<_> = renderers.iter().map(|r| r.instructions()).collect();
+    println!("instruction sets on this CPU: {names:?}");
+    assert_eq!(names.last(), Some(&"baseline"));
     let mut cases: Vec<_> = [37u32, 64, 128]
         .into_iter()
         .map(|crop| reference_case(crop, 60, 11))
@@ -430,22 +432,28 @@ fn every_instruction_set_gives_the_same_depth_bit_for_bit() {
     cases.push((builtin::by_name("mug").unwrap(), close, poses));
     for (mesh, camera, poses) in cases {
         let crop = camera.width;
-        let mut fast = DepthCrops::new();
         let mut baseline = DepthCrops::new();
-        detected
-            .clone()
-            .render(&mesh, CropCameras::Shared(&camera), &poses, &mut fast)
-            .unwrap();
         CpuRenderer::baseline()
             .render(&mesh, CropCameras::Shared(&camera), &poses, &mut baseline)
             .unwrap();
-        for i in 0..poses.len() {
-            let same = fast
-                .crop(i)
-                .iter()
-                .zip(baseline.crop(i))
-                .all(|(a, b)| a.to_bits() == b.to_bits());
-            assert!(same, "crop {crop} px, hypothesis {i}: the depths differ");
+        let mut fast = DepthCrops::new();
+        for renderer in &renderers {
+            renderer
+                .clone()
+                .render(&mesh, CropCameras::Shared(&camera), &poses, &mut fast)
+                .unwrap();
+            for i in 0..poses.len() {
+                let same = fast
+                    .crop(i)
+                    .iter()
+                    .zip(baseline.crop(i))
+                    .all(|(a, b)| a.to_bits() == b.to_bits());
+                assert!(
+                    same,
+                    "{}, crop {crop} px, hypothesis {i}: the depths differ",
+                    renderer.instructions()
+                );
+            }
         }
         assert!(fast.mask_count(0) > 0, "nothing drawn at {crop} px");
     }

@@ -56,8 +56,9 @@ enum Isa {
 }
 
 impl Isa {
-    /// The widest this CPU supports.
-    fn detect() -> Self {
+    /// Every variant this CPU supports, widest first; the baseline is always last.
+    fn supported() -> Vec<Self> {
+        let mut all = Vec::new();
         #[cfg(target_arch = "x86_64")]
         {
             if std::arch::is_x86_feature_detected!("avx512f")
@@ -65,13 +66,29 @@ impl Isa {
                 && std::arch::is_x86_feature_detected!("avx512dq")
                 && std::arch::is_x86_feature_detected!("avx512vl")
             {
-                return Isa::Avx512;
+                all.push(Isa::Avx512);
             }
             if std::arch::is_x86_feature_detected!("avx2") {
-                return Isa::Avx2;
+                all.push(Isa::Avx2);
             }
         }
-        Isa::Baseline
+        all.push(Isa::Baseline);
+        all
+    }
+
+    /// The widest this CPU supports.
+    fn detect() -> Self {
+        Self::supported()[0]
+    }
+
+    fn name(self) -> &'static str {
+        match self {
+            Isa::Baseline => "baseline",
+            #[cfg(target_arch = "x86_64")]
+            Isa::Avx2 => "avx2",
+            #[cfg(target_arch = "x86_64")]
+            Isa::Avx512 => "avx512",
+        }
     }
 }
 
@@ -97,13 +114,16 @@ impl CpuRenderer {
 
     /// The instruction set in use: `baseline`, `avx2` or `avx512`.
     pub fn instructions(&self) -> &'static str {
-        match self.isa {
-            Isa::Baseline => "baseline",
-            #[cfg(target_arch = "x86_64")]
-            Isa::Avx2 => "avx2",
-            #[cfg(target_arch = "x86_64")]
-            Isa::Avx512 => "avx512",
-        }
+        self.isa.name()
+    }
+
+    /// One renderer per instruction set this CPU has, widest first (the last is
+    /// [`CpuRenderer::baseline`]): all give the same depth bit for bit.
+    pub fn every_instruction_set() -> Vec<Self> {
+        Isa::supported()
+            .into_iter()
+            .map(|isa| Self { isa })
+            .collect()
     }
 }
 
