@@ -279,3 +279,94 @@ fn an_edit_during_a_long_run_gives_the_same_result_as_in_order() {
         assert_eq!(*h, want, "tracker {t}");
     }
 }
+
+/// The articulated debugger on a short generated humanoid sequence: both trackers run on
+/// the worker; choosing a link in the "link" box shows that node's α, β, γ for each
+/// tracker; the slider moves between frames; a snapshot of the window where an adapter
+/// exists.
+#[test]
+fn the_articulated_debugger_shows_the_selected_links_node() {
+    use beliefscope::app::articulated::BpApp;
+    use beliefscope::bp::{BpParams, BpRule, PairwiseModel};
+    use beliefscope::dataset::lumber::{LumberScenario, LumberSynthSequence};
+    use beliefscope::robot::humanoid;
+
+    let robot = humanoid().expect("humanoid");
+    let model = PairwiseModel::learn_lumber_train(&robot).expect("model");
+    let sequence = || {
+        let mut s = LumberScenario::named("lumber/unoccluded/torso-arms").expect("known");
+        s.frames = 4;
+        Box::new(LumberSynthSequence::new(s, robot.clone()))
+    };
+    let trackers = vec![
+        ("dnbp".to_string(), BpRule::Dnbp { lambda: 0.9 }),
+        ("wager".to_string(), BpRule::Wager),
+    ];
+    let params = BpParams {
+        particles: 30,
+        ..BpParams::default()
+    };
+    let mut app = BpApp::new(
+        sequence(),
+        sequence(),
+        robot.clone(),
+        model,
+        trackers,
+        params,
+        3,
+        || {},
+    )
+    .expect("app");
+    app.wait_done();
+    assert_eq!(app.tracked(), 4);
+    let gpu = gpu_available();
+    let mut builder = egui_kittest::Harness::builder().with_size(egui::vec2(900.0, 760.0));
+    if gpu {
+        builder = builder.renderer(beliefscope::app::snapshot_renderer().expect("an adapter"));
+    }
+    let mut h = builder.build_ui_state(|ui, app: &mut BpApp| app.ui(ui), app);
+    h.run_steps(2);
+    assert_eq!(h.state().selected_link(), "left_elbow");
+
+    // Choose another link in the box.
+    h.get_by_label("link").click();
+    h.run_steps(2);
+    // Through accesskit: the list is longer than the popup shows.
+    h.get_by_label("right_shoulder_pitch").click_accesskit();
+    h.run_steps(2);
+    assert_eq!(h.state().selected_link(), "right_shoulder_pitch");
+    for t in 0..2 {
+        let node = h.state().selected_node(t).expect("a report").clone();
+        assert_eq!(node.link, "right_shoulder_pitch");
+        for share in [node.alpha, node.beta, node.gamma] {
+            let text = format!("{share:.3}");
+            assert!(
+                h.query_all_by_label(&text).next().is_some(),
+                "tracker {t}: no label {text} in the table"
+            );
+        }
+    }
+
+    // The slider moves to the last frame; the table follows.
+    h.state_mut().go_to(3);
+    h.run_steps(2);
+    let wager = h.state().selected_node(1).expect("a report").clone();
+    assert!((wager.alpha + wager.beta + wager.gamma - 1.0).abs() < 1e-9);
+    assert!(
+        h.query_all_by_label(&format!("{:.3}", wager.alpha))
+            .next()
+            .is_some()
+    );
+    assert!(
+        h.query_all_by_label_contains("frame 3 of 4")
+            .next()
+            .is_some()
+    );
+
+    if gpu {
+        // The link box's list closed.
+        h.key_press(egui::Key::Escape);
+        h.run_steps(2);
+        h.snapshot_options("articulated", &snapshot_options());
+    }
+}

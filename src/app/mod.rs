@@ -6,6 +6,7 @@
 //! [`App`] draws into any `egui::Ui`: eframe's window ([`run_native`], `beliefscope view`)
 //! or egui_kittest's offscreen harness ([`snapshot`], `beliefscope snapshot`, the tests).
 
+pub mod articulated;
 pub mod engine;
 mod panels;
 pub mod view3d;

@@ -56,6 +56,37 @@ pub(crate) struct BpMetrics {
     frames: Vec<BpFrameMetrics>,
 }
 
+/// `beliefscope view` on an articulated sequence: the trackers named in `trackers` that
+/// are articulated ones (both when none is), in the articulated debugger.
+pub(crate) fn view(spec: &str, trackers: &str, particles: usize, seed: u64) -> Result<()> {
+    let robot = humanoid()?;
+    let model = model(None, &robot, &mut std::io::stdout())?;
+    let mut chosen: Vec<(String, BpRule)> = trackers
+        .split(',')
+        .map(str::trim)
+        .filter_map(|t| BpRule::named(t).map(|r| (t.to_string(), r)))
+        .collect();
+    if chosen.is_empty() {
+        chosen = BP_NAMES
+            .iter()
+            .filter_map(|t| BpRule::named(t).map(|r| (t.to_string(), r)))
+            .collect();
+    }
+    let shown = open(spec, &robot)?;
+    let worked = open(spec, &robot)?;
+    let params = BpParams {
+        particles,
+        ..BpParams::default()
+    };
+    beliefscope::app::articulated::run_articulated(move |repaint| {
+        beliefscope::app::articulated::BpApp::new(
+            shown, worked, robot, model, chosen, params, seed, repaint,
+        )
+    })
+    .map_err(anyhow::Error::msg)
+    .context("beliefscope view")
+}
+
 /// Opens an articulated sequence: a built-in one, or a folder in the LUMBER layout (Azure
 /// Kinect intrinsics scaled to its images, 15 Hz, the built-in humanoid's links).
 fn open(spec: &str, robot: &Robot) -> Result<Box<dyn Sequence>> {

@@ -26,9 +26,10 @@ pub(crate) struct ViewArgs {
     /// Tracker config file (TOML); its rule applies to the tracker of that rule.
     #[arg(long)]
     config: Option<PathBuf>,
-    /// Particles per tracker.
-    #[arg(long, default_value_t = 200)]
-    particles: usize,
+    /// Particles per tracker (default 200; on an articulated sequence, per node, default
+    /// 100).
+    #[arg(long)]
+    particles: Option<usize>,
     /// The run's seed.
     #[arg(long, default_value_t = 0)]
     seed: u64,
@@ -57,7 +58,7 @@ impl ViewArgs {
             models: self.models.clone(),
             trackers,
             config: self.config.clone(),
-            particles: Some(self.particles),
+            particles: Some(self.particles.unwrap_or(200)),
             seed: self.seed,
             mode: Mode::parse(&self.mode)?,
         })
@@ -87,6 +88,11 @@ pub(crate) struct SnapshotArgs {
 }
 
 pub(crate) fn view(args: &ViewArgs) -> Result<()> {
+    if super::articulated::wanted(&args.sequence, &args.tracker) {
+        // 100 particles per node unless asked: the articulated trackers' cost grows as N².
+        let particles = args.particles.unwrap_or(100);
+        return super::articulated::view(&args.sequence, &args.tracker, particles, args.seed);
+    }
     run_native(args.options()?).context("beliefscope view")
 }
 

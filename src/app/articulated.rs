@@ -1,0 +1,403 @@
+//! The debugger for articulated tracking: DNBP and WAGER-DNBP run over a LUMBER-layout
+//! sequence on a worker thread while the window shows the frame with every link's
+//! estimate and, for the link selected, each tracker's particles (sized by weight), the
+//! truth, and the node's α/β/γ, mean support/doubt/ambiguity and error, with α/β/γ
+//! plotted over the frames tracked so far.
+
+use std::sync::mpsc::{Receiver, channel};
+use std::thread::JoinHandle;
+
+use egui::{Color32, Pos2, Stroke};
+use glam::Vec3;
+
+use crate::bp::{BpParams, BpReport, BpRule, BpTracker, NodeReport, PairwiseModel};
+use crate::dataset::{Frame, Sequence};
+use crate::robot::Robot;
+
+/// One frame from the worker: per tracker, its report.
+type Tracked = Result<Vec<BpReport>, String>;
+
+/// The articulated debugger's state.
+pub struct BpApp {
+    sequence: Box<dyn Sequence>,
+    robot: Robot,
+    trackers: Vec<String>,
+    /// Per frame tracked so far: each tracker's report.
+    reports: Vec<Vec<BpReport>>,
+    updates: Receiver<Tracked>,
+    worker: Option<JoinHandle<()>>,
+    frame: usize,
+    link: usize,
+    /// The frame shown, with its truth per link (camera frame) and its image.
+    shown: Option<(usize, Frame, Vec<Vec3>, Option<egui::TextureHandle>)>,
+    message: Option<String>,
+}
+
+/// The colour of tracker `t`.
+fn colour(t: usize) -> Color32 {
+    [
+        Color32::from_rgb(80, 160, 255),
+        Color32::from_rgb(255, 140, 40),
+        Color32::from_rgb(120, 220, 120),
+    ][t % 3]
+}
+
+impl BpApp {
+    /// Starts tracking `sequence` (the worker reads `worker_sequence`, an identical copy)
+    /// with each `(name, rule)` at `params`, seed `seed`; `repaint` is called after each
+    /// frame tracked.
+    #[allow(clippy::too_many_arguments)]
+    pub fn new(
+        sequence: Box<dyn Sequence>,
+        worker_sequence: Box<dyn Sequence>,
+        robot: Robot,
+        model: PairwiseModel,
+        trackers: Vec<(String, BpRule)>,
+        params: BpParams,
+        seed: u64,
+        repaint: impl Fn() + Send + 'static,
+    ) -> Result<Self, String> {
+        let mut running = Vec::new();
+        for (name, rule) in &trackers {
+            running.push(
+                BpTracker::new(name, &robot, model.clone(), *rule, params.clone(), seed)
+                    .map_err(|e| format!("{name}: {e}"))?,
+            );
+        }
+        let (send, updates) = channel();
+        let worker = std::thread::spawn(move || {
+            for k in 0..worker_sequence.len() {
+                let frame = match worker_sequence.frame(k) {
+                    Ok(f) => f,
+                    Err(e) => {
+                        let _ = send.send(Err(format!("frame {k}: {e}")));
+                        return;
+                    }
+                };
+                let mut reports = Vec::with_capacity(running.len());
+                for t in &mut running {
+                    match t.step(&frame) {
+                        Ok(r) => reports.push(r),
+                        Err(e) => {
+                            let _ = send.send(Err(format!("{} at frame {k}: {e}", t.name())));
+                            return;
+                        }
+                    }
+                }
+                if send.send(Ok(reports)).is_err() {
+                    return;
+                }
+                repaint();
+            }
+        });
+        let link = robot.link_index("left_elbow").unwrap_or(0);
+        Ok(Self {
+            sequence,
+            robot,
+            trackers: trackers.into_iter().map(|(n, _)| n).collect(),
+            reports: Vec::new(),
+            updates,
+            worker: Some(worker),
+            frame: 0,
+            link,
+            shown: None,
+            message: None,
+        })
+    }
+
+    /// Takes whatever the worker has tracked since the last call.
+    pub fn poll(&mut self) {
+        while let Ok(update) = self.updates.try_recv() {
+            match update {
+                Ok(reports) => self.reports.push(reports),
+                Err(e) => self.message = Some(e),
+            }
+        }
+    }
+
+    /// Waits until the worker has tracked every frame (or failed).
+    pub fn wait_done(&mut self) {
+        if let Some(worker) = self.worker.take() {
+            let _ = worker.join();
+        }
+        self.poll();
+    }
+
+    /// Frames tracked so far.
+    pub fn tracked(&self) -> usize {
+        self.reports.len()
+    }
+
+    /// Shows frame `index` (clamped to the frames tracked).
+    pub fn go_to(&mut self, index: usize) {
+        self.frame = index.min(self.tracked().saturating_sub(1));
+    }
+
+    /// Selects a link by name; false when the robot has none of that name.
+    pub fn select_link(&mut self, name: &str) -> bool {
+        match self.robot.link_index(name) {
+            Some(i) => {
+                self.link = i;
+                true
+            }
+            None => false,
+        }
+    }
+
+    /// The selected link's name.
+    pub fn selected_link(&self) -> &str {
+        &self.robot.links[self.link].name
+    }
+
+    /// Tracker `t`'s report of the selected link's node at the frame shown.
+    pub fn selected_node(&self, t: usize) -> Option<&NodeReport> {
+        self.reports.get(self.frame)?.get(t)?.nodes.get(self.link)
+    }
+
+    /// The frame shown, its links' true centres, read when the frame changes.
+    fn shown(
+        &mut self,
+        ctx: &egui::Context,
+    ) -> Option<&(usize, Frame, Vec<Vec3>, Option<egui::TextureHandle>)> {
+        if self.shown.as_ref().is_none_or(|s| s.0 != self.frame) {
+            match self.sequence.frame(self.frame) {
+                Ok(frame) => {
+                    let poses: Option<Vec<crate::Pose>> = self
+                        .robot
+                        .links
+                        .iter()
+                        .map(|l| frame.ground_truth(&l.name).copied())
+                        .collect();
+                    let truth = poses
+                        .map(|p| self.robot.link_centres(&p))
+                        .unwrap_or_default();
+                    let texture = frame.rgb.as_ref().map(|rgb| {
+                        let image = egui::ColorImage::from_rgb(
+                            [rgb.width as usize, rgb.height as usize],
+                            &rgb.rgb,
+                        );
+                        ctx.load_texture("articulated-frame", image, egui::TextureOptions::LINEAR)
+                    });
+                    self.shown = Some((self.frame, frame, truth, texture));
+                }
+                Err(e) => self.message = Some(format!("frame {}: {e}", self.frame)),
+            }
+        }
+        self.shown.as_ref()
+    }
+
+    /// Draws the whole debugger into `ui`.
+    pub fn ui(&mut self, ui: &mut egui::Ui) {
+        self.poll();
+        ui.horizontal(|ui| {
+            let last = self.tracked().saturating_sub(1);
+            ui.label(format!(
+                "{}: frame {} of {} ({} tracked)",
+                self.sequence.name(),
+                self.frame,
+                self.sequence.len(),
+                self.tracked()
+            ));
+            let mut frame = self.frame;
+            ui.add_enabled(
+                self.tracked() > 1,
+                egui::Slider::new(&mut frame, 0..=last.max(1)).text("frame"),
+            );
+            if frame != self.frame {
+                self.go_to(frame);
+            }
+            let mut link = self.link;
+            egui::ComboBox::from_label("link")
+                .selected_text(self.selected_link().to_string())
+                .show_ui(ui, |ui| {
+                    for (i, l) in self.robot.links.iter().enumerate() {
+                        ui.selectable_value(&mut link, i, &l.name);
+                    }
+                });
+            self.link = link;
+        });
+        if let Some(m) = &self.message {
+            ui.colored_label(Color32::LIGHT_RED, m);
+        }
+        self.node_table(ui);
+        self.shares_plot(ui);
+        self.image(ui);
+    }
+
+    /// Per tracker: the selected node's shares, mean evidence and error.
+    fn node_table(&self, ui: &mut egui::Ui) {
+        let truth = self
+            .shown
+            .as_ref()
+            .filter(|s| s.0 == self.frame)
+            .and_then(|s| s.2.get(self.link).copied());
+        egui::Grid::new("node").striped(true).show(ui, |ui| {
+            for h in [
+                "tracker", "α", "β", "γ", "mean L", "mean C", "mean A", "error",
+            ] {
+                ui.strong(h);
+            }
+            ui.end_row();
+            for (t, name) in self.trackers.iter().enumerate() {
+                let Some(n) = self.selected_node(t) else {
+                    continue;
+                };
+                ui.colored_label(colour(t), name);
+                for v in [n.alpha, n.beta, n.gamma] {
+                    ui.label(format!("{v:.3}"));
+                }
+                let count = n.evidence.len().max(1) as f64;
+                let mean =
+                    |f: fn(&crate::Evidence) -> f64| n.evidence.iter().map(f).sum::<f64>() / count;
+                ui.label(format!("{:.3}", mean(|e| e.likelihood)));
+                ui.label(format!("{:.3}", mean(|e| e.doubt)));
+                ui.label(format!("{:.3}", mean(|e| e.ambiguity)));
+                match truth {
+                    Some(c) => ui.label(format!("{:.3} m", (Vec3::from(n.estimate) - c).length())),
+                    None => ui.label("–"),
+                };
+                ui.end_row();
+            }
+        });
+    }
+
+    /// α, β and γ of the selected node over the frames tracked, per tracker.
+    fn shares_plot(&mut self, ui: &mut egui::Ui) {
+        let mut clicked = None;
+        egui_plot::Plot::new("shares")
+            .height(140.0)
+            .legend(egui_plot::Legend::default())
+            .include_y(0.0)
+            .include_y(1.0)
+            .show(ui, |plot| {
+                for (t, name) in self.trackers.iter().enumerate() {
+                    for (k, (share, label)) in
+                        [(0, "α"), (1, "β"), (2, "γ")].into_iter().enumerate()
+                    {
+                        let points: Vec<[f64; 2]> = self
+                            .reports
+                            .iter()
+                            .enumerate()
+                            .filter_map(|(f, r)| {
+                                let n = r.get(t)?.nodes.get(self.link)?;
+                                Some([f as f64, [n.alpha, n.beta, n.gamma][share]])
+                            })
+                            .collect();
+                        let c = colour(t).gamma_multiply(1.0 - 0.3 * k as f32);
+                        plot.line(egui_plot::Line::new(format!("{name} {label}"), points).color(c));
+                    }
+                }
+                plot.vline(egui_plot::VLine::new("frame", self.frame as f64));
+                if plot.response().clicked() {
+                    clicked = plot
+                        .pointer_coordinate()
+                        .map(|p| p.x.round().max(0.0) as usize);
+                }
+            });
+        if let Some(f) = clicked {
+            self.go_to(f);
+        }
+    }
+
+    /// The frame with every link's estimate (small dots), and for the selected link each
+    /// tracker's particles sized by weight and the truth (a white ring).
+    fn image(&mut self, ui: &mut egui::Ui) {
+        let ctx = ui.ctx().clone();
+        let link = self.link;
+        let Some((_, frame, truth, texture)) = self.shown(&ctx) else {
+            return;
+        };
+        let camera = frame.camera;
+        let (w, h) = (camera.width as f32, camera.height as f32);
+        let available = ui.available_size();
+        let scale = (available.x / w).min(available.y / h).clamp(0.1, 4.0);
+        let (rect, _) =
+            ui.allocate_exact_size(egui::vec2(w * scale, h * scale), egui::Sense::hover());
+        let painter = ui.painter_at(rect);
+        match texture {
+            Some(t) => {
+                let uv = egui::Rect::from_min_max(Pos2::ZERO, Pos2::new(1.0, 1.0));
+                painter.image(t.id(), rect, uv, Color32::WHITE);
+            }
+            None => {
+                painter.rect_filled(rect, 0.0, Color32::DARK_GRAY);
+            }
+        }
+        let to_screen = |p: Vec3| {
+            camera
+                .project(p)
+                .map(|q| rect.min + egui::vec2(q.x * scale, q.y * scale))
+        };
+        let truth_here = truth.get(link).copied();
+        let reports = self.reports.get(self.frame).cloned().unwrap_or_default();
+        for (t, r) in reports.iter().enumerate() {
+            for n in &r.nodes {
+                if let Some(p) = to_screen(Vec3::from(n.estimate)) {
+                    painter.circle_filled(p, 2.5, colour(t));
+                }
+            }
+            if let Some(n) = r.nodes.get(link) {
+                let top = n.weights.iter().cloned().fold(0.0, f64::max).max(1e-12);
+                for (p, &wt) in n.particles.iter().zip(&n.weights) {
+                    if let Some(q) = to_screen(Vec3::from(*p)) {
+                        let radius = 1.0 + 3.0 * (wt / top) as f32;
+                        painter.circle_filled(q, radius, colour(t).gamma_multiply(0.7));
+                    }
+                }
+                if let Some(p) = to_screen(Vec3::from(n.estimate)) {
+                    painter.circle_stroke(p, 6.0, Stroke::new(2.0, colour(t)));
+                }
+            }
+        }
+        if let Some(p) = truth_here.and_then(to_screen) {
+            painter.circle_stroke(p, 8.0, Stroke::new(2.0, Color32::WHITE));
+        }
+    }
+}
+
+impl Drop for BpApp {
+    fn drop(&mut self) {
+        // The worker stops at its next send once the receiver is gone; do not wait.
+        self.worker.take();
+    }
+}
+
+/// Opens the articulated debugger in a window; `make` builds it, given the function
+/// that asks the window to repaint.
+pub fn run_articulated(
+    make: impl FnOnce(Box<dyn Fn() + Send>) -> Result<BpApp, String>,
+) -> Result<(), String> {
+    struct Window(BpApp);
+    impl eframe::App for Window {
+        fn ui(&mut self, ui: &mut egui::Ui, _frame: &mut eframe::Frame) {
+            self.0.ui(ui);
+        }
+    }
+    let native = eframe::NativeOptions {
+        viewport: egui::ViewportBuilder::default()
+            .with_inner_size([1200.0, 900.0])
+            .with_title("beliefscope: articulated"),
+        renderer: eframe::Renderer::Wgpu,
+        ..Default::default()
+    };
+    let mut failure = None;
+    let failure_slot = &mut failure;
+    let result = eframe::run_native(
+        "beliefscope-articulated",
+        native,
+        Box::new(move |cc| {
+            let ctx = cc.egui_ctx.clone();
+            match make(Box::new(move || ctx.request_repaint())) {
+                Ok(app) => Ok(Box::new(Window(app))),
+                Err(e) => {
+                    *failure_slot = Some(e.clone());
+                    Err(e.into())
+                }
+            }
+        }),
+    );
+    if let Some(e) = failure {
+        return Err(e);
+    }
+    result.map_err(|e| format!("the window could not be opened: {e}"))
+}
