@@ -219,6 +219,9 @@ impl BpApp {
         if let Some(m) = &self.message {
             ui.colored_label(Color32::LIGHT_RED, m);
         }
+        // The frame first, so that the table's errors are against its truth.
+        let ctx = ui.ctx().clone();
+        self.shown(&ctx);
         self.node_table(ui);
         self.shares_plot(ui);
         self.image(ui);
