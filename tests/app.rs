@@ -286,7 +286,7 @@ fn an_edit_during_a_long_run_gives_the_same_result_as_in_order() {
 /// exists.
 #[test]
 fn the_articulated_debugger_shows_the_selected_links_node() {
-    use beliefscope::app::articulated::BpApp;
+    use beliefscope::app::articulated::{BpApp, BpAppSetup};
     use beliefscope::bp::{BpParams, BpRule, PairwiseModel};
     use beliefscope::dataset::lumber::{LumberScenario, LumberSynthSequence};
     use beliefscope::robot::humanoid;
@@ -306,17 +306,17 @@ fn the_articulated_debugger_shows_the_selected_links_node() {
         particles: 30,
         ..BpParams::default()
     };
-    let mut app = BpApp::new(
-        sequence(),
-        sequence(),
-        robot.clone(),
+    let setup = BpAppSetup {
+        sequence: sequence(),
+        worker_sequence: sequence(),
+        robot: robot.clone(),
         model,
         trackers,
         params,
-        3,
-        || {},
-    )
-    .expect("app");
+        seed: 3,
+        frames: None,
+    };
+    let mut app = BpApp::new(setup, || {}).expect("app");
     app.wait_done();
     assert_eq!(app.tracked(), 4);
     let gpu = gpu_available();

@@ -503,3 +503,53 @@ fn articulated_run_and_eval_write_per_link_errors_and_the_joint_curve() {
     assert!(err.contains("lumber/nowhere"), "{err}");
     let _ = std::fs::remove_dir_all(&dir);
 }
+
+/// `snapshot` on an articulated sequence renders the articulated debugger with the link
+/// asked for; an unknown link is a clear error naming it.
+#[test]
+fn snapshot_of_an_articulated_sequence_shows_the_link_asked_for() {
+    let dir = std::env::temp_dir().join(format!("beliefscope-bp-snapshot-{}", std::process::id()));
+    let png = dir.join("bp.png");
+    let png_arg = png.to_string_lossy().into_owned();
+    let pot = dir.join("potentials.json").to_string_lossy().into_owned();
+    let common = [
+        "snapshot",
+        "--sequence",
+        "builtin:lumber/unoccluded/torso-arms",
+        "--potentials",
+        &pot,
+        "--particles",
+        "20",
+        "--frame",
+        "1",
+        "--width",
+        "700",
+        "--height",
+        "600",
+        "--out",
+        &png_arg,
+    ];
+    let (ok, out, err) = beliefscope(&[&common[..], &["--link", "right_elbow"]].concat());
+    if ok {
+        assert!(out.contains("wrote"), "{out}");
+        let decoder = png::Decoder::new(std::io::BufReader::new(
+            std::fs::File::open(&png).expect("the PNG is there"),
+        ));
+        let info = decoder.read_info().expect("a PNG").info().clone();
+        assert_eq!((info.width, info.height), (700, 600));
+    } else {
+        assert!(
+            !wgpu_required(),
+            "BELIEFSCOPE_REQUIRE_GPU=1 but snapshot failed: {err}"
+        );
+        assert!(err.contains("adapter"), "a clear error, not a panic: {err}");
+        eprintln!("skipped: snapshot needs a wgpu adapter ({err})");
+    }
+    let (ok, _, err) = beliefscope(&[&common[..], &["--link", "tail"]].concat());
+    assert!(!ok);
+    assert!(
+        err.contains("no link `tail`") || err.contains("adapter"),
+        "{err}"
+    );
+    let _ = std::fs::remove_dir_all(&dir);
+}

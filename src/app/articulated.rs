@@ -33,6 +33,26 @@ pub struct BpApp {
     message: Option<String>,
 }
 
+/// What the articulated debugger runs.
+pub struct BpAppSetup {
+    /// The sequence shown.
+    pub sequence: Box<dyn Sequence>,
+    /// The same sequence, for the worker to read.
+    pub worker_sequence: Box<dyn Sequence>,
+    /// The robot whose links are tracked.
+    pub robot: Robot,
+    /// The learned pairwise potentials.
+    pub model: PairwiseModel,
+    /// The trackers: name and rule.
+    pub trackers: Vec<(String, BpRule)>,
+    /// Their parameters.
+    pub params: BpParams,
+    /// The run's seed.
+    pub seed: u64,
+    /// How many frames to track (default: all).
+    pub frames: Option<usize>,
+}
+
 /// The colour of tracker `t`.
 fn colour(t: usize) -> Color32 {
     [
@@ -43,20 +63,19 @@ fn colour(t: usize) -> Color32 {
 }
 
 impl BpApp {
-    /// Starts tracking `sequence` (the worker reads `worker_sequence`, an identical copy)
-    /// with each `(name, rule)` at `params`, seed `seed`; `repaint` is called after each
-    /// frame tracked.
-    #[allow(clippy::too_many_arguments)]
-    pub fn new(
-        sequence: Box<dyn Sequence>,
-        worker_sequence: Box<dyn Sequence>,
-        robot: Robot,
-        model: PairwiseModel,
-        trackers: Vec<(String, BpRule)>,
-        params: BpParams,
-        seed: u64,
-        repaint: impl Fn() + Send + 'static,
-    ) -> Result<Self, String> {
+    /// Starts tracking: see [`BpAppSetup`]; `repaint` is called after each frame
+    /// tracked.
+    pub fn new(setup: BpAppSetup, repaint: impl Fn() + Send + 'static) -> Result<Self, String> {
+        let BpAppSetup {
+            sequence,
+            worker_sequence,
+            robot,
+            model,
+            trackers,
+            params,
+            seed,
+            frames,
+        } = setup;
         let mut running = Vec::new();
         for (name, rule) in &trackers {
             running.push(
@@ -64,9 +83,10 @@ impl BpApp {
                     .map_err(|e| format!("{name}: {e}"))?,
             );
         }
+        let count = frames.unwrap_or(usize::MAX).min(worker_sequence.len());
         let (send, updates) = channel();
         let worker = std::thread::spawn(move || {
-            for k in 0..worker_sequence.len() {
+            for k in 0..count {
                 let frame = match worker_sequence.frame(k) {
                     Ok(f) => f,
                     Err(e) => {
@@ -403,4 +423,35 @@ pub fn run_articulated(
         return Err(e);
     }
     result.map_err(|e| format!("the window could not be opened: {e}"))
+}
+
+/// The articulated debugger at `frame` (after tracking every frame), with `link`
+/// selected, rendered offscreen to RGBA (`beliefscope snapshot` on an articulated
+/// sequence); `(width, height, pixels)`.
+pub fn articulated_snapshot(
+    mut app: BpApp,
+    frame: usize,
+    link: Option<&str>,
+    size: [f32; 2],
+) -> Result<(u32, u32, Vec<u8>), String> {
+    app.wait_done();
+    if let Some(m) = &app.message {
+        return Err(m.clone());
+    }
+    if let Some(name) = link
+        && !app.select_link(name)
+    {
+        return Err(format!("the robot has no link `{name}`"));
+    }
+    app.go_to(frame);
+    let renderer = super::snapshot_renderer().map_err(|e| e.to_string())?;
+    let mut harness = egui_kittest::Harness::builder()
+        .with_size(egui::vec2(size[0], size[1]))
+        .renderer(renderer)
+        .build_ui_state(|ui, app: &mut BpApp| app.ui(ui), app);
+    harness.run_steps(3);
+    let image = harness
+        .render()
+        .map_err(|e| format!("rendering the snapshot: {e}"))?;
+    Ok((image.width(), image.height(), image.into_raw()))
 }

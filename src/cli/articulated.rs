@@ -7,6 +7,7 @@ use std::path::{Path, PathBuf};
 use std::time::Instant;
 
 use anyhow::{Context, Result, bail};
+use beliefscope::app::articulated::{BpApp, BpAppSetup, articulated_snapshot, run_articulated};
 use beliefscope::bp::{BpParams, BpRule, BpTracker, PairwiseModel};
 use beliefscope::dataset::Sequence;
 use beliefscope::dataset::lumber::{
@@ -56,11 +57,18 @@ pub(crate) struct BpMetrics {
     frames: Vec<BpFrameMetrics>,
 }
 
-/// `beliefscope view` on an articulated sequence: the trackers named in `trackers` that
-/// are articulated ones (both when none is), in the articulated debugger.
-pub(crate) fn view(spec: &str, trackers: &str, particles: usize, seed: u64) -> Result<()> {
+/// The articulated debugger's setup for `spec`: the trackers named in `trackers` that
+/// are articulated ones (both when none is).
+fn debugger_setup(
+    spec: &str,
+    trackers: &str,
+    particles: usize,
+    seed: u64,
+    potentials: Option<&Path>,
+    frames: Option<usize>,
+) -> Result<BpAppSetup> {
     let robot = humanoid()?;
-    let model = model(None, &robot, &mut std::io::stdout())?;
+    let model = model(potentials, &robot, &mut std::io::stdout())?;
     let mut chosen: Vec<(String, BpRule)> = trackers
         .split(',')
         .map(str::trim)
@@ -72,19 +80,53 @@ pub(crate) fn view(spec: &str, trackers: &str, particles: usize, seed: u64) -> R
             .filter_map(|t| BpRule::named(t).map(|r| (t.to_string(), r)))
             .collect();
     }
-    let shown = open(spec, &robot)?;
-    let worked = open(spec, &robot)?;
-    let params = BpParams {
-        particles,
-        ..BpParams::default()
-    };
-    beliefscope::app::articulated::run_articulated(move |repaint| {
-        beliefscope::app::articulated::BpApp::new(
-            shown, worked, robot, model, chosen, params, seed, repaint,
-        )
+    Ok(BpAppSetup {
+        sequence: open(spec, &robot)?,
+        worker_sequence: open(spec, &robot)?,
+        robot,
+        model,
+        trackers: chosen,
+        params: BpParams {
+            particles,
+            ..BpParams::default()
+        },
+        seed,
+        frames,
     })
-    .map_err(anyhow::Error::msg)
-    .context("beliefscope view")
+}
+
+/// `beliefscope view` on an articulated sequence.
+pub(crate) fn view(
+    spec: &str,
+    trackers: &str,
+    particles: usize,
+    seed: u64,
+    potentials: Option<&Path>,
+) -> Result<()> {
+    let setup = debugger_setup(spec, trackers, particles, seed, potentials, None)?;
+    run_articulated(move |repaint| BpApp::new(setup, repaint))
+        .map_err(anyhow::Error::msg)
+        .context("beliefscope view")
+}
+
+/// `beliefscope snapshot` on an articulated sequence: the debugger at `frame` (the
+/// trackers run up to it), `link` selected, as RGBA.
+#[allow(clippy::too_many_arguments)]
+pub(crate) fn snapshot(
+    spec: &str,
+    trackers: &str,
+    particles: usize,
+    seed: u64,
+    potentials: Option<&Path>,
+    frame: usize,
+    link: Option<&str>,
+    size: [f32; 2],
+) -> Result<(u32, u32, Vec<u8>)> {
+    let setup = debugger_setup(spec, trackers, particles, seed, potentials, Some(frame + 1))?;
+    let app = BpApp::new(setup, || {}).map_err(anyhow::Error::msg)?;
+    articulated_snapshot(app, frame, link, size)
+        .map_err(anyhow::Error::msg)
+        .context("beliefscope snapshot")
 }
 
 /// Opens an articulated sequence: a built-in one, or a folder in the LUMBER layout (Azure

@@ -36,6 +36,11 @@ pub(crate) struct ViewArgs {
     /// `rgbd` or `rgb`.
     #[arg(long, default_value = "rgbd")]
     mode: String,
+    /// On an articulated sequence: the learned pairwise potentials (learnt from
+    /// `builtin:lumber-train` and cached there when absent; default
+    /// `potentials/lumber-train.json`).
+    #[arg(long)]
+    potentials: Option<PathBuf>,
 }
 
 impl ViewArgs {
@@ -76,9 +81,13 @@ pub(crate) struct SnapshotArgs {
     /// The PNG to write.
     #[arg(long)]
     out: PathBuf,
-    /// What to render: main, timeline, image, 3d, plots, rules or inspector.
+    /// What to render: main, timeline, image, 3d, plots, rules or inspector (on an
+    /// articulated sequence, the whole articulated view).
     #[arg(long, default_value = "main")]
     panel: String,
+    /// On an articulated sequence: the link selected (default `left_elbow`).
+    #[arg(long)]
+    link: Option<String>,
     /// Width, points.
     #[arg(long, default_value_t = 1400.0)]
     width: f32,
@@ -91,20 +100,40 @@ pub(crate) fn view(args: &ViewArgs) -> Result<()> {
     if super::articulated::wanted(&args.sequence, &args.tracker) {
         // 100 particles per node unless asked: the articulated trackers' cost grows as N².
         let particles = args.particles.unwrap_or(100);
-        return super::articulated::view(&args.sequence, &args.tracker, particles, args.seed);
+        return super::articulated::view(
+            &args.sequence,
+            &args.tracker,
+            particles,
+            args.seed,
+            args.potentials.as_deref(),
+        );
     }
     run_native(args.options()?).context("beliefscope view")
 }
 
 pub(crate) fn snapshot_png(args: &SnapshotArgs, out: &mut impl Write) -> Result<()> {
-    let panel = Panel::parse(&args.panel).with_context(|| {
-        format!(
-            "--panel `{}`: expected main, timeline, image, 3d, plots, rules or inspector",
-            args.panel
-        )
-    })?;
-    let options = args.view.options()?;
-    let (w, h, rgba) = snapshot(&options, args.frame, panel, [args.width, args.height])?;
+    let view = &args.view;
+    let size = [args.width, args.height];
+    let (w, h, rgba) = if super::articulated::wanted(&view.sequence, &view.tracker) {
+        super::articulated::snapshot(
+            &view.sequence,
+            &view.tracker,
+            view.particles.unwrap_or(100),
+            view.seed,
+            view.potentials.as_deref(),
+            args.frame,
+            args.link.as_deref(),
+            size,
+        )?
+    } else {
+        let panel = Panel::parse(&args.panel).with_context(|| {
+            format!(
+                "--panel `{}`: expected main, timeline, image, 3d, plots, rules or inspector",
+                args.panel
+            )
+        })?;
+        snapshot(&view.options()?, args.frame, panel, size)?
+    };
     if let Some(dir) = args.out.parent().filter(|d| !d.as_os_str().is_empty()) {
         std::fs::create_dir_all(dir).with_context(|| format!("creating {}", dir.display()))?;
     }
