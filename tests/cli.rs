@@ -221,6 +221,30 @@ fn bench_prints_computed_figures_as_json() {
     );
 }
 
+/// A `snapshot` run either wrote `png` of `size`, or, without a wgpu adapter (and not
+/// required to have one), said so clearly.
+fn expect_snapshot_png(
+    (ok, out, err): (bool, &str, &str),
+    png: &std::path::Path,
+    size: (u32, u32),
+) {
+    if ok {
+        assert!(out.contains("wrote"), "{out}");
+        let decoder = png::Decoder::new(std::io::BufReader::new(
+            std::fs::File::open(png).expect("the PNG is there"),
+        ));
+        let info = decoder.read_info().expect("a PNG").info().clone();
+        assert_eq!((info.width, info.height), size);
+    } else {
+        assert!(
+            !wgpu_required(),
+            "BELIEFSCOPE_REQUIRE_GPU=1 but snapshot failed: {err}"
+        );
+        assert!(err.contains("adapter"), "a clear error, not a panic: {err}");
+        eprintln!("skipped: snapshot needs a wgpu adapter ({err})");
+    }
+}
+
 #[test]
 fn snapshot_writes_a_png_of_the_app_and_refuses_bad_arguments() {
     let dir = std::env::temp_dir().join(format!("beliefscope-snapshot-{}", std::process::id()));
@@ -241,22 +265,7 @@ fn snapshot_writes_a_png_of_the_app_and_refuses_bad_arguments() {
         "--out",
         &png_arg,
     ]);
-    if ok {
-        assert!(out.contains("wrote"), "{out}");
-        let decoder = png::Decoder::new(std::io::BufReader::new(
-            std::fs::File::open(&png).expect("the PNG is there"),
-        ));
-        let reader = decoder.read_info().expect("a PNG");
-        let info = reader.info();
-        assert_eq!((info.width, info.height), (320, 260));
-    } else {
-        assert!(
-            !wgpu_required(),
-            "BELIEFSCOPE_REQUIRE_GPU=1 but snapshot failed: {err}"
-        );
-        assert!(err.contains("adapter"), "a clear error, not a panic: {err}");
-        eprintln!("skipped: snapshot needs a wgpu adapter ({err})");
-    }
+    expect_snapshot_png((ok, &out, &err), &png, (320, 260));
     let (ok, _, err) = beliefscope(&["snapshot", "--panel", "nope", "--out", &png_arg]);
     assert!(!ok);
     assert!(err.contains("--panel `nope`"), "{err}");
@@ -530,21 +539,7 @@ fn snapshot_of_an_articulated_sequence_shows_the_link_asked_for() {
         &png_arg,
     ];
     let (ok, out, err) = beliefscope(&[&common[..], &["--link", "right_elbow"]].concat());
-    if ok {
-        assert!(out.contains("wrote"), "{out}");
-        let decoder = png::Decoder::new(std::io::BufReader::new(
-            std::fs::File::open(&png).expect("the PNG is there"),
-        ));
-        let info = decoder.read_info().expect("a PNG").info().clone();
-        assert_eq!((info.width, info.height), (700, 600));
-    } else {
-        assert!(
-            !wgpu_required(),
-            "BELIEFSCOPE_REQUIRE_GPU=1 but snapshot failed: {err}"
-        );
-        assert!(err.contains("adapter"), "a clear error, not a panic: {err}");
-        eprintln!("skipped: snapshot needs a wgpu adapter ({err})");
-    }
+    expect_snapshot_png((ok, &out, &err), &png, (700, 600));
     let (ok, _, err) = beliefscope(&[&common[..], &["--link", "tail"]].concat());
     assert!(!ok);
     assert!(
