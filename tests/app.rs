@@ -325,8 +325,16 @@ fn the_articulated_debugger_shows_the_selected_links_node() {
         builder = builder.renderer(beliefscope::app::snapshot_renderer().expect("an adapter"));
     }
     let mut h = builder.build_ui_state(|ui, app: &mut BpApp| app.ui(ui), app);
+    // Frame 2: on the first frame every node's shares are alike.
+    h.state_mut().go_to(2);
     h.run_steps(2);
     assert_eq!(h.state().selected_link(), "left_elbow");
+    let elbow: Vec<f64> = (0..2)
+        .flat_map(|t| {
+            let n = h.state().selected_node(t).expect("a report");
+            [n.alpha, n.beta, n.gamma]
+        })
+        .collect();
 
     // Choose another link in the box.
     h.get_by_label("link").click();
@@ -345,6 +353,38 @@ fn the_articulated_debugger_shows_the_selected_links_node() {
                 "tracker {t}: no label {text} in the table"
             );
         }
+    }
+
+    // The elbow's numbers are gone from the table (those the shoulder does not share).
+    // Everything the table now shows: shares and mean evidence.
+    let shoulder: Vec<String> = (0..2)
+        .flat_map(|t| {
+            let n = h.state().selected_node(t).expect("a report");
+            let mean = |f: fn(&beliefscope::Evidence) -> f64| {
+                n.evidence.iter().map(f).sum::<f64>() / n.evidence.len() as f64
+            };
+            [
+                n.alpha,
+                n.beta,
+                n.gamma,
+                mean(|e| e.likelihood),
+                mean(|e| e.doubt),
+                mean(|e| e.ambiguity),
+            ]
+            .map(|v| format!("{v:.3}"))
+        })
+        .collect();
+    let gone: Vec<String> = elbow
+        .iter()
+        .map(|v| format!("{v:.3}"))
+        .filter(|v| !shoulder.contains(v))
+        .collect();
+    assert!(!gone.is_empty(), "the two links' shares differ");
+    for text in &gone {
+        assert!(
+            h.query_all_by_label(text).next().is_none(),
+            "the elbow's {text} is still shown"
+        );
     }
 
     // The slider moves to the last frame; the table follows.

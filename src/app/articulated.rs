@@ -28,9 +28,18 @@ pub struct BpApp {
     worker: Option<JoinHandle<()>>,
     frame: usize,
     link: usize,
-    /// The frame shown, with its truth per link (camera frame) and its image.
-    shown: Option<(usize, Frame, Vec<Vec3>, Option<egui::TextureHandle>)>,
+    /// The frame last read for showing.
+    shown: Option<Shown>,
     message: Option<String>,
+}
+
+/// A frame read for showing: its links' true centres and its image.
+struct Shown {
+    index: usize,
+    frame: Frame,
+    /// Per link, camera frame, metres (empty without ground truth).
+    truth_m: Vec<Vec3>,
+    texture: Option<egui::TextureHandle>,
 }
 
 /// What the articulated debugger runs.
@@ -135,7 +144,8 @@ impl BpApp {
         }
     }
 
-    /// Waits until the worker has tracked every frame (or failed).
+    /// Waits until the worker has tracked every frame (or failed). Dropping the app
+    /// instead leaves the worker to stop at its next frame, when nobody receives it.
     pub fn wait_done(&mut self) {
         if let Some(worker) = self.worker.take() {
             let _ = worker.join();
@@ -174,36 +184,43 @@ impl BpApp {
         self.reports.get(self.frame)?.get(t)?.nodes.get(self.link)
     }
 
-    /// The frame shown, its links' true centres, read when the frame changes.
-    fn shown(
-        &mut self,
-        ctx: &egui::Context,
-    ) -> Option<&(usize, Frame, Vec<Vec3>, Option<egui::TextureHandle>)> {
-        if self.shown.as_ref().is_none_or(|s| s.0 != self.frame) {
-            match self.sequence.frame(self.frame) {
-                Ok(frame) => {
-                    let poses: Option<Vec<crate::Pose>> = self
-                        .robot
-                        .links
-                        .iter()
-                        .map(|l| frame.ground_truth(&l.name).copied())
-                        .collect();
-                    let truth = poses
-                        .map(|p| self.robot.link_centres(&p))
-                        .unwrap_or_default();
-                    let texture = frame.rgb.as_ref().map(|rgb| {
-                        let image = egui::ColorImage::from_rgb(
-                            [rgb.width as usize, rgb.height as usize],
-                            &rgb.rgb,
-                        );
-                        ctx.load_texture("articulated-frame", image, egui::TextureOptions::LINEAR)
-                    });
-                    self.shown = Some((self.frame, frame, truth, texture));
-                }
-                Err(e) => self.message = Some(format!("frame {}: {e}", self.frame)),
-            }
+    /// Reads the frame to show when it changed.
+    fn load_shown(&mut self, ctx: &egui::Context) {
+        if self.shown_now().is_some() {
+            return;
         }
-        self.shown.as_ref()
+        match self.sequence.frame(self.frame) {
+            Ok(frame) => {
+                let poses: Option<Vec<crate::Pose>> = self
+                    .robot
+                    .links
+                    .iter()
+                    .map(|l| frame.ground_truth(&l.name).copied())
+                    .collect();
+                let truth_m = poses
+                    .map(|p| self.robot.link_centres(&p))
+                    .unwrap_or_default();
+                let texture = frame.rgb.as_ref().map(|rgb| {
+                    let image = egui::ColorImage::from_rgb(
+                        [rgb.width as usize, rgb.height as usize],
+                        &rgb.rgb,
+                    );
+                    ctx.load_texture("articulated-frame", image, egui::TextureOptions::LINEAR)
+                });
+                self.shown = Some(Shown {
+                    index: self.frame,
+                    frame,
+                    truth_m,
+                    texture,
+                });
+            }
+            Err(e) => self.message = Some(format!("frame {}: {e}", self.frame)),
+        }
+    }
+
+    /// The frame read for showing, if it is the current one.
+    fn shown_now(&self) -> Option<&Shown> {
+        self.shown.as_ref().filter(|s| s.index == self.frame)
     }
 
     /// Draws the whole debugger into `ui`.
@@ -241,7 +258,7 @@ impl BpApp {
         }
         // The frame first, so that the table's errors are against its truth.
         let ctx = ui.ctx().clone();
-        self.shown(&ctx);
+        self.load_shown(&ctx);
         self.node_table(ui);
         self.shares_plot(ui);
         self.image(ui);
@@ -250,10 +267,8 @@ impl BpApp {
     /// Per tracker: the selected node's shares, mean evidence and error.
     fn node_table(&self, ui: &mut egui::Ui) {
         let truth = self
-            .shown
-            .as_ref()
-            .filter(|s| s.0 == self.frame)
-            .and_then(|s| s.2.get(self.link).copied());
+            .shown_now()
+            .and_then(|s| s.truth_m.get(self.link).copied());
         egui::Grid::new("node").striped(true).show(ui, |ui| {
             for h in [
                 "tracker", "α", "β", "γ", "mean L", "mean C", "mean A", "error",
@@ -324,20 +339,19 @@ impl BpApp {
 
     /// The frame with every link's estimate (small dots), and for the selected link each
     /// tracker's particles sized by weight and the truth (a white ring).
-    fn image(&mut self, ui: &mut egui::Ui) {
-        let ctx = ui.ctx().clone();
+    fn image(&self, ui: &mut egui::Ui) {
         let link = self.link;
-        let Some((_, frame, truth, texture)) = self.shown(&ctx) else {
+        let Some(shown) = self.shown_now() else {
             return;
         };
-        let camera = frame.camera;
+        let camera = shown.frame.camera;
         let (w, h) = (camera.width as f32, camera.height as f32);
         let available = ui.available_size();
         let scale = (available.x / w).min(available.y / h).clamp(0.1, 4.0);
         let (rect, _) =
             ui.allocate_exact_size(egui::vec2(w * scale, h * scale), egui::Sense::hover());
         let painter = ui.painter_at(rect);
-        match texture {
+        match &shown.texture {
             Some(t) => {
                 let uv = egui::Rect::from_min_max(Pos2::ZERO, Pos2::new(1.0, 1.0));
                 painter.image(t.id(), rect, uv, Color32::WHITE);
@@ -351,8 +365,8 @@ impl BpApp {
                 .project(p)
                 .map(|q| rect.min + egui::vec2(q.x * scale, q.y * scale))
         };
-        let truth_here = truth.get(link).copied();
-        let reports = self.reports.get(self.frame).cloned().unwrap_or_default();
+        let truth_here = shown.truth_m.get(link).copied();
+        let reports = self.reports.get(self.frame).map_or(&[][..], Vec::as_slice);
         for (t, r) in reports.iter().enumerate() {
             for n in &r.nodes {
                 if let Some(p) = to_screen(Vec3::from(n.estimate)) {
@@ -375,13 +389,6 @@ impl BpApp {
         if let Some(p) = truth_here.and_then(to_screen) {
             painter.circle_stroke(p, 8.0, Stroke::new(2.0, Color32::WHITE));
         }
-    }
-}
-
-impl Drop for BpApp {
-    fn drop(&mut self) {
-        // The worker stops at its next send once the receiver is gone; do not wait.
-        self.worker.take();
     }
 }
 

@@ -282,22 +282,20 @@ fn render_figures(
 ) -> Result<()> {
     let mut crops = DepthCrops::new();
     for &(crop, n) in configurations {
-        {
-            let (mesh, camera, poses) = reference_case(crop, n, 7);
-            let t = median_time(seconds, || {
-                renderer
-                    .render(&mesh, CropCameras::Shared(&camera), &poses, &mut crops)
-                    .map_err(Into::into)
-            })?;
-            out.push(RenderFigure {
-                backend: renderer.name().to_string(),
-                instructions: instructions.map(str::to_string),
-                crop,
-                particles: n,
-                triangles: mesh.triangle_count(),
-                hypotheses_per_s: n as f64 / t,
-            });
-        }
+        let (mesh, camera, poses) = reference_case(crop, n, 7);
+        let t = median_time(seconds, || {
+            renderer
+                .render(&mesh, CropCameras::Shared(&camera), &poses, &mut crops)
+                .map_err(Into::into)
+        })?;
+        out.push(RenderFigure {
+            backend: renderer.name().to_string(),
+            instructions: instructions.map(str::to_string),
+            crop,
+            particles: n,
+            triangles: mesh.triangle_count(),
+            hypotheses_per_s: n as f64 / t,
+        });
     }
     Ok(())
 }

@@ -17,11 +17,11 @@ use rand_xoshiro::Xoshiro256PlusPlus;
 use serde::{Deserialize, Serialize};
 
 use super::synth::{
-    DepthNoise, Occluder, OccluderShape, SynthObject, Trajectory, noisy_depth, occluder_mesh,
-    render_scene, shade,
+    DepthNoise, Occluder, OccluderShape, SensedScene, SynthObject, Trajectory, occluder_mesh,
+    render_scene, sensed_frame,
 };
 use super::{
-    DatasetError, DepthImage, Frame, LabelImage, ObjectInfo, ObjectPose, Sequence, load_depth_png,
+    DatasetError, Frame, LabelImage, ObjectInfo, ObjectPose, Sequence, load_depth_png,
     load_rgb_png, write_rgb_png, write_u16_png,
 };
 use crate::geometry::{PinholeCamera, Pose};
@@ -719,38 +719,29 @@ impl Sequence for LumberSynthSequence {
         let mut rng = Xoshiro256PlusPlus::seed_from_u64(
             s.seed ^ (index as u64).wrapping_mul(0x9E37_79B9_7F4A_7C15),
         );
-        let rgb = shade(&camera, &depth, &labels, &self.colours, &mut rng);
-        let measured = noisy_depth(&camera, &depth, &s.noise, &mut rng);
-        Ok(Frame {
-            index,
-            time_s: index as f64 / s.fps,
-            camera,
-            depth: Some(
-                DepthImage::new(camera.width, camera.height, measured).map_err(|e| {
-                    DatasetError::Layout {
-                        path: self.name.clone().into(),
-                        message: e.to_string(),
-                    }
-                })?,
-            ),
-            rgb: Some(rgb),
-            labels: Some(LabelImage {
-                width: camera.width,
-                height: camera.height,
+        let ground_truth = self
+            .robot
+            .links
+            .iter()
+            .zip(&poses)
+            .map(|(l, p)| ObjectPose {
+                object: l.name.clone(),
+                camera_from_object: *p,
+            })
+            .collect();
+        sensed_frame(
+            SensedScene {
+                index,
+                time_s: index as f64 / s.fps,
+                camera,
+                depth,
                 labels,
-            }),
-            detections: Vec::new(),
-            pose_estimates: Vec::new(),
-            ground_truth: self
-                .robot
-                .links
-                .iter()
-                .zip(&poses)
-                .map(|(l, p)| ObjectPose {
-                    object: l.name.clone(),
-                    camera_from_object: *p,
-                })
-                .collect(),
-        })
+                ground_truth,
+            },
+            &self.colours,
+            &s.noise,
+            &mut rng,
+            &self.name,
+        )
     }
 }

@@ -529,9 +529,7 @@ impl Sequence for SynthSequence {
             &self.occluder_meshes,
             t,
         );
-        let rgb = shade(&camera, &depth, &labels, &s.objects, &mut rng);
-        let measured = noisy_depth(&camera, &depth, &s.noise, &mut rng);
-        let ground_truth: Vec<ObjectPose> = s
+        let ground_truth = s
             .objects
             .iter()
             .zip(&truths)
@@ -540,28 +538,20 @@ impl Sequence for SynthSequence {
                 camera_from_object: *truth,
             })
             .collect();
-        let mut frame = Frame {
-            index,
-            time_s: index as f64 / s.fps,
-            camera,
-            depth: Some(
-                DepthImage::new(camera.width, camera.height, measured).map_err(|e| {
-                    DatasetError::Layout {
-                        path: format!("builtin:{}", s.name).into(),
-                        message: e.to_string(),
-                    }
-                })?,
-            ),
-            rgb: Some(rgb),
-            labels: Some(LabelImage {
-                width: camera.width,
-                height: camera.height,
+        let mut frame = sensed_frame(
+            SensedScene {
+                index,
+                time_s: index as f64 / s.fps,
+                camera,
+                depth,
                 labels,
-            }),
-            detections: Vec::new(),
-            pose_estimates: Vec::new(),
-            ground_truth,
-        };
+                ground_truth,
+            },
+            &s.objects,
+            &s.noise,
+            &mut rng,
+            &format!("builtin:{}", s.name),
+        )?;
         // Boxes from the visible pixels and 6D estimates with a network's errors.
         let objects: Vec<DetectorObject<'_>> = s
             .objects
@@ -585,6 +575,61 @@ impl Sequence for SynthSequence {
         Ok(frame)
     }
 }
+/// A rendered scene before the sensor sees it.
+pub(crate) struct SensedScene {
+    pub(crate) index: usize,
+    pub(crate) time_s: f64,
+    pub(crate) camera: PinholeCamera,
+    /// Clean depth, metres, and labels, as [`render_scene`] gives them.
+    pub(crate) depth: Vec<f32>,
+    pub(crate) labels: Vec<u16>,
+    pub(crate) ground_truth: Vec<ObjectPose>,
+}
+
+/// The frame a sensor gives of `scene`: RGB shaded in `colours`, depth with `noise`
+/// (both drawn from `rng`, in that order), the labels and the ground truth; no detections
+/// yet. `source` names the sequence in errors.
+pub(crate) fn sensed_frame(
+    scene: SensedScene,
+    colours: &[SynthObject],
+    noise: &DepthNoise,
+    rng: &mut Xoshiro256PlusPlus,
+    source: &str,
+) -> Result<Frame, DatasetError> {
+    let SensedScene {
+        index,
+        time_s,
+        camera,
+        depth,
+        labels,
+        ground_truth,
+    } = scene;
+    let rgb = shade(&camera, &depth, &labels, colours, rng);
+    let measured = noisy_depth(&camera, &depth, noise, rng);
+    Ok(Frame {
+        index,
+        time_s,
+        camera,
+        depth: Some(
+            DepthImage::new(camera.width, camera.height, measured).map_err(|e| {
+                DatasetError::Layout {
+                    path: source.into(),
+                    message: e.to_string(),
+                }
+            })?,
+        ),
+        rgb: Some(rgb),
+        labels: Some(LabelImage {
+            width: camera.width,
+            height: camera.height,
+            labels,
+        }),
+        detections: Vec::new(),
+        pose_estimates: Vec::new(),
+        ground_truth,
+    })
+}
+
 /// The clean depth (metres) and labels of a scene at time `t_s`: the front-most surface
 /// per pixel of `objects` (mesh, pose, label) and of the occluders (label 0, sheets
 /// waving), over a background at `background_m`.

@@ -158,15 +158,15 @@ struct Cone {
 }
 
 impl Cone {
-    /// The cone of triangles given by their corners, if they have one narrower than a
-    /// half-space (finite corners, non-degenerate triangles).
+    /// The cone of at most [`GROUP`] triangles given by their corners, if they have one
+    /// narrower than a half-space (finite corners, non-degenerate triangles).
     fn of(corners: &[[glam::Vec3; 3]]) -> Option<Self> {
-        let mut normals = Vec::with_capacity(corners.len());
-        for [a, b, c] in corners {
+        let mut normals = [glam::Vec3::ZERO; GROUP];
+        for (n, [a, b, c]) in normals.iter_mut().zip(corners) {
             // Counter-clockwise seen from outside: this normal points out.
-            let n = (*b - *a).cross(*c - *a).try_normalize()?;
-            normals.push(n);
+            *n = (*b - *a).cross(*c - *a).try_normalize()?;
         }
+        let normals = &normals[..corners.len().min(GROUP)];
         let axis = normals.iter().sum::<glam::Vec3>().try_normalize()?;
         let cos_spread = normals
             .iter()
@@ -231,19 +231,14 @@ impl Corners {
                 }
             }
             for (g, group) in triangles.chunks(GROUP).enumerate() {
-                let corners: Vec<[glam::Vec3; 3]> = (0..group.len())
-                    .map(|k| {
-                        let i = g * GROUP + k;
-                        [0, 1, 2].map(|c| {
-                            glam::Vec3::new(
-                                chunk[3 * c][i],
-                                chunk[3 * c + 1][i],
-                                chunk[3 * c + 2][i],
-                            )
-                        })
-                    })
-                    .collect();
-                cones.push(Cone::of(&corners));
+                let mut corners = [[glam::Vec3::ZERO; 3]; GROUP];
+                for (k, triangle) in corners.iter_mut().enumerate().take(group.len()) {
+                    let i = g * GROUP + k;
+                    *triangle = [0, 1, 2].map(|c| {
+                        glam::Vec3::new(chunk[3 * c][i], chunk[3 * c + 1][i], chunk[3 * c + 2][i])
+                    });
+                }
+                cones.push(Cone::of(&corners[..group.len()]));
             }
             // The padding of the last chunk: NaN triangles, culled by the set-up.
             cones.resize(chunks.len() * (CHUNK / GROUP) + CHUNK / GROUP, None);
@@ -869,17 +864,8 @@ fn render_one_with(
             n_blocks += usize::from(how == 1);
             n_others += usize::from(how > 1);
         }
-        // In two interleaved streams from the two halves of the list: neighbouring
-        // triangles often share a block, and each such draw waits for the one before;
-        // triangles far apart in the list seldom do, so the CPU overlaps their draws.
-        let half = n_blocks / 2;
-        for (&i, &j) in blocks[..half].iter().zip(&blocks[half..n_blocks]) {
-            let (i, j) = (i as usize, j as usize);
-            draw_block(buffer, stride, setup, i, [0, 0], setup.lanes[i]);
-            draw_block(buffer, stride, setup, j, [0, 0], setup.lanes[j]);
-        }
-        if n_blocks % 2 == 1 {
-            let i = blocks[n_blocks - 1] as usize;
+        for &i in &blocks[..n_blocks] {
+            let i = i as usize;
             draw_block(buffer, stride, setup, i, [0, 0], setup.lanes[i]);
         }
         for &i in &others[..n_others] {
