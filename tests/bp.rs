@@ -4,7 +4,8 @@
 #![allow(clippy::unwrap_used, clippy::expect_used)] // test code: a failed expectation is the failure
 
 use beliefscope::bp::{
-    BpParams, BpRule, BpTracker, PairwiseModel, SphereEvidence, split_counts, wager_shares,
+    BpParams, BpRule, BpTracker, PairwiseModel, SphereEvidence, link_radii, shape_cells,
+    split_counts, wager_shares,
 };
 use beliefscope::dataset::Sequence;
 use beliefscope::dataset::lumber::{
@@ -30,8 +31,12 @@ fn centre(f: &beliefscope::dataset::Frame, robot: &beliefscope::robot::Robot, li
     robot.link_centres(&poses)[robot.link_index(link).unwrap()]
 }
 
+/// The model learnt from `builtin:lumber-train`, once for all tests of this file.
 fn model() -> PairwiseModel {
-    PairwiseModel::learn_lumber_train(&humanoid().unwrap()).unwrap()
+    static MODEL: std::sync::OnceLock<PairwiseModel> = std::sync::OnceLock::new();
+    MODEL
+        .get_or_init(|| PairwiseModel::learn_lumber_train(&humanoid().unwrap()).unwrap())
+        .clone()
 }
 
 /// The learned densities know the geometry the graph does not: each edge's true
@@ -149,13 +154,13 @@ fn generated_frames_show_every_visible_link_where_its_label_says() {
     let evidence = SphereEvidence::default();
     let depth = f.depth.as_ref().unwrap().depth_m();
     let torso = centre(&f, seq.robot(), "torso");
-    let at_truth = evidence.score(&f.camera, depth, torso, 0.1, false);
+    let at_truth = evidence.score(&f.camera, depth, torso, 0.1, None);
     let off = evidence.score(
         &f.camera,
         depth,
         torso + Vec3::new(0.0, 0.0, -0.6),
         0.1,
-        false,
+        None,
     );
     assert!(
         at_truth.likelihood > off.likelihood,
@@ -164,6 +169,16 @@ fn generated_frames_show_every_visible_link_where_its_label_says() {
     assert!(
         off.doubt > 0.5,
         "a sphere in free space is doubted: {off:?}"
+    );
+    // On the torso's surface, the torso's learned shape cue keeps the support and a
+    // shin's turns most of it into doubt.
+    let model = model();
+    let shin = seq.robot().link_index("left_shin").unwrap();
+    let as_torso = evidence.score(&f.camera, depth, torso, 0.1, Some(&model.shapes[0]));
+    let as_shin = evidence.score(&f.camera, depth, torso, 0.1, Some(&model.shapes[shin]));
+    assert!(
+        as_torso.likelihood > 2.0 * as_shin.likelihood && as_shin.doubt > as_torso.doubt + 0.3,
+        "torso's cue {as_torso:?}, shin's {as_shin:?}"
     );
 }
 
@@ -212,4 +227,168 @@ fn both_trackers_give_well_formed_reports_and_find_the_torso() {
         eprintln!("{}: median torso error {median:.3} m", rule.name());
         assert!(median < 0.3, "{}: median torso error {median}", rule.name());
     }
+}
+
+/// The learned shape cues tell links apart on held-out frames (the test split, behind the
+/// whiteboards): for each link seen at its centre, its cue rates the surface around its
+/// own centre above the surface around another seen link's centre in most pairs, and well
+/// above a coin (which is what the sphere alone is: every link's core sits on the robot).
+#[test]
+fn learned_shape_cues_tell_links_apart_on_held_out_frames() {
+    let model = model();
+    let robot = humanoid().unwrap();
+    let radii = link_radii(&robot);
+    assert_eq!(model.shapes.len(), 29);
+    let (mut above, mut pairs) = (0usize, 0usize);
+    let mut torso_over_shin = (0usize, 0usize);
+    let shin = robot.link_index("left_shin").unwrap();
+    for name in [
+        "lumber/whiteboard-narrow/torso-arms",
+        "lumber/whiteboard-wide/lateral-walk",
+    ] {
+        let seq = sequence(name, 60);
+        for k in (2..60).step_by(9) {
+            let f = seq.frame(k).unwrap();
+            let depth = f.depth.as_ref().unwrap().depth_m();
+            let labels = &f.labels.as_ref().unwrap().labels;
+            let poses: Vec<beliefscope::Pose> = robot
+                .links
+                .iter()
+                .map(|l| *f.ground_truth(&l.name).unwrap())
+                .collect();
+            let truth = robot.link_centres(&poses);
+            let w = f.camera.width as usize;
+            // Seen links, each as a surface point at its centre's pixel.
+            let seen: Vec<(usize, glam::Vec2, f32)> = (0..29)
+                .filter_map(|s| {
+                    let px = f.camera.project(truth[s])?;
+                    let (x, y) = (px.x.round() as usize, px.y.round() as usize);
+                    let i = y.checked_mul(w)?.checked_add(x)?;
+                    let d = *depth.get(i)?;
+                    (x < w && labels[i] == s as u16 + 1 && d.is_finite() && d > 0.0)
+                        .then(|| (s, glam::Vec2::new(x as f32, y as f32), d))
+                })
+                .collect();
+            let p = |s: usize, px: glam::Vec2, d: f32| {
+                let c = f.camera.back_project(px, d + radii[s]);
+                let cells = shape_cells(&f.camera, depth, c, radii[s]).unwrap();
+                model.shapes[s].probability(&cells, 2.0)
+            };
+            for &(s, px_s, d_s) in &seen {
+                let own = p(s, px_s, d_s);
+                for &(u, px_u, d_u) in &seen {
+                    // Mirror-image links (left and right) look alike by design.
+                    let mirror = robot.links[u].name.replace("left_", "right_")
+                        == robot.links[s].name.replace("left_", "right_");
+                    if u == s || mirror {
+                        continue;
+                    }
+                    pairs += 1;
+                    if own > p(s, px_u, d_u) {
+                        above += 1;
+                    }
+                    if s == shin && u == 0 {
+                        torso_over_shin.1 += 1;
+                        if own > p(s, px_u, d_u) {
+                            torso_over_shin.0 += 1;
+                        }
+                    }
+                }
+            }
+        }
+    }
+    let share = above as f64 / pairs as f64;
+    eprintln!(
+        "own centre rated above another link's in {above} of {pairs} pairs ({share:.3}); shin over torso {torso_over_shin:?}"
+    );
+    assert!(pairs > 500, "{pairs} pairs");
+    assert!(share > 0.85, "{share}");
+    assert!(
+        torso_over_shin.0 == torso_over_shin.1 && torso_over_shin.1 > 0,
+        "the shin's cue prefers the shin to the torso: {torso_over_shin:?}"
+    );
+}
+
+/// Frames after `displace_at` until the left arm's mean error is below 15 cm (the whole
+/// window when it never is), for a tracker whose left-arm particles are all moved 60 cm
+/// up (into free space above the shoulder) just before frame `displace_at`.
+fn frames_to_bring_the_left_arm_back(
+    rule: BpRule,
+    seed: u64,
+    frames: &[beliefscope::dataset::Frame],
+    truth: &[Vec<Vec3>],
+    displace_at: usize,
+) -> usize {
+    let robot = humanoid().unwrap();
+    let arm: Vec<usize> = [
+        "left_shoulder_roll",
+        "left_shoulder_pitch",
+        "left_shoulder_yaw",
+        "left_elbow",
+    ]
+    .iter()
+    .map(|l| robot.link_index(l).unwrap())
+    .collect();
+    let mut t = BpTracker::new(
+        rule.name(),
+        &robot,
+        model(),
+        rule,
+        BpParams::default(),
+        seed,
+    )
+    .unwrap();
+    for (k, f) in frames.iter().enumerate() {
+        if k == displace_at {
+            t.displace(&arm, Vec3::new(0.0, -0.6, 0.0));
+        }
+        let r = t.step(f).unwrap();
+        let error = arm
+            .iter()
+            .map(|&s| (Vec3::from(r.nodes[s].estimate) - truth[k][s]).length())
+            .sum::<f32>()
+            / arm.len() as f32;
+        if k >= displace_at && error < 0.15 {
+            return k - displace_at;
+        }
+    }
+    frames.len() - displace_at
+}
+
+/// The chapter's recovery result (ch. 5): with the left arm visible (the unoccluded
+/// torso-and-arms motion) and its particles moved 60 cm away at frame 10, WAGER-DNBP brings
+/// them back in fewer frames than DNBP, summed over four seeds, and in at least three of
+/// them within the 20 frames. WAGER's α drops where the moved particles meet doubt, and
+/// its β redraws them from the torso through the learned pairwise sampler; DNBP's share of
+/// uniform samples is only λ^t by then.
+#[test]
+fn wager_brings_a_displaced_arm_back_sooner_than_dnbp() {
+    let robot = humanoid().unwrap();
+    let seq = sequence("lumber/unoccluded/torso-arms", 60);
+    let (displace_at, len) = (10, 30);
+    let frames: Vec<_> = (0..len).map(|k| seq.frame(k).unwrap()).collect();
+    let truth: Vec<Vec<Vec3>> = (0..len)
+        .map(|k| robot.link_centres(&seq.labels(k).unwrap().0))
+        .collect();
+    let (mut wager, mut dnbp, mut wager_back) = (0, 0, 0);
+    for seed in 0..4 {
+        let w =
+            frames_to_bring_the_left_arm_back(BpRule::Wager, seed, &frames, &truth, displace_at);
+        let d = frames_to_bring_the_left_arm_back(
+            BpRule::Dnbp { lambda: 0.9 },
+            seed,
+            &frames,
+            &truth,
+            displace_at,
+        );
+        eprintln!("seed {seed}: WAGER {w} frames, DNBP {d}");
+        wager += w;
+        dnbp += d;
+        wager_back += usize::from(w < len - displace_at);
+    }
+    assert!(wager < dnbp, "WAGER {wager} frames in all, DNBP {dnbp}");
+    assert!(
+        wager_back >= 3,
+        "WAGER brought the arm back in {wager_back} of 4 runs"
+    );
 }

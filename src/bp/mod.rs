@@ -14,7 +14,9 @@
 //! 2. **unary**: each particle's evidence triple from the depth image ([`SphereEvidence`]:
 //!    the link's geometry as a sphere of its size, classified pixel by pixel as the depth
 //!    model does: support, doubt where the sensor sees behind it, ambiguity in front or
-//!    missing);
+//!    missing), with the link's learned shape cue ([`LinkShape`], module `shape`) read
+//!    around it: how the surface continues at a few distances, which tells a shin from
+//!    the torso it may sit on;
 //! 3. **messages**: `m_rs(x_s) = Σ_j ω_r^j ψ_rs(x_s − x_r^j)` with
 //!    `ω_r^j ∝ φ_r(x_r^j) Π_{u ∈ ρ(r)∖s} m_ur(x_r^j)`, times `(1 − A_r^j)` for WAGER
 //!    (eq. 5.7); two passes; the belief weight of a particle is
@@ -26,7 +28,8 @@
 //!
 //! The pairwise densities `ψ` and samplers, and the time sampler, are kernel density
 //! estimates over displacements learned from labelled sequences ([`PairwiseModel`]); the
-//! graph knows which links are connected, not how far apart they are.
+//! graph knows which links are connected, not how far apart they are. The shape cues are
+//! learned from the same sequences' rendered frames and cached with them.
 
 use std::path::Path;
 
@@ -39,6 +42,9 @@ use crate::evidence::{Evidence, unexplained_likelihood};
 use crate::filter::FilterRng;
 use crate::geometry::{NormalSampler, PinholeCamera};
 use crate::robot::Robot;
+
+mod shape;
+pub use shape::{LinkShape, SHAPE_CELLS, SHAPE_SCALES_M, ShapeCounts, shape_cells};
 
 /// Kernel centres kept per learned density.
 const KDE_CENTRES: usize = 96;
@@ -157,9 +163,16 @@ pub struct PairwiseModel {
     pub time: Vec<Kde>,
     /// Training frames used.
     pub frames: usize,
+    /// Each node's learned shape cue ([`LinkShape`]), from rendered training frames; empty
+    /// when the model was learned from labels alone.
+    #[serde(default)]
+    pub shapes: Vec<LinkShape>,
 }
 
 impl PairwiseModel {
+    /// Every how many frames of a training sequence are rendered to learn the shape cues.
+    pub const SHAPE_STRIDE: usize = 4;
+
     /// Learns the model from sequences of link positions (each a list of frames, each a
     /// position per link in node order) on the graph of `robot`.
     pub fn learn(robot: &Robot, sequences: &[Vec<Vec<Vec3>>]) -> Self {
@@ -193,7 +206,92 @@ impl PairwiseModel {
                 .map(|s| Kde::fit(s, KDE_CENTRES, 0.01))
                 .collect(),
             frames,
+            shapes: Vec::new(),
         }
+    }
+
+    /// Learns each link's shape cue from rendered, labelled frames of `robot`: positives
+    /// where a link is seen at its true centre, negatives on the other links' pixels and
+    /// on random surface points (see [`LinkShape`]). Deterministic in the frames.
+    pub fn learn_shapes(robot: &Robot, frames: impl IntoIterator<Item = Frame>) -> Vec<LinkShape> {
+        let radii = link_radii(robot);
+        let n = robot.links.len();
+        let mut positive = vec![ShapeCounts::default(); n];
+        let mut negative = vec![ShapeCounts::default(); n];
+        let mut rng = FilterRng::seed_from_u64(0x5_4A9E);
+        let bounds = BpParams::default();
+        for frame in frames {
+            let (Some(depth), Some(labels)) = (frame.depth.as_ref(), frame.labels.as_ref()) else {
+                continue;
+            };
+            let camera = frame.camera;
+            let (w, h) = (camera.width as usize, camera.height as usize);
+            let depth_m = depth.depth_m();
+            if depth_m.len() != w * h || labels.labels.len() != w * h {
+                continue;
+            }
+            let poses: Option<Vec<crate::Pose>> = robot
+                .links
+                .iter()
+                .map(|l| frame.ground_truth(&l.name).copied())
+                .collect();
+            let Some(poses) = poses else { continue };
+            let truth = robot.link_centres(&poses);
+            // A surface point at pixel (x, y), as a centre of link s: behind the surface by
+            // the link's radius, as the trackers' particles sit.
+            let at = |x: usize, y: usize, s: usize| -> Option<Vec3> {
+                let d = depth_m[y * w + x];
+                (d.is_finite() && d > 0.0)
+                    .then(|| camera.back_project(glam::Vec2::new(x as f32, y as f32), d + radii[s]))
+            };
+            let robot_pixels: Vec<usize> = (0..w * h).filter(|&i| labels.labels[i] > 0).collect();
+            let random: Vec<usize> = (0..24)
+                .map(|_| rng.random_range(0..w * h))
+                .filter(|&i| {
+                    let d = depth_m[i];
+                    d.is_finite() && d >= bounds.bounds_min_m[2] && d <= bounds.bounds_max_m[2]
+                })
+                .collect();
+            let on_robot: Vec<usize> = if robot_pixels.is_empty() {
+                Vec::new()
+            } else {
+                (0..64)
+                    .map(|_| robot_pixels[rng.random_range(0..robot_pixels.len())])
+                    .collect()
+            };
+            for s in 0..n {
+                let Some(c_px) = camera.project(truth[s]) else {
+                    continue;
+                };
+                let (x, y) = (c_px.x.round(), c_px.y.round());
+                if x >= 0.0 && y >= 0.0 && (x as usize) < w && (y as usize) < h {
+                    let (x, y) = (x as usize, y as usize);
+                    let id = s as u16 + 1;
+                    let seen = labels.labels[y * w + x] == id;
+                    if let Some(cells) = at(x, y, s)
+                        .filter(|_| seen)
+                        .and_then(|c| shape_cells(&camera, depth_m, c, radii[s]))
+                    {
+                        positive[s].add(&cells);
+                    }
+                }
+                for &i in on_robot.iter().chain(&random) {
+                    if labels.labels[i] == s as u16 + 1 {
+                        continue;
+                    }
+                    if let Some(cells) =
+                        at(i % w, i / w, s).and_then(|c| shape_cells(&camera, depth_m, c, radii[s]))
+                    {
+                        negative[s].add(&cells);
+                    }
+                }
+            }
+        }
+        positive
+            .iter()
+            .zip(&negative)
+            .map(|(p, q)| LinkShape::from_counts(p, q))
+            .collect()
     }
 
     /// Learns the model from the built-in training split (`builtin:lumber-train`: the eight
@@ -202,6 +300,7 @@ impl PairwiseModel {
         use crate::dataset::Sequence;
         use crate::dataset::lumber::{LumberScenario, LumberSynthSequence};
         let mut sequences = Vec::new();
+        let mut rendered = Vec::new();
         for name in LumberScenario::split("lumber-train").unwrap_or_default() {
             let Some(scenario) = LumberScenario::named(&name) else {
                 continue;
@@ -215,8 +314,21 @@ impl PairwiseModel {
                 frames.push(robot.link_centres(&poses));
             }
             sequences.push(frames);
+            rendered.push(seq);
         }
-        Ok(Self::learn(robot, &sequences))
+        let mut model = Self::learn(robot, &sequences);
+        // The shape cues need depth: every `SHAPE_STRIDE`-th frame of each sequence, rendered.
+        let mut frames = Vec::new();
+        for seq in &rendered {
+            for k in (0..seq.len()).step_by(Self::SHAPE_STRIDE) {
+                frames.push(
+                    seq.frame(k)
+                        .map_err(|e| BpError::Model(format!("{}: {e}", seq.name())))?,
+                );
+            }
+        }
+        model.shapes = Self::learn_shapes(robot, frames);
+        Ok(model)
     }
 
     /// The model cached at `path`, or learnt from `builtin:lumber-train` and written
@@ -224,7 +336,7 @@ impl PairwiseModel {
     pub fn cached(path: &Path, robot: &Robot) -> Result<(Self, bool), BpError> {
         if path.exists() {
             let model = Self::load(path)?;
-            if model.links == robot.link_names() {
+            if model.links == robot.link_names() && model.shapes.len() == model.links.len() {
                 return Ok((model, false));
             }
         }
@@ -260,7 +372,8 @@ impl PairwiseModel {
 }
 
 /// The unary evidence of a link position: the link as a sphere of radius `r` at the
-/// position, sampled on a grid of pixels over its projected disc.
+/// position, sampled on a grid of pixels over its projected disc, and the link's learned
+/// shape cue ([`LinkShape`]) read around it.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
 pub struct SphereEvidence {
@@ -272,6 +385,9 @@ pub struct SphereEvidence {
     pub ambiguity_weight: f64,
     /// Grid samples per side of the disc.
     pub samples: usize,
+    /// The shape cue's log ratio is divided by this before it becomes a probability (the
+    /// distances it sums are not independent).
+    pub shape_temperature: f64,
 }
 
 impl Default for SphereEvidence {
@@ -281,20 +397,24 @@ impl Default for SphereEvidence {
             support_sigma: 0.2,
             ambiguity_weight: 0.3,
             samples: 7,
+            shape_temperature: 2.0,
         }
     }
 }
 
 impl SphereEvidence {
-    /// `(L, C, A)` of a sphere of `radius_m` at `centre` (camera frame) on `depth_m`; a
-    /// `thin` link also counts the same surface beside it as doubt.
+    /// `(L, C, A)` of a sphere of `radius_m` at `centre` (camera frame) on `depth_m`. With
+    /// a `shape` cue, the cue's probability `p` that the surface around is this link's
+    /// weighs the supported share `s`: `L` is multiplied by `1 − s + 2ps` (even odds leave
+    /// it unchanged, a sure "another part" removes the support) and `s (1 − p)` is added
+    /// to the doubt (the sensor sees a surface there, but one shaped like another part).
     pub fn score(
         &self,
         camera: &PinholeCamera,
         depth_m: &[f32],
         centre: Vec3,
         radius_m: f32,
-        thin: bool,
+        shape: Option<&LinkShape>,
     ) -> Evidence {
         let none = Evidence::new(0.0, 0.0, 1.0);
         if centre.z <= radius_m + 0.05 {
@@ -344,36 +464,39 @@ impl SphereEvidence {
                 }
             }
         }
-        // A thin link (a shin, a forearm) is narrow: beside it, at a few radii, the sensor
-        // sees something else. The same surface there says the hypothesis sits on a wider
-        // part (the torso), which is evidence against it, counted as doubt.
-        if thin && support > 0 {
-            let centre_depth = centre.z - radius_m;
-            for k in 0..8 {
-                let angle = std::f32::consts::TAU * k as f32 / 8.0;
-                let px = c_px + glam::Vec2::new(angle.cos(), angle.sin()) * (2.5 * rho).max(2.0);
-                let (x, y) = (px.x.round() as i64, px.y.round() as i64);
-                if x < 0 || y < 0 || x >= w || y >= h {
-                    continue;
-                }
-                let d = depth_m[(y * w + x) as usize];
-                if d.is_finite() && d > 0.0 && (d - centre_depth).abs() <= tau {
-                    doubt += 1;
-                }
-            }
-        }
         let total = support + doubt + ambiguity;
         if total == 0 {
             return none;
         }
         let n = f64::from(total);
-        let (c, a) = (f64::from(doubt) / n, f64::from(ambiguity) / n);
-        Evidence::new(
-            unexplained_likelihood(c + self.ambiguity_weight * a, self.support_sigma),
-            c,
-            a,
-        )
+        let (s, mut c, a) = (
+            f64::from(support) / n,
+            f64::from(doubt) / n,
+            f64::from(ambiguity) / n,
+        );
+        let l = unexplained_likelihood(c + self.ambiguity_weight * a, self.support_sigma);
+        let shaped = shape.filter(|_| support > 0).and_then(|shape| {
+            shape_cells(camera, depth_m, centre, radius_m)
+                .map(|cells| shape.probability(&cells, self.shape_temperature))
+        });
+        let Some(p) = shaped else {
+            return Evidence::new(l, c, a);
+        };
+        // The supported share's weight moves by 2p (even odds leave it as it is); its
+        // 1 − p becomes doubt.
+        c += s * (1.0 - p);
+        Evidence::new(l * (1.0 - s + 2.0 * p * s), c, a)
     }
+}
+
+/// Each link's size for the unary: half its bounding box's middle extent, within
+/// [3, 10] cm.
+pub fn link_radii(robot: &Robot) -> Vec<f32> {
+    robot
+        .links
+        .iter()
+        .map(|l| (0.5 * sorted_extents(&l.mesh)[1]).clamp(0.03, 0.1))
+        .collect()
 }
 
 /// The reinvigoration scheme.
@@ -559,9 +682,6 @@ pub struct BpTracker {
     params: BpParams,
     model: PairwiseModel,
     radii_m: Vec<f32>,
-    /// Per node: whether its link is long and narrow (longest extent over 2.5 × the
-    /// middle one).
-    thin: Vec<bool>,
     /// Per node: (neighbour, edge, sign of the edge's displacement from the neighbour).
     neighbours: Vec<Vec<(usize, usize, f32)>>,
     /// Directed messages `(from, to)` in the order they are computed: leaves to root,
@@ -634,24 +754,21 @@ impl BpTracker {
             .filter_map(|&v| parent[v].map(|(p, _)| (v, p)))
             .collect();
         schedule.extend(bfs.iter().filter_map(|&v| parent[v].map(|(p, _)| (p, v))));
-        let extents: Vec<[f32; 3]> = robot
-            .links
-            .iter()
-            .map(|l| sorted_extents(&l.mesh))
-            .collect();
-        let thin = extents.iter().map(|v| v[2] > 2.5 * v[1]).collect();
-        // A link's size: half its middle extent, within [3, 10] cm.
-        let radii_m = extents
-            .iter()
-            .map(|v| (0.5 * v[1]).clamp(0.03, 0.1))
-            .collect();
+        let radii_m = link_radii(robot);
+        if !model.shapes.is_empty()
+            && (model.shapes.len() != names.len()
+                || !model.shapes.iter().all(LinkShape::is_well_formed))
+        {
+            return Err(BpError::Model(
+                "its shape cues do not match the robot's links".into(),
+            ));
+        }
         Ok(Self {
             name: name.into(),
             rule,
             params,
             model,
             radii_m,
-            thin,
             neighbours,
             schedule,
             parent,
@@ -719,9 +836,13 @@ impl BpTracker {
     ) -> Vec<Evidence> {
         xs.iter()
             .map(|&x| {
-                self.params
-                    .evidence
-                    .score(camera, depth_m, x, self.radii_m[s], self.thin[s])
+                self.params.evidence.score(
+                    camera,
+                    depth_m,
+                    x,
+                    self.radii_m[s],
+                    self.model.shapes.get(s),
+                )
             })
             .collect()
     }

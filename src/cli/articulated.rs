@@ -172,8 +172,9 @@ pub(crate) fn model(
     if learnt {
         writeln!(
             out,
-            "learnt the pairwise potentials from builtin:lumber-train ({} frames) and cached them in {}",
+            "learnt the pairwise potentials from builtin:lumber-train ({} frames; the links' shape cues from every {}th, rendered) and cached them in {}",
             model.frames,
+            PairwiseModel::SHAPE_STRIDE,
             path.display()
         )?;
     }
