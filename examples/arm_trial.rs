@@ -30,15 +30,10 @@ fn main() {
     let (model, _) =
         PairwiseModel::cached(std::path::Path::new("potentials/lumber-train.json"), &robot)
             .unwrap();
-    let arm: Vec<usize> = [
-        "left_shoulder_roll",
-        "left_shoulder_pitch",
-        "left_shoulder_yaw",
-        "left_elbow",
-    ]
-    .iter()
-    .map(|l| robot.link_index(l).unwrap())
-    .collect();
+    let arm: Vec<usize> = beliefscope::robot::LEFT_ARM_LINKS
+        .iter()
+        .map(|l| robot.link_index(l).unwrap())
+        .collect();
     for motion in &motions {
         let scenario = LumberScenario::named(&format!("lumber/unoccluded/{motion}"))
             .expect("a motion of the generator");

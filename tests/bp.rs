@@ -320,15 +320,10 @@ fn frames_to_bring_the_left_arm_back(
     displace_at: usize,
 ) -> usize {
     let robot = humanoid().unwrap();
-    let arm: Vec<usize> = [
-        "left_shoulder_roll",
-        "left_shoulder_pitch",
-        "left_shoulder_yaw",
-        "left_elbow",
-    ]
-    .iter()
-    .map(|l| robot.link_index(l).unwrap())
-    .collect();
+    let arm: Vec<usize> = beliefscope::robot::LEFT_ARM_LINKS
+        .iter()
+        .map(|l| robot.link_index(l).unwrap())
+        .collect();
     let mut t = BpTracker::new(
         rule.name(),
         &robot,

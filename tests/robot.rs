@@ -151,3 +151,64 @@ fn the_built_in_humanoid_has_digits_links_and_joint_tree() {
     theirs.sort();
     assert_eq!(ours, theirs);
 }
+
+/// A URDF's mesh visuals load by their extension: binary STL (written here), ASCII STL and
+/// OBJ, each with the file's triangles and the visual's scale; an unknown format is an
+/// error naming the link and the file.
+#[test]
+fn urdf_visuals_load_from_stl_and_obj() {
+    use beliefscope::mesh::{builtin, write_obj, write_stl};
+    let dir = std::env::temp_dir().join(format!("beliefscope-urdf-stl-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let cube = builtin::cuboid(glam::Vec3::new(0.2, 0.1, 0.4));
+    write_stl(&dir.join("body.stl"), &cube).unwrap();
+    write_obj(&dir.join("arm.obj"), &cube).unwrap();
+    std::fs::write(
+        dir.join("tip.STL"),
+        "solid tip\n facet normal 0 0 1\n  outer loop\n   vertex 0 0 0\n   vertex 0.1 0 0\n   \
+         vertex 0 0.1 0\n  endloop\n endfacet\nendsolid tip\n",
+    )
+    .unwrap();
+    let urdf = |tip: &str| {
+        format!(
+            "<robot name='r'>\
+             <link name='body'><visual><geometry><mesh filename='package://r/body.stl'/></geometry></visual></link>\
+             <link name='arm'><visual><geometry><mesh filename='arm.obj' scale='2 2 2'/></geometry></visual></link>\
+             <link name='tip'><visual><geometry><mesh filename='{tip}'/></geometry></visual></link>\
+             <joint name='a' type='revolute'><parent link='body'/><child link='arm'/><axis xyz='0 0 1'/>\
+             <limit lower='-1' upper='1' effort='1' velocity='1'/></joint>\
+             <joint name='b' type='fixed'><parent link='arm'/><child link='tip'/></joint>\
+             </robot>"
+        )
+    };
+    let robot = Robot::from_urdf_str(&urdf("tip.STL"), &dir, &dir.join("r.urdf")).unwrap();
+    let extent = |name: &str| {
+        let l = &robot.links[robot.link_index(name).unwrap()];
+        (l.mesh.triangles.len(), l.mesh.bounds().unwrap().extent())
+    };
+    let (n, e) = extent("body");
+    assert_eq!(n, cube.triangles.len());
+    assert!((e - glam::Vec3::new(0.2, 0.1, 0.4)).length() < 1e-6, "{e}");
+    let body = &robot.links[robot.link_index("body").unwrap()].mesh;
+    assert_eq!(
+        body.positions.len(),
+        cube.positions.len(),
+        "shared corners merged"
+    );
+    let (_, e) = extent("arm");
+    assert!((e - glam::Vec3::new(0.4, 0.2, 0.8)).length() < 1e-6, "{e}");
+    let (n, e) = extent("tip");
+    assert_eq!(n, 1);
+    assert!((e - glam::Vec3::new(0.1, 0.1, 0.0)).length() < 1e-6, "{e}");
+    std::fs::write(dir.join("tip.dae"), "<COLLADA/>").unwrap();
+    let err = Robot::from_urdf_str(&urdf("tip.dae"), &dir, &dir.join("r.urdf")).unwrap_err();
+    let msg = err.to_string();
+    assert!(
+        msg.contains("tip") && msg.contains("tip.dae") && msg.contains(".dae"),
+        "{msg}"
+    );
+    std::fs::write(dir.join("bad.stl"), b"not an stl at all").unwrap();
+    let err = Robot::from_urdf_str(&urdf("bad.stl"), &dir, &dir.join("r.urdf")).unwrap_err();
+    assert!(err.to_string().contains("bad.stl"), "{err}");
+    let _ = std::fs::remove_dir_all(&dir);
+}

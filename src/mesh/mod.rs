@@ -1,4 +1,4 @@
-//! Triangle meshes of the tracked objects: loading (OBJ, glTF, PLY, YCB-Video `points.xyz`), the
+//! Triangle meshes of the tracked objects: loading (OBJ, STL, glTF, PLY, YCB-Video `points.xyz`), the
 //! project's own built-in objects, bounds and diameters, area-uniform surface samples
 //! (for ADD/ADD-S), and simplification to a triangle budget for rendering.
 //!
@@ -10,11 +10,13 @@ mod gltf;
 mod io;
 mod ply;
 mod simplify;
+mod stl;
 
 pub use gltf::load_gltf;
 pub use io::{load_obj, load_xyz, write_obj, write_xyz};
 pub use ply::{PlyMesh, load_ply, write_ply};
 pub use simplify::simplify_to_budget;
+pub use stl::{load_mesh, load_stl, write_stl};
 
 use glam::Vec3;
 use rand::Rng;

@@ -81,6 +81,15 @@ const ROLL: JointKind = JointKind::Revolute { axis: Vec3::X };
 const PITCH: JointKind = JointKind::Revolute { axis: Vec3::Y };
 const YAW: JointKind = JointKind::Revolute { axis: Vec3::Z };
 
+/// The left arm's links, shoulder to elbow (Digit's names): the limb the recovery trials
+/// displace.
+pub const LEFT_ARM_LINKS: [&str; 4] = [
+    "left_shoulder_roll",
+    "left_shoulder_pitch",
+    "left_shoulder_yaw",
+    "left_elbow",
+];
+
 /// The humanoid. Its torso frame is at the hips' height; standing at zero motion the feet
 /// are ≈ 0.93 m below it and the head ≈ 0.6 m above.
 pub fn humanoid() -> Result<Robot, RobotError> {

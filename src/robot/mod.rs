@@ -1,5 +1,5 @@
 //! Articulated robots: a URDF's links and joints (read with `urdf-rs`), each link's visual
-//! mesh in its own frame, forward kinematics from a base pose and a joint vector to every
+//! mesh in its own frame (OBJ, STL, glTF or PLY files, or primitives), forward kinematics from a base pose and a joint vector to every
 //! link's pose, and the kinematic tree as a graph of links (the graph belief propagation
 //! runs on). [`humanoid`] is the project's own simplified humanoid with Digit's 29 link
 //! names and joint layout, the embedded default.
@@ -11,10 +11,10 @@ use std::path::{Path, PathBuf};
 
 use glam::{Quat, Vec3};
 
-pub use humanoid::humanoid;
+pub use humanoid::{LEFT_ARM_LINKS, humanoid};
 
 use crate::geometry::Pose;
-use crate::mesh::{TriangleMesh, builtin, load_obj};
+use crate::mesh::{TriangleMesh, builtin, load_mesh};
 
 /// Why a robot model could not be read.
 #[derive(Debug, thiserror::Error)]
@@ -173,7 +173,7 @@ impl Robot {
                             .map(|f| f.split_once('/').map_or(f, |(_, rest)| rest))
                             .unwrap_or(filename);
                         let m =
-                            load_obj(&mesh_dir.join(file)).map_err(|source| RobotError::Mesh {
+                            load_mesh(&mesh_dir.join(file)).map_err(|source| RobotError::Mesh {
                                 link: l.name.clone(),
                                 source,
                             })?;
