@@ -467,6 +467,7 @@ fn articulated_run_and_eval_write_per_link_errors_and_the_joint_curve() {
         "eval",
         "--sequences",
         "builtin:lumber/whiteboard-wide/turning",
+        "builtin:lumber/whiteboard-narrow/turning",
         "--trackers",
         "dnbp,wager",
         "--seeds",
@@ -501,6 +502,42 @@ fn articulated_run_and_eval_write_per_link_errors_and_the_joint_curve() {
         assert!(fractions[18] <= 1.0);
     }
     assert!(eval_dir.join("joint_curve.png").exists());
+    // Per setup: the same curve for each of the two setups, which hold as many link
+    // estimates each, so that their mean is the overall curve.
+    let by_setup = std::fs::read_to_string(eval_dir.join("joint_curve_by_setup.csv")).unwrap();
+    let mut lines = by_setup.lines();
+    assert_eq!(
+        lines.next(),
+        Some("setup,tracker,threshold_m,fraction_below")
+    );
+    let setup_rows: Vec<Vec<String>> = lines
+        .map(|l| l.split(',').map(String::from).collect())
+        .collect();
+    assert_eq!(setup_rows.len(), 2 * 2 * 19);
+    for (i, row) in rows.iter().enumerate() {
+        let of = |setup: &str| -> f64 {
+            setup_rows
+                .iter()
+                .find(|r| r[0] == setup && r[1] == row[0] && r[2] == row[1])
+                .unwrap()[3]
+                .parse()
+                .unwrap()
+        };
+        let mean = 0.5 * (of("whiteboard-wide") + of("whiteboard-narrow"));
+        let all: f64 = row[2].parse().unwrap();
+        assert!((mean - all).abs() < 1e-5, "row {i}: {mean} vs {all}");
+    }
+    for setup in ["whiteboard-wide", "whiteboard-narrow"] {
+        assert!(eval_dir.join(format!("joint_curve_{setup}.png")).exists());
+    }
+    let table = std::fs::read_to_string(eval_dir.join("table.md")).unwrap();
+    for row in [
+        "| whiteboard-narrow | dnbp |",
+        "| whiteboard-wide | wager |",
+        "| all | wager |",
+    ] {
+        assert!(table.contains(row), "{table}");
+    }
     let (ok, _, err) = beliefscope(&[
         "run",
         "--sequence",

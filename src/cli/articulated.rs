@@ -181,6 +181,59 @@ pub(crate) fn model(
     Ok(model)
 }
 
+/// The setup a sequence belongs to: `<setup>` of `builtin:lumber/<setup>/<motion>`, or
+/// the folder holding a LUMBER-layout sequence (setups are folders of sequences).
+fn setup_of(spec: &str) -> String {
+    if let Some(rest) = spec.strip_prefix("builtin:lumber/") {
+        return rest.split('/').next().unwrap_or(rest).to_string();
+    }
+    let path = Path::new(spec.trim_end_matches('/'));
+    path.parent()
+        .and_then(|p| p.file_name())
+        .map_or_else(|| spec.to_string(), |n| n.to_string_lossy().into_owned())
+        .replace([',', ' '], "_")
+}
+
+/// The thresholds of the table, metres.
+const TABLE_THRESHOLDS_M: [f64; 5] = [0.1, 0.2, 0.3, 0.5, 0.9];
+
+/// A Markdown table of the share of link estimates below 10, 20, 30, 50 and 90 cm, per
+/// setup and tracker, then over all the sequences.
+fn table(
+    names: &[&str],
+    errors: &[Vec<f64>],
+    by_setup: &std::collections::BTreeMap<String, Vec<Vec<f64>>>,
+) -> String {
+    let below = |e: &[f64], t: f64| {
+        if e.is_empty() {
+            0.0
+        } else {
+            e.iter().filter(|&&x| x < t).count() as f64 / e.len() as f64
+        }
+    };
+    let mut md = String::from("| setup | tracker | link estimates |");
+    for t in TABLE_THRESHOLDS_M {
+        md.push_str(&format!(" < {:.0} cm |", t * 100.0));
+    }
+    md.push_str("\n|---|---|---|");
+    md.push_str(&"---|".repeat(TABLE_THRESHOLDS_M.len()));
+    md.push('\n');
+    let rows = by_setup
+        .iter()
+        .map(|(s, e)| (s.as_str(), e.as_slice()))
+        .chain(std::iter::once(("all", errors)));
+    for (setup, per_tracker) in rows {
+        for (name, e) in names.iter().zip(per_tracker) {
+            md.push_str(&format!("| {setup} | {name} | {} |", e.len()));
+            for t in TABLE_THRESHOLDS_M {
+                md.push_str(&format!(" {:.3} |", below(e, t)));
+            }
+            md.push('\n');
+        }
+    }
+    md
+}
+
 /// Runs the articulated trackers named in `trackers` on `spec`.
 #[allow(clippy::too_many_arguments)]
 pub(crate) fn run_one(
@@ -280,7 +333,10 @@ pub(crate) fn curve(errors_m: &[f64]) -> Vec<(f64, f64)> {
 }
 
 /// `beliefscope eval` on articulated sequences: every tracker × seed × sequence, then
-/// `joint_curve.csv` (`tracker, threshold_m, fraction_below`) and `joint_curve.png`.
+/// `joint_curve.csv` (`tracker, threshold_m, fraction_below`) and `joint_curve.png` over
+/// all of them, `joint_curve_by_setup.csv` (`setup, tracker, threshold_m,
+/// fraction_below`) and `joint_curve_<setup>.png` per setup, and `table.md` (the shares
+/// below 10, 20, 30, 50 and 90 cm per setup and over all).
 #[allow(clippy::too_many_arguments)]
 pub(crate) fn eval(
     sequences: &[String],
@@ -325,14 +381,43 @@ pub(crate) fn eval(
             .collect()
     };
     let mut errors: Vec<Vec<f64>> = vec![Vec::new(); names.len()];
-    for r in results {
+    // Per setup (sorted by name), per tracker.
+    let mut by_setup: std::collections::BTreeMap<String, Vec<Vec<f64>>> = Default::default();
+    for (r, (spec, _)) in results.into_iter().zip(&jobs) {
         for m in r? {
             if let Some(k) = names.iter().position(|n| *n == m.tracker) {
+                by_setup
+                    .entry(setup_of(spec))
+                    .or_insert_with(|| vec![Vec::new(); names.len()])[k]
+                    .extend_from_slice(&m.errors_m);
                 errors[k].extend(m.errors_m);
             }
         }
     }
     std::fs::create_dir_all(dir).with_context(|| format!("creating {}", dir.display()))?;
+    let mut csv = String::from("setup,tracker,threshold_m,fraction_below\n");
+    for (setup, per_tracker) in &by_setup {
+        let curves: Vec<Vec<(f64, f64)>> = per_tracker.iter().map(|e| curve(e)).collect();
+        for (name, c) in names.iter().zip(&curves) {
+            for (t, f) in c {
+                csv.push_str(&format!("{setup},{name},{t:.2},{f:.6}\n"));
+            }
+        }
+        let png = dir.join(format!("joint_curve_{setup}.png"));
+        super::plots::write_joint_curve(&png, &curves)?;
+    }
+    let path = dir.join("joint_curve_by_setup.csv");
+    std::fs::write(&path, csv).with_context(|| format!("writing {}", path.display()))?;
+    writeln!(
+        out,
+        "wrote {} and joint_curve_<setup>.png for {} setups",
+        path.display(),
+        by_setup.len()
+    )?;
+    let path = dir.join("table.md");
+    std::fs::write(&path, table(&names, &errors, &by_setup))
+        .with_context(|| format!("writing {}", path.display()))?;
+    writeln!(out, "wrote {}", path.display())?;
     let curves: Vec<Vec<(f64, f64)>> = errors.iter().map(|e| curve(e)).collect();
     let mut csv = String::from("tracker,threshold_m,fraction_below\n");
     for (name, c) in names.iter().zip(&curves) {

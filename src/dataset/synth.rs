@@ -686,22 +686,17 @@ pub(crate) fn render_scene<'a>(
     (depth, labels)
 }
 
-/// Loads a mesh by its file extension: `.obj`, `.ply` (millimetres, as BOP ships them),
-/// `.gltf` or `.glb`.
+/// Loads a mesh by its file extension, as [`crate::mesh::load_mesh`] does (`.obj`, `.stl`,
+/// `.gltf`, `.glb`), except that `.ply` is in millimetres, as BOP ships its models.
 pub fn load_mesh_file(path: &std::path::Path) -> Result<TriangleMesh, crate::mesh::MeshError> {
-    let ext = path
+    let ply = path
         .extension()
         .and_then(|e| e.to_str())
-        .map(str::to_ascii_lowercase)
-        .unwrap_or_default();
-    match ext.as_str() {
-        "obj" => crate::mesh::load_obj(path),
-        "ply" => crate::mesh::load_ply(path, 0.001).map(|p| p.mesh),
-        "gltf" | "glb" => crate::mesh::load_gltf(path),
-        _ => Err(crate::mesh::MeshError::Invalid {
-            path: path.to_path_buf(),
-            message: "unknown mesh format (expected .obj, .ply, .gltf or .glb)".into(),
-        }),
+        .is_some_and(|e| e.eq_ignore_ascii_case("ply"));
+    if ply {
+        crate::mesh::load_ply(path, 0.001).map(|p| p.mesh)
+    } else {
+        crate::mesh::load_mesh(path)
     }
 }
 
