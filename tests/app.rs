@@ -287,12 +287,12 @@ fn an_edit_during_a_long_run_gives_the_same_result_as_in_order() {
 #[test]
 fn the_articulated_debugger_shows_the_selected_links_node() {
     use beliefscope::app::articulated::{BpApp, BpAppSetup};
-    use beliefscope::bp::{BpParams, BpRule, PairwiseModel};
+    use beliefscope::bp::{BpParams, BpRule};
     use beliefscope::dataset::lumber::{LumberScenario, LumberSynthSequence};
     use beliefscope::robot::humanoid;
 
     let robot = humanoid().expect("humanoid");
-    let model = PairwiseModel::learn_lumber_train(&robot).expect("model");
+    let model = lumber_model();
     let sequence = || {
         let mut s = LumberScenario::named("lumber/unoccluded/torso-arms").expect("known");
         s.frames = 4;
@@ -409,4 +409,74 @@ fn the_articulated_debugger_shows_the_selected_links_node() {
         h.run_steps(2);
         h.snapshot_options("articulated", &snapshot_options());
     }
+}
+
+/// The potentials and shape cues learnt from `builtin:lumber-train`, once for this file.
+fn lumber_model() -> beliefscope::bp::PairwiseModel {
+    use beliefscope::bp::PairwiseModel;
+    static MODEL: std::sync::OnceLock<PairwiseModel> = std::sync::OnceLock::new();
+    MODEL
+        .get_or_init(|| {
+            PairwiseModel::learn_lumber_train(&beliefscope::robot::humanoid().expect("humanoid"))
+                .expect("model")
+        })
+        .clone()
+}
+
+/// The trackers' parameters are edited in the articulated debugger and "restart" tracks
+/// again with them: DNBP's α at frame 2 follows the new λ (1 − λ²) and its nodes have the
+/// new particle count.
+#[test]
+fn the_articulated_debugger_restarts_with_edited_parameters() {
+    use beliefscope::app::articulated::{BpApp, BpAppSetup};
+    use beliefscope::bp::{BpParams, BpRule};
+    use beliefscope::dataset::lumber::{LumberScenario, LumberSynthSequence};
+    use beliefscope::robot::humanoid;
+
+    let robot = humanoid().expect("humanoid");
+    let sequence = || {
+        let mut s = LumberScenario::named("lumber/unoccluded/lateral-walk").expect("known");
+        s.frames = 3;
+        Box::new(LumberSynthSequence::new(s, robot.clone()))
+    };
+    let setup = BpAppSetup {
+        sequence: sequence(),
+        worker_sequence: sequence(),
+        robot: robot.clone(),
+        model: lumber_model(),
+        trackers: vec![("dnbp".to_string(), BpRule::Dnbp { lambda: 0.9 })],
+        params: BpParams {
+            particles: 20,
+            ..BpParams::default()
+        },
+        seed: 1,
+        frames: None,
+    };
+    let mut app = BpApp::new(setup, || {}).expect("app");
+    app.wait_done();
+    app.go_to(2);
+    let before = app.selected_node(0).expect("a report").clone();
+    assert!((before.alpha - (1.0 - 0.9f64.powi(2))).abs() < 1e-12);
+    assert_eq!(before.particles.len(), 20);
+
+    let mut h = egui_kittest::Harness::builder()
+        .with_size(egui::vec2(900.0, 760.0))
+        .build_ui_state(|ui, app: &mut BpApp| app.ui(ui), app);
+    h.run_steps(2);
+    h.get_by_label("parameters").click();
+    // `run` checks that every widget of the open panel has an accessible name.
+    h.run();
+    assert!(h.query_all_by_label("dnbp lambda").next().is_some());
+    h.state_mut().trackers_mut()[0].1 = BpRule::Dnbp { lambda: 0.5 };
+    h.state_mut().params_mut().particles = 12;
+    h.get_by_label("restart").click();
+    h.run_steps(1);
+    h.state_mut().wait_done();
+    assert_eq!(h.state().tracked(), 3);
+    h.state_mut().go_to(2);
+    h.run_steps(2);
+    let after = h.state().selected_node(0).expect("a report").clone();
+    assert!((after.alpha - 0.75).abs() < 1e-12, "{}", after.alpha);
+    assert_eq!(after.particles.len(), 12);
+    assert!(h.query_all_by_label("0.750").next().is_some());
 }

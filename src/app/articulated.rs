@@ -2,10 +2,11 @@
 //! sequence on a worker thread while the window shows the frame with every link's
 //! estimate and, for the link selected, each tracker's particles (sized by weight), the
 //! truth, and the node's α/β/γ, mean support/doubt/ambiguity and error, with α/β/γ
-//! plotted over the frames tracked so far.
+//! plotted over the frames tracked so far. The trackers' parameters (the same names as
+//! [`BpParams`] and [`BpRule`]) can be edited; "restart" tracks again from the first frame
+//! with them.
 
-use std::sync::mpsc::{Receiver, channel};
-use std::thread::JoinHandle;
+use std::sync::mpsc::{Receiver, Sender, TryRecvError, channel};
 
 use egui::{Color32, Pos2, Stroke};
 use glam::Vec3;
@@ -14,18 +15,29 @@ use crate::bp::{BpParams, BpReport, BpRule, BpTracker, NodeReport, PairwiseModel
 use crate::dataset::{Frame, Sequence};
 use crate::robot::Robot;
 
-/// One frame from the worker: per tracker, its report.
-type Tracked = Result<Vec<BpReport>, String>;
+/// One frame from the worker: the generation of trackers it comes from, and per tracker
+/// its report.
+type Tracked = (u64, Result<Vec<BpReport>, String>);
 
 /// The articulated debugger's state.
 pub struct BpApp {
     sequence: Box<dyn Sequence>,
     robot: Robot,
-    trackers: Vec<String>,
+    model: PairwiseModel,
+    /// The trackers: name and rule (as edited).
+    trackers: Vec<(String, BpRule)>,
+    /// Their parameters (as edited).
+    params: BpParams,
+    seed: u64,
     /// Per frame tracked so far: each tracker's report.
     reports: Vec<Vec<BpReport>>,
     updates: Receiver<Tracked>,
-    worker: Option<JoinHandle<()>>,
+    /// New trackers for the worker to start again with.
+    restarts: Sender<Vec<BpTracker>>,
+    /// The generation of trackers shown (reports of older ones are dropped).
+    generation: u64,
+    /// Frames the worker tracks.
+    count: usize,
     frame: usize,
     link: usize,
     /// The frame last read for showing.
@@ -85,48 +97,24 @@ impl BpApp {
             seed,
             frames,
         } = setup;
-        let mut running = Vec::new();
-        for (name, rule) in &trackers {
-            running.push(
-                BpTracker::new(name, &robot, model.clone(), *rule, params.clone(), seed)
-                    .map_err(|e| format!("{name}: {e}"))?,
-            );
-        }
+        let running = build_trackers(&robot, &model, &trackers, &params, seed)?;
         let count = frames.unwrap_or(usize::MAX).min(worker_sequence.len());
         let (send, updates) = channel();
-        let worker = std::thread::spawn(move || {
-            for k in 0..count {
-                let frame = match worker_sequence.frame(k) {
-                    Ok(f) => f,
-                    Err(e) => {
-                        let _ = send.send(Err(format!("frame {k}: {e}")));
-                        return;
-                    }
-                };
-                let mut reports = Vec::with_capacity(running.len());
-                for t in &mut running {
-                    match t.step(&frame) {
-                        Ok(r) => reports.push(r),
-                        Err(e) => {
-                            let _ = send.send(Err(format!("{} at frame {k}: {e}", t.name())));
-                            return;
-                        }
-                    }
-                }
-                if send.send(Ok(reports)).is_err() {
-                    return;
-                }
-                repaint();
-            }
-        });
+        let (restarts, commands) = channel();
+        std::thread::spawn(move || track(worker_sequence, count, running, commands, send, repaint));
         let link = robot.link_index("left_elbow").unwrap_or(0);
         Ok(Self {
             sequence,
             robot,
-            trackers: trackers.into_iter().map(|(n, _)| n).collect(),
+            model,
+            trackers,
+            params,
+            seed,
             reports: Vec::new(),
             updates,
-            worker: Some(worker),
+            restarts,
+            generation: 0,
+            count,
             frame: 0,
             link,
             shown: None,
@@ -137,20 +125,64 @@ impl BpApp {
     /// Takes whatever the worker has tracked since the last call.
     pub fn poll(&mut self) {
         while let Ok(update) = self.updates.try_recv() {
-            match update {
-                Ok(reports) => self.reports.push(reports),
-                Err(e) => self.message = Some(e),
+            self.take(update);
+        }
+    }
+
+    fn take(&mut self, (generation, update): Tracked) {
+        if generation != self.generation {
+            return;
+        }
+        match update {
+            Ok(reports) => self.reports.push(reports),
+            Err(e) => self.message = Some(e),
+        }
+    }
+
+    /// Waits until the worker has tracked every frame (or failed).
+    pub fn wait_done(&mut self) {
+        self.poll();
+        while self.tracked() < self.count && self.message.is_none() {
+            match self.updates.recv() {
+                Ok(update) => self.take(update),
+                Err(_) => break,
             }
         }
     }
 
-    /// Waits until the worker has tracked every frame (or failed). Dropping the app
-    /// instead leaves the worker to stop at its next frame, when nobody receives it.
-    pub fn wait_done(&mut self) {
-        if let Some(worker) = self.worker.take() {
-            let _ = worker.join();
+    /// The parameters the next restart uses.
+    pub fn params_mut(&mut self) -> &mut BpParams {
+        &mut self.params
+    }
+
+    /// The trackers (name and rule) the next restart uses.
+    pub fn trackers_mut(&mut self) -> &mut Vec<(String, BpRule)> {
+        &mut self.trackers
+    }
+
+    /// Tracks again from the first frame with the parameters, rules and seed as edited;
+    /// what was tracked before is dropped. An invalid setting leaves the old run and
+    /// says why.
+    pub fn restart(&mut self) {
+        match build_trackers(
+            &self.robot,
+            &self.model,
+            &self.trackers,
+            &self.params,
+            self.seed,
+        ) {
+            Ok(running) => {
+                if self.restarts.send(running).is_err() {
+                    self.message = Some("the tracking thread has stopped".into());
+                    return;
+                }
+                self.generation += 1;
+                self.reports.clear();
+                self.frame = 0;
+                self.message = None;
+            }
+            Err(e) => self.message = Some(e),
         }
-        self.poll();
     }
 
     /// Frames tracked so far.
@@ -253,6 +285,7 @@ impl BpApp {
                 });
             self.link = link;
         });
+        self.parameters(ui);
         if let Some(m) = &self.message {
             ui.colored_label(Color32::LIGHT_RED, m);
         }
@@ -262,6 +295,54 @@ impl BpApp {
         self.node_table(ui);
         self.shares_plot(ui);
         self.image(ui);
+    }
+
+    /// The trackers' parameters, editable, and "restart" to track again with them.
+    fn parameters(&mut self, ui: &mut egui::Ui) {
+        // A value with its name beside it, the name also its accessible label.
+        fn named(ui: &mut egui::Ui, name: &str, value: egui::DragValue<'_>) {
+            let label = ui.label(name);
+            ui.add(value).labelled_by(label.id);
+        }
+        egui::CollapsingHeader::new("parameters")
+            .default_open(false)
+            .show(ui, |ui| {
+                ui.horizontal(|ui| {
+                    let p = &mut self.params;
+                    named(
+                        ui,
+                        "particles",
+                        egui::DragValue::new(&mut p.particles).range(1..=2000),
+                    );
+                    named(
+                        ui,
+                        "passes",
+                        egui::DragValue::new(&mut p.passes).range(1..=8),
+                    );
+                    named(
+                        ui,
+                        "shape_temperature",
+                        egui::DragValue::new(&mut p.evidence.shape_temperature)
+                            .range(0.1..=100.0)
+                            .speed(0.05),
+                    );
+                    named(ui, "seed", egui::DragValue::new(&mut self.seed));
+                });
+                ui.horizontal(|ui| {
+                    for (name, rule) in &mut self.trackers {
+                        if let BpRule::Dnbp { lambda } = rule {
+                            named(
+                                ui,
+                                &format!("{name} lambda"),
+                                egui::DragValue::new(lambda).range(0.0..=1.0).speed(0.005),
+                            );
+                        }
+                    }
+                    if ui.button("restart").clicked() {
+                        self.restart();
+                    }
+                });
+            });
     }
 
     /// Per tracker: the selected node's shares, mean evidence and error.
@@ -276,7 +357,7 @@ impl BpApp {
                 ui.strong(h);
             }
             ui.end_row();
-            for (t, name) in self.trackers.iter().enumerate() {
+            for (t, (name, _)) in self.trackers.iter().enumerate() {
                 let Some(n) = self.selected_node(t) else {
                     continue;
                 };
@@ -308,7 +389,7 @@ impl BpApp {
             .include_y(0.0)
             .include_y(1.0)
             .show(ui, |plot| {
-                for (t, name) in self.trackers.iter().enumerate() {
+                for (t, (name, _)) in self.trackers.iter().enumerate() {
                     for (k, (share, label)) in
                         [(0, "α"), (1, "β"), (2, "γ")].into_iter().enumerate()
                     {
@@ -389,6 +470,72 @@ impl BpApp {
         if let Some(p) = truth_here.and_then(to_screen) {
             painter.circle_stroke(p, 8.0, Stroke::new(2.0, Color32::WHITE));
         }
+    }
+}
+
+/// The trackers of a run.
+fn build_trackers(
+    robot: &Robot,
+    model: &PairwiseModel,
+    trackers: &[(String, BpRule)],
+    params: &BpParams,
+    seed: u64,
+) -> Result<Vec<BpTracker>, String> {
+    trackers
+        .iter()
+        .map(|(name, rule)| {
+            BpTracker::new(name, robot, model.clone(), *rule, params.clone(), seed)
+                .map_err(|e| format!("{name}: {e}"))
+        })
+        .collect()
+}
+
+/// The worker: tracks `count` frames of `sequence` with `running`, sending each frame's
+/// reports; between frames (and once done) takes new trackers from `restarts` and starts
+/// again from the first frame. Ends when the app is gone.
+fn track(
+    sequence: Box<dyn Sequence>,
+    count: usize,
+    mut running: Vec<BpTracker>,
+    restarts: Receiver<Vec<BpTracker>>,
+    send: Sender<Tracked>,
+    repaint: impl Fn(),
+) {
+    let (mut generation, mut k) = (0u64, 0usize);
+    loop {
+        let next = if k >= count {
+            restarts.recv().map_err(|_| TryRecvError::Disconnected)
+        } else {
+            restarts.try_recv()
+        };
+        match next {
+            Ok(trackers) => {
+                running = trackers;
+                generation += 1;
+                k = 0;
+                continue;
+            }
+            Err(TryRecvError::Disconnected) => return,
+            Err(TryRecvError::Empty) => {}
+        }
+        let update = sequence
+            .frame(k)
+            .map_err(|e| format!("frame {k}: {e}"))
+            .and_then(|frame| {
+                running
+                    .iter_mut()
+                    .map(|t| {
+                        t.step(&frame)
+                            .map_err(|e| format!("{} at frame {k}: {e}", t.name()))
+                    })
+                    .collect::<Result<Vec<_>, _>>()
+            });
+        // After a failure, wait for a restart.
+        k = if update.is_ok() { k + 1 } else { count };
+        if send.send((generation, update)).is_err() {
+            return;
+        }
+        repaint();
     }
 }
 
