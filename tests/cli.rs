@@ -461,6 +461,27 @@ fn articulated_run_and_eval_write_per_link_errors_and_the_joint_curve() {
     ]);
     assert!(ok, "{err}");
     assert!(!out.contains("learnt"), "{out}");
+    // A cache from before the shape cues (none stored) is learnt again, not used.
+    let mut cache: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(&potentials).unwrap()).unwrap();
+    assert_eq!(cache["shapes"].as_array().map(Vec::len), Some(29));
+    cache.as_object_mut().unwrap().remove("shapes");
+    std::fs::write(&potentials, cache.to_string()).unwrap();
+    let (ok, out, err) = beliefscope(&[
+        "run",
+        "--sequence",
+        "builtin:lumber/pole/lateral-walk",
+        "--frames",
+        "1",
+        "--particles",
+        "10",
+        "--tracker",
+        "wager",
+        "--potentials",
+        &pot,
+    ]);
+    assert!(ok, "{err}");
+    assert!(out.contains("learnt the pairwise potentials"), "{out}");
 
     let eval_dir = dir.join("eval");
     let (ok, out, err) = beliefscope(&[

@@ -332,11 +332,14 @@ impl PairwiseModel {
     }
 
     /// The model cached at `path`, or learnt from `builtin:lumber-train` and written
-    /// there when the file is absent (so that runs and evals do not retrain).
+    /// there when the file is absent, is for another robot, or lacks well-formed shape
+    /// cues (so that runs and evals do not retrain); `true` when it was learnt.
     pub fn cached(path: &Path, robot: &Robot) -> Result<(Self, bool), BpError> {
         if path.exists() {
             let model = Self::load(path)?;
-            if model.links == robot.link_names() && model.shapes.len() == model.links.len() {
+            let shapes_fit = model.shapes.len() == model.links.len()
+                && model.shapes.iter().all(LinkShape::is_well_formed);
+            if model.links == robot.link_names() && shapes_fit {
                 return Ok((model, false));
             }
         }
