@@ -446,19 +446,22 @@ fn articulated_run_and_eval_write_per_link_errors_and_the_joint_curve() {
         }
     }
     // A second run reads the cache instead of learning again.
-    let (ok, out, err) = beliefscope(&[
-        "run",
-        "--sequence",
-        "builtin:lumber/pole/lateral-walk",
-        "--frames",
-        "1",
-        "--particles",
-        "10",
-        "--tracker",
-        "wager",
-        "--potentials",
-        &pot,
-    ]);
+    let one_frame = || {
+        beliefscope(&[
+            "run",
+            "--sequence",
+            "builtin:lumber/pole/lateral-walk",
+            "--frames",
+            "1",
+            "--particles",
+            "10",
+            "--tracker",
+            "wager",
+            "--potentials",
+            &pot,
+        ])
+    };
+    let (ok, out, err) = one_frame();
     assert!(ok, "{err}");
     assert!(!out.contains("learnt"), "{out}");
     // A cache from before the shape cues (none stored) is learnt again, not used.
@@ -467,19 +470,7 @@ fn articulated_run_and_eval_write_per_link_errors_and_the_joint_curve() {
     assert_eq!(cache["shapes"].as_array().map(Vec::len), Some(29));
     cache.as_object_mut().unwrap().remove("shapes");
     std::fs::write(&potentials, cache.to_string()).unwrap();
-    let (ok, out, err) = beliefscope(&[
-        "run",
-        "--sequence",
-        "builtin:lumber/pole/lateral-walk",
-        "--frames",
-        "1",
-        "--particles",
-        "10",
-        "--tracker",
-        "wager",
-        "--potentials",
-        &pot,
-    ]);
+    let (ok, out, err) = one_frame();
     assert!(ok, "{err}");
     assert!(out.contains("learnt the pairwise potentials"), "{out}");
 

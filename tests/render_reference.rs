@@ -443,11 +443,7 @@ fn every_instruction_set_gives_the_same_depth_bit_for_bit() {
                 .render(&mesh, CropCameras::Shared(&camera), &poses, &mut fast)
                 .unwrap();
             for i in 0..poses.len() {
-                let same = fast
-                    .crop(i)
-                    .iter()
-                    .zip(baseline.crop(i))
-                    .all(|(a, b)| a.to_bits() == b.to_bits());
+                let same = bit_identical(fast.crop(i), baseline.crop(i));
                 assert!(
                     same,
                     "{}, crop {crop} px, hypothesis {i}: the depths differ",
@@ -535,11 +531,12 @@ fn culling_groups_that_face_away_changes_no_pixel() {
     };
     let (ordered, unordered) = (render(&mesh), render(&shuffled));
     for i in 0..poses.len() {
-        let same = ordered
-            .crop(i)
-            .iter()
-            .zip(unordered.crop(i))
-            .all(|(a, b)| a.to_bits() == b.to_bits());
+        let same = bit_identical(ordered.crop(i), unordered.crop(i));
         assert!(same, "hypothesis {i}: culling changed the depth");
     }
+}
+
+/// Whether two depth crops are the same bit for bit (and of the same size).
+fn bit_identical(a: &[f32], b: &[f32]) -> bool {
+    a.len() == b.len() && a.iter().zip(b).all(|(x, y)| x.to_bits() == y.to_bits())
 }

@@ -550,13 +550,7 @@ pub fn run_articulated(
             self.0.ui(ui);
         }
     }
-    let native = eframe::NativeOptions {
-        viewport: egui::ViewportBuilder::default()
-            .with_inner_size([1200.0, 900.0])
-            .with_title("beliefscope: articulated"),
-        renderer: eframe::Renderer::Wgpu,
-        ..Default::default()
-    };
+    let native = super::native_options("beliefscope: articulated", [1200.0, 900.0]);
     let mut failure = None;
     let failure_slot = &mut failure;
     let result = eframe::run_native(

@@ -623,15 +623,20 @@ impl eframe::App for EframeApp {
     }
 }
 
-/// Opens the app in a window (`beliefscope view`).
-pub fn run_native(options: AppOptions) -> Result<(), EngineError> {
-    let native = eframe::NativeOptions {
+/// A window of `size` points titled `title`, drawn with wgpu.
+pub(crate) fn native_options(title: &str, size: [f32; 2]) -> eframe::NativeOptions {
+    eframe::NativeOptions {
         viewport: egui::ViewportBuilder::default()
-            .with_inner_size([1400.0, 900.0])
-            .with_title("beliefscope"),
+            .with_inner_size(size)
+            .with_title(title),
         renderer: eframe::Renderer::Wgpu,
         ..Default::default()
-    };
+    }
+}
+
+/// Opens the app in a window (`beliefscope view`).
+pub fn run_native(options: AppOptions) -> Result<(), EngineError> {
+    let native = native_options("beliefscope", [1400.0, 900.0]);
     let mut failure: Option<EngineError> = None;
     let failure_slot = &mut failure;
     let result = eframe::run_native(

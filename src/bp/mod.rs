@@ -173,6 +173,11 @@ impl PairwiseModel {
     /// Every how many frames of a training sequence are rendered to learn the shape cues.
     pub const SHAPE_STRIDE: usize = 4;
 
+    /// Whether there is one well-formed shape cue per link.
+    pub fn shapes_fit(&self) -> bool {
+        self.shapes.len() == self.links.len() && self.shapes.iter().all(LinkShape::is_well_formed)
+    }
+
     /// Learns the model from sequences of link positions (each a list of frames, each a
     /// position per link in node order) on the graph of `robot`.
     pub fn learn(robot: &Robot, sequences: &[Vec<Vec<Vec3>>]) -> Self {
@@ -266,8 +271,7 @@ impl PairwiseModel {
                 let (x, y) = (c_px.x.round(), c_px.y.round());
                 if x >= 0.0 && y >= 0.0 && (x as usize) < w && (y as usize) < h {
                     let (x, y) = (x as usize, y as usize);
-                    let id = s as u16 + 1;
-                    let seen = labels.labels[y * w + x] == id;
+                    let seen = labels.labels[y * w + x] == s as u16 + 1;
                     if let Some(cells) = at(x, y, s)
                         .filter(|_| seen)
                         .and_then(|c| shape_cells(&camera, depth_m, c, radii[s]))
@@ -295,7 +299,9 @@ impl PairwiseModel {
     }
 
     /// Learns the model from the built-in training split (`builtin:lumber-train`: the eight
-    /// training setups, every motion) of `robot`, from the labels alone (no rendering).
+    /// training setups, every motion) of `robot`: the potentials and time samplers from
+    /// every frame's labels, the shape cues from every [`Self::SHAPE_STRIDE`]-th frame
+    /// rendered.
     pub fn learn_lumber_train(robot: &Robot) -> Result<Self, BpError> {
         use crate::dataset::Sequence;
         use crate::dataset::lumber::{LumberScenario, LumberSynthSequence};
@@ -317,18 +323,28 @@ impl PairwiseModel {
             rendered.push(seq);
         }
         let mut model = Self::learn(robot, &sequences);
-        // The shape cues need depth: every `SHAPE_STRIDE`-th frame of each sequence, rendered.
-        let mut frames = Vec::new();
-        for seq in &rendered {
-            for k in (0..seq.len()).step_by(Self::SHAPE_STRIDE) {
-                frames.push(
-                    seq.frame(k)
-                        .map_err(|e| BpError::Model(format!("{}: {e}", seq.name())))?,
-                );
-            }
-        }
+        // The shape cues need depth: every `SHAPE_STRIDE`-th frame of each sequence,
+        // rendered one at a time as the learning takes them (not all held at once).
+        let mut failure = None;
+        let frames = rendered
+            .iter()
+            .flat_map(|seq| {
+                (0..seq.len())
+                    .step_by(Self::SHAPE_STRIDE)
+                    .map(move |k| (seq, k))
+            })
+            .map_while(|(seq, k)| match seq.frame(k) {
+                Ok(frame) => Some(frame),
+                Err(e) => {
+                    failure = Some(BpError::Model(format!("{}: {e}", seq.name())));
+                    None
+                }
+            });
         model.shapes = Self::learn_shapes(robot, frames);
-        Ok(model)
+        match failure {
+            Some(e) => Err(e),
+            None => Ok(model),
+        }
     }
 
     /// The model cached at `path`, or learnt from `builtin:lumber-train` and written
@@ -337,9 +353,7 @@ impl PairwiseModel {
     pub fn cached(path: &Path, robot: &Robot) -> Result<(Self, bool), BpError> {
         if path.exists() {
             let model = Self::load(path)?;
-            let shapes_fit = model.shapes.len() == model.links.len()
-                && model.shapes.iter().all(LinkShape::is_well_formed);
-            if model.links == robot.link_names() && shapes_fit {
+            if model.links == robot.link_names() && model.shapes_fit() {
                 return Ok((model, false));
             }
         }
@@ -758,10 +772,7 @@ impl BpTracker {
             .collect();
         schedule.extend(bfs.iter().filter_map(|&v| parent[v].map(|(p, _)| (p, v))));
         let radii_m = link_radii(robot);
-        if !model.shapes.is_empty()
-            && (model.shapes.len() != names.len()
-                || !model.shapes.iter().all(LinkShape::is_well_formed))
-        {
+        if !model.shapes.is_empty() && !model.shapes_fit() {
             return Err(BpError::Model(
                 "its shape cues do not match the robot's links".into(),
             ));

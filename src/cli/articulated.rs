@@ -194,29 +194,33 @@ fn setup_of(spec: &str) -> String {
         .replace([',', ' '], "_")
 }
 
-/// The thresholds of the table, metres.
-const TABLE_THRESHOLDS_M: [f64; 5] = [0.1, 0.2, 0.3, 0.5, 0.9];
+/// Appends one CSV row `{prefix}tracker,threshold_m,fraction_below` per point of each
+/// tracker's curve.
+fn push_curve_rows(csv: &mut String, prefix: &str, names: &[&str], curves: &[Vec<(f64, f64)>]) {
+    for (name, c) in names.iter().zip(curves) {
+        for (t, f) in c {
+            csv.push_str(&format!("{prefix}{name},{t:.2},{f:.6}\n"));
+        }
+    }
+}
 
-/// A Markdown table of the share of link estimates below 10, 20, 30, 50 and 90 cm, per
-/// setup and tracker, then over all the sequences.
+/// The points of [`curve`] the table shows: 10, 20, 30, 50 and 90 cm.
+const TABLE_POINTS: [usize; 5] = [2, 4, 6, 10, 18];
+
+/// A Markdown table of the share of link estimates below 10, 20, 30, 50 and 90 cm (the
+/// curve's values there), per setup and tracker, then over all the sequences.
 fn table(
     names: &[&str],
     errors: &[Vec<f64>],
     by_setup: &std::collections::BTreeMap<String, Vec<Vec<f64>>>,
 ) -> String {
-    let below = |e: &[f64], t: f64| {
-        if e.is_empty() {
-            0.0
-        } else {
-            e.iter().filter(|&&x| x < t).count() as f64 / e.len() as f64
-        }
-    };
     let mut md = String::from("| setup | tracker | link estimates |");
-    for t in TABLE_THRESHOLDS_M {
-        md.push_str(&format!(" < {:.0} cm |", t * 100.0));
+    let thresholds = curve(&[]);
+    for k in TABLE_POINTS {
+        md.push_str(&format!(" < {:.0} cm |", thresholds[k].0 * 100.0));
     }
     md.push_str("\n|---|---|---|");
-    md.push_str(&"---|".repeat(TABLE_THRESHOLDS_M.len()));
+    md.push_str(&"---|".repeat(TABLE_POINTS.len()));
     md.push('\n');
     let rows = by_setup
         .iter()
@@ -225,8 +229,9 @@ fn table(
     for (setup, per_tracker) in rows {
         for (name, e) in names.iter().zip(per_tracker) {
             md.push_str(&format!("| {setup} | {name} | {} |", e.len()));
-            for t in TABLE_THRESHOLDS_M {
-                md.push_str(&format!(" {:.3} |", below(e, t)));
+            let c = curve(e);
+            for k in TABLE_POINTS {
+                md.push_str(&format!(" {:.3} |", c[k].1));
             }
             md.push('\n');
         }
@@ -398,11 +403,7 @@ pub(crate) fn eval(
     let mut csv = String::from("setup,tracker,threshold_m,fraction_below\n");
     for (setup, per_tracker) in &by_setup {
         let curves: Vec<Vec<(f64, f64)>> = per_tracker.iter().map(|e| curve(e)).collect();
-        for (name, c) in names.iter().zip(&curves) {
-            for (t, f) in c {
-                csv.push_str(&format!("{setup},{name},{t:.2},{f:.6}\n"));
-            }
-        }
+        push_curve_rows(&mut csv, &format!("{setup},"), &names, &curves);
         let png = dir.join(format!("joint_curve_{setup}.png"));
         super::plots::write_joint_curve(&png, &curves)?;
     }
@@ -420,11 +421,7 @@ pub(crate) fn eval(
     writeln!(out, "wrote {}", path.display())?;
     let curves: Vec<Vec<(f64, f64)>> = errors.iter().map(|e| curve(e)).collect();
     let mut csv = String::from("tracker,threshold_m,fraction_below\n");
-    for (name, c) in names.iter().zip(&curves) {
-        for (t, f) in c {
-            csv.push_str(&format!("{name},{t:.2},{f:.6}\n"));
-        }
-    }
+    push_curve_rows(&mut csv, "", &names, &curves);
     let path = dir.join("joint_curve.csv");
     std::fs::write(&path, csv).with_context(|| format!("writing {}", path.display()))?;
     writeln!(out, "wrote {}", path.display())?;

@@ -98,8 +98,10 @@ pub(crate) struct SnapshotArgs {
 
 pub(crate) fn view(args: &ViewArgs) -> Result<()> {
     if super::articulated::wanted(&args.sequence, &args.tracker) {
-        // 100 particles per node unless asked: the articulated trackers' cost grows as N².
-        let particles = args.particles.unwrap_or(100);
+        // The BP default per node unless asked: the articulated trackers' cost grows as N².
+        let particles = args
+            .particles
+            .unwrap_or(beliefscope::bp::BpParams::default().particles);
         return super::articulated::view(
             &args.sequence,
             &args.tracker,
@@ -118,7 +120,8 @@ pub(crate) fn snapshot_png(args: &SnapshotArgs, out: &mut impl Write) -> Result<
         super::articulated::snapshot(
             &view.sequence,
             &view.tracker,
-            view.particles.unwrap_or(100),
+            view.particles
+                .unwrap_or(beliefscope::bp::BpParams::default().particles),
             view.seed,
             view.potentials.as_deref(),
             args.frame,

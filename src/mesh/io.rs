@@ -123,3 +123,23 @@ pub fn write_xyz(path: &Path, points: &[Vec3]) -> std::io::Result<()> {
     }
     std::fs::write(path, text)
 }
+
+/// Loads a mesh by its file's extension: `.obj`, `.stl`, `.gltf` / `.glb`, `.ply`
+/// (case-insensitive).
+pub fn load_mesh(path: &Path) -> Result<TriangleMesh, MeshError> {
+    let ext = path
+        .extension()
+        .and_then(|e| e.to_str())
+        .map(str::to_ascii_lowercase)
+        .unwrap_or_default();
+    match ext.as_str() {
+        "obj" => load_obj(path),
+        "stl" => super::load_stl(path),
+        "gltf" | "glb" => super::load_gltf(path),
+        "ply" => super::load_ply(path, 1.0).map(|p| p.mesh),
+        _ => Err(MeshError::Invalid {
+            path: path.to_path_buf(),
+            message: format!("unknown mesh format `.{ext}` (known: .obj, .stl, .gltf, .glb, .ply)"),
+        }),
+    }
+}

@@ -13,10 +13,10 @@ mod simplify;
 mod stl;
 
 pub use gltf::load_gltf;
-pub use io::{load_obj, load_xyz, write_obj, write_xyz};
+pub use io::{load_mesh, load_obj, load_xyz, write_obj, write_xyz};
 pub use ply::{PlyMesh, load_ply, write_ply};
 pub use simplify::simplify_to_budget;
-pub use stl::{load_mesh, load_stl, write_stl};
+pub use stl::{load_stl, write_stl};
 
 use glam::Vec3;
 use rand::Rng;

@@ -95,7 +95,7 @@ fn ascii_corners(bytes: &[u8]) -> Result<Vec<Vec3>, String> {
 }
 
 /// Writes `mesh` as binary STL (facet normals from the winding).
-pub fn write_stl(path: &Path, mesh: &TriangleMesh) -> Result<(), MeshError> {
+pub fn write_stl(path: &Path, mesh: &TriangleMesh) -> std::io::Result<()> {
     let mut out = Vec::with_capacity(84 + 50 * mesh.triangles.len());
     let mut header = [0u8; 80];
     let tag = b"beliefscope binary STL";
@@ -112,28 +112,5 @@ pub fn write_stl(path: &Path, mesh: &TriangleMesh) -> Result<(), MeshError> {
         }
         out.extend_from_slice(&0u16.to_le_bytes());
     }
-    std::fs::write(path, out).map_err(|e| MeshError::Read {
-        path: path.to_path_buf(),
-        message: format!("cannot write: {e}"),
-    })
-}
-
-/// Loads a mesh by its file's extension: `.obj`, `.stl`, `.gltf` / `.glb`, `.ply`
-/// (case-insensitive).
-pub fn load_mesh(path: &Path) -> Result<TriangleMesh, MeshError> {
-    let ext = path
-        .extension()
-        .and_then(|e| e.to_str())
-        .map(str::to_ascii_lowercase)
-        .unwrap_or_default();
-    match ext.as_str() {
-        "obj" => super::load_obj(path),
-        "stl" => load_stl(path),
-        "gltf" | "glb" => super::load_gltf(path),
-        "ply" => super::load_ply(path, 1.0).map(|p| p.mesh),
-        _ => Err(MeshError::Invalid {
-            path: path.to_path_buf(),
-            message: format!("unknown mesh format `.{ext}` (known: .obj, .stl, .gltf, .glb, .ply)"),
-        }),
-    }
+    std::fs::write(path, out)
 }
