@@ -14,6 +14,7 @@ pub mod evidence;
 pub mod filter;
 pub mod geometry;
 pub mod mesh;
+pub mod palette;
 pub mod record;
 pub mod render;
 pub mod robot;

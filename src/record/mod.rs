@@ -36,6 +36,7 @@ use crate::evidence::Explanation;
 use crate::filter::{Origin, StepReport};
 use crate::geometry::{PinholeCamera, Pose};
 use crate::mesh::{TriangleMesh, simplify_to_budget};
+pub use crate::palette::{tracker_rgb, weight_rgb};
 
 /// A problem opening or writing a recording.
 #[derive(Debug, thiserror::Error)]
@@ -483,42 +484,6 @@ fn evidence_values(evidence: &[crate::Evidence], weights: &[f64]) -> rerun::AnyV
         .with_component::<rerun::components::Scalar>("doubt", column(|e| e.doubt))
         .with_component::<rerun::components::Scalar>("ambiguity", column(|e| e.ambiguity))
         .with_component::<rerun::components::Scalar>("weight", weights.to_vec())
-}
-
-/// A colour per tracker (by its position in a run), distinct for the first eight; the
-/// recordings and `eval`'s plots use the same ones.
-pub fn tracker_rgb(index: usize) -> [u8; 3] {
-    const COLOURS: [[u8; 3]; 8] = [
-        [230, 120, 20],
-        [40, 120, 230],
-        [200, 40, 160],
-        [20, 180, 180],
-        [150, 90, 40],
-        [120, 60, 220],
-        [200, 200, 30],
-        [90, 90, 90],
-    ];
-    COLOURS[index % COLOURS.len()]
-}
-
-/// A dark-to-bright ramp (blue → magenta → orange → yellow) for a weight in `[0, 1]`
-/// relative to the largest.
-pub fn weight_rgb(relative_weight: f64) -> [u8; 3] {
-    const STOPS: [[f64; 3]; 4] = [
-        [30.0, 30.0, 110.0],
-        [170.0, 40.0, 140.0],
-        [245.0, 130.0, 40.0],
-        [250.0, 240.0, 90.0],
-    ];
-    let x = if relative_weight.is_finite() {
-        relative_weight.clamp(0.0, 1.0)
-    } else {
-        0.0
-    } * (STOPS.len() - 1) as f64;
-    let i = (x.floor() as usize).min(STOPS.len() - 2);
-    let f = x - i as f64;
-    let mix = |k: usize| (STOPS[i][k] + f * (STOPS[i + 1][k] - STOPS[i][k])).round() as u8;
-    [mix(0), mix(1), mix(2)]
 }
 
 /// The layout: the 3D scene and the image side by side on top, the rates, ESS, mean
