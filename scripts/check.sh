@@ -17,6 +17,12 @@ step "cargo test"
 cargo test --all-targets --locked
 cargo test --doc --locked
 
+# A cluster node builds the library and `run`/`eval`/`sweep` without the front ends: no
+# eframe/egui/kittest, no wgpu, no Rerun.
+step "cargo clippy and cargo test without the front ends (--no-default-features)"
+cargo clippy --no-default-features --all-targets --locked -- -D warnings
+cargo test --no-default-features --all-targets --locked
+
 step "cargo doc (warnings denied)"
 RUSTDOCFLAGS="-D warnings" cargo doc --no-deps --locked
 

@@ -3,8 +3,11 @@
 //!
 //! The modules follow the data flow of one frame:
 //! [`dataset`] → [`filter`] (with [`evidence`] scoring the hypotheses, on [`geometry`]) →
-//! [`filter::StepReport`], which everything downstream reads. See `ARCHITECTURE.md`.
+//! [`filter::StepReport`], which everything downstream reads. [`run`] is the one loop that
+//! runs trackers over a sequence for every front end (from a serde [`run::RunSpec`]), and
+//! [`sweep`] splits many runs into jobs and merges their results. See `ARCHITECTURE.md`.
 
+#[cfg(feature = "app")]
 pub mod app;
 pub mod bp;
 pub mod config;
@@ -15,10 +18,13 @@ pub mod filter;
 pub mod geometry;
 pub mod mesh;
 pub mod palette;
+#[cfg(feature = "record")]
 pub mod record;
 pub mod render;
 pub mod robot;
+pub mod run;
 pub mod session;
+pub mod sweep;
 
 pub use config::{ConfigError, TrackerConfig};
 pub use evidence::{Evidence, EvidenceModel};

@@ -4,20 +4,26 @@
 //! each panel rendered with wgpu (Mesa's lavapipe in CI) against `tests/snapshots/`.
 //! `UPDATE_SNAPSHOTS=1 cargo test --test app` regenerates the pictures.
 #![allow(clippy::unwrap_used, clippy::expect_used)] // test code: a failed expectation is the failure
+#![cfg(feature = "app")]
 
 use beliefscope::StepReport;
-use beliefscope::app::{App, AppOptions, Panel, harness, select_particle};
+use beliefscope::app::{App, Engine, Panel, harness, select_particle};
 use beliefscope::filter::{FixedParams, RuleConfig};
 use beliefscope::render::WgpuRenderer;
 use egui_kittest::SnapshotOptions;
 use egui_kittest::kittest::Queryable;
 
-fn options(trackers: &[&str], particles: usize) -> AppOptions {
-    AppOptions {
+use beliefscope::run::{RunSpec, TrackerOptions, TrackerSpec};
+
+fn options(trackers: &[&str], particles: usize) -> RunSpec {
+    RunSpec {
         sequence: "builtin:occluded-mug".into(),
-        trackers: trackers.iter().map(|s| s.to_string()).collect(),
-        particles: Some(particles),
-        ..AppOptions::default()
+        trackers: TrackerSpec::from_names(
+            &trackers.join(","),
+            &TrackerOptions::particles(particles),
+        )
+        .expect("known trackers"),
+        ..RunSpec::debugger_default()
     }
 }
 
@@ -31,7 +37,7 @@ fn reports(app: &App, t: usize) -> Vec<StepReport> {
 #[test]
 fn editing_a_rule_reruns_that_tracker_from_the_frame_only() {
     let opts = options(&["chpf", "fixed"], 40);
-    let mut engine = opts.engine().expect("engine");
+    let mut engine = Engine::open(&opts).expect("engine");
     engine.run_to(9, |_, _| {}).expect("run");
     let before: Vec<Vec<StepReport>> = (0..2)
         .map(|t| {
@@ -89,7 +95,7 @@ fn editing_a_rule_reruns_that_tracker_from_the_frame_only() {
 
 #[test]
 fn a_bad_parameter_is_refused_with_its_key() {
-    let mut engine = options(&["fixed"], 20).engine().expect("engine");
+    let mut engine = Engine::open(&options(&["fixed"], 20)).expect("engine");
     engine.run_to(2, |_, _| {}).expect("run");
     let err = engine
         .set_rule(0, 1, RuleConfig::Fixed(FixedParams { rate: 1.5 }))
@@ -99,11 +105,11 @@ fn a_bad_parameter_is_refused_with_its_key() {
 
 #[test]
 fn unknown_trackers_and_sequences_are_clear_errors() {
-    let err = options(&["nonsense"], 20).engine().err().expect("unknown");
+    let err = TrackerSpec::from_names("nonsense", &TrackerOptions::default()).expect_err("unknown");
     assert!(err.to_string().contains("nonsense"), "{err}");
     let mut bad = options(&["chpf"], 20);
     bad.sequence = "builtin:no-such".into();
-    let err = bad.engine().err().expect("unknown sequence");
+    let err = Engine::open(&bad).expect_err("unknown sequence");
     assert!(err.to_string().contains("no-such"), "{err}");
 }
 
@@ -243,12 +249,12 @@ fn an_edit_during_a_long_run_gives_the_same_result_as_in_order() {
     let opts = options(&["chpf", "fixed"], 30);
     let edit = RuleConfig::Fixed(FixedParams { rate: 0.7 });
 
-    let mut reference = opts.engine().expect("engine");
+    let mut reference = Engine::open(&opts).expect("engine");
     reference.run_to(4, |_, _| {}).expect("run");
     reference.set_rule(1, 5, edit.clone()).expect("edit");
     reference.run_to(30, |_, _| {}).expect("run");
 
-    let mut worker = EngineWorker::spawn(opts.engine().expect("engine"), || {});
+    let mut worker = EngineWorker::spawn(Engine::open(&opts).expect("engine"), || {});
     worker.send(Command::RunTo(30));
     worker.send(Command::SetRule {
         tracker: 1,
@@ -287,34 +293,17 @@ fn an_edit_during_a_long_run_gives_the_same_result_as_in_order() {
 #[test]
 fn the_articulated_debugger_shows_the_selected_links_node() {
     use beliefscope::app::articulated::{BpApp, BpAppSetup};
-    use beliefscope::bp::{BpParams, BpRule};
-    use beliefscope::dataset::lumber::{LumberScenario, LumberSynthSequence};
-    use beliefscope::robot::humanoid;
 
-    let robot = humanoid().expect("humanoid");
-    let model = lumber_model();
-    let sequence = || {
-        let mut s = LumberScenario::named("lumber/unoccluded/torso-arms").expect("known");
-        s.frames = 4;
-        Box::new(LumberSynthSequence::new(s, robot.clone()))
-    };
-    let trackers = vec![
-        ("dnbp".to_string(), BpRule::Dnbp { lambda: 0.9 }),
-        ("wager".to_string(), BpRule::Wager),
-    ];
-    let params = BpParams {
-        particles: 30,
-        ..BpParams::default()
-    };
     let setup = BpAppSetup {
-        sequence: sequence(),
-        worker_sequence: sequence(),
-        robot: robot.clone(),
-        model,
-        trackers,
-        params,
-        seed: 3,
-        frames: None,
+        spec: RunSpec {
+            sequence: "builtin:lumber/unoccluded/torso-arms".into(),
+            trackers: TrackerSpec::from_names("dnbp,wager", &TrackerOptions::particles(30))
+                .expect("known"),
+            seed: 3,
+            frames: Some(4),
+            ..RunSpec::default()
+        },
+        model: Some(lumber_model()),
     };
     let mut app = BpApp::new(setup, || {}).expect("app");
     app.wait_done();
@@ -327,6 +316,7 @@ fn the_articulated_debugger_shows_the_selected_links_node() {
     let mut h = builder.build_ui_state(|ui, app: &mut BpApp| app.ui(ui), app);
     // Frame 2: on the first frame every node's shares are alike.
     h.state_mut().go_to(2);
+    h.state_mut().wait_done();
     h.run_steps(2);
     assert_eq!(h.state().selected_link(), "left_elbow");
     let elbow: Vec<f64> = (0..2)
@@ -389,6 +379,7 @@ fn the_articulated_debugger_shows_the_selected_links_node() {
 
     // The slider moves to the last frame; the table follows.
     h.state_mut().go_to(3);
+    h.state_mut().wait_done();
     h.run_steps(2);
     let wager = h.state().selected_node(1).expect("a report").clone();
     assert!((wager.alpha + wager.beta + wager.gamma - 1.0).abs() < 1e-9);
@@ -429,28 +420,18 @@ fn lumber_model() -> beliefscope::bp::PairwiseModel {
 #[test]
 fn the_articulated_debugger_restarts_with_edited_parameters() {
     use beliefscope::app::articulated::{BpApp, BpAppSetup};
-    use beliefscope::bp::{BpParams, BpRule};
-    use beliefscope::dataset::lumber::{LumberScenario, LumberSynthSequence};
-    use beliefscope::robot::humanoid;
+    use beliefscope::bp::BpRule;
 
-    let robot = humanoid().expect("humanoid");
-    let sequence = || {
-        let mut s = LumberScenario::named("lumber/unoccluded/lateral-walk").expect("known");
-        s.frames = 3;
-        Box::new(LumberSynthSequence::new(s, robot.clone()))
-    };
     let setup = BpAppSetup {
-        sequence: sequence(),
-        worker_sequence: sequence(),
-        robot: robot.clone(),
-        model: lumber_model(),
-        trackers: vec![("dnbp".to_string(), BpRule::Dnbp { lambda: 0.9 })],
-        params: BpParams {
-            particles: 20,
-            ..BpParams::default()
+        spec: RunSpec {
+            sequence: "builtin:lumber/unoccluded/lateral-walk".into(),
+            trackers: TrackerSpec::from_names("dnbp", &TrackerOptions::particles(20))
+                .expect("known"),
+            seed: 1,
+            frames: Some(3),
+            ..RunSpec::default()
         },
-        seed: 1,
-        frames: None,
+        model: Some(lumber_model()),
     };
     let mut app = BpApp::new(setup, || {}).expect("app");
     app.wait_done();

@@ -213,6 +213,10 @@ fn bench_prints_computed_figures_as_json() {
         assert!(t["fps"].as_f64().expect("number") > 0.0);
     }
     let app = &json["app"];
+    if cfg!(not(feature = "app")) {
+        assert!(app.is_null(), "no debugger in this build: {app}");
+        return;
+    }
     assert_eq!(app["trackers"].as_u64(), Some(3), "{app}");
     assert!(app["ui_frames"].as_u64().expect("number") > 0, "{app}");
     assert!(
@@ -223,6 +227,7 @@ fn bench_prints_computed_figures_as_json() {
 
 /// A `snapshot` run either wrote `png` of `size`, or, without a wgpu adapter (and not
 /// required to have one), said so clearly.
+#[cfg(feature = "app")]
 fn expect_snapshot_png(
     (ok, out, err): (bool, &str, &str),
     png: &std::path::Path,
@@ -245,6 +250,7 @@ fn expect_snapshot_png(
     }
 }
 
+#[cfg(feature = "app")]
 #[test]
 fn snapshot_writes_a_png_of_the_app_and_refuses_bad_arguments() {
     let dir = std::env::temp_dir().join(format!("beliefscope-snapshot-{}", std::process::id()));
@@ -269,9 +275,23 @@ fn snapshot_writes_a_png_of_the_app_and_refuses_bad_arguments() {
     let (ok, _, err) = beliefscope(&["snapshot", "--panel", "nope", "--out", &png_arg]);
     assert!(!ok);
     assert!(err.contains("--panel `nope`"), "{err}");
-    let (ok, _, err) = beliefscope(&["view", "--tracker", "rbpf"]);
+    let (ok, _, err) = beliefscope(&["view", "--tracker", "chpf,magic"]);
     assert!(!ok);
-    assert!(err.contains("`rbpf` runs with `beliefscope run`"), "{err}");
+    assert!(err.contains("magic"), "{err}");
+    // Without a display, `view` says so in one line and points to what works headless.
+    let out = std::process::Command::new(env!("CARGO_BIN_EXE_beliefscope"))
+        .arg("view")
+        .env_remove("DISPLAY")
+        .env_remove("WAYLAND_DISPLAY")
+        .output()
+        .expect("binary runs");
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(!out.status.success());
+    assert!(
+        err.contains("no display") && err.contains("snapshot") && err.contains("run --save"),
+        "{err}"
+    );
+    assert_eq!(err.trim().lines().count(), 1, "{err}");
     let (ok, _, err) = beliefscope(&[
         "snapshot",
         "--sequence",
@@ -285,6 +305,7 @@ fn snapshot_writes_a_png_of_the_app_and_refuses_bad_arguments() {
 }
 
 /// True when CI demands the wgpu tests (`BELIEFSCOPE_REQUIRE_GPU=1`).
+#[cfg(feature = "app")]
 fn wgpu_required() -> bool {
     std::env::var("BELIEFSCOPE_REQUIRE_GPU").as_deref() == Ok("1")
 }
@@ -369,8 +390,8 @@ fn eval_writes_one_row_per_run_and_agrees_with_run() {
         );
     }
     assert!(
-        table.contains("| chpf | #"),
-        "the plots' key is in the table"
+        table.contains("auc_by_condition.png"),
+        "the table names the plots"
     );
 
     // The same run by hand gives the same AUC.
@@ -564,6 +585,7 @@ fn articulated_run_and_eval_write_per_link_errors_and_the_joint_curve() {
 
 /// `snapshot` on an articulated sequence renders the articulated debugger with the link
 /// asked for; an unknown link is a clear error naming it.
+#[cfg(feature = "app")]
 #[test]
 fn snapshot_of_an_articulated_sequence_shows_the_link_asked_for() {
     let dir = std::env::temp_dir().join(format!("beliefscope-bp-snapshot-{}", std::process::id()));

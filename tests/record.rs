@@ -3,6 +3,7 @@
 //! frames on the `frame` timeline, per-particle values equal to the `StepReport`s they
 //! came from, and nothing lost when a run is interrupted or fails midway.
 #![allow(clippy::unwrap_used, clippy::expect_used)]
+#![cfg(feature = "record")]
 
 mod common;
 
@@ -461,17 +462,21 @@ fn spawn_without_a_viewer_says_how_to_install_one() {
 }
 
 /// The debugger's "Save .rrd": what the engine has run, frames and steps, read back.
+#[cfg(feature = "app")]
 #[test]
 fn the_debuggers_engine_saves_what_it_ran() {
     let Some(python) = python_with_rerun() else {
         return;
     };
-    let options = beliefscope::app::AppOptions {
-        trackers: vec!["chpf".into(), "fixed".into()],
-        particles: Some(30),
-        ..beliefscope::app::AppOptions::default()
+    let spec = beliefscope::run::RunSpec {
+        trackers: beliefscope::run::TrackerSpec::from_names(
+            "chpf,fixed",
+            &beliefscope::run::TrackerOptions::particles(30),
+        )
+        .unwrap(),
+        ..beliefscope::run::RunSpec::debugger_default()
     };
-    let mut engine = options.engine().unwrap();
+    let mut engine = beliefscope::app::Engine::open(&spec).unwrap();
     engine.run_to(3, |_, _| {}).unwrap();
     let dir = scratch("app");
     let file = dir.join("nested").join("view.rrd");

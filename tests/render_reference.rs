@@ -6,9 +6,7 @@
 
 use beliefscope::geometry::{PinholeCamera, Pose, uniform_rotation};
 use beliefscope::mesh::{TriangleMesh, builtin};
-use beliefscope::render::{
-    CpuRenderer, CropCameras, DepthCrops, Renderer, WgpuRenderer, reference_case,
-};
+use beliefscope::render::{CpuRenderer, CropCameras, DepthCrops, Renderer, reference_case};
 use glam::{DVec3, Vec3};
 use rand::{Rng, SeedableRng};
 use rand_xoshiro::Xoshiro256PlusPlus;
@@ -213,8 +211,9 @@ fn cpu_rasteriser_agrees_with_ray_casting() {
 /// The wgpu renderer, or `None` (with a message) where no adapter exists. With
 /// `BELIEFSCOPE_REQUIRE_GPU=1` (set by `.ci/run`, which installs lavapipe) a missing
 /// adapter is a failure.
-fn gpu() -> Option<WgpuRenderer> {
-    match WgpuRenderer::new() {
+#[cfg(feature = "gpu")]
+fn gpu() -> Option<beliefscope::render::WgpuRenderer> {
+    match beliefscope::render::WgpuRenderer::new() {
         Ok(r) => {
             eprintln!("wgpu adapter: {}", r.adapter_name());
             Some(r)
@@ -229,12 +228,14 @@ fn gpu() -> Option<WgpuRenderer> {
     }
 }
 
+#[cfg(feature = "gpu")]
 #[test]
 fn wgpu_renderer_agrees_with_ray_casting() {
     let Some(mut renderer) = gpu() else { return };
     agrees_with_ray_casting(&mut renderer, true);
 }
 
+#[cfg(feature = "gpu")]
 #[test]
 fn wgpu_and_cpu_give_the_same_depth_on_large_batches() {
     let Some(mut gpu) = gpu() else { return };

@@ -6,49 +6,50 @@
 //! [`BpParams`] and [`BpRule`]) can be edited; "restart" tracks again from the first frame
 //! with them.
 
-use std::sync::mpsc::{Receiver, Sender, TryRecvError, channel};
+use std::sync::Arc;
 
 use egui::{Color32, Pos2, Stroke};
 use glam::Vec3;
 
-use crate::bp::{BpParams, BpReport, BpRule, BpTracker, NodeReport, PairwiseModel};
-use crate::dataset::{Frame, Sequence};
+use super::engine::{Command, Engine, EngineError, EngineWorker, Update};
+use crate::bp::{BpParams, BpReport, BpRule, NodeReport, PairwiseModel};
+use crate::dataset::Frame;
 use crate::robot::Robot;
-
-/// One frame from the worker: the generation of trackers it comes from, and per tracker
-/// its report.
-type Tracked = (u64, Result<Vec<BpReport>, String>);
+use crate::run::{RunSpec, StepRecord, TrackerSpec};
 
 /// The articulated debugger's state.
 pub struct BpApp {
-    sequence: Box<dyn Sequence>,
-    robot: Robot,
+    worker: EngineWorker<BpReport>,
+    /// The run as started (its trackers are replaced on a restart).
+    spec: RunSpec,
     model: PairwiseModel,
+    robot: Robot,
+    sequence_name: String,
     /// The trackers: name and rule (as edited).
     trackers: Vec<(String, BpRule)>,
-    /// Their parameters (as edited).
+    /// Their parameters (as edited; one set for all).
     params: BpParams,
     seed: u64,
-    /// Per frame tracked so far: each tracker's report.
-    reports: Vec<Vec<BpReport>>,
-    updates: Receiver<Tracked>,
-    /// New trackers for the worker to start again with.
-    restarts: Sender<Vec<BpTracker>>,
-    /// The generation of trackers shown (reports of older ones are dropped).
-    generation: u64,
-    /// Frames the worker tracks.
+    /// The trackers of the run shown (a restart renames nothing but may change rules).
+    names: Vec<String>,
+    /// Per tracker, its records by frame.
+    history: Vec<Vec<Arc<StepRecord<BpReport>>>>,
+    /// Updates before this command's `Done` belong to a replaced run and are dropped.
+    replaced_at: Option<u64>,
+    /// Frames the run covers.
     count: usize,
     frame: usize,
     link: usize,
     /// The frame last read for showing.
     shown: Option<Shown>,
+    frame_requested: Option<usize>,
     message: Option<String>,
 }
 
 /// A frame read for showing: its links' true centres and its image.
 struct Shown {
     index: usize,
-    frame: Frame,
+    frame: Arc<Frame>,
     /// Per link, camera frame, metres (empty without ground truth).
     truth_m: Vec<Vec3>,
     texture: Option<egui::TextureHandle>,
@@ -56,22 +57,10 @@ struct Shown {
 
 /// What the articulated debugger runs.
 pub struct BpAppSetup {
-    /// The sequence shown.
-    pub sequence: Box<dyn Sequence>,
-    /// The same sequence, for the worker to read.
-    pub worker_sequence: Box<dyn Sequence>,
-    /// The robot whose links are tracked.
-    pub robot: Robot,
-    /// The learned pairwise potentials.
-    pub model: PairwiseModel,
-    /// The trackers: name and rule.
-    pub trackers: Vec<(String, BpRule)>,
-    /// Their parameters.
-    pub params: BpParams,
-    /// The run's seed.
-    pub seed: u64,
-    /// How many frames to track (default: all).
-    pub frames: Option<usize>,
+    /// The run: an articulated sequence and BP trackers (`dnbp`, `wager`).
+    pub spec: RunSpec,
+    /// The learned pairwise potentials (`None`: the spec's, read or learnt and cached).
+    pub model: Option<PairwiseModel>,
 }
 
 /// The colour of tracker `t`.
@@ -84,68 +73,108 @@ fn colour(t: usize) -> Color32 {
 }
 
 impl BpApp {
-    /// Starts tracking: see [`BpAppSetup`]; `repaint` is called after each frame
-    /// tracked.
+    /// Starts tracking: see [`BpAppSetup`]; `repaint` is called after each step.
     pub fn new(setup: BpAppSetup, repaint: impl Fn() + Send + 'static) -> Result<Self, String> {
-        let BpAppSetup {
-            sequence,
-            worker_sequence,
-            robot,
-            model,
-            trackers,
-            params,
-            seed,
-            frames,
-        } = setup;
-        let running = build_trackers(&robot, &model, &trackers, &params, seed)?;
-        let count = frames.unwrap_or(usize::MAX).min(worker_sequence.len());
-        let (send, updates) = channel();
-        let (restarts, commands) = channel();
-        std::thread::spawn(move || track(worker_sequence, count, running, commands, send, repaint));
+        let BpAppSetup { spec, model } = setup;
+        let open = |e: crate::run::SpecError| EngineError::Open(e.to_string()).to_string();
+        let model = match model {
+            Some(m) => m,
+            None => {
+                let robot = crate::robot::humanoid().map_err(|e| e.to_string())?;
+                spec.potentials_model(&robot).map_err(open)?.0
+            }
+        };
+        let run = spec.open_articulated(Some(model.clone())).map_err(open)?;
+        let robot = run.subject().clone();
+        let sequence_name = run.info().sequence_name.clone();
+        let names = run.info().trackers.clone();
+        let count = run.len();
+        let mut trackers = Vec::new();
+        let mut params = None;
+        for t in &spec.trackers {
+            if let TrackerSpec::Bp {
+                name,
+                rule,
+                params: p,
+            } = t
+            {
+                trackers.push((name.clone(), *rule));
+                params.get_or_insert_with(|| p.clone());
+            }
+        }
+        let mut worker = EngineWorker::spawn(Engine::new(run), repaint);
+        worker.send(Command::RunTo(count.saturating_sub(1)));
         let link = robot.link_index("left_elbow").unwrap_or(0);
+        let n = names.len();
         Ok(Self {
-            sequence,
-            robot,
+            worker,
+            seed: spec.seed,
+            spec,
             model,
+            robot,
+            sequence_name,
             trackers,
-            params,
-            seed,
-            reports: Vec::new(),
-            updates,
-            restarts,
-            generation: 0,
+            params: params.unwrap_or_default(),
+            names,
+            history: vec![Vec::new(); n],
+            replaced_at: None,
             count,
             frame: 0,
             link,
             shown: None,
+            frame_requested: None,
             message: None,
         })
     }
 
-    /// Takes whatever the worker has tracked since the last call.
+    /// Takes whatever the worker has sent since the last call.
     pub fn poll(&mut self) {
-        while let Ok(update) = self.updates.try_recv() {
-            self.take(update);
+        let updates = self.worker.poll();
+        self.apply(updates);
+    }
+
+    fn apply(&mut self, updates: Vec<Update<BpReport>>) {
+        for u in updates {
+            if let Some(at) = self.replaced_at {
+                // Everything before the replacement is done belongs to the old run.
+                if let Update::Done(seq) = u
+                    && seq >= at
+                {
+                    self.replaced_at = None;
+                }
+                if !matches!(u, Update::Frame(_)) {
+                    continue;
+                }
+            }
+            match u {
+                Update::Step { tracker, record } => {
+                    if let Some(h) = self.history.get_mut(tracker) {
+                        h.truncate(record.report.frame);
+                        h.push(record);
+                    }
+                }
+                Update::Truncate { tracker, from } => {
+                    if let Some(h) = self.history.get_mut(tracker) {
+                        h.truncate(from);
+                    }
+                }
+                Update::Frame(frame) => self.show(frame),
+                Update::Error(e) => self.message = Some(e),
+                Update::Message(m) => self.message = Some(m),
+                Update::Done(_) => {}
+            }
         }
     }
 
-    fn take(&mut self, (generation, update): Tracked) {
-        if generation != self.generation {
-            return;
-        }
-        match update {
-            Ok(reports) => self.reports.push(reports),
-            Err(e) => self.message = Some(e),
-        }
-    }
-
-    /// Waits until the worker has tracked every frame (or failed).
+    /// Waits until the worker has tracked every frame (or failed) and loaded the frame
+    /// shown.
     pub fn wait_done(&mut self) {
-        self.poll();
-        while self.tracked() < self.count && self.message.is_none() {
-            match self.updates.recv() {
-                Ok(update) => self.take(update),
-                Err(_) => break,
+        loop {
+            let updates = self.worker.wait_idle();
+            self.apply(updates);
+            self.request_frame();
+            if !self.worker.busy() {
+                break;
             }
         }
     }
@@ -164,35 +193,47 @@ impl BpApp {
     /// what was tracked before is dropped. An invalid setting leaves the old run and
     /// says why.
     pub fn restart(&mut self) {
-        match build_trackers(
-            &self.robot,
-            &self.model,
-            &self.trackers,
-            &self.params,
-            self.seed,
-        ) {
-            Ok(running) => {
-                if self.restarts.send(running).is_err() {
-                    self.message = Some("the tracking thread has stopped".into());
-                    return;
-                }
-                self.generation += 1;
-                self.reports.clear();
+        let spec = RunSpec {
+            trackers: self
+                .trackers
+                .iter()
+                .map(|(name, rule)| TrackerSpec::Bp {
+                    name: name.clone(),
+                    rule: *rule,
+                    params: self.params.clone(),
+                })
+                .collect(),
+            seed: self.seed,
+            ..self.spec.clone()
+        };
+        match spec.open_articulated(Some(self.model.clone())) {
+            Ok(run) => {
+                self.names = run.info().trackers.clone();
+                self.count = run.len();
+                self.replaced_at = Some(
+                    self.worker
+                        .send(Command::Replace(Box::new(Engine::new(run)))),
+                );
+                self.worker
+                    .send(Command::RunTo(self.count.saturating_sub(1)));
+                self.history = vec![Vec::new(); self.names.len()];
+                self.spec = spec;
                 self.frame = 0;
                 self.message = None;
             }
-            Err(e) => self.message = Some(e),
+            Err(e) => self.message = Some(e.to_string()),
         }
     }
 
-    /// Frames tracked so far.
+    /// Frames tracked so far (by every tracker).
     pub fn tracked(&self) -> usize {
-        self.reports.len()
+        self.history.iter().map(Vec::len).min().unwrap_or(0)
     }
 
     /// Shows frame `index` (clamped to the frames tracked).
     pub fn go_to(&mut self, index: usize) {
         self.frame = index.min(self.tracked().saturating_sub(1));
+        self.request_frame();
     }
 
     /// Selects a link by name; false when the robot has none of that name.
@@ -213,46 +254,62 @@ impl BpApp {
 
     /// Tracker `t`'s report of the selected link's node at the frame shown.
     pub fn selected_node(&self, t: usize) -> Option<&NodeReport> {
-        self.reports.get(self.frame)?.get(t)?.nodes.get(self.link)
+        self.history
+            .get(t)?
+            .get(self.frame)?
+            .report
+            .nodes
+            .get(self.link)
     }
 
-    /// Reads the frame to show when it changed.
-    fn load_shown(&mut self, ctx: &egui::Context) {
-        if self.shown_now().is_some() {
-            return;
+    /// What went wrong last, if anything.
+    pub fn message(&self) -> Option<&str> {
+        self.message.as_deref()
+    }
+
+    /// Asks the worker for the frame to show, unless it is there or asked for.
+    fn request_frame(&mut self) {
+        if self.shown_now().is_none() && self.frame_requested != Some(self.frame) {
+            self.worker.send(Command::LoadFrame(self.frame));
+            self.frame_requested = Some(self.frame);
         }
-        match self.sequence.frame(self.frame) {
-            Ok(frame) => {
-                let poses: Option<Vec<crate::Pose>> = self
-                    .robot
-                    .links
-                    .iter()
-                    .map(|l| frame.ground_truth(&l.name).copied())
-                    .collect();
-                let truth_m = poses
-                    .map(|p| self.robot.link_centres(&p))
-                    .unwrap_or_default();
-                let texture = frame.rgb.as_ref().map(|rgb| {
-                    let image = egui::ColorImage::from_rgb(
-                        [rgb.width as usize, rgb.height as usize],
-                        &rgb.rgb,
-                    );
-                    ctx.load_texture("articulated-frame", image, egui::TextureOptions::LINEAR)
-                });
-                self.shown = Some(Shown {
-                    index: self.frame,
-                    frame,
-                    truth_m,
-                    texture,
-                });
-            }
-            Err(e) => self.message = Some(format!("frame {}: {e}", self.frame)),
-        }
+    }
+
+    /// Keeps a loaded frame for showing, with its links' true centres.
+    fn show(&mut self, frame: Arc<Frame>) {
+        let poses: Option<Vec<crate::Pose>> = self
+            .robot
+            .links
+            .iter()
+            .map(|l| frame.ground_truth(&l.name).copied())
+            .collect();
+        let truth_m = poses
+            .map(|p| self.robot.link_centres(&p))
+            .unwrap_or_default();
+        self.shown = Some(Shown {
+            index: frame.index,
+            frame,
+            truth_m,
+            texture: None,
+        });
     }
 
     /// The frame read for showing, if it is the current one.
     fn shown_now(&self) -> Option<&Shown> {
         self.shown.as_ref().filter(|s| s.index == self.frame)
+    }
+
+    /// Uploads the shown frame's image once.
+    fn texture(&mut self, ctx: &egui::Context) {
+        if let Some(shown) = self.shown.as_mut()
+            && shown.texture.is_none()
+            && let Some(rgb) = shown.frame.rgb.as_ref()
+        {
+            let image =
+                egui::ColorImage::from_rgb([rgb.width as usize, rgb.height as usize], &rgb.rgb);
+            shown.texture =
+                Some(ctx.load_texture("articulated-frame", image, egui::TextureOptions::LINEAR));
+        }
     }
 
     /// Draws the whole debugger into `ui`.
@@ -262,9 +319,9 @@ impl BpApp {
             let last = self.tracked().saturating_sub(1);
             ui.label(format!(
                 "{}: frame {} of {} ({} tracked)",
-                self.sequence.name(),
+                self.sequence_name,
                 self.frame,
-                self.sequence.len(),
+                self.count,
                 self.tracked()
             ));
             let mut frame = self.frame;
@@ -290,8 +347,8 @@ impl BpApp {
             ui.colored_label(Color32::LIGHT_RED, m);
         }
         // The frame first, so that the table's errors are against its truth.
-        let ctx = ui.ctx().clone();
-        self.load_shown(&ctx);
+        self.request_frame();
+        self.texture(ui.ctx());
         self.node_table(ui);
         self.shares_plot(ui);
         self.image(ui);
@@ -357,7 +414,7 @@ impl BpApp {
                 ui.strong(h);
             }
             ui.end_row();
-            for (t, (name, _)) in self.trackers.iter().enumerate() {
+            for (t, name) in self.names.iter().enumerate() {
                 let Some(n) = self.selected_node(t) else {
                     continue;
                 };
@@ -389,16 +446,15 @@ impl BpApp {
             .include_y(0.0)
             .include_y(1.0)
             .show(ui, |plot| {
-                for (t, (name, _)) in self.trackers.iter().enumerate() {
+                for (t, name) in self.names.iter().enumerate() {
                     for (k, (share, label)) in
                         [(0, "α"), (1, "β"), (2, "γ")].into_iter().enumerate()
                     {
-                        let points: Vec<[f64; 2]> = self
-                            .reports
+                        let points: Vec<[f64; 2]> = self.history[t]
                             .iter()
                             .enumerate()
                             .filter_map(|(f, r)| {
-                                let n = r.get(t)?.nodes.get(self.link)?;
+                                let n = r.report.nodes.get(self.link)?;
                                 Some([f as f64, [n.alpha, n.beta, n.gamma][share]])
                             })
                             .collect();
@@ -447,8 +503,11 @@ impl BpApp {
                 .map(|q| rect.min + egui::vec2(q.x * scale, q.y * scale))
         };
         let truth_here = shown.truth_m.get(link).copied();
-        let reports = self.reports.get(self.frame).map_or(&[][..], Vec::as_slice);
-        for (t, r) in reports.iter().enumerate() {
+        let reports = self
+            .history
+            .iter()
+            .filter_map(|h| h.get(self.frame).map(|r| &r.report));
+        for (t, r) in reports.enumerate() {
             for n in &r.nodes {
                 if let Some(p) = to_screen(Vec3::from(n.estimate)) {
                     painter.circle_filled(p, 2.5, colour(t));
@@ -470,72 +529,6 @@ impl BpApp {
         if let Some(p) = truth_here.and_then(to_screen) {
             painter.circle_stroke(p, 8.0, Stroke::new(2.0, Color32::WHITE));
         }
-    }
-}
-
-/// The trackers of a run.
-fn build_trackers(
-    robot: &Robot,
-    model: &PairwiseModel,
-    trackers: &[(String, BpRule)],
-    params: &BpParams,
-    seed: u64,
-) -> Result<Vec<BpTracker>, String> {
-    trackers
-        .iter()
-        .map(|(name, rule)| {
-            BpTracker::new(name, robot, model.clone(), *rule, params.clone(), seed)
-                .map_err(|e| format!("{name}: {e}"))
-        })
-        .collect()
-}
-
-/// The worker: tracks `count` frames of `sequence` with `running`, sending each frame's
-/// reports; between frames (and once done) takes new trackers from `restarts` and starts
-/// again from the first frame. Ends when the app is gone.
-fn track(
-    sequence: Box<dyn Sequence>,
-    count: usize,
-    mut running: Vec<BpTracker>,
-    restarts: Receiver<Vec<BpTracker>>,
-    send: Sender<Tracked>,
-    repaint: impl Fn(),
-) {
-    let (mut generation, mut k) = (0u64, 0usize);
-    loop {
-        let next = if k >= count {
-            restarts.recv().map_err(|_| TryRecvError::Disconnected)
-        } else {
-            restarts.try_recv()
-        };
-        match next {
-            Ok(trackers) => {
-                running = trackers;
-                generation += 1;
-                k = 0;
-                continue;
-            }
-            Err(TryRecvError::Disconnected) => return,
-            Err(TryRecvError::Empty) => {}
-        }
-        let update = sequence
-            .frame(k)
-            .map_err(|e| format!("frame {k}: {e}"))
-            .and_then(|frame| {
-                running
-                    .iter_mut()
-                    .map(|t| {
-                        t.step(&frame)
-                            .map_err(|e| format!("{} at frame {k}: {e}", t.name()))
-                    })
-                    .collect::<Result<Vec<_>, _>>()
-            });
-        // After a failure, wait for a restart.
-        k = if update.is_ok() { k + 1 } else { count };
-        if send.send((generation, update)).is_err() {
-            return;
-        }
-        repaint();
     }
 }
 
@@ -592,6 +585,7 @@ pub fn articulated_snapshot(
         return Err(format!("the robot has no link `{name}`"));
     }
     app.go_to(frame);
+    app.wait_done();
     let renderer = super::snapshot_renderer().map_err(|e| e.to_string())?;
     let mut harness = egui_kittest::Harness::builder()
         .with_size(egui::vec2(size[0], size[1]))

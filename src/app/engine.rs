@@ -1,29 +1,29 @@
-//! The app's tracking engine: the trackers of a session stepped over a sequence, every
-//! frame's report and filter checkpoint kept, so that scrubbing back is a lookup and a
-//! rule edited at frame `k` re-runs that tracker from `k` on (earlier frames untouched).
+//! The debuggers' engine: a [`Run`] of the library's one frame loop with every tracker's
+//! records kept, so that scrubbing back is a lookup and a rule edited at frame `k` re-runs
+//! that tracker from `k` on (earlier frames untouched; the run keeps a checkpoint of
+//! every tracker after every frame).
 //!
 //! [`Engine`] is plain, synchronous and deterministic; [`EngineWorker`] runs one on its own
-//! thread behind a command channel, so the UI never waits on a tracker step.
+//! thread behind a command channel, so the UI never waits on a tracker step. Both are
+//! generic over the report: [`StepReport`] for the 6D debugger, [`BpReport`] for the
+//! articulated one.
 
-use std::collections::VecDeque;
 use std::sync::Arc;
 use std::sync::atomic::{AtomicUsize, Ordering};
 use std::sync::mpsc::{Receiver, Sender, channel};
 
+use crate::bp::BpReport;
 use crate::config::TrackerConfig;
 use crate::dataset::Frame;
-use crate::eval::ModelPoints;
-use crate::evidence::{DepthEvidence, EvidenceModel};
-use crate::filter::{FilterCheckpoint, ParticleFilter, RuleConfig};
-use crate::mesh::TriangleMesh;
-use crate::record::{RecordTarget, Recorder};
-use crate::session::{Mode, OpenedSequence, SessionError, evidence_model, learn_colours};
+use crate::filter::RuleConfig;
+use crate::record::{RecordTarget, Recorder, RunRecorder};
+use crate::run::{Observer, ObserverError, Run, RunError, RunReport, RunSpec, StepRecord};
 use crate::{Pose, StepReport};
 
 /// A failure of the engine, with the tracker and frame it happened at.
 #[derive(Debug, Clone, thiserror::Error)]
 pub enum EngineError {
-    /// Opening the sequence failed.
+    /// Opening the sequence or resolving the spec failed.
     #[error("{0}")]
     Open(String),
     /// Reading a frame failed.
@@ -47,314 +47,89 @@ pub enum EngineError {
     Config(String),
 }
 
-/// One tracker's outcome at one frame.
-#[derive(Debug, Clone, PartialEq)]
-pub struct StepRecord {
-    /// The filter's report.
-    pub report: StepReport,
-    /// ADD against the ground truth, metres (`None` without ground truth).
-    pub add_m: Option<f64>,
-    /// ADD-S against the ground truth, metres.
-    pub add_s_m: Option<f64>,
-    /// The rule in force at this frame (it changes where the user edited it).
-    pub rule: RuleConfig,
-}
-
-/// One tracker of a session with its history.
-struct TrackerRun {
-    filter: ParticleFilter,
-    steps: Vec<Arc<StepRecord>>,
-    /// `checkpoints[k]`: the filter's state after frame `k`.
-    checkpoints: Vec<FilterCheckpoint>,
-    /// The first frame that failed, when one did (the run stops there).
-    failed_at: Option<usize>,
-}
-
-/// What the engine is built from.
-#[derive(Debug, Clone)]
-pub struct EngineSpec {
-    /// Each tracker's name and config.
-    pub trackers: Vec<(String, TrackerConfig)>,
-    /// The run's seed.
-    pub seed: u64,
-    /// RGB-D or RGB evidence.
-    pub mode: Mode,
-}
-
-/// Frames kept in memory (the sequence is read again for older ones).
-const FRAME_CACHE: usize = 12;
-
-/// The trackers of a session over one sequence.
-pub struct Engine {
-    opened: OpenedSequence,
-    model_points: ModelPoints,
-    depth_evidence: Option<Arc<DepthEvidence>>,
-    trackers: Vec<TrackerRun>,
-    mode: Mode,
-    frames: VecDeque<Arc<Frame>>,
-    /// Set while the user waits on an edit: a long run stops at the next frame.
-    interrupt: Option<Arc<AtomicUsize>>,
-}
-
-impl Engine {
-    /// An engine for `spec` on an opened sequence.
-    pub fn new(opened: OpenedSequence, spec: &EngineSpec) -> Result<Self, EngineError> {
-        let colours = match (spec.mode, &opened.colours) {
-            (Mode::Rgbd, _) => None,
-            (Mode::Rgb, Some(c)) => Some(c.clone()),
-            (Mode::Rgb, None) => {
-                let first = opened.sequence.frame(0).map_err(|e| EngineError::Frame {
-                    frame: 0,
-                    message: e.to_string(),
-                })?;
-                Some(
-                    learn_colours(&first, &opened.object)
-                        .map_err(|e: SessionError| EngineError::Open(e.to_string()))?,
-                )
-            }
-        };
-        let (evidence, depth_evidence): (Arc<dyn EvidenceModel>, _) =
-            evidence_model(&opened.mesh, colours.as_ref());
-        let mut trackers = Vec::new();
-        for (name, config) in &spec.trackers {
-            let mut config = config.clone();
-            if spec.mode == Mode::Rgb {
-                config.candidate.depth_source = crate::filter::DepthSource::Uniform;
-            }
-            let filter = ParticleFilter::new(
-                name.clone(),
-                config,
-                &opened.object,
-                evidence.clone(),
-                spec.seed,
-            )
-            .map_err(|e| EngineError::Config(format!("tracker `{name}`: {e}")))?;
-            trackers.push(TrackerRun {
-                filter,
-                steps: Vec::new(),
-                checkpoints: Vec::new(),
-                failed_at: None,
-            });
+impl From<RunError> for EngineError {
+    fn from(e: RunError) -> Self {
+        match e {
+            RunError::Frame { index, source, .. } => EngineError::Frame {
+                frame: index,
+                message: source.to_string(),
+            },
+            RunError::Tracker {
+                tracker, source, ..
+            } => EngineError::Tracker {
+                tracker,
+                message: source.to_string(),
+            },
+            RunError::Spec(e) => EngineError::Open(e.to_string()),
+            other => EngineError::Config(other.to_string()),
         }
-        Ok(Self {
-            model_points: ModelPoints::new(opened.model_points.clone()),
-            opened,
-            depth_evidence,
-            trackers,
-            mode: spec.mode,
-            frames: VecDeque::new(),
-            interrupt: None,
-        })
     }
+}
 
-    /// The number of frames of the sequence.
-    pub fn len(&self) -> usize {
-        self.opened.sequence.len()
+/// The reports the debuggers show, with how a recording of them is made.
+pub trait EngineReport: RunReport {
+    /// The observer writing a run of these reports to `recorder`.
+    fn recorder(recorder: Recorder, run: &Run<Self>) -> RunRecorder;
+}
+
+impl EngineReport for StepReport {
+    fn recorder(recorder: Recorder, run: &Run<Self>) -> RunRecorder {
+        RunRecorder::for_object(recorder, run, false)
     }
+}
 
-    /// True for an empty sequence.
-    pub fn is_empty(&self) -> bool {
-        self.len() == 0
+impl EngineReport for BpReport {
+    fn recorder(recorder: Recorder, run: &Run<Self>) -> RunRecorder {
+        RunRecorder::for_robot(recorder, run)
+    }
+}
+
+/// Keeps each tracker's records by frame and passes each new one on.
+struct History<'a, R: RunReport, F> {
+    history: &'a mut [Vec<Arc<StepRecord<R>>>],
+    on_step: F,
+}
+
+impl<R: RunReport, F: FnMut(usize, &Arc<StepRecord<R>>)> Observer<R> for History<'_, R, F> {
+    fn step(
+        &mut self,
+        tracker: usize,
+        _frame: &Frame,
+        record: &Arc<StepRecord<R>>,
+    ) -> Result<(), ObserverError> {
+        if let Some(h) = self.history.get_mut(tracker) {
+            h.truncate(record.report.frame());
+            h.push(record.clone());
+        }
+        (self.on_step)(tracker, record);
+        Ok(())
+    }
+}
+
+/// The trackers of a session over one sequence, with their records.
+pub struct Engine<R: RunReport = StepReport> {
+    run: Run<R>,
+    history: Vec<Vec<Arc<StepRecord<R>>>>,
+}
+
+impl<R: RunReport> std::fmt::Debug for Engine<R> {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("Engine").field("run", &self.run).finish()
+    }
+}
+
+impl Engine<StepReport> {
+    /// Resolves `spec` (exactly as `beliefscope run` does) into an engine.
+    pub fn open(spec: &RunSpec) -> Result<Self, EngineError> {
+        let run = spec
+            .open_object()
+            .map_err(|e| EngineError::Open(e.to_string()))?;
+        Ok(Self::new(run))
     }
 
     /// The tracked object.
     pub fn object(&self) -> &str {
-        &self.opened.object
-    }
-
-    /// The tracked object's mesh.
-    pub fn mesh(&self) -> &TriangleMesh {
-        &self.opened.mesh
-    }
-
-    /// The depth evidence model (RGB-D mode), for explanations.
-    pub fn depth_evidence(&self) -> Option<Arc<DepthEvidence>> {
-        self.depth_evidence.clone()
-    }
-
-    /// The trackers' names.
-    pub fn tracker_names(&self) -> Vec<String> {
-        self.trackers
-            .iter()
-            .map(|t| t.filter.name().to_string())
-            .collect()
-    }
-
-    /// Tracker `t`'s current config.
-    pub fn config(&self, t: usize) -> Option<&TrackerConfig> {
-        self.trackers.get(t).map(|r| r.filter.config())
-    }
-
-    /// Tracker `t`'s records so far, one per frame from 0.
-    pub fn steps(&self, t: usize) -> &[Arc<StepRecord>] {
-        self.trackers.get(t).map_or(&[], |r| &r.steps)
-    }
-
-    /// Frame `index` as the user sees it (with depth, ground truth and detections).
-    pub fn frame(&mut self, index: usize) -> Result<Arc<Frame>, EngineError> {
-        if let Some(f) = self.frames.iter().find(|f| f.index == index) {
-            return Ok(f.clone());
-        }
-        let frame = self
-            .opened
-            .sequence
-            .frame(index)
-            .map_err(|e| EngineError::Frame {
-                frame: index,
-                message: e.to_string(),
-            })?;
-        let frame = Arc::new(frame);
-        if self.frames.len() >= FRAME_CACHE {
-            self.frames.pop_front();
-        }
-        self.frames.push_back(frame.clone());
-        Ok(frame)
-    }
-
-    /// Runs every tracker up to and including frame `last` (clamped to the sequence),
-    /// calling `on_step(tracker, record)` after each step. Stops a tracker at its first
-    /// failing frame and returns that error (the others go on).
-    pub fn run_to(
-        &mut self,
-        last: usize,
-        mut on_step: impl FnMut(usize, &Arc<StepRecord>),
-    ) -> Result<(), EngineError> {
-        let last = last.min(self.len().saturating_sub(1));
-        let mut first_error = None;
-        let start = self
-            .trackers
-            .iter()
-            .map(|t| t.steps.len())
-            .min()
-            .unwrap_or(0);
-        for index in start..=last {
-            if self
-                .interrupt
-                .as_ref()
-                .is_some_and(|f| f.load(Ordering::SeqCst) > 0)
-            {
-                // An edit is waiting: it runs next, and re-runs up to where this run was
-                // going (see `EngineWorker`).
-                break;
-            }
-            if self.trackers.iter().all(|t| t.steps.len() > index) {
-                continue;
-            }
-            let shown = self.frame(index)?;
-            let mut tracked = (*shown).clone();
-            if self.mode == Mode::Rgb {
-                tracked.depth = None;
-            }
-            let truth = shown.ground_truth(&self.opened.object).copied();
-            for (t, run) in self.trackers.iter_mut().enumerate() {
-                if run.steps.len() != index || run.failed_at.is_some() {
-                    continue;
-                }
-                match run.filter.step(&tracked) {
-                    Ok(report) => {
-                        let record = Arc::new(StepRecord {
-                            add_m: truth.map(|g| self.model_points.add(&report.estimate, &g)),
-                            add_s_m: truth.map(|g| self.model_points.add_s(&report.estimate, &g)),
-                            rule: run.filter.config().rule.clone(),
-                            report,
-                        });
-                        run.checkpoints.push(run.filter.checkpoint());
-                        on_step(t, &record);
-                        run.steps.push(record);
-                    }
-                    Err(e) => {
-                        run.failed_at = Some(index);
-                        first_error.get_or_insert(EngineError::Tracker {
-                            tracker: run.filter.name().to_string(),
-                            message: e.to_string(),
-                        });
-                    }
-                }
-            }
-        }
-        first_error.map_or(Ok(()), Err)
-    }
-
-    /// Replaces tracker `t`'s rule from frame `from` on: its records from `from` are
-    /// dropped and its filter is put back to its state after frame `from − 1`, so the next
-    /// [`Engine::run_to`] re-runs it from `from` with the new rule. Frames before `from`
-    /// are unchanged.
-    pub fn set_rule(&mut self, t: usize, from: usize, rule: RuleConfig) -> Result<(), EngineError> {
-        let run = self
-            .trackers
-            .get_mut(t)
-            .ok_or_else(|| EngineError::Config(format!("there is no tracker {t}")))?;
-        let from = from.min(run.steps.len());
-        run.steps.truncate(from);
-        run.checkpoints.truncate(from);
-        run.failed_at = None;
-        match run.checkpoints.last() {
-            Some(c) => run.filter.restore(c),
-            None => run.filter.reset(),
-        }
-        run.filter
-            .set_rule(rule)
-            .map_err(|e| EngineError::Config(format!("tracker `{}`: {e}", run.filter.name())))
-    }
-
-    /// Writes every frame run so far (by any tracker) with each tracker's steps to a Rerun
-    /// recording, flushed; returns where it went.
-    pub fn record(&mut self, target: &RecordTarget) -> Result<String, EngineError> {
-        let fail = |e: crate::record::RecordError| EngineError::Config(format!("recording: {e}"));
-        if let RecordTarget::Save(path) = target
-            && let Some(dir) = path.parent().filter(|d| !d.as_os_str().is_empty())
-        {
-            std::fs::create_dir_all(dir).map_err(|e| {
-                EngineError::Config(format!("recording: creating {}: {e}", dir.display()))
-            })?;
-        }
-        let name = format!("{}-{}", self.opened.sequence.name(), self.opened.object);
-        let recorder = Recorder::open(target, &name).map_err(fail)?;
-        let frames = self
-            .trackers
-            .iter()
-            .map(|t| t.steps.len())
-            .max()
-            .unwrap_or(0);
-        let names = self.tracker_names();
-        let result = (|| {
-            for index in 0..frames {
-                let frame = self.frame(index)?;
-                if index == 0 {
-                    let pairs: Vec<(&str, &str)> = names
-                        .iter()
-                        .map(|n| (n.as_str(), self.opened.object.as_str()))
-                        .collect();
-                    recorder
-                        .log_scene(
-                            &frame.camera,
-                            &[(self.opened.object.as_str(), &self.opened.mesh)],
-                            &pairs,
-                        )
-                        .map_err(fail)?;
-                }
-                recorder.log_frame(&frame).map_err(fail)?;
-                for (t, run) in self.trackers.iter().enumerate() {
-                    let Some(record) = run.steps.get(index) else {
-                        continue;
-                    };
-                    recorder
-                        .log_step(&record.report, &frame.camera, t)
-                        .map_err(fail)?;
-                    if let (Some(add), Some(add_s)) = (record.add_m, record.add_s_m) {
-                        recorder
-                            .log_error(&record.report.tracker, add, add_s)
-                            .map_err(fail)?;
-                    }
-                }
-            }
-            Ok(())
-        })();
-        // Flushed even when a frame failed: what was written stays readable.
-        let flushed = recorder.flush().map_err(fail);
-        result?;
-        flushed?;
-        Ok(recorder.target().to_string())
+        &self.run.subject().object
     }
 
     /// The pose of particle `particle` of tracker `t` at frame `frame`.
@@ -368,9 +143,138 @@ impl Engine {
     }
 }
 
+impl<R: EngineReport> Engine<R>
+where
+    RunRecorder: Observer<R>,
+{
+    /// Writes every frame run so far (by any tracker) with each tracker's steps to a Rerun
+    /// recording, flushed; returns where it went.
+    pub fn record(&mut self, target: &RecordTarget) -> Result<String, EngineError> {
+        let fail = |e: crate::record::RecordError| EngineError::Config(format!("recording: {e}"));
+        if let RecordTarget::Save(path) = target
+            && let Some(dir) = path.parent().filter(|d| !d.as_os_str().is_empty())
+        {
+            std::fs::create_dir_all(dir).map_err(|e| {
+                EngineError::Config(format!("recording: creating {}: {e}", dir.display()))
+            })?;
+        }
+        let info = self.run.info();
+        let name = format!("{}-{}", info.sequence_name, info.trackers.join("-"));
+        let recorder = Recorder::open(target, &name).map_err(fail)?;
+        let mut observer = R::recorder(recorder, &self.run);
+        let result = self.run.replay(&self.history, &mut [&mut observer]);
+        // Flushed even when a frame failed: what was written stays readable.
+        let flushed = observer.recorder().flush().map_err(fail);
+        result?;
+        flushed?;
+        Ok(observer.recorder().target().to_string())
+    }
+}
+
+impl<R: RunReport> Engine<R> {
+    /// An engine over `run` (its checkpoints kept from now on).
+    pub fn new(run: Run<R>) -> Self {
+        let n = run.info().trackers.len();
+        Self {
+            run: run.keep_checkpoints(true),
+            history: vec![Vec::new(); n],
+        }
+    }
+
+    /// The run (its spec, its subject).
+    pub fn run(&self) -> &Run<R> {
+        &self.run
+    }
+
+    /// The number of frames of the run.
+    pub fn len(&self) -> usize {
+        self.run.len()
+    }
+
+    /// True for an empty run.
+    pub fn is_empty(&self) -> bool {
+        self.run.is_empty()
+    }
+
+    /// The trackers' names.
+    pub fn tracker_names(&self) -> Vec<String> {
+        self.run.info().trackers.clone()
+    }
+
+    /// Tracker `t`'s current particle-filter config (`None` for other trackers).
+    pub fn config(&self, t: usize) -> Option<&TrackerConfig> {
+        self.run.config(t)
+    }
+
+    /// Tracker `t`'s records so far, one per frame from 0.
+    pub fn steps(&self, t: usize) -> &[Arc<StepRecord<R>>] {
+        self.history.get(t).map_or(&[], |h| h.as_slice())
+    }
+
+    /// Frame `index` as the trackers' loop prepared it (with depth, ground truth and
+    /// detections).
+    pub fn frame(&mut self, index: usize) -> Result<Arc<Frame>, EngineError> {
+        Ok(self.run.frame(index)?)
+    }
+
+    /// Runs every tracker up to and including frame `last` (clamped to the run), calling
+    /// `on_step(tracker, record)` after each step. A tracker stops at its first failing
+    /// frame (the error is returned, the others go on).
+    pub fn run_to(
+        &mut self,
+        last: usize,
+        on_step: impl FnMut(usize, &Arc<StepRecord<R>>),
+    ) -> Result<(), EngineError> {
+        let mut history = History {
+            history: &mut self.history,
+            on_step,
+        };
+        self.run.run_to(last, &mut [&mut history])?;
+        Ok(())
+    }
+
+    /// Replaces tracker `t`'s rule from frame `from` on: its records from `from` are
+    /// dropped and it is put back to its state after frame `from − 1`, so the next
+    /// [`Engine::run_to`] re-runs it from `from` with the new rule. Frames before `from`
+    /// are unchanged.
+    pub fn set_rule(&mut self, t: usize, from: usize, rule: RuleConfig) -> Result<(), EngineError> {
+        let name = self
+            .run
+            .info()
+            .trackers
+            .get(t)
+            .cloned()
+            .ok_or_else(|| EngineError::Config(format!("there is no tracker {t}")))?;
+        let Some(config) = self.run.config(t) else {
+            return Err(EngineError::Config(format!(
+                "tracker `{name}` has no reinvigoration rule to edit"
+            )));
+        };
+        let candidate = TrackerConfig {
+            rule: rule.clone(),
+            ..config.clone()
+        };
+        candidate.validate().map_err(|(key, reason)| {
+            EngineError::Config(format!("tracker `{name}`: key `{key}` {reason}"))
+        })?;
+        let from = from.min(self.steps(t).len());
+        self.run.rewind(t, from)?;
+        if let Some(h) = self.history.get_mut(t) {
+            h.truncate(from);
+        }
+        self.run.set_rule(t, rule)?;
+        Ok(())
+    }
+
+    /// Puts a stop condition on the run (see [`Run::set_stop`]).
+    fn set_stop(&mut self, stop: impl Fn() -> bool + Send + Sync + 'static) {
+        self.run.set_stop(stop);
+    }
+}
+
 /// What the UI asks the worker for.
-#[derive(Debug, Clone)]
-pub enum Command {
+#[derive(Debug)]
+pub enum Command<R: RunReport = StepReport> {
     /// Run every tracker up to this frame.
     RunTo(usize),
     /// Load this frame for display.
@@ -388,17 +292,19 @@ pub enum Command {
     },
     /// Write everything run so far to a Rerun recording.
     Record(RecordTarget),
+    /// Start over with another engine (new trackers); what the old one ran is dropped.
+    Replace(Box<Engine<R>>),
 }
 
 /// What the worker tells the UI.
 #[derive(Debug, Clone)]
-pub enum Update {
+pub enum Update<R: RunReport = StepReport> {
     /// A tracker finished a frame.
     Step {
         /// The tracker.
         tracker: usize,
         /// What it produced.
-        record: Arc<StepRecord>,
+        record: Arc<StepRecord<R>>,
     },
     /// A tracker's records from `from` on are gone (its rule changed).
     Truncate {
@@ -418,94 +324,34 @@ pub enum Update {
 }
 
 /// An [`Engine`] on its own thread.
-pub struct EngineWorker {
-    commands: Option<Sender<(u64, Command)>>,
-    /// Rule edits sent and not yet started: while there is one, a running `RunTo` stops
-    /// early so that the edit does not wait behind it.
-    edits: Arc<AtomicUsize>,
-    updates: Receiver<Update>,
+pub struct EngineWorker<R: EngineReport = StepReport> {
+    commands: Option<Sender<(u64, Command<R>)>>,
+    /// Edits and replacements sent and not yet started: while there is one, a running
+    /// `RunTo` stops early so that it does not wait behind it.
+    pending: Arc<AtomicUsize>,
+    updates: Receiver<Update<R>>,
     sent: u64,
     done: u64,
     thread: Option<std::thread::JoinHandle<()>>,
 }
 
-impl EngineWorker {
+impl<R: EngineReport> EngineWorker<R>
+where
+    RunRecorder: Observer<R>,
+{
     /// Starts `engine` on a thread; `wake` is called after each update (to repaint the UI).
-    pub fn spawn(mut engine: Engine, wake: impl Fn() + Send + 'static) -> Self {
-        let edits = Arc::new(AtomicUsize::new(0));
-        engine.interrupt = Some(edits.clone());
-        let pending = edits.clone();
-        let (command_tx, command_rx) = channel::<(u64, Command)>();
-        let (update_tx, update_rx) = channel::<Update>();
+    pub fn spawn(engine: Engine<R>, wake: impl Fn() + Send + 'static) -> Self {
+        let pending = Arc::new(AtomicUsize::new(0));
+        let (command_tx, command_rx) = channel::<(u64, Command<R>)>();
+        let (update_tx, update_rx) = channel::<Update<R>>();
+        let flag = pending.clone();
         let thread = std::thread::Builder::new()
             .name("beliefscope-engine".into())
-            .spawn(move || {
-                let send = |u: Update| {
-                    let _ = update_tx.send(u);
-                    wake();
-                };
-                while let Ok((seq, command)) = command_rx.recv() {
-                    match command {
-                        Command::RunTo(last) => {
-                            let result = engine.run_to(last, |tracker, record| {
-                                send(Update::Step {
-                                    tracker,
-                                    record: record.clone(),
-                                });
-                            });
-                            if let Err(e) = result {
-                                send(Update::Error(e.to_string()));
-                            }
-                        }
-                        Command::Record(target) => match engine.record(&target) {
-                            Ok(where_to) => {
-                                send(Update::Message(format!("recording written to {where_to}")))
-                            }
-                            Err(e) => send(Update::Error(e.to_string())),
-                        },
-                        Command::LoadFrame(index) => match engine.frame(index) {
-                            Ok(f) => send(Update::Frame(f)),
-                            Err(e) => send(Update::Error(e.to_string())),
-                        },
-                        Command::SetRule {
-                            tracker,
-                            from,
-                            rule,
-                            rerun_to,
-                        } => {
-                            pending.fetch_sub(1, Ordering::SeqCst);
-                            let forward = |t: usize, record: &Arc<StepRecord>| {
-                                send(Update::Step {
-                                    tracker: t,
-                                    record: record.clone(),
-                                });
-                            };
-                            // The edit applies from `from`: the frames before it are run
-                            // first (a run cut short for this edit may not have reached
-                            // them), so the result does not depend on when it arrived.
-                            if let Some(last) = from.checked_sub(1)
-                                && let Err(e) = engine.run_to(last, forward)
-                            {
-                                send(Update::Error(e.to_string()));
-                            }
-                            match engine.set_rule(tracker, from, rule) {
-                                Ok(()) => {
-                                    send(Update::Truncate { tracker, from });
-                                    if let Err(e) = engine.run_to(rerun_to, forward) {
-                                        send(Update::Error(e.to_string()));
-                                    }
-                                }
-                                Err(e) => send(Update::Error(e.to_string())),
-                            }
-                        }
-                    }
-                    send(Update::Done(seq));
-                }
-            })
+            .spawn(move || work(engine, flag, command_rx, update_tx, wake))
             .ok();
         Self {
             commands: Some(command_tx),
-            edits,
+            pending,
             updates: update_rx,
             sent: 0,
             done: 0,
@@ -513,19 +359,20 @@ impl EngineWorker {
         }
     }
 
-    /// Queues a command.
-    pub fn send(&mut self, command: Command) {
+    /// Queues a command; returns its sequence number.
+    pub fn send(&mut self, command: Command<R>) -> u64 {
         self.sent += 1;
-        if matches!(command, Command::SetRule { .. }) {
-            self.edits.fetch_add(1, Ordering::SeqCst);
+        if matches!(command, Command::SetRule { .. } | Command::Replace(_)) {
+            self.pending.fetch_add(1, Ordering::SeqCst);
         }
         if let Some(tx) = &self.commands {
             let _ = tx.send((self.sent, command));
         }
+        self.sent
     }
 
     /// The updates that have arrived, without waiting.
-    pub fn poll(&mut self) -> Vec<Update> {
+    pub fn poll(&mut self) -> Vec<Update<R>> {
         let mut out = Vec::new();
         while let Ok(u) = self.updates.try_recv() {
             if let Update::Done(seq) = u {
@@ -543,7 +390,7 @@ impl EngineWorker {
 
     /// Waits until every command sent so far is done and returns all updates (for tests,
     /// snapshots and scripted runs; the UI itself only polls).
-    pub fn wait_idle(&mut self) -> Vec<Update> {
+    pub fn wait_idle(&mut self) -> Vec<Update<R>> {
         let mut out = self.poll();
         while self.busy() {
             match self.updates.recv() {
@@ -560,10 +407,87 @@ impl EngineWorker {
     }
 }
 
-impl Drop for EngineWorker {
+/// The worker thread: runs each command on `engine` in order.
+fn work<R: EngineReport>(
+    mut engine: Engine<R>,
+    pending: Arc<AtomicUsize>,
+    commands: Receiver<(u64, Command<R>)>,
+    updates: Sender<Update<R>>,
+    wake: impl Fn(),
+) where
+    RunRecorder: Observer<R>,
+{
+    let interrupt = |engine: &mut Engine<R>| {
+        let flag = pending.clone();
+        engine.set_stop(move || flag.load(Ordering::SeqCst) > 0);
+    };
+    interrupt(&mut engine);
+    let send = |u: Update<R>| {
+        let _ = updates.send(u);
+        wake();
+    };
+    let forward = |t: usize, record: &Arc<StepRecord<R>>| {
+        send(Update::Step {
+            tracker: t,
+            record: record.clone(),
+        });
+    };
+    while let Ok((seq, command)) = commands.recv() {
+        match command {
+            Command::RunTo(last) => {
+                if let Err(e) = engine.run_to(last, forward) {
+                    send(Update::Error(e.to_string()));
+                }
+            }
+            Command::Record(target) => match engine.record(&target) {
+                Ok(where_to) => send(Update::Message(format!("recording written to {where_to}"))),
+                Err(e) => send(Update::Error(e.to_string())),
+            },
+            Command::LoadFrame(index) => match engine.frame(index) {
+                Ok(f) => send(Update::Frame(f)),
+                Err(e) => send(Update::Error(e.to_string())),
+            },
+            Command::Replace(next) => {
+                pending.fetch_sub(1, Ordering::SeqCst);
+                engine = *next;
+                interrupt(&mut engine);
+            }
+            Command::SetRule {
+                tracker,
+                from,
+                rule,
+                rerun_to,
+            } => {
+                pending.fetch_sub(1, Ordering::SeqCst);
+                // The edit applies from `from`: the frames before it are run first (a run
+                // cut short for this edit may not have reached them), so the result does
+                // not depend on when it arrived.
+                if let Some(last) = from.checked_sub(1)
+                    && let Err(e) = engine.run_to(last, forward)
+                {
+                    send(Update::Error(e.to_string()));
+                }
+                match engine.set_rule(tracker, from, rule) {
+                    Ok(()) => {
+                        send(Update::Truncate { tracker, from });
+                        if let Err(e) = engine.run_to(rerun_to, forward) {
+                            send(Update::Error(e.to_string()));
+                        }
+                    }
+                    Err(e) => send(Update::Error(e.to_string())),
+                }
+            }
+        }
+        send(Update::Done(seq));
+    }
+}
+
+impl<R: EngineReport> Drop for EngineWorker<R> {
     fn drop(&mut self) {
-        // Closing the channel ends the thread after its current command.
+        // Closing the channel ends the thread after its current command, which stops at
+        // the next frame.
         self.commands = None;
+        self.pending.fetch_add(1, Ordering::SeqCst);
         if let Some(t) = self.thread.take() {
             let _ = t.join();
         }

@@ -18,7 +18,7 @@ use std::sync::Arc;
 use glam::Vec3;
 use serde::{Deserialize, Serialize};
 
-pub use engine::{Engine, EngineError, EngineSpec, EngineWorker, StepRecord};
+pub use engine::{Engine, EngineError, EngineReport, EngineWorker};
 pub use view3d::{OrbitCamera, PointPipeline, PointsCallback, ScenePoint};
 
 use crate::TrackerConfig;
@@ -26,94 +26,11 @@ use crate::dataset::Frame;
 use crate::evidence::{DepthEvidence, Explanation};
 use crate::filter::RuleConfig;
 use crate::mesh::{TriangleMesh, simplify_to_budget};
-use crate::session::{Mode, open_sequence};
+use crate::run::{RunSpec, TrackerSpec};
 use engine::{Command, Update};
 
-/// What the app opens: the same names as `beliefscope run`.
-#[derive(Debug, Clone, PartialEq)]
-pub struct AppOptions {
-    /// The sequence spec (`builtin:NAME`, a YCB-Video or BOP scene folder).
-    pub sequence: String,
-    /// The tracked object (default: the sequence's first).
-    pub object: Option<String>,
-    /// Folder of the object models.
-    pub models: Option<PathBuf>,
-    /// The trackers (rule names).
-    pub trackers: Vec<String>,
-    /// A tracker config file; its rule applies to the tracker of that rule.
-    pub config: Option<PathBuf>,
-    /// Particles per tracker (overrides the config).
-    pub particles: Option<usize>,
-    /// The seed.
-    pub seed: u64,
-    /// RGB-D or RGB evidence.
-    pub mode: Mode,
-}
-
-impl Default for AppOptions {
-    /// The embedded default: the occluded mug, CH-PF against SRL and AugMCL, N = 200.
-    fn default() -> Self {
-        Self {
-            sequence: "builtin:occluded-mug".into(),
-            object: None,
-            models: None,
-            trackers: vec!["chpf".into(), "srl".into(), "augmcl".into()],
-            config: None,
-            particles: Some(200),
-            seed: 0,
-            mode: Mode::Rgbd,
-        }
-    }
-}
-
-impl AppOptions {
-    /// Each tracker's config: the defaults, the file's rule for the tracker of that rule,
-    /// the particle count.
-    pub fn tracker_configs(&self) -> Result<Vec<(String, TrackerConfig)>, EngineError> {
-        let base = match &self.config {
-            Some(path) => {
-                TrackerConfig::load(path).map_err(|e| EngineError::Config(e.to_string()))?
-            }
-            None => TrackerConfig::default(),
-        };
-        let mut out = Vec::new();
-        for name in &self.trackers {
-            let mut config = base.for_rule(name, self.config.is_some()).ok_or_else(|| {
-                EngineError::Config(format!(
-                    "unknown tracker `{name}` (the app runs the rules of `beliefscope rules`)"
-                ))
-            })?;
-            if let Some(n) = self.particles {
-                config.particles = n;
-            }
-            config.validate().map_err(|(key, reason)| {
-                EngineError::Config(format!("`{name}`: {key} {reason}"))
-            })?;
-            out.push((name.clone(), config));
-        }
-        if out.is_empty() {
-            return Err(EngineError::Config("no tracker to run".into()));
-        }
-        Ok(out)
-    }
-
-    /// Opens the sequence and builds the engine.
-    pub fn engine(&self) -> Result<Engine, EngineError> {
-        let opened = open_sequence(
-            &self.sequence,
-            self.object.as_deref(),
-            self.models.as_deref(),
-            self.mode,
-        )
-        .map_err(|e| EngineError::Open(e.to_string()))?;
-        let spec = EngineSpec {
-            trackers: self.tracker_configs()?,
-            seed: self.seed,
-            mode: self.mode,
-        };
-        Engine::new(opened, &spec)
-    }
-}
+/// One 6D tracker's outcome at one frame, as the debugger keeps it.
+pub type StepRecord = crate::run::StepRecord<crate::StepReport>;
 
 /// Which per-particle value colours the particles.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
@@ -227,13 +144,17 @@ struct Selection {
     particle: usize,
     explanation: Option<Explanation>,
     texture: Option<egui::TextureHandle>,
+    /// The particle's silhouette on the image (for a PoseRBPF particle: its best bin's
+    /// template at its translation).
+    outline_px: Vec<glam::Vec2>,
 }
 
 /// The app's state: what the worker has produced so far and what the user looks at.
 pub struct App {
     worker: EngineWorker,
     names: Vec<String>,
-    configs: Vec<TrackerConfig>,
+    /// Each tracker as it runs now (a rule edit changes its config).
+    trackers: Vec<TrackerSpec>,
     /// Per tracker, its records by frame.
     history: Vec<Vec<Arc<StepRecord>>>,
     len: usize,
@@ -271,31 +192,26 @@ struct Outline {
 }
 
 impl App {
-    /// Opens the app on `options`; `wake` is called when the worker has news (eframe passes
-    /// `request_repaint`).
-    pub fn new(
-        options: &AppOptions,
-        wake: impl Fn() + Send + 'static,
-    ) -> Result<Self, EngineError> {
-        let engine = options.engine()?;
+    /// Opens the app on `spec` (resolved exactly as `beliefscope run` resolves it); `wake`
+    /// is called when the worker has news (eframe passes `request_repaint`).
+    pub fn new(spec: &RunSpec, wake: impl Fn() + Send + 'static) -> Result<Self, EngineError> {
+        let engine = Engine::open(spec)?;
         let names = engine.tracker_names();
-        let configs = (0..names.len())
-            .filter_map(|t| engine.config(t).cloned())
-            .collect();
         let len = engine.len();
-        let object = engine.object().to_string();
-        let outline_mesh = simplify_to_budget(engine.mesh(), 1500);
+        let subject = engine.run().subject();
+        let object = subject.object.clone();
+        let outline_mesh = simplify_to_budget(&subject.mesh, 1500);
         let mut rng = <rand_xoshiro::Xoshiro256PlusPlus as rand::SeedableRng>::seed_from_u64(0);
-        let surface = engine.mesh().sample_surface(300, &mut rng);
-        let depth_evidence = engine.depth_evidence();
+        let surface = subject.mesh.sample_surface(300, &mut rng);
+        let depth_evidence = subject.depth_evidence.clone();
         let n = names.len();
         let mut app = Self {
             worker: EngineWorker::spawn(engine, wake),
             names,
-            configs,
+            trackers: spec.trackers.clone(),
             history: vec![Vec::new(); n],
             len,
-            sequence: options.sequence.clone(),
+            sequence: spec.sequence.clone(),
             object,
             outline_mesh,
             surface,
@@ -345,9 +261,18 @@ impl App {
         &self.names
     }
 
-    /// Tracker `t`'s current config (as its rule panel shows it).
+    /// Tracker `t`'s current particle-filter config (as its rule panel shows it; `None`
+    /// for the PoseRBPF baselines).
     pub fn config(&self, t: usize) -> Option<&TrackerConfig> {
-        self.configs.get(t)
+        match self.trackers.get(t)? {
+            TrackerSpec::Filter { config, .. } => Some(config),
+            _ => None,
+        }
+    }
+
+    /// Tracker `t` as it runs now.
+    pub fn tracker(&self, t: usize) -> Option<&TrackerSpec> {
+        self.trackers.get(t)
     }
 
     /// Tracker `t`'s records received so far.
@@ -395,7 +320,7 @@ impl App {
     /// Replaces tracker `t`'s rule from the current frame on: its frames before stay, the
     /// rest are re-run on the worker.
     pub fn set_rule(&mut self, t: usize, rule: RuleConfig) {
-        let Some(config) = self.configs.get_mut(t) else {
+        let Some(TrackerSpec::Filter { config, .. }) = self.trackers.get_mut(t) else {
             return;
         };
         let candidate = TrackerConfig {
@@ -634,8 +559,8 @@ pub(crate) fn native_options(title: &str, size: [f32; 2]) -> eframe::NativeOptio
     }
 }
 
-/// Opens the app in a window (`beliefscope view`).
-pub fn run_native(options: AppOptions) -> Result<(), EngineError> {
+/// Opens the app on `spec` in a window (`beliefscope view`), at frame `start`.
+pub fn run_native(spec: RunSpec, start: usize) -> Result<(), EngineError> {
     let native = native_options("beliefscope", [1400.0, 900.0]);
     let mut failure: Option<EngineError> = None;
     let failure_slot = &mut failure;
@@ -647,13 +572,14 @@ pub fn run_native(options: AppOptions) -> Result<(), EngineError> {
                 PointPipeline::install(render_state);
             }
             let ctx = cc.egui_ctx.clone();
-            let mut app = match App::new(&options, move || ctx.request_repaint()) {
+            let mut app = match App::new(&spec, move || ctx.request_repaint()) {
                 Ok(app) => app,
                 Err(e) => {
                     *failure_slot = Some(e.clone());
                     return Err(Box::new(e));
                 }
             };
+            app.go_to(start);
             if let Some(storage) = cc.storage
                 && let Some(settings) = eframe::get_value::<Settings>(storage, SETTINGS_KEY)
             {
@@ -764,17 +690,21 @@ pub fn harness(
         .build_ui_state(move |ui, app: &mut App| panel.show(app, ui), app))
 }
 
-/// Renders `panel` of the app on `options` at frame `frame` to RGBA pixels (width,
-/// height, bytes): the trackers are run up to that frame first.
+/// Runs the app on `spec` up to frame `frame` (headless) and returns it, idle: what
+/// [`snapshot`] renders, and whose records `snapshot --reports` writes.
+pub fn app_at(spec: &RunSpec, frame: usize) -> Result<App, EngineError> {
+    let mut app = App::new(spec, || {})?.with_timings(false);
+    app.go_to(frame);
+    app.wait_idle();
+    Ok(app)
+}
+
+/// Renders `panel` of `app` (see [`app_at`]) to RGBA pixels (width, height, bytes).
 pub fn snapshot(
-    options: &AppOptions,
-    frame: usize,
+    app: App,
     panel: Panel,
     size: [f32; 2],
 ) -> Result<(u32, u32, Vec<u8>), EngineError> {
-    let mut app = App::new(options, || {})?.with_timings(false);
-    app.go_to(frame);
-    app.wait_idle();
     let mut harness = harness(app, panel, size)?;
     harness.run_steps(2);
     harness.state_mut().wait_idle();

@@ -360,6 +360,17 @@ pub(super) fn image_view(app: &mut App, ui: &mut egui::Ui) {
     }
     if let Some(sel) = &app.selection
         && sel.frame == app.current
+    {
+        for p in &sel.outline_px {
+            painter.rect_filled(
+                Rect::from_center_size(to_screen(*p), Vec2::splat(1.5)),
+                0.0,
+                Color32::WHITE,
+            );
+        }
+    }
+    if let Some(sel) = &app.selection
+        && sel.frame == app.current
         && let Some(r) = app.history.get(sel.tracker).and_then(|h| h.get(sel.frame))
         && let Some(p) = r.report.particles.get(sel.particle)
         && let Some(px) = camera.project(p.camera_from_object.translation)
@@ -410,6 +421,13 @@ fn particle_numbers(ui: &mut egui::Ui, tracker: &str, record: &super::StepRecord
         ui.label("from");
         ui.label(origin);
         ui.end_row();
+        // A PoseRBPF particle is a translation with a rotation posterior: its pose is the
+        // best bin's rotation, which holds this share of the posterior.
+        if let Some(mass) = report.rotation_mass.get(i) {
+            ui.label("best rotation bin");
+            ui.label(format!("{:.1} % of the posterior", 100.0 * mass));
+            ui.end_row();
+        }
     });
 }
 
@@ -423,6 +441,10 @@ pub(super) fn select(app: &mut App, tracker: usize, particle: usize) {
         .and_then(|h| h.get(frame_index))
         .and_then(|r| r.report.particles.get(particle))
         .map(|p| p.camera_from_object);
+    let outline_px = match (pose, app.frames.get(&frame_index)) {
+        (Some(pose), Some(frame)) => silhouette_outline(app, frame, &pose),
+        _ => Vec::new(),
+    };
     let explanation = match (pose, &app.depth_evidence, app.frames.get(&frame_index)) {
         (Some(pose), Some(model), Some(frame)) => match model.explain(frame, &pose) {
             Ok(e) => e,
@@ -440,6 +462,7 @@ pub(super) fn select(app: &mut App, tracker: usize, particle: usize) {
         particle,
         explanation,
         texture: None,
+        outline_px,
     });
 }
 
@@ -632,7 +655,7 @@ pub(super) fn plots(app: &mut App, ui: &mut egui::Ui) {
         let per_tracker: [(&str, Series); 3] = [
             ("rate", |r| Some(r.report.plan.rate)),
             ("ESS", |r| Some(r.report.ess)),
-            ("ADD-S (m)", |r| r.add_s_m),
+            ("ADD-S (m)", |r| r.accuracy.add_s_m),
         ];
         for (title, f) in per_tracker {
             let response = Plot::new(title)
@@ -703,7 +726,16 @@ pub(super) fn rules(app: &mut App, ui: &mut egui::Ui) {
     ui.heading("rules");
     let mut edits: Vec<(usize, RuleConfig)> = Vec::new();
     for t in 0..app.names.len() {
-        let Some(config) = app.configs.get(t) else {
+        let Some(config) = app.config(t) else {
+            if let Some(crate::run::TrackerSpec::Rbpf {
+                name,
+                particles,
+                reinvigorate,
+                params,
+            }) = app.tracker(t)
+            {
+                rbpf_panel(ui, t, name, *particles, *reinvigorate, params);
+            }
             continue;
         };
         let rule = config.rule.clone();
@@ -775,6 +807,50 @@ pub(super) fn rules(app: &mut App, ui: &mut egui::Ui) {
     });
 }
 
+/// A PoseRBPF baseline's panel: what it is and its parameters (not editable: it has no
+/// reinvigoration rule; its share redrawn from the box is fixed by its kind).
+fn rbpf_panel(
+    ui: &mut egui::Ui,
+    t: usize,
+    name: &str,
+    particles: usize,
+    reinvigorate: f64,
+    params: &crate::filter::RbpfParams,
+) {
+    let title = egui::RichText::new(format!("{name} · PoseRBPF")).color(tracker_colour(t));
+    egui::CollapsingHeader::new(title)
+        .id_salt(("rule", t))
+        .default_open(true)
+        .show(ui, |ui| {
+            ui.label(
+                egui::RichText::new(
+                    "translation particles, each with a posterior over rotation bins \
+                     matched to depth templates; a particle is drawn at its best bin",
+                )
+                .small(),
+            );
+            egui::Grid::new(("rbpf", t)).show(ui, |ui| {
+                for (key, value) in [
+                    ("particles", particles.to_string()),
+                    (
+                        "redrawn from the box",
+                        format!("{:.0} %", 100.0 * reinvigorate),
+                    ),
+                    (
+                        "rotation bins",
+                        (params.viewpoints * params.in_plane).to_string(),
+                    ),
+                    ("blur", format!("{}", params.blur)),
+                    ("sigma", format!("{}", params.sigma)),
+                ] {
+                    ui.label(key);
+                    ui.label(value);
+                    ui.end_row();
+                }
+            });
+        });
+}
+
 /// Draws one rule's parameters as editors; returns the rule with the edit applied.
 fn rule_parameters(ui: &mut egui::Ui, t: usize, rule: &RuleConfig) -> Option<RuleConfig> {
     let toml::Value::Table(mut table) = toml::Value::try_from(rule).ok()? else {
@@ -830,8 +906,10 @@ fn rule_parameters(ui: &mut egui::Ui, t: usize, rule: &RuleConfig) -> Option<Rul
 
 fn save_config(app: &mut App) {
     let path = std::path::PathBuf::from(&app.settings.config_path);
-    let t = app.focus.min(app.configs.len().saturating_sub(1));
-    let Some(config) = app.configs.get(t) else {
+    let t = app.focus.min(app.names.len().saturating_sub(1));
+    let Some(config) = app.config(t) else {
+        app.messages
+            .push(format!("{} has no tracker config to save", app.names[t]));
         return;
     };
     let message = match std::fs::write(&path, config.to_toml()) {
@@ -846,10 +924,11 @@ fn load_config(app: &mut App) {
     match crate::TrackerConfig::load(&path) {
         Ok(config) => {
             // The file's rule goes to the tracker of that rule, else to the focused one.
-            let t = app
-                .configs
-                .iter()
-                .position(|c| c.rule.name() == config.rule.name())
+            let t = (0..app.names.len())
+                .find(|&t| {
+                    app.config(t)
+                        .is_some_and(|c| c.rule.name() == config.rule.name())
+                })
                 .unwrap_or(app.focus);
             let name = app.names.get(t).cloned().unwrap_or_default();
             app.set_rule(t, config.rule);

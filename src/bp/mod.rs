@@ -692,6 +692,16 @@ struct NodeSet {
     evidence: Vec<Evidence>,
 }
 
+/// The state of a [`BpTracker`] after a frame: every node's particle set, the RNG and the
+/// frame count. Restoring it and stepping on gives, bit for bit, what the tracker gave
+/// after the frame it was taken at.
+#[derive(Debug, Clone)]
+pub struct BpCheckpoint {
+    nodes: Vec<NodeSet>,
+    rng: FilterRng,
+    frames_done: usize,
+}
+
 /// Belief propagation tracking of a robot's links.
 pub struct BpTracker {
     name: String,
@@ -708,6 +718,7 @@ pub struct BpTracker {
     bfs: Vec<usize>,
     parent: Vec<Option<(usize, usize)>>,
     nodes: Vec<NodeSet>,
+    seed: u64,
     rng: FilterRng,
     normals: NormalSampler,
     frames_done: usize,
@@ -788,6 +799,7 @@ impl BpTracker {
             parent,
             bfs,
             nodes: vec![NodeSet::default(); names.len()],
+            seed,
             rng: FilterRng::seed_from_u64(seed),
             normals: NormalSampler::new(),
             frames_done: 0,
@@ -797,6 +809,39 @@ impl BpTracker {
     /// The tracker's name.
     pub fn name(&self) -> &str {
         &self.name
+    }
+
+    /// The rule.
+    pub fn rule(&self) -> BpRule {
+        self.rule
+    }
+
+    /// The parameters.
+    pub fn params(&self) -> &BpParams {
+        &self.params
+    }
+
+    /// Forgets every frame and restores the RNG to the seed.
+    pub fn reset(&mut self) {
+        self.nodes.iter_mut().for_each(|n| *n = NodeSet::default());
+        self.rng = FilterRng::seed_from_u64(self.seed);
+        self.frames_done = 0;
+    }
+
+    /// The state after the last step (see [`BpCheckpoint`]).
+    pub fn checkpoint(&self) -> BpCheckpoint {
+        BpCheckpoint {
+            nodes: self.nodes.clone(),
+            rng: self.rng.clone(),
+            frames_done: self.frames_done,
+        }
+    }
+
+    /// Puts the tracker back in the state of `checkpoint`.
+    pub fn restore(&mut self, checkpoint: &BpCheckpoint) {
+        self.nodes.clone_from(&checkpoint.nodes);
+        self.rng = checkpoint.rng.clone();
+        self.frames_done = checkpoint.frames_done;
     }
 
     /// Moves every particle of the given nodes by `offset_m` (to start them far from the

@@ -5,19 +5,19 @@ use std::io::Write;
 use std::sync::Arc;
 use std::time::Instant;
 
-use anyhow::{Context, Result};
+use anyhow::Result;
+use beliefscope::dataset::Frame;
 use beliefscope::dataset::analytic::{AnalyticScenario, AnalyticScenarioParams};
-use beliefscope::dataset::synth::{SynthScenario, SynthSequence};
-use beliefscope::dataset::ycb::YcbVideoScene;
-use beliefscope::dataset::{Frame, Sequence};
-use beliefscope::evidence::{DepthEvidence, DepthEvidenceParams};
 use beliefscope::filter::{GaussianCandidate, GaussianParams, RuleConfig};
-use beliefscope::mesh::{TriangleMesh, load_obj};
+#[cfg(feature = "record")]
 use beliefscope::record::{RecordTarget, Recorder};
-use beliefscope::render::{
-    CpuRenderer, CropCameras, DepthCrops, Renderer, WgpuRenderer, reference_case,
+#[cfg(feature = "gpu")]
+use beliefscope::render::WgpuRenderer;
+use beliefscope::render::{CpuRenderer, CropCameras, DepthCrops, Renderer, reference_case};
+use beliefscope::run::{
+    Observer, ObserverError, Run, RunReport, RunSpec, StepRecord, TrackerOptions, TrackerSpec,
 };
-use beliefscope::{EvidenceModel, ParticleFilter, TrackerConfig};
+use beliefscope::{EvidenceModel, ParticleFilter, StepReport, TrackerConfig};
 use serde::Serialize;
 
 #[derive(Serialize)]
@@ -100,159 +100,165 @@ struct Figures {
     render: Vec<RenderFigure>,
     filter: Vec<FilterFigure>,
     track: Vec<TrackFigure>,
+    /// Empty in a build without recordings (the `record` feature).
     record: Vec<RecordFigure>,
-    app: AppFigure,
+    /// `None` in a build without the debugger (the `app` feature).
+    app: Option<AppFigure>,
     articulated: Vec<BpFigure>,
 }
 
-/// A frame and its object's mesh: a real YCB-Video frame when `../shared/data` is there
-/// (scene 0001, the sugar box), else a built-in one (banana-flip).
-fn tracking_frame() -> Result<(String, Frame, String, TriangleMesh)> {
-    let scene = std::path::Path::new("../shared/data/ycbv/scenes/0001");
-    if scene.is_dir() {
-        let scene = YcbVideoScene::open(scene, None)?;
-        let object = "004_sugar_box".to_string();
-        let mesh = load_obj(&scene.model_dir(&object).join("textured_simple.obj"))?;
-        return Ok((
-            "YCB-Video 0001/000001".into(),
-            scene.frame(0)?,
-            object,
-            mesh,
-        ));
+/// The sequence the tracking figures run on, with `trackers` on 128 × 128 crops: the real
+/// YCB-Video frames of scene 0001 (the sugar box) when `../shared/data` is there, else
+/// `builtin:banana-flip`.
+fn tracking_spec(trackers: Vec<TrackerSpec>) -> RunSpec {
+    let scene = "../shared/data/ycbv/scenes/0001";
+    let (sequence, object) = if std::path::Path::new(scene).is_dir() {
+        (scene.to_string(), Some("004_sugar_box".to_string()))
+    } else {
+        ("builtin:banana-flip".to_string(), None)
+    };
+    RunSpec {
+        sequence,
+        object,
+        crop_px: Some(128),
+        trackers,
+        ..RunSpec::default()
     }
-    let sequence = SynthSequence::new(
-        SynthScenario::named("banana-flip").context("the built-in banana-flip scenario")?,
-    )?;
-    let mesh = sequence
-        .mesh("banana")
-        .cloned()
-        .context("the banana mesh")?;
-    Ok((
-        "builtin:banana-flip frame 0".into(),
-        sequence.frame(0)?,
-        "banana".into(),
-        mesh,
-    ))
+}
+
+/// The wall time of each frame of the loop (reading it, the steps and every other
+/// observer's work), milliseconds, and each step's own time.
+#[derive(Default)]
+struct Clock {
+    started: Option<Instant>,
+    frame_ms: Vec<f64>,
+    step_ms: Vec<(usize, f64)>,
+}
+
+impl Clock {
+    fn tick(&mut self) {
+        let now = Instant::now();
+        if let Some(t) = self.started {
+            self.frame_ms.push((now - t).as_secs_f64() * 1e3);
+        }
+        self.started = Some(now);
+    }
+}
+
+impl<R: RunReport> Observer<R> for Clock {
+    fn frame(&mut self, _frame: &Frame) -> Result<(), ObserverError> {
+        self.tick();
+        Ok(())
+    }
+
+    fn step(
+        &mut self,
+        _tracker: usize,
+        frame: &Frame,
+        record: &std::sync::Arc<StepRecord<R>>,
+    ) -> Result<(), ObserverError> {
+        self.step_ms.push((frame.index, record.step_ms));
+        Ok(())
+    }
+}
+
+/// The median of `values` (0 for none).
+fn median(mut values: Vec<f64>) -> f64 {
+    values.sort_by(f64::total_cmp);
+    values.get(values.len() / 2).copied().unwrap_or(0.0)
+}
+
+/// Runs `spec` through the run loop with `extra` observers and returns its clock.
+fn clocked(
+    run: &mut Run<StepReport>,
+    extra: Option<&mut dyn Observer<StepReport>>,
+) -> Result<Clock> {
+    let mut clock = Clock::default();
+    match extra {
+        Some(o) => run.run_all(&mut [&mut clock, o])?,
+        None => run.run_all(&mut [&mut clock])?,
+    };
+    clock.tick();
+    Ok(clock)
 }
 
 /// Frames per second of whole CH-PF steps (scoring included) with depth evidence on
-/// 128 × 128 crops, at N = 50 and N = 200, once the filter has run ten frames.
-fn track_figures(seconds: f64) -> Result<Vec<TrackFigure>> {
-    let (source, frame, object, mesh) = tracking_frame()?;
-    let crop = 128;
-    let model: Arc<dyn EvidenceModel> = Arc::new(DepthEvidence::new(
-        &mesh,
-        DepthEvidenceParams {
-            crop_px: crop,
-            ..DepthEvidenceParams::default()
-        },
-    ));
+/// 128 × 128 crops, at N = 50 and N = 200: the median step of the run loop over the
+/// tracking sequence's frames after the first ten.
+fn track_figures() -> Result<Vec<TrackFigure>> {
     let mut out = Vec::new();
     for n in [50usize, 200] {
-        let config = TrackerConfig {
-            particles: n,
-            ..TrackerConfig::with_rule(RuleConfig::default_for("chpf").context("chpf")?)
-        };
-        let mut filter = ParticleFilter::new("chpf", config, &object, model.clone(), 0)?;
-        let mut f = warm_up(&mut filter, &frame)?;
-        let t = median_time(seconds, || {
-            filter.step(&f)?;
-            next(&mut f);
-            Ok(())
-        })?;
+        let spec = tracking_spec(TrackerSpec::from_names(
+            "chpf",
+            &TrackerOptions::particles(n),
+        )?);
+        let mut run = spec.open_object()?;
+        let frame = run.info().spec.sequence.clone();
+        let clock = clocked(&mut run, None)?;
+        let steps: Vec<f64> = clock
+            .step_ms
+            .iter()
+            .filter(|(f, _)| *f >= WARM_UP)
+            .map(|(_, ms)| *ms)
+            .collect();
         out.push(TrackFigure {
             tracker: "chpf".into(),
             particles: n,
             mode: "rgbd".into(),
-            crop,
-            frame: source.clone(),
-            fps: 1.0 / t,
+            crop: 128,
+            frame,
+            fps: 1e3 / median(steps).max(1e-9),
         });
     }
     Ok(out)
 }
 
-/// The cost of recording: CH-PF at N = 200 on the tracking frame, stepped with and
-/// without writing each step to a Rerun file (in the system's temporary folder).
-fn record_figures(seconds: f64) -> Result<Vec<RecordFigure>> {
-    let (_, frame, object, mesh) = tracking_frame()?;
-    let depth = Arc::new(DepthEvidence::new(
-        &mesh,
-        DepthEvidenceParams {
-            crop_px: 128,
-            ..DepthEvidenceParams::default()
-        },
-    ));
-    let model: Arc<dyn EvidenceModel> = depth.clone();
+/// Frames skipped before measuring (the filter converges on them).
+const WARM_UP: usize = 10;
+
+#[cfg(not(feature = "record"))]
+fn record_figures() -> Result<Vec<RecordFigure>> {
+    Ok(Vec::new())
+}
+
+/// The cost of recording: CH-PF at N = 200 on the tracking sequence, each frame (read,
+/// stepped) without and with writing it to a Rerun file (in the system's temporary
+/// folder) with and without the images; medians after the first ten frames.
+#[cfg(feature = "record")]
+fn record_figures() -> Result<Vec<RecordFigure>> {
     let n = 200;
-    let config = TrackerConfig {
-        particles: n,
-        ..TrackerConfig::with_rule(RuleConfig::default_for("chpf").context("chpf")?)
-    };
-    let mut filter = ParticleFilter::new("chpf", config, &object, model, 0)?;
-    let mut f = warm_up(&mut filter, &frame)?;
-    let step = median_time(seconds, || {
-        filter.step(&f)?;
-        next(&mut f);
-        Ok(())
-    })?;
+    let spec = tracking_spec(TrackerSpec::from_names(
+        "chpf",
+        &TrackerOptions::particles(n),
+    )?);
+    let after_warm_up =
+        |clock: &Clock| median(clock.frame_ms.iter().skip(WARM_UP).copied().collect());
+    let step = after_warm_up(&clocked(&mut spec.open_object()?, None)?);
     let mut out = Vec::new();
     for images in [true, false] {
         let path = std::env::temp_dir().join(format!(
             "beliefscope-bench-{}-{images}.rrd",
             std::process::id()
         ));
+        let mut run = spec.open_object()?;
         let recorder =
             Recorder::open(&RecordTarget::Save(path.clone()), "bench")?.with_images(images);
-        recorder.log_scene(
-            &f.camera,
-            &[(object.as_str(), &mesh)],
-            &[("chpf", object.as_str())],
-        )?;
-        let recorded = median_time(seconds, || {
-            let report = filter.step(&f)?;
-            recorder.log_frame(&f)?;
-            recorder.log_step(&report, &f.camera, 0)?;
-            if let Some(best) = report.best()
-                && let Some(e) = depth.explain(&f, &best.camera_from_object)?
-            {
-                recorder.log_explanation("chpf", &e)?;
-            }
-            recorder.log_error("chpf", 0.0, 0.0)?;
-            next(&mut f);
-            Ok(())
-        });
-        recorder.flush()?;
-        drop(recorder);
+        let mut recording = beliefscope::record::RunRecorder::for_object(recorder, &run, true);
+        let clock = clocked(&mut run, Some(&mut recording));
+        recording.recorder().flush()?;
+        drop(recording);
         let _ = std::fs::remove_file(&path);
-        let recorded = recorded?;
+        let recorded = after_warm_up(&clock?);
         out.push(RecordFigure {
             tracker: "chpf".into(),
             particles: n,
             images,
-            step_ms: step * 1e3,
-            recorded_step_ms: recorded * 1e3,
+            step_ms: step,
+            recorded_step_ms: recorded,
             record_share: ((recorded - step) / recorded).max(0.0),
         });
     }
     Ok(out)
-}
-
-/// The next frame in time: the same images one step of 30 Hz later.
-fn next(f: &mut Frame) {
-    f.index += 1;
-    f.time_s += 1.0 / 30.0;
-}
-
-/// Runs `filter` ten frames on `frame` (repeated), so that it is measured converged;
-/// returns the frame to go on with.
-fn warm_up(filter: &mut ParticleFilter, frame: &Frame) -> Result<Frame> {
-    let mut f = frame.clone();
-    for _ in 0..10 {
-        filter.step(&f)?;
-        next(&mut f);
-    }
-    Ok(f)
 }
 
 /// Repeats `f` for about `seconds` (at least three times) and returns the median duration
@@ -353,52 +359,50 @@ fn filter_figures(seconds: f64) -> Result<Vec<FilterFigure>> {
     Ok(out)
 }
 
-/// Measures and prints the figures.
 /// WAGER-DNBP on the humanoid's 29-link graph (`builtin:lumber/pole/lateral-walk`, the
-/// potentials learnt from the training split), whole frames after three warm-up frames.
-fn bp_figures(seconds: f64) -> Result<Vec<BpFigure>> {
-    use beliefscope::bp::{BpParams, BpRule, BpTracker, PairwiseModel};
-    use beliefscope::dataset::lumber::{LumberScenario, LumberSynthSequence};
-    let robot = beliefscope::robot::humanoid()?;
-    let model = PairwiseModel::learn_lumber_train(&robot)?;
-    let scenario = LumberScenario::named("lumber/pole/lateral-walk")
-        .context("the built-in LUMBER sequence")?;
-    let seq = LumberSynthSequence::new(scenario, robot.clone());
-    let frames: Vec<Frame> = (0..8).map(|k| seq.frame(k)).collect::<Result<_, _>>()?;
+/// potentials learnt from the training split): the median step of the run loop over
+/// frames 3 to 7.
+fn bp_figures() -> Result<Vec<BpFigure>> {
     let mut out = Vec::new();
     for particles in [100, 200] {
-        let params = BpParams {
-            particles,
-            ..BpParams::default()
+        let spec = RunSpec {
+            sequence: "builtin:lumber/pole/lateral-walk".into(),
+            trackers: TrackerSpec::from_names("wager", &TrackerOptions::particles(particles))?,
+            frames: Some(8),
+            ..RunSpec::default()
         };
-        let mut t = BpTracker::new("wager", &robot, model.clone(), BpRule::Wager, params, 0)?;
-        for f in &frames[..3] {
-            t.step(f)?;
-        }
-        let mut k = 3;
-        let started = Instant::now();
-        let mut steps = 0usize;
-        while steps == 0 || started.elapsed().as_secs_f64() < seconds {
-            t.step(&frames[k])?;
-            k = if k + 1 < frames.len() { k + 1 } else { 3 };
-            steps += 1;
-        }
+        let mut run = spec.open_articulated(None)?;
+        let nodes = run.subject().links.len();
+        let mut clock = Clock::default();
+        run.run_all(&mut [&mut clock])?;
+        let steps: Vec<f64> = clock
+            .step_ms
+            .iter()
+            .filter(|(f, _)| *f >= 3)
+            .map(|(_, ms)| *ms)
+            .collect();
         out.push(BpFigure {
             tracker: "wager".into(),
             particles,
-            nodes: robot.links.len(),
-            fps: steps as f64 / started.elapsed().as_secs_f64(),
+            nodes,
+            fps: 1e3 / median(steps).max(1e-9),
         });
     }
     Ok(out)
 }
 
+#[cfg(not(feature = "app"))]
+fn app_figure(_seconds: f64) -> Result<Option<AppFigure>> {
+    Ok(None)
+}
+
 /// The debugger playing the built-in default (three trackers, N = 200) as fast as they
 /// track, in egui_kittest's harness: how long each UI frame takes while the worker steps.
-fn app_figure(seconds: f64) -> Result<AppFigure> {
-    use beliefscope::app::{App, AppOptions, Panel};
-    let options = AppOptions::default();
-    let mut app = App::new(&options, || {})?;
+#[cfg(feature = "app")]
+fn app_figure(seconds: f64) -> Result<Option<AppFigure>> {
+    use beliefscope::app::{App, Panel};
+    let spec = RunSpec::debugger_default();
+    let mut app = App::new(&spec, || {})?;
     app.settings.playback_fps = 1000.0;
     app.toggle_play();
     let trackers = app.tracker_names().len();
@@ -420,9 +424,9 @@ fn app_figure(seconds: f64) -> Result<AppFigure> {
     let elapsed = started.elapsed().as_secs_f64();
     let tracked = harness.state().current_frame();
     frame_ms.sort_by(f64::total_cmp);
-    Ok(AppFigure {
+    Ok(Some(AppFigure {
         trackers,
-        particles: options.particles.unwrap_or_default(),
+        particles: spec.trackers.first().map_or(0, |t| t.particles()),
         ui_frames: frame_ms.len(),
         ui_frame_ms_median: frame_ms.get(frame_ms.len() / 2).copied().unwrap_or(0.0),
         ui_frame_ms_p99: frame_ms
@@ -431,7 +435,7 @@ fn app_figure(seconds: f64) -> Result<AppFigure> {
             .unwrap_or(0.0),
         ui_frame_ms_max: frame_ms.last().copied().unwrap_or(0.0),
         tracked_frames_per_s: tracked as f64 / elapsed,
-    })
+    }))
 }
 
 pub(crate) fn run(json: bool, seconds: f64, out: &mut impl Write) -> Result<()> {
@@ -456,6 +460,7 @@ pub(crate) fn run(json: bool, seconds: f64, out: &mut impl Write) -> Result<()> 
             &[(128, 200)],
         )?;
     }
+    #[cfg(feature = "gpu")]
     let gpu_adapter = match WgpuRenderer::new() {
         Ok(mut gpu) => {
             let name = gpu.adapter_name().to_string();
@@ -467,15 +472,17 @@ pub(crate) fn run(json: bool, seconds: f64, out: &mut impl Write) -> Result<()> 
             None
         }
     };
+    #[cfg(not(feature = "gpu"))]
+    let gpu_adapter: Option<String> = None;
     let figures = Figures {
         threads: rayon::current_num_threads(),
         gpu_adapter,
         render,
         filter: filter_figures(seconds)?,
-        track: track_figures(seconds)?,
-        record: record_figures(seconds)?,
+        track: track_figures()?,
+        record: record_figures()?,
         app: app_figure(seconds)?,
-        articulated: bp_figures(seconds)?,
+        articulated: bp_figures()?,
     };
     if json {
         writeln!(out, "{}", serde_json::to_string_pretty(&figures)?)?;
@@ -570,7 +577,9 @@ pub(crate) fn run(json: bool, seconds: f64, out: &mut impl Write) -> Result<()> 
             b.tracker, b.nodes, b.particles, b.fps
         )?;
     }
-    let a = &figures.app;
+    let Some(a) = &figures.app else {
+        return Ok(());
+    };
     writeln!(
         out,
         "debugger playing builtin:occluded-mug, {} trackers at N = {}: {} UI frames, median {:.2} ms, p99 {:.2} ms, slowest {:.2} ms, {:.1} frames tracked/s",

@@ -1,72 +1,46 @@
 //! `beliefscope view` (the interactive debugger in a window) and `beliefscope snapshot`
-//! (its views for one frame, rendered offscreen to a PNG).
+//! (its views for one frame, rendered offscreen to a PNG). Both open the same
+//! [`RunSpec`] as `run` does for the same flags, or a sweep job's (`--job`).
 
 use std::io::Write;
 use std::path::PathBuf;
 
-use anyhow::{Context, Result, bail};
-use beliefscope::app::{AppOptions, Panel, run_native, snapshot};
-use beliefscope::session::Mode;
+#[cfg(feature = "app")]
+use anyhow::Context;
+use anyhow::{Result, bail};
+use beliefscope::run::RunSpec;
 
-/// What the app opens (the same names as `run`).
+use super::{SpecArgs, SpecDefaults};
+
+/// The debugger's defaults: CH-PF, SRL and AugMCL on the occluded mug.
+const DEFAULTS: SpecDefaults = SpecDefaults {
+    sequence: "builtin:occluded-mug",
+    trackers: Some("chpf,srl,augmcl"),
+};
+
+/// What the debugger opens.
 #[derive(Debug, Clone, clap::Args)]
 pub(crate) struct ViewArgs {
-    /// The sequence: a YCB-Video or BOP scene folder or `builtin:NAME` (see `synth --list`).
-    #[arg(long, default_value = "builtin:occluded-mug")]
-    sequence: String,
-    /// The object to track (default: the sequence's first).
-    #[arg(long)]
-    object: Option<String>,
-    /// Folder of the object models (default: the layout's own).
-    #[arg(long)]
-    models: Option<PathBuf>,
-    /// Comma-separated trackers (the rules of `beliefscope rules`).
-    #[arg(long, default_value = "chpf,srl,augmcl")]
-    tracker: String,
-    /// Tracker config file (TOML); its rule applies to the tracker of that rule.
-    #[arg(long)]
-    config: Option<PathBuf>,
-    /// Particles per tracker (default 200; on an articulated sequence, per node, default
-    /// 100).
-    #[arg(long)]
-    particles: Option<usize>,
-    /// The run's seed.
-    #[arg(long, default_value_t = 0)]
-    seed: u64,
-    /// `rgbd` or `rgb`.
-    #[arg(long, default_value = "rgbd")]
-    mode: String,
-    /// On an articulated sequence: the learned pairwise potentials (learnt from
-    /// `builtin:lumber-train` and cached there when absent; default
-    /// `potentials/lumber-train.json`).
-    #[arg(long)]
-    potentials: Option<PathBuf>,
+    #[command(flatten)]
+    spec: SpecArgs,
+    /// Open a sweep job's run (`DIR/jobs/NNNNNN.json`) at its worst frame, instead of the
+    /// run the flags describe.
+    #[arg(long, value_name = "JOB.json", conflicts_with_all = [
+        "sequence", "object", "models", "evidence", "crop_px", "tracker", "config",
+        "particles", "resampling", "frames", "potentials", "spec",
+    ])]
+    job: Option<PathBuf>,
 }
 
 impl ViewArgs {
-    fn options(&self) -> Result<AppOptions> {
-        let trackers: Vec<String> = self
-            .tracker
-            .split(',')
-            .map(str::trim)
-            .filter(|s| !s.is_empty())
-            .map(String::from)
-            .collect();
-        if let Some(rbpf) = trackers.iter().find(|t| t.starts_with("rbpf")) {
-            bail!(
-                "the app runs the particle-filter rules of `beliefscope rules`; `{rbpf}` runs with `beliefscope run`"
-            );
+    /// The run to open and the frame to open it at (a job's worst frame, else 0).
+    fn resolve(&self) -> Result<(RunSpec, Option<usize>)> {
+        if let Some(path) = &self.job {
+            let job = beliefscope::sweep::JobResult::load(path)?;
+            let worst = job.worst_frame().map(|(frame, _)| frame);
+            return Ok((job.run, worst));
         }
-        Ok(AppOptions {
-            sequence: self.sequence.clone(),
-            object: self.object.clone(),
-            models: self.models.clone(),
-            trackers,
-            config: self.config.clone(),
-            particles: Some(self.particles.unwrap_or(200)),
-            seed: self.seed,
-            mode: Mode::parse(&self.mode)?,
-        })
+        Ok((self.spec.to_spec(&DEFAULTS, &mut std::io::stderr())?, None))
     }
 }
 
@@ -75,9 +49,10 @@ impl ViewArgs {
 pub(crate) struct SnapshotArgs {
     #[command(flatten)]
     view: ViewArgs,
-    /// The frame to show (the trackers are run up to it).
-    #[arg(long, default_value_t = 0)]
-    frame: usize,
+    /// The frame to show (the trackers are run up to it) [default: 0, or a job's worst
+    /// frame].
+    #[arg(long)]
+    frame: Option<usize>,
     /// The PNG to write.
     #[arg(long)]
     out: PathBuf,
@@ -94,40 +69,75 @@ pub(crate) struct SnapshotArgs {
     /// Height, points.
     #[arg(long, default_value_t = 900.0)]
     height: f32,
+    /// Also write the debugger's reports up to the frame as JSON (the same form as `run
+    /// --reports`).
+    #[arg(long)]
+    reports: Option<PathBuf>,
 }
 
+#[cfg(not(feature = "app"))]
 pub(crate) fn view(args: &ViewArgs) -> Result<()> {
-    if super::articulated::wanted(&args.sequence, &args.tracker) {
-        // The BP default per node unless asked: the articulated trackers' cost grows as N².
-        let particles = args
-            .particles
-            .unwrap_or(beliefscope::bp::BpParams::default().particles);
-        return super::articulated::view(
-            &args.sequence,
-            &args.tracker,
-            particles,
-            args.seed,
-            args.potentials.as_deref(),
+    args.resolve()?;
+    bail!(
+        "this build has no debugger (it was built without the `app` feature); `beliefscope run --save` records a run for the Rerun viewer"
+    )
+}
+
+#[cfg(not(feature = "app"))]
+pub(crate) fn snapshot_png(args: &SnapshotArgs, _out: &mut impl Write) -> Result<()> {
+    args.view.resolve()?;
+    bail!("this build has no debugger to render (it was built without the `app` feature)")
+}
+
+/// True where a window can open: a display to draw on.
+#[cfg(feature = "app")]
+fn has_display() -> bool {
+    if cfg!(target_os = "linux") {
+        ["DISPLAY", "WAYLAND_DISPLAY"]
+            .iter()
+            .any(|v| std::env::var_os(v).is_some_and(|s| !s.is_empty()))
+    } else {
+        true
+    }
+}
+
+#[cfg(feature = "app")]
+pub(crate) fn view(args: &ViewArgs) -> Result<()> {
+    use beliefscope::app::articulated::{BpApp, BpAppSetup, run_articulated};
+    let (spec, start) = args.resolve()?;
+    if !has_display() {
+        bail!(
+            "no display to open the debugger on (DISPLAY is not set): `beliefscope snapshot --out FILE.png` renders its views offscreen, `beliefscope run --save` records the run for the Rerun viewer"
         );
     }
-    run_native(args.options()?).context("beliefscope view")
+    if spec.is_articulated() {
+        return run_articulated(move |repaint| {
+            let mut app = BpApp::new(BpAppSetup { spec, model: None }, repaint)?;
+            app.go_to(start.unwrap_or(0));
+            Ok(app)
+        })
+        .map_err(anyhow::Error::msg)
+        .context("beliefscope view");
+    }
+    beliefscope::app::run_native(spec, start.unwrap_or(0)).context("beliefscope view")
 }
 
+#[cfg(feature = "app")]
 pub(crate) fn snapshot_png(args: &SnapshotArgs, out: &mut impl Write) -> Result<()> {
-    let view = &args.view;
+    use beliefscope::app::articulated::{BpApp, BpAppSetup, articulated_snapshot};
+    use beliefscope::app::{Panel, app_at, snapshot};
+    let (spec, worst) = args.view.resolve()?;
+    let frame = args.frame.or(worst).unwrap_or(0);
     let size = [args.width, args.height];
-    let (w, h, rgba) = if super::articulated::wanted(&view.sequence, &view.tracker) {
-        super::articulated::snapshot(
-            &view.sequence,
-            &view.tracker,
-            view.particles
-                .unwrap_or(beliefscope::bp::BpParams::default().particles),
-            view.seed,
-            view.potentials.as_deref(),
-            args.frame,
-            args.link.as_deref(),
-            size,
-        )?
+    let (w, h, rgba) = if spec.is_articulated() {
+        let app =
+            BpApp::new(BpAppSetup { spec, model: None }, || {}).map_err(anyhow::Error::msg)?;
+        if args.reports.is_some() {
+            bail!("--reports is for 6D runs; `run --reports` writes an articulated run's");
+        }
+        articulated_snapshot(app, frame, args.link.as_deref(), size)
+            .map_err(anyhow::Error::msg)
+            .context("beliefscope snapshot")?
     } else {
         let panel = Panel::parse(&args.panel).with_context(|| {
             format!(
@@ -135,7 +145,16 @@ pub(crate) fn snapshot_png(args: &SnapshotArgs, out: &mut impl Write) -> Result<
                 args.panel
             )
         })?;
-        snapshot(&view.options()?, args.frame, panel, size)?
+        let app = app_at(&spec, frame)?;
+        if let Some(path) = &args.reports {
+            let reports: Vec<Vec<&beliefscope::StepReport>> = (0..app.tracker_names().len())
+                .map(|t| app.records(t).iter().map(|r| &r.report).collect())
+                .collect();
+            let json = serde_json::to_string(&reports).context("serialising the reports")?;
+            std::fs::write(path, json).with_context(|| format!("writing {}", path.display()))?;
+            writeln!(out, "wrote {}", path.display())?;
+        }
+        snapshot(app, panel, size)?
     };
     if let Some(dir) = args.out.parent().filter(|d| !d.as_os_str().is_empty()) {
         std::fs::create_dir_all(dir).with_context(|| format!("creating {}", dir.display()))?;
@@ -154,11 +173,6 @@ pub(crate) fn snapshot_png(args: &SnapshotArgs, out: &mut impl Write) -> Result<
     writer
         .finish()
         .with_context(|| format!("writing {}", args.out.display()))?;
-    writeln!(
-        out,
-        "wrote {} ({w}×{h}, frame {})",
-        args.out.display(),
-        args.frame
-    )?;
+    writeln!(out, "wrote {} ({w}×{h}, frame {frame})", args.out.display())?;
     Ok(())
 }

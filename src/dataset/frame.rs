@@ -168,6 +168,21 @@ impl Frame {
             .find(|p| p.object == object)
             .map(|p| &p.camera_from_object)
     }
+
+    /// A copy without the depth image (what an RGB-only tracker may see).
+    pub fn without_depth(&self) -> Frame {
+        Frame {
+            index: self.index,
+            time_s: self.time_s,
+            camera: self.camera,
+            depth: None,
+            rgb: self.rgb.clone(),
+            labels: self.labels.clone(),
+            detections: self.detections.clone(),
+            pose_estimates: self.pose_estimates.clone(),
+            ground_truth: self.ground_truth.clone(),
+        }
+    }
 }
 
 #[cfg(test)]

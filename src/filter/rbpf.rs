@@ -438,6 +438,15 @@ struct RbParticle {
     posterior: Vec<f64>,
 }
 
+/// The state of an [`RbpfTracker`] after a frame: its RNG and its translation particles
+/// with their rotation posteriors. Restoring it and stepping on gives, bit for bit, what
+/// the tracker gave after the frame it was taken at.
+#[derive(Debug, Clone)]
+pub struct RbpfCheckpoint {
+    rng: FilterRng,
+    particles: Vec<RbParticle>,
+}
+
 /// The PoseRBPF-style tracker ([`RbpfParams`]).
 pub struct RbpfTracker {
     name: String,
@@ -533,6 +542,20 @@ impl RbpfTracker {
     pub fn reset(&mut self) {
         self.rng = FilterRng::seed_from_u64(self.seed);
         self.particles.clear();
+    }
+
+    /// The state after the last step (see [`RbpfCheckpoint`]).
+    pub fn checkpoint(&self) -> RbpfCheckpoint {
+        RbpfCheckpoint {
+            rng: self.rng.clone(),
+            particles: self.particles.clone(),
+        }
+    }
+
+    /// Puts the tracker back in the state of `checkpoint`.
+    pub fn restore(&mut self, checkpoint: &RbpfCheckpoint) {
+        self.rng = checkpoint.rng.clone();
+        self.particles.clone_from(&checkpoint.particles);
     }
 
     /// A particle drawn around the detection box with a uniform rotation posterior.
@@ -698,16 +721,19 @@ impl RbpfTracker {
         }
         let rotation = self.codebook.rotations[argmax(&pooled)];
         let estimate = Pose::new(rotation, translation);
-        let reported: Vec<Particle> = self
+        // Each particle as its translation with its best bin's rotation, and that bin's
+        // share of its rotation posterior.
+        let (reported, rotation_mass): (Vec<Particle>, Vec<f64>) = self
             .particles
             .iter()
             .map(|p| {
-                Particle::at_rest(Pose::new(
-                    self.codebook.rotations[argmax(&p.posterior)],
-                    p.translation_m,
-                ))
+                let best = argmax(&p.posterior);
+                (
+                    Particle::at_rest(Pose::new(self.codebook.rotations[best], p.translation_m)),
+                    p.posterior[best],
+                )
             })
-            .collect();
+            .unzip();
         let best_index = argmax(&weights);
         // Resample (systematic), carrying each particle's posterior.
         let mut picks = Vec::with_capacity(n);
@@ -731,6 +757,7 @@ impl RbpfTracker {
             frame: frame.index,
             time_s: frame.time_s,
             particles: reported,
+            rotation_mass,
             origins,
             evidence,
             weights,

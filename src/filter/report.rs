@@ -37,6 +37,11 @@ pub struct StepReport {
     pub time_s: f64,
     /// The particle set after the step.
     pub particles: Vec<Particle>,
+    /// PoseRBPF baselines: per particle, the share of its rotation posterior in the bin
+    /// its reported rotation comes from (the best one). Empty for particle filters, whose
+    /// particles are whole poses.
+    #[serde(skip_serializing_if = "Vec::is_empty")]
+    pub rotation_mass: Vec<f64>,
     /// Where each particle came from.
     pub origins: Vec<Origin>,
     /// Each particle's evidence triple.

@@ -458,6 +458,7 @@ impl ParticleFilter {
             frame: pending.frame,
             time_s: pending.time_s,
             particles: self.particles.clone(),
+            rotation_mass: Vec::new(),
             origins: self.origins.clone(),
             evidence: self.evidence.clone(),
             weights: self.weights.clone(),

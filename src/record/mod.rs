@@ -532,6 +532,124 @@ fn blueprint(trackers: &[&str]) -> Blueprint {
         .with_time_panel(TimePanel::new().with_timeline("frame"))
 }
 
+/// A [`Recorder`] as an observer of a run's frame loop ([`crate::run::Run::run_to`]): the
+/// scene at the first frame, then each frame's images and each step, with the 6D
+/// trackers' ADD / ADD-S and, when asked, their best particle's explanation.
+pub struct RunRecorder {
+    recorder: Recorder,
+    /// The tracked object and its mesh (6D runs).
+    object: Option<(String, TriangleMesh)>,
+    trackers: Vec<String>,
+    explain: Option<std::sync::Arc<crate::evidence::DepthEvidence>>,
+    scene_logged: bool,
+}
+
+impl std::fmt::Debug for RunRecorder {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("RunRecorder")
+            .field("target", &self.recorder.target)
+            .finish()
+    }
+}
+
+impl RunRecorder {
+    /// Records a 6D run; `explain` adds each step's best-particle explanation (runs with
+    /// depth evidence).
+    pub fn for_object(
+        recorder: Recorder,
+        run: &crate::run::Run<StepReport>,
+        explain: bool,
+    ) -> Self {
+        let subject = run.subject();
+        Self {
+            recorder,
+            object: Some((subject.object.clone(), subject.mesh.clone())),
+            trackers: run.info().trackers.clone(),
+            explain: subject.depth_evidence.clone().filter(|_| explain),
+            scene_logged: false,
+        }
+    }
+
+    /// Records an articulated run.
+    pub fn for_robot(recorder: Recorder, run: &crate::run::Run<crate::bp::BpReport>) -> Self {
+        Self {
+            recorder,
+            object: None,
+            trackers: run.info().trackers.clone(),
+            explain: None,
+            scene_logged: false,
+        }
+    }
+
+    /// The recorder (to flush it, or say where it goes).
+    pub fn recorder(&self) -> &Recorder {
+        &self.recorder
+    }
+
+    fn start_frame(&mut self, frame: &Frame) -> Result<(), RecordError> {
+        if !self.scene_logged {
+            let objects: Vec<(&str, &TriangleMesh)> = self
+                .object
+                .iter()
+                .map(|(name, mesh)| (name.as_str(), mesh))
+                .collect();
+            let pairs: Vec<(&str, &str)> = match &self.object {
+                Some((name, _)) => self
+                    .trackers
+                    .iter()
+                    .map(|t| (t.as_str(), name.as_str()))
+                    .collect(),
+                None => Vec::new(),
+            };
+            self.recorder.log_scene(&frame.camera, &objects, &pairs)?;
+            self.scene_logged = true;
+        }
+        self.recorder.log_frame(frame)
+    }
+}
+
+impl crate::run::Observer<StepReport> for RunRecorder {
+    fn frame(&mut self, frame: &Frame) -> Result<(), crate::run::ObserverError> {
+        Ok(self.start_frame(frame)?)
+    }
+
+    fn step(
+        &mut self,
+        tracker: usize,
+        frame: &Frame,
+        record: &std::sync::Arc<crate::run::StepRecord<StepReport>>,
+    ) -> Result<(), crate::run::ObserverError> {
+        let report = &record.report;
+        self.recorder.log_step(report, &frame.camera, tracker)?;
+        if let (Some(add), Some(add_s)) = (record.accuracy.add_m, record.accuracy.add_s_m) {
+            self.recorder.log_error(&report.tracker, add, add_s)?;
+        }
+        if let Some(model) = &self.explain
+            && let Some(best) = report.best()
+            && let Some(explanation) = model.explain(frame, &best.camera_from_object)?
+        {
+            self.recorder
+                .log_explanation(&report.tracker, &explanation)?;
+        }
+        Ok(())
+    }
+}
+
+impl crate::run::Observer<crate::bp::BpReport> for RunRecorder {
+    fn frame(&mut self, frame: &Frame) -> Result<(), crate::run::ObserverError> {
+        Ok(self.start_frame(frame)?)
+    }
+
+    fn step(
+        &mut self,
+        tracker: usize,
+        _frame: &Frame,
+        record: &std::sync::Arc<crate::run::StepRecord<crate::bp::BpReport>>,
+    ) -> Result<(), crate::run::ObserverError> {
+        Ok(self.recorder.log_bp_step(&record.report, tracker)?)
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

@@ -8,10 +8,12 @@
 //! wgpu adapter (a GPU, or Mesa's lavapipe on a CPU-only machine).
 
 mod cpu;
+#[cfg(feature = "gpu")]
 mod gpu;
 mod reference;
 
 pub use cpu::{CpuRenderer, NEAR_M};
+#[cfg(feature = "gpu")]
 pub use gpu::{FAR_M, WgpuRenderer};
 pub use reference::reference_case;
 

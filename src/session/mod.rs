@@ -1,7 +1,7 @@
 //! Opening what a run works on: a sequence named by a spec (a YCB-Video or BOP scene
 //! folder, or `builtin:NAME`), the tracked object, its mesh and model points, and the
-//! evidence model for the mode (RGB-D or RGB). `beliefscope run`, `eval` and the app all
-//! start here, so they read sequences the same way.
+//! evidence model for the mode (RGB-D or RGB). [`crate::run::RunSpec::open`] starts here
+//! for every front end, so they all read sequences the same way.
 
 use std::path::{Path, PathBuf};
 use std::sync::Arc;
@@ -70,7 +70,18 @@ pub enum SessionError {
 }
 
 /// Which evidence a run uses.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, serde::Serialize, serde::Deserialize)]
+#[derive(
+    Debug,
+    Clone,
+    Copy,
+    PartialEq,
+    Eq,
+    PartialOrd,
+    Ord,
+    Default,
+    serde::Serialize,
+    serde::Deserialize,
+)]
 #[serde(rename_all = "lowercase")]
 pub enum Mode {
     /// Depth free-space evidence; candidates at the measured depth.
@@ -252,18 +263,24 @@ pub fn learn_colours(first: &Frame, object: &str) -> Result<ColourModel, Session
 }
 
 /// The evidence model of a mode: depth free-space evidence (RGB-D), or colour evidence
-/// with `colours` (RGB). The depth model is also returned on its own, for explanations.
+/// with `colours` (RGB), on crops of `crop_px` (default 64) pixels a side. The depth model
+/// is also returned on its own, for explanations.
 pub fn evidence_model(
     mesh: &TriangleMesh,
     colours: Option<&ColourModel>,
+    crop_px: Option<u32>,
 ) -> (Arc<dyn EvidenceModel>, Option<Arc<DepthEvidence>>) {
     match colours {
         Some(colours) => {
-            let model = RgbEvidence::new(mesh, colours.clone(), RgbEvidenceParams::default());
+            let mut params = RgbEvidenceParams::default();
+            params.crop_px = crop_px.unwrap_or(params.crop_px);
+            let model = RgbEvidence::new(mesh, colours.clone(), params);
             (Arc::new(model), None)
         }
         None => {
-            let model = Arc::new(DepthEvidence::new(mesh, DepthEvidenceParams::default()));
+            let mut params = DepthEvidenceParams::default();
+            params.crop_px = crop_px.unwrap_or(params.crop_px);
+            let model = Arc::new(DepthEvidence::new(mesh, params));
             (model.clone(), Some(model))
         }
     }

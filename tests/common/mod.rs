@@ -78,6 +78,22 @@ pub fn shared_path(relative: &str) -> Option<std::path::PathBuf> {
     }
 }
 
+/// A Python with numpy and scipy (`BELIEFSCOPE_PYTHON`, set by `.ci/run`, else
+/// `python3`), or `None` with a skip message.
+pub fn python_with_numpy() -> Option<String> {
+    let python = std::env::var("BELIEFSCOPE_PYTHON").unwrap_or_else(|_| "python3".into());
+    let ok = std::process::Command::new(&python)
+        .args(["-c", "import numpy, scipy"])
+        .output()
+        .is_ok_and(|o| o.status.success());
+    if ok {
+        Some(python)
+    } else {
+        eprintln!("skipped: {python} has no numpy and scipy");
+        None
+    }
+}
+
 /// Runs the independent `../shared/tools/recompute_metrics.py` on a metrics file and
 /// returns its JSON; `None` (with a skip message) without the tool or a Python with numpy
 /// and scipy (`BELIEFSCOPE_PYTHON`, set by `.ci/run`, else `python3`).

@@ -1,0 +1,178 @@
+//! `beliefscope synth`: the built-in synthetic sequences listed, or one written in the BOP,
+//! YCB-Video or LUMBER layout.
+
+use std::io::Write;
+use std::path::{Path, PathBuf};
+
+use anyhow::{Context, Result, bail};
+use beliefscope::dataset::Sequence;
+use beliefscope::dataset::bop::write_bop_scene;
+use beliefscope::dataset::synth::{SynthScenario, SynthSequence};
+use beliefscope::dataset::ycb::write_ycb_scene;
+use beliefscope::mesh::TriangleMesh;
+
+#[derive(Debug, clap::Args)]
+pub(crate) struct SynthArgs {
+    /// List them with their objects, occluders and lengths.
+    #[arg(long)]
+    list: bool,
+    /// The sequence to write (a name from --list; or `lumber/<setup>/<motion>`,
+    /// `lumber-train`, `lumber-test` for humanoid sequences in the LUMBER layout).
+    name: Option<String>,
+    /// Write it here: `OUT/models/` and `OUT/test/000000/` (BOP) or `OUT/data/0000/`
+    /// (YCB-Video).
+    #[arg(long)]
+    out: Option<PathBuf>,
+    /// The layout to write: `bop` or `ycb`.
+    #[arg(long, default_value = "bop")]
+    format: String,
+    /// Replace the first object's built-in mesh with this file (OBJ, PLY in mm, glTF).
+    #[arg(long)]
+    mesh: Option<PathBuf>,
+    /// Write only the first N frames.
+    #[arg(long)]
+    frames: Option<usize>,
+}
+
+/// `beliefscope synth`.
+pub(crate) fn synth(args: &SynthArgs, out: &mut impl Write) -> Result<()> {
+    match (args.list, &args.name, &args.out) {
+        (true, _, _) => list_synth(out),
+        (false, Some(name), Some(dir)) => write_synth(
+            name,
+            dir,
+            args.frames,
+            &args.format,
+            args.mesh.as_deref(),
+            out,
+        ),
+        _ => bail!(
+            "nothing to do: `beliefscope synth --list` lists the built-in sequences, `beliefscope synth NAME --out DIR` writes one in the BOP layout, and `beliefscope run --sequence builtin:NAME` runs one"
+        ),
+    }
+}
+
+/// Prints the built-in synthetic sequences.
+fn list_synth(out: &mut impl Write) -> Result<()> {
+    for name in SynthScenario::all_names() {
+        let Some(s) = SynthScenario::named(&name) else {
+            continue;
+        };
+        let objects: Vec<&str> = s.objects.iter().map(|o| o.name.as_str()).collect();
+        writeln!(
+            out,
+            "builtin:{name:<14} {} frames at {} Hz, {}×{}, objects: {}, occluders: {}",
+            s.frames,
+            s.fps,
+            s.camera.width,
+            s.camera.height,
+            objects.join(", "),
+            s.occluders.len()
+        )?;
+    }
+    writeln!(
+        out,
+        "builtin:lumber/<setup>/<motion>  the built-in humanoid (29 links), 60 frames at 15 Hz, 640×360 (Azure Kinect intrinsics halved); setups: {}; motions: {}; splits builtin:lumber-train, builtin:lumber-test",
+        beliefscope::dataset::lumber::SETUPS.join(", "),
+        beliefscope::dataset::lumber::MOTIONS.join(", ")
+    )?;
+    Ok(())
+}
+
+/// Writes a built-in sequence in the BOP or the YCB-Video layout.
+fn write_synth(
+    name: &str,
+    dir: &Path,
+    frames: Option<usize>,
+    format: &str,
+    mesh: Option<&Path>,
+    out: &mut impl Write,
+) -> Result<()> {
+    if name.starts_with("lumber") {
+        return write_lumber(name, dir, frames, out);
+    }
+    let mut scenario = SynthScenario::named(name).with_context(|| {
+        format!("unknown built-in sequence `{name}`; `beliefscope synth --list` lists them")
+    })?;
+    if let (Some(path), Some(first)) = (mesh, scenario.objects.first_mut()) {
+        first.mesh_file = Some(path.to_path_buf());
+        // Name it by its file, or by its folder for YCB-Video's `textured_simple.obj`.
+        let stem = path.file_stem().map(|s| s.to_string_lossy().into_owned());
+        let folder = path
+            .parent()
+            .and_then(|p| p.file_name())
+            .map(|s| s.to_string_lossy().into_owned());
+        first.name = match (stem, folder) {
+            (Some(s), Some(f)) if s == "textured_simple" => f,
+            (Some(s), _) => s,
+            _ => "object".into(),
+        };
+    }
+    let sequence = SynthSequence::new(scenario)?;
+    let objects: Vec<(String, TriangleMesh)> = sequence
+        .objects()
+        .iter()
+        .filter_map(|o| sequence.mesh(&o.name).map(|m| (o.name.clone(), m.clone())))
+        .collect();
+    let n = frames.unwrap_or(sequence.len()).min(sequence.len());
+    let frames = (0..n).map(|i| sequence.frame(i));
+    let (scene_dir, written, names): (PathBuf, usize, Vec<String>) = match format {
+        "bop" => {
+            let scene_dir = dir.join("test").join("000000");
+            let written = write_bop_scene(&scene_dir, &dir.join("models"), &objects, frames)?;
+            let names = (1..=objects.len()).map(|i| format!("obj_{i:06}")).collect();
+            (scene_dir, written, names)
+        }
+        "ycb" => {
+            let scene_dir = dir.join("data").join("0000");
+            let written = write_ycb_scene(&scene_dir, &dir.join("models"), &objects, frames)?;
+            let names = objects
+                .iter()
+                .enumerate()
+                .map(|(i, (n, _))| format!("{:03}_{n}", i + 1))
+                .collect();
+            (scene_dir, written, names)
+        }
+        other => bail!("--format `{other}`: expected bop or ycb"),
+    };
+    writeln!(
+        out,
+        "wrote {written} frames of builtin:{name} to {} (objects: {})",
+        scene_dir.display(),
+        names
+            .iter()
+            .zip(&objects)
+            .map(|(written, (n, _))| format!("{written} = {n}"))
+            .collect::<Vec<_>>()
+            .join(", ")
+    )?;
+    Ok(())
+}
+
+/// Writes built-in humanoid sequences in the LUMBER layout: one (`lumber/<setup>/<motion>`)
+/// or a split (`lumber-train`, `lumber-test`), as `DIR/<setup>/<motion>/`.
+fn write_lumber(name: &str, dir: &Path, frames: Option<usize>, out: &mut impl Write) -> Result<()> {
+    use beliefscope::dataset::lumber::{
+        LumberScenario, LumberSynthSequence, write_lumber_sequence,
+    };
+    let names = LumberScenario::split(name).unwrap_or_else(|| vec![name.to_string()]);
+    let robot = beliefscope::robot::humanoid()?;
+    for n in &names {
+        let scenario = LumberScenario::named(n).with_context(|| {
+            format!("unknown LUMBER sequence `{n}`: expected lumber/<setup>/<motion>, lumber-train or lumber-test")
+        })?;
+        let target = dir.join(&scenario.setup).join(&scenario.motion);
+        let seq = LumberSynthSequence::new(scenario, robot.clone());
+        let count = frames.unwrap_or(seq.len()).min(seq.len());
+        let written = write_lumber_sequence(
+            &target,
+            (0..count).map(|k| Ok((seq.frame(k)?, seq.labels(k)?.1))),
+        )?;
+        writeln!(
+            out,
+            "wrote {written} frames of builtin:{n} to {}",
+            target.display()
+        )?;
+    }
+    Ok(())
+}

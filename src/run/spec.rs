@@ -1,0 +1,898 @@
+//! [`RunSpec`]: everything a run is a function of, as one serde struct, and its resolution
+//! into a [`Run`] ([`RunSpec::open`]), done here once for every front end.
+
+use std::path::{Path, PathBuf};
+use std::sync::Arc;
+
+use rand::SeedableRng;
+use serde::{Deserialize, Serialize};
+
+use super::{DetectorSetup, Prepare, Run, Tracker};
+use crate::bp::{BpParams, BpReport, BpRule, BpTracker, PairwiseModel};
+use crate::config::{ConfigError, TrackerConfig};
+use crate::dataset::analytic::{AnalyticScenario, AnalyticScenarioParams};
+use crate::dataset::detector::{DetectorParams, SimulatedDetector, longest_axis};
+use crate::dataset::lumber::{AZURE_KINECT, LumberScenario, LumberSequence, LumberSynthSequence};
+use crate::dataset::{DatasetError, Frame, ObjectInfo, Sequence};
+use crate::eval::ModelPoints;
+use crate::evidence::{DepthEvidence, EvidenceModel};
+use crate::filter::{
+    CodebookCandidate, DepthSource, GaussianCandidate, GaussianParams, ParticleFilter, RbpfParams,
+    RbpfTracker, ResamplingScheme, RotationSource, StepReport,
+};
+use crate::mesh::TriangleMesh;
+use crate::robot::{Robot, humanoid};
+use crate::session::{Mode, SessionError, evidence_model, learn_colours, open_sequence};
+
+/// Why a spec could not be resolved into a run.
+#[derive(Debug, thiserror::Error)]
+#[non_exhaustive]
+pub enum SpecError {
+    /// The spec asks for something that does not exist or does not fit together.
+    #[error("{0}")]
+    Invalid(String),
+    /// The sequence or its object could not be opened.
+    #[error(transparent)]
+    Session(#[from] SessionError),
+    /// A tracker config file is bad.
+    #[error(transparent)]
+    Config(#[from] ConfigError),
+    /// A tracker could not be built.
+    #[error("tracker `{tracker}`: {message}")]
+    Tracker {
+        /// The tracker.
+        tracker: String,
+        /// What is wrong.
+        message: String,
+    },
+    /// The sequence could not be read to resolve the spec (frame 0 for the colours).
+    #[error("{0}")]
+    Dataset(#[from] DatasetError),
+    /// The articulated trackers' potentials could not be read, learnt or written.
+    #[error("the pairwise potentials: {0}")]
+    Potentials(String),
+    /// A spec file could not be read, parsed or written.
+    #[error("{path}: {message}")]
+    File {
+        /// The file.
+        path: PathBuf,
+        /// What went wrong.
+        message: String,
+    },
+}
+
+fn invalid(message: impl Into<String>) -> SpecError {
+    SpecError::Invalid(message.into())
+}
+
+/// Where the boxes and per-frame pose estimates of recorded sequences come from.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum DetectorSource {
+    /// The dataset's own box files (no pose estimates).
+    #[default]
+    Dataset,
+    /// The simulated detector ([`SimulatedDetector`]), seeded by the run's seed; replaces
+    /// the dataset's boxes.
+    Sim,
+}
+
+impl DetectorSource {
+    /// Parses `dataset` or `sim`.
+    pub fn parse(s: &str) -> Result<Self, SpecError> {
+        match s {
+            "dataset" => Ok(Self::Dataset),
+            "sim" => Ok(Self::Sim),
+            other => Err(invalid(format!(
+                "--detector `{other}`: expected dataset or sim"
+            ))),
+        }
+    }
+
+    /// The name used on the command line.
+    pub fn name(self) -> &'static str {
+        match self {
+            Self::Dataset => "dataset",
+            Self::Sim => "sim",
+        }
+    }
+}
+
+/// The evidence model scoring the 6D trackers' hypotheses.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum EvidenceChoice {
+    /// Depth free-space reasoning on rendered crops ([`DepthEvidence`]); RGB-D only.
+    Depth,
+    /// Colour evidence against object and background histograms
+    /// ([`crate::evidence::RgbEvidence`]).
+    Rgb,
+}
+
+impl EvidenceChoice {
+    /// Parses `depth` or `rgb`.
+    pub fn parse(s: &str) -> Result<Self, SpecError> {
+        match s {
+            "depth" => Ok(Self::Depth),
+            "rgb" => Ok(Self::Rgb),
+            other => Err(invalid(format!(
+                "--evidence `{other}`: expected depth or rgb"
+            ))),
+        }
+    }
+
+    /// The default of a mode: depth for RGB-D, colour for RGB.
+    pub fn of_mode(mode: Mode) -> Self {
+        match mode {
+            Mode::Rgbd => Self::Depth,
+            Mode::Rgb => Self::Rgb,
+        }
+    }
+
+    /// The name used on the command line.
+    pub fn name(self) -> &'static str {
+        match self {
+            Self::Depth => "depth",
+            Self::Rgb => "rgb",
+        }
+    }
+}
+
+/// One tracker of a run: its kind, its name (unique within the run) and its parameters.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(tag = "kind", rename_all = "lowercase")]
+pub enum TrackerSpec {
+    /// A particle filter with a reinvigoration rule (`chpf`, `srl`, …).
+    Filter {
+        /// Its name.
+        name: String,
+        /// Its config (particles, resampling, rule, motion, candidates).
+        config: TrackerConfig,
+    },
+    /// A PoseRBPF-style baseline (`rbpf`, `rbpf++`).
+    Rbpf {
+        /// Its name.
+        name: String,
+        /// Translation particles.
+        particles: usize,
+        /// The share redrawn from the detection box each frame.
+        reinvigorate: f64,
+        /// The rotation grid and likelihood.
+        params: RbpfParams,
+    },
+    /// A BP tracker of an articulated robot (`dnbp`, `wager`).
+    Bp {
+        /// Its name.
+        name: String,
+        /// Its reinvigoration scheme.
+        rule: BpRule,
+        /// Its parameters.
+        params: BpParams,
+    },
+}
+
+/// How tracker names become [`TrackerSpec`]s (the command line's `--config`,
+/// `--particles`, `--resampling`).
+#[derive(Debug, Clone, Default, PartialEq)]
+pub struct TrackerOptions {
+    /// The base config read from a file: its rule applies to the tracker of that rule,
+    /// its `particles` and `[rbpf]` section to the PoseRBPF baselines.
+    pub config: Option<TrackerConfig>,
+    /// Particles per tracker (per node for articulated ones), overriding everything.
+    pub particles: Option<usize>,
+    /// The resampling scheme of the particle filters, overriding the config.
+    pub resampling: Option<ResamplingScheme>,
+}
+
+impl TrackerOptions {
+    /// Only a particle count.
+    pub fn particles(n: usize) -> Self {
+        Self {
+            particles: Some(n),
+            ..Self::default()
+        }
+    }
+}
+
+/// The articulated trackers' names.
+const BP_NAMES: [&str; 2] = ["dnbp", "wager"];
+
+impl TrackerSpec {
+    /// The tracker called `name` — a rule of `beliefscope rules`, `rbpf`, `rbpf++`,
+    /// `dnbp` or `wager` — with `options` applied.
+    pub fn named(name: &str, options: &TrackerOptions) -> Result<Self, SpecError> {
+        let from_file = options.config.is_some();
+        let base = options.config.clone().unwrap_or_default();
+        let spec = match name {
+            "rbpf" | "rbpf++" => TrackerSpec::Rbpf {
+                name: name.to_string(),
+                particles: options.particles.unwrap_or(if from_file {
+                    base.particles
+                } else {
+                    RbpfParams::default().particles
+                }),
+                reinvigorate: if name == "rbpf" { 0.0 } else { 0.5 },
+                params: base.rbpf,
+            },
+            _ if BP_NAMES.contains(&name) => TrackerSpec::Bp {
+                name: name.to_string(),
+                rule: BpRule::named(name).ok_or_else(|| invalid(format!("unknown `{name}`")))?,
+                params: BpParams {
+                    particles: options.particles.unwrap_or(BpParams::default().particles),
+                    ..BpParams::default()
+                },
+            },
+            _ => {
+                let mut config = base.for_rule(name, from_file).ok_or_else(|| {
+                    invalid(format!(
+                        "unknown tracker `{name}`; `beliefscope rules` lists the rules, and rbpf, rbpf++, dnbp and wager are the baselines and articulated trackers"
+                    ))
+                })?;
+                if let Some(n) = options.particles {
+                    config.particles = n;
+                }
+                if let Some(scheme) = options.resampling {
+                    config.resampling = scheme;
+                }
+                TrackerSpec::Filter {
+                    name: name.to_string(),
+                    config,
+                }
+            }
+        };
+        spec.validate()?;
+        Ok(spec)
+    }
+
+    /// Comma-separated names (as `--tracker` takes them).
+    pub fn from_names(names: &str, options: &TrackerOptions) -> Result<Vec<Self>, SpecError> {
+        let specs = names
+            .split(',')
+            .map(str::trim)
+            .filter(|s| !s.is_empty())
+            .map(|n| Self::named(n, options))
+            .collect::<Result<Vec<_>, _>>()?;
+        if specs.is_empty() {
+            return Err(invalid("--tracker names no tracker"));
+        }
+        Ok(specs)
+    }
+
+    /// Its name.
+    pub fn name(&self) -> &str {
+        match self {
+            TrackerSpec::Filter { name, .. }
+            | TrackerSpec::Rbpf { name, .. }
+            | TrackerSpec::Bp { name, .. } => name,
+        }
+    }
+
+    /// Its particle count (per node for articulated trackers).
+    pub fn particles(&self) -> usize {
+        match self {
+            TrackerSpec::Filter { config, .. } => config.particles,
+            TrackerSpec::Rbpf { particles, .. } => *particles,
+            TrackerSpec::Bp { params, .. } => params.particles,
+        }
+    }
+
+    /// Sets its particle count.
+    pub fn set_particles(&mut self, n: usize) {
+        match self {
+            TrackerSpec::Filter { config, .. } => config.particles = n,
+            TrackerSpec::Rbpf { particles, .. } => *particles = n,
+            TrackerSpec::Bp { params, .. } => params.particles = n,
+        }
+    }
+
+    /// True for the articulated trackers.
+    pub fn is_articulated(&self) -> bool {
+        matches!(self, TrackerSpec::Bp { .. })
+    }
+
+    /// Checks the parameters; the error names the tracker and the key.
+    pub fn validate(&self) -> Result<(), SpecError> {
+        let fail = |message: String| SpecError::Tracker {
+            tracker: self.name().to_string(),
+            message,
+        };
+        match self {
+            TrackerSpec::Filter { config, .. } => config
+                .validate()
+                .map_err(|(key, reason)| fail(format!("key `{key}` {reason}"))),
+            TrackerSpec::Rbpf {
+                particles,
+                reinvigorate,
+                ..
+            } => {
+                if *particles == 0 {
+                    return Err(fail("`particles` must be ≥ 1, got 0".into()));
+                }
+                if !(0.0..=1.0).contains(reinvigorate) {
+                    return Err(fail(format!(
+                        "`reinvigorate` must be in [0, 1], got {reinvigorate}"
+                    )));
+                }
+                Ok(())
+            }
+            TrackerSpec::Bp { params, rule, .. } => {
+                if params.particles == 0 {
+                    return Err(fail("`particles` must be ≥ 1, got 0".into()));
+                }
+                if let BpRule::Dnbp { lambda } = rule
+                    && !(0.0..=1.0).contains(lambda)
+                {
+                    return Err(fail(format!("`lambda` must be in [0, 1], got {lambda}")));
+                }
+                Ok(())
+            }
+        }
+    }
+}
+
+/// Everything a run is a function of (with the sequence's files): what to open, how to
+/// track it and with which seed. The same names as the command line's flags and as
+/// TOML keys (`beliefscope run --write-spec`).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct RunSpec {
+    /// The sequence: a YCB-Video, BOP or LUMBER folder, `builtin:NAME` or
+    /// `analytic:NAME`.
+    pub sequence: String,
+    /// The object to track (default: the sequence's first).
+    pub object: Option<String>,
+    /// Folder of the object models (default: the layout's own).
+    pub models: Option<PathBuf>,
+    /// RGB-D or RGB.
+    pub mode: Mode,
+    /// Where the boxes and pose estimates come from.
+    pub detector: DetectorSource,
+    /// The evidence model (default: the mode's).
+    pub evidence: Option<EvidenceChoice>,
+    /// The side of the crops the image evidence renders and compares, pixels (default
+    /// 64).
+    pub crop_px: Option<u32>,
+    /// The trackers, side by side.
+    pub trackers: Vec<TrackerSpec>,
+    /// The seed of every tracker (and of the simulated detector).
+    pub seed: u64,
+    /// Only the first N frames (analytic sequences: N frames generated).
+    pub frames: Option<usize>,
+    /// The articulated trackers' learned potentials: read from this file, or learnt
+    /// from `builtin:lumber-train` and written there when absent (default
+    /// [`RunSpec::DEFAULT_POTENTIALS`]).
+    pub potentials: Option<PathBuf>,
+}
+
+impl Default for RunSpec {
+    /// `beliefscope run`'s built-in default: every rule on `analytic:flip`.
+    fn default() -> Self {
+        Self {
+            sequence: "analytic:flip".into(),
+            object: None,
+            models: None,
+            mode: Mode::Rgbd,
+            detector: DetectorSource::Dataset,
+            evidence: None,
+            crop_px: None,
+            trackers: TrackerSpec::from_names(
+                "chpf,none,fixed,srl,augmcl,anneal,e2e",
+                &TrackerOptions::default(),
+            )
+            .unwrap_or_default(),
+            seed: 0,
+            frames: None,
+            potentials: None,
+        }
+    }
+}
+
+/// An opened run: of one object's 6D pose, or of an articulated robot's links.
+#[derive(Debug)]
+pub enum AnyRun {
+    /// 6D trackers of one object.
+    Object(Run<StepReport>),
+    /// BP trackers of a robot.
+    Robot(Run<BpReport>),
+}
+
+/// The object of a 6D run: what its ground truth is compared through, and what the
+/// front ends draw.
+pub struct ObjectSubject {
+    /// Its name.
+    pub object: String,
+    /// Its mesh (object frame, metres).
+    pub mesh: TriangleMesh,
+    /// Its model points for ADD / ADD-S.
+    pub model_points: ModelPoints,
+    /// The depth evidence model of the run, for explaining one hypothesis' pixels (RGB-D
+    /// runs with depth evidence).
+    pub depth_evidence: Option<Arc<DepthEvidence>>,
+}
+
+/// True when `sequence` is an articulated one (`builtin:lumber…`, or a folder in the
+/// LUMBER layout).
+pub fn articulated_sequence(sequence: &str) -> bool {
+    sequence.starts_with("builtin:lumber") || Path::new(sequence).join("joints").is_dir()
+}
+
+/// The trackers run when none are named: every rule on object sequences, both
+/// articulated trackers on articulated ones.
+pub fn default_trackers(sequence: &str) -> &'static str {
+    if articulated_sequence(sequence) {
+        "dnbp,wager"
+    } else {
+        "chpf,none,fixed,srl,augmcl,anneal,e2e"
+    }
+}
+
+/// A sequence held in memory (the analytic ones).
+struct Frames {
+    name: String,
+    objects: Vec<ObjectInfo>,
+    frames: Vec<Frame>,
+}
+
+impl Sequence for Frames {
+    fn name(&self) -> &str {
+        &self.name
+    }
+    fn len(&self) -> usize {
+        self.frames.len()
+    }
+    fn objects(&self) -> &[ObjectInfo] {
+        &self.objects
+    }
+    fn frame(&self, index: usize) -> Result<Frame, DatasetError> {
+        self.frames
+            .get(index)
+            .cloned()
+            .ok_or_else(|| DatasetError::NoSuchFrame {
+                sequence: self.name.clone(),
+                index,
+                len: self.frames.len(),
+            })
+    }
+}
+
+impl RunSpec {
+    /// Where the articulated trackers' potentials are cached by default.
+    pub const DEFAULT_POTENTIALS: &'static str = "potentials/lumber-train.json";
+
+    /// The debugger's built-in default: CH-PF, SRL and AugMCL (N = 200) on the occluded
+    /// mug.
+    pub fn debugger_default() -> Self {
+        Self {
+            sequence: "builtin:occluded-mug".into(),
+            trackers: TrackerSpec::from_names("chpf,srl,augmcl", &TrackerOptions::particles(200))
+                .unwrap_or_default(),
+            ..Self::default()
+        }
+    }
+
+    /// True when the run tracks an articulated robot.
+    pub fn is_articulated(&self) -> bool {
+        articulated_sequence(&self.sequence) || self.trackers.iter().any(|t| t.is_articulated())
+    }
+
+    /// The evidence model it uses.
+    pub fn evidence_choice(&self) -> EvidenceChoice {
+        self.evidence
+            .unwrap_or_else(|| EvidenceChoice::of_mode(self.mode))
+    }
+
+    /// Reads a spec from TOML.
+    pub fn load(path: &Path) -> Result<Self, SpecError> {
+        let file = |message: String| SpecError::File {
+            path: path.to_path_buf(),
+            message,
+        };
+        let text = std::fs::read_to_string(path).map_err(|e| file(e.to_string()))?;
+        let spec: Self =
+            toml::from_str(&text).map_err(|e| file(e.to_string().trim_end().into()))?;
+        for t in &spec.trackers {
+            t.validate()?;
+        }
+        Ok(spec)
+    }
+
+    /// The spec as TOML.
+    pub fn to_toml(&self) -> Result<String, SpecError> {
+        toml::to_string(self).map_err(|e| invalid(format!("writing the spec as TOML: {e}")))
+    }
+
+    /// Writes the spec as TOML.
+    pub fn save(&self, path: &Path) -> Result<(), SpecError> {
+        std::fs::write(path, self.to_toml()?).map_err(|e| SpecError::File {
+            path: path.to_path_buf(),
+            message: e.to_string(),
+        })
+    }
+
+    fn check_trackers(&self) -> Result<(), SpecError> {
+        if self.trackers.is_empty() {
+            return Err(invalid("the run names no tracker"));
+        }
+        for (k, t) in self.trackers.iter().enumerate() {
+            t.validate()?;
+            if self.trackers[..k].iter().any(|u| u.name() == t.name()) {
+                return Err(invalid(format!(
+                    "two trackers are called `{}`; names must be unique",
+                    t.name()
+                )));
+            }
+        }
+        if self.frames == Some(0) {
+            return Err(invalid("--frames 0: a run needs at least one frame"));
+        }
+        Ok(())
+    }
+
+    /// Resolves the spec into a run: an object run or an articulated one, by the
+    /// sequence and the trackers.
+    pub fn open(&self) -> Result<AnyRun, SpecError> {
+        if self.is_articulated() {
+            Ok(AnyRun::Robot(self.open_articulated(None)?))
+        } else {
+            Ok(AnyRun::Object(self.open_object()?))
+        }
+    }
+
+    /// Resolves a run of one object's 6D pose.
+    pub fn open_object(&self) -> Result<Run<StepReport>, SpecError> {
+        self.check_trackers()?;
+        if let Some(t) = self.trackers.iter().find(|t| t.is_articulated()) {
+            return Err(invalid(format!(
+                "`{}` tracks articulated robots (builtin:lumber/…, LUMBER folders), not {}",
+                t.name(),
+                self.sequence
+            )));
+        }
+        if let Some(name) = self.sequence.strip_prefix("analytic:") {
+            return self.open_analytic(name);
+        }
+        let opened = open_sequence(
+            &self.sequence,
+            self.object.as_deref(),
+            self.models.as_deref(),
+            self.mode,
+        )?;
+        let label = opened.label();
+        let evidence_kind = self.evidence_choice();
+        if evidence_kind == EvidenceChoice::Depth && self.mode == Mode::Rgb {
+            return Err(invalid(
+                "--evidence depth needs depth images: it cannot be used with --mode rgb",
+            ));
+        }
+        let detector = (self.detector == DetectorSource::Sim).then(|| DetectorSetup {
+            detector: SimulatedDetector {
+                params: DetectorParams::default(),
+                seed: self.seed,
+            },
+            object: opened.object.clone(),
+            mesh: opened.mesh.clone(),
+            label,
+            flip_axis: longest_axis(&opened.mesh),
+        });
+        let prepare = Prepare {
+            detector,
+            hide_depth: self.mode == Mode::Rgb,
+        };
+        let object = opened.object.clone();
+        let mesh = opened.mesh.clone();
+        // The colours of RGB evidence (and of the PoseRBPF baselines in RGB mode): the
+        // model's own, else learnt from frame 0's detection.
+        let needs_colours = evidence_kind == EvidenceChoice::Rgb || self.mode == Mode::Rgb;
+        let colours = if needs_colours {
+            Some(match &opened.colours {
+                Some(c) => c.clone(),
+                None => {
+                    let mut first = opened.sequence.frame(0)?;
+                    prepare.apply(&mut first);
+                    learn_colours(&first, &object)?
+                }
+            })
+        } else {
+            None
+        };
+        let evidence_colours = colours
+            .as_ref()
+            .filter(|_| evidence_kind == EvidenceChoice::Rgb);
+        if self.crop_px.is_some_and(|c| !(8..=512).contains(&c)) {
+            return Err(invalid("--crop-px must be in [8, 512]"));
+        }
+        let (evidence, depth_evidence) = evidence_model(&mesh, evidence_colours, self.crop_px);
+        let depth_source = match self.mode {
+            Mode::Rgbd => DepthSource::Measured,
+            Mode::Rgb => DepthSource::Uniform,
+        };
+        // One codebook per distinct candidate and grid parameters, shared by the trackers
+        // that use them.
+        let mut codebooks: Vec<(TrackerConfig, CodebookCandidate)> = Vec::new();
+        let mut trackers: Vec<Box<dyn Tracker<Report = StepReport>>> = Vec::new();
+        for spec in &self.trackers {
+            match spec {
+                TrackerSpec::Filter { name, config } => {
+                    let mut config = config.clone();
+                    config.candidate.depth_source = depth_source;
+                    let candidate = (config.candidate.rotations == RotationSource::Codebook
+                        && self.mode == Mode::Rgbd)
+                        .then(|| {
+                            let same = |c: &TrackerConfig| {
+                                c.candidate == config.candidate && c.rbpf == config.rbpf
+                            };
+                            if let Some((_, cb)) = codebooks.iter().find(|(c, _)| same(c)) {
+                                return cb.clone();
+                            }
+                            let cb = CodebookCandidate::new(
+                                &object,
+                                &mesh,
+                                config.candidate.clone(),
+                                &config.rbpf,
+                            );
+                            codebooks.push((config.clone(), cb.clone()));
+                            cb
+                        });
+                    let mut filter =
+                        ParticleFilter::new(name, config, &object, evidence.clone(), self.seed)
+                            .map_err(|e| SpecError::Tracker {
+                                tracker: name.clone(),
+                                message: e.to_string(),
+                            })?;
+                    if let Some(candidate) = candidate {
+                        filter = filter.with_box_candidate(Box::new(candidate));
+                    }
+                    trackers.push(Box::new(filter));
+                }
+                TrackerSpec::Rbpf {
+                    name,
+                    particles,
+                    reinvigorate,
+                    params,
+                } => {
+                    let params = RbpfParams {
+                        particles: *particles,
+                        reinvigorate: *reinvigorate,
+                        ..params.clone()
+                    };
+                    let mut tracker = RbpfTracker::new(name, &object, &mesh, params, self.seed);
+                    if self.mode == Mode::Rgb
+                        && let Some(colours) = &colours
+                    {
+                        tracker = tracker.with_colours(colours.clone());
+                    }
+                    trackers.push(Box::new(tracker));
+                }
+                TrackerSpec::Bp { name, .. } => {
+                    return Err(invalid(format!("`{name}` is an articulated tracker")));
+                }
+            }
+        }
+        let subject = ObjectSubject {
+            object,
+            model_points: ModelPoints::new(opened.model_points.clone()),
+            mesh,
+            depth_evidence,
+        };
+        Ok(Run::new(
+            self.clone(),
+            opened.sequence,
+            prepare,
+            subject,
+            trackers,
+            Vec::new(),
+        ))
+    }
+
+    fn open_analytic(&self, name: &str) -> Result<Run<StepReport>, SpecError> {
+        let mut params = AnalyticScenarioParams::named(name).ok_or_else(|| {
+            invalid(format!(
+                "unknown analytic sequence `{name}`; known: {}",
+                AnalyticScenarioParams::NAMES.join(", ")
+            ))
+        })?;
+        if self.mode != Mode::Rgbd || self.evidence.is_some() || self.crop_px.is_some() {
+            return Err(invalid(format!(
+                "{} has no images: its evidence is the analytic model, so --mode, --evidence and --crop-px do not apply",
+                self.sequence
+            )));
+        }
+        if self.detector != DetectorSource::Dataset {
+            return Err(invalid(format!(
+                "{} has no images for the simulated detector; --detector sim runs on image sequences",
+                self.sequence
+            )));
+        }
+        if self.object.is_some() || self.models.is_some() {
+            return Err(invalid(format!(
+                "{} tracks its own object; --object and --models do not apply",
+                self.sequence
+            )));
+        }
+        if let Some(frames) = self.frames {
+            params.frames = frames;
+        }
+        let scenario = AnalyticScenario::generate(params, self.seed);
+        let object = scenario.params.object.clone();
+        let model: Arc<dyn EvidenceModel> = Arc::new(scenario.evidence.clone());
+        let mut trackers: Vec<Box<dyn Tracker<Report = StepReport>>> = Vec::new();
+        for spec in &self.trackers {
+            let TrackerSpec::Filter { name, config } = spec else {
+                return Err(invalid(format!(
+                    "`{}` compares depth templates and needs image sequences (builtin:NAME, YCB-Video or BOP), not {}",
+                    spec.name(),
+                    self.sequence
+                )));
+            };
+            let mut filter =
+                ParticleFilter::new(name, config.clone(), &object, model.clone(), self.seed)
+                    .map_err(|e| SpecError::Tracker {
+                        tracker: name.clone(),
+                        message: e.to_string(),
+                    })?;
+            if let Some(guess) = scenario.initial_guess {
+                filter = filter.with_initial(Box::new(GaussianCandidate {
+                    mean: guess,
+                    params: GaussianParams {
+                        translation_sigma_m: 0.01,
+                        rotation_sigma_rad: 0.1,
+                    },
+                }));
+            }
+            trackers.push(Box::new(filter));
+        }
+        let mesh = crate::mesh::builtin::by_name(&object)
+            .map_err(|e| invalid(format!("the analytic object `{object}`: {e}")))?;
+        let points = mesh.sample_surface(
+            2000,
+            &mut rand_xoshiro::Xoshiro256PlusPlus::seed_from_u64(0),
+        );
+        let sequence = Frames {
+            name: self.sequence.clone(),
+            objects: vec![ObjectInfo {
+                name: object.clone(),
+                label: None,
+            }],
+            frames: scenario.frames,
+        };
+        let subject = ObjectSubject {
+            object,
+            mesh,
+            model_points: ModelPoints::new(points),
+            depth_evidence: None,
+        };
+        Ok(Run::new(
+            self.clone(),
+            Box::new(sequence),
+            Prepare {
+                detector: None,
+                hide_depth: false,
+            },
+            subject,
+            trackers,
+            Vec::new(),
+        ))
+    }
+
+    /// The articulated trackers' potentials for `robot`: read from
+    /// [`RunSpec::potentials`] (default [`RunSpec::DEFAULT_POTENTIALS`]), or learnt from
+    /// `builtin:lumber-train` and cached there when absent — then with a note saying so.
+    pub fn potentials_model(
+        &self,
+        robot: &Robot,
+    ) -> Result<(PairwiseModel, Option<String>), SpecError> {
+        let path = self
+            .potentials
+            .clone()
+            .unwrap_or_else(|| PathBuf::from(Self::DEFAULT_POTENTIALS));
+        let (model, learnt) = PairwiseModel::cached(&path, robot)
+            .map_err(|e| SpecError::Potentials(e.to_string()))?;
+        let note = learnt.then(|| {
+            format!(
+                "learnt the pairwise potentials from builtin:lumber-train ({} frames; the links' shape cues from every {}th, rendered) and cached them in {}",
+                model.frames,
+                PairwiseModel::SHAPE_STRIDE,
+                path.display()
+            )
+        });
+        Ok((model, note))
+    }
+
+    /// Resolves a run of an articulated robot's links, with `model` as the learned
+    /// potentials (else read from [`RunSpec::potentials`], learnt and cached there when
+    /// absent).
+    pub fn open_articulated(
+        &self,
+        model: Option<PairwiseModel>,
+    ) -> Result<Run<BpReport>, SpecError> {
+        self.check_trackers()?;
+        if let Some(t) = self.trackers.iter().find(|t| !t.is_articulated()) {
+            return Err(invalid(format!(
+                "`{}` tracks one object's 6D pose; on the articulated sequence {} the trackers are dnbp and wager",
+                t.name(),
+                self.sequence
+            )));
+        }
+        if self.mode != Mode::Rgbd || self.evidence.is_some() || self.crop_px.is_some() {
+            return Err(invalid(
+                "the articulated trackers read depth: --mode rgb, --evidence and --crop-px do not apply",
+            ));
+        }
+        if self.detector != DetectorSource::Dataset || self.object.is_some() {
+            return Err(invalid(
+                "the articulated trackers track every link: --detector and --object do not apply",
+            ));
+        }
+        let robot = humanoid().map_err(|e| invalid(format!("the built-in humanoid: {e}")))?;
+        let mut notes = Vec::new();
+        let model = match model {
+            Some(m) => m,
+            None => {
+                let (model, note) = self.potentials_model(&robot)?;
+                notes.extend(note);
+                model
+            }
+        };
+        let sequence = open_lumber(&self.sequence, &robot)?;
+        let mut trackers: Vec<Box<dyn Tracker<Report = BpReport>>> = Vec::new();
+        for spec in &self.trackers {
+            if let TrackerSpec::Bp { name, rule, params } = spec {
+                let tracker = BpTracker::new(
+                    name,
+                    &robot,
+                    model.clone(),
+                    *rule,
+                    params.clone(),
+                    self.seed,
+                )
+                .map_err(|e| SpecError::Tracker {
+                    tracker: name.clone(),
+                    message: e.to_string(),
+                })?;
+                trackers.push(Box::new(tracker));
+            }
+        }
+        Ok(Run::new(
+            self.clone(),
+            sequence,
+            Prepare {
+                detector: None,
+                hide_depth: false,
+            },
+            robot,
+            trackers,
+            notes,
+        ))
+    }
+}
+
+/// Opens an articulated sequence: a built-in one, or a folder in the LUMBER layout (Azure
+/// Kinect intrinsics scaled to its images, 15 Hz, the built-in humanoid's links).
+fn open_lumber(spec: &str, robot: &Robot) -> Result<Box<dyn Sequence>, SpecError> {
+    if let Some(name) = spec.strip_prefix("builtin:") {
+        let scenario = LumberScenario::named(name).ok_or_else(|| {
+            invalid(format!(
+                "unknown articulated sequence `{spec}`; expected builtin:lumber/<setup>/<motion>"
+            ))
+        })?;
+        return Ok(Box::new(LumberSynthSequence::new(scenario, robot.clone())));
+    }
+    let dir = Path::new(spec);
+    // The Azure Kinect's intrinsics, scaled to the images' size (the built-in sequences
+    // are written at half resolution).
+    let first = std::fs::read_dir(dir.join("rgb"))
+        .map_err(|e| {
+            invalid(format!(
+                "{} is not a LUMBER sequence (no rgb/: {e})",
+                dir.display()
+            ))
+        })?
+        .filter_map(|e| e.ok())
+        .map(|e| e.path())
+        .filter(|p| p.extension().is_some_and(|x| x == "png"))
+        .min()
+        .ok_or_else(|| invalid(format!("{}/rgb has no PNG", dir.display())))?;
+    let rgb = crate::dataset::load_rgb_png(&first, None).map_err(DatasetError::from)?;
+    let camera = AZURE_KINECT.crop(&AZURE_KINECT.full_box(), rgb.width, rgb.height);
+    Ok(Box::new(LumberSequence::open(dir, robot, camera, 15.0)?))
+}
