@@ -1,12 +1,13 @@
 //! `beliefscope eval`: a sweep planned from the flags (or a sweep spec), its jobs run on
 //! local threads (those done before skipped), then merged: `results.csv`, `table.md`,
-//! `pooled.csv`, `worst.csv` and the plots.
+//! `pooled.csv`, `worst.csv` and the plots. With `--slurm`, the plan and a Slurm job array
+//! instead (`--submit` submits it).
 
 use std::io::Write;
 use std::path::PathBuf;
 use std::sync::Arc;
 
-use anyhow::{Result, bail};
+use anyhow::{Context, Result, bail};
 use beliefscope::TrackerConfig;
 use beliefscope::run::{DetectorSource, EvidenceChoice};
 use beliefscope::session::Mode;
@@ -125,6 +126,79 @@ impl SweepFlags {
     }
 }
 
+/// The Slurm job array's resources.
+#[derive(Debug, Clone, clap::Args)]
+pub(crate) struct SlurmFlags {
+    /// Jobs per array task.
+    #[arg(long, default_value_t = 1)]
+    jobs_per_task: usize,
+    /// At most this many array tasks at once (`--array=0-K%M`).
+    #[arg(long)]
+    max_running: Option<usize>,
+    /// CPUs per array task.
+    #[arg(long, default_value_t = 2)]
+    cpus_per_task: usize,
+    /// Memory per task (`--mem`, e.g. `4G`).
+    #[arg(long)]
+    mem: Option<String>,
+    /// Time limit per task (`--time`, e.g. `01:00:00`).
+    #[arg(long)]
+    time: Option<String>,
+    /// The partition.
+    #[arg(long)]
+    partition: Option<String>,
+    /// The `beliefscope` executable on the nodes (default: this one).
+    #[arg(long)]
+    binary: Option<PathBuf>,
+    /// The folder the tasks run in, where relative paths resolve (default: this one).
+    #[arg(long)]
+    workdir: Option<PathBuf>,
+    /// Submit the array and the merge with `sbatch` and print their job ids.
+    #[arg(long)]
+    submit: bool,
+}
+
+/// Writes the Slurm scripts for the plan in `dir` (and submits them when asked).
+pub(crate) fn slurm(dir: &std::path::Path, flags: &SlurmFlags, out: &mut impl Write) -> Result<()> {
+    let plan = sweep::read_plan(dir)?;
+    let options = sweep::slurm::SlurmOptions {
+        binary: match &flags.binary {
+            Some(b) => b.clone(),
+            None => std::env::current_exe().context("finding this executable")?,
+        },
+        workdir: match &flags.workdir {
+            Some(w) => w.clone(),
+            None => std::env::current_dir().context("finding the current folder")?,
+        },
+        jobs_per_task: flags.jobs_per_task,
+        max_running: flags.max_running,
+        cpus_per_task: flags.cpus_per_task,
+        mem: flags.mem.clone(),
+        time: flags.time.clone(),
+        partition: flags.partition.clone(),
+    };
+    let scripts = sweep::slurm::write_scripts(dir, &plan, &options)?;
+    writeln!(
+        out,
+        "wrote {} ({} array tasks for {} jobs), {} and {}",
+        scripts.array.display(),
+        scripts.tasks,
+        plan.jobs.len(),
+        scripts.merge.display(),
+        scripts.submit.display()
+    )?;
+    if flags.submit {
+        let (array, merge) = sweep::slurm::submit(&scripts)?;
+        writeln!(
+            out,
+            "submitted array job {array} and merge job {merge} (after {array})"
+        )?;
+    } else {
+        writeln!(out, "submit with {}", scripts.submit.display())?;
+    }
+    Ok(())
+}
+
 #[derive(Debug, clap::Args)]
 pub(crate) struct EvalArgs {
     #[command(flatten)]
@@ -134,6 +208,12 @@ pub(crate) struct EvalArgs {
     /// the same plan is resumed: only the jobs without a result run.
     #[arg(long)]
     out: PathBuf,
+    /// Write the plan and a Slurm job array for it (in OUT/slurm/) instead of running it
+    /// here.
+    #[arg(long)]
+    slurm: bool,
+    #[command(flatten)]
+    slurm_flags: SlurmFlags,
 }
 
 /// Options of local jobs: stop on Ctrl-C, progress bars on a terminal.
@@ -191,6 +271,9 @@ pub(crate) fn eval(args: &EvalArgs, out: &mut impl Write) -> Result<()> {
     )?;
     for note in sweep::prepare_shared(&plan, &(0..plan.jobs.len()).collect::<Vec<_>>())? {
         writeln!(out, "{note}")?;
+    }
+    if args.slurm {
+        return slurm(&args.out, &args.slurm_flags, out);
     }
     let summary = sweep::run_jobs(&args.out, None, &local_options())?;
     if !summary.stopped.is_empty() {

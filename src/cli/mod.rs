@@ -1,6 +1,6 @@
 //! Subcommands of the `beliefscope` binary: argument parsing and printing. What a command
 //! runs is the library's: [`beliefscope::run`] (one run loop, its observers) and
-//! [`beliefscope::sweep`] (plans, jobs, merges).
+//! [`beliefscope::sweep`] (plans, jobs, merges, Slurm).
 
 mod bench;
 mod eval;
@@ -40,10 +40,11 @@ enum Command {
     /// Run trackers on a sequence and print a summary per tracker.
     Run(Box<run::RunArgs>),
     /// Run trackers over sequences × modes × seeds (one job per tracker) and write
-    /// `results.csv`, `table.md`, `worst.csv` and the plots.
+    /// `results.csv`, `table.md`, `worst.csv` and the plots; `--slurm` writes the jobs as
+    /// a Slurm job array instead.
     Eval(Box<eval::EvalArgs>),
     /// A sweep's steps one at a time: `plan` its jobs, `run` some or all of them, `merge`
-    /// their results.
+    /// their results, or write its `slurm` scripts.
     Sweep(Box<sweep::SweepArgs>),
     /// Render the debugger's views for one frame offscreen to a PNG (wgpu; works without
     /// a display, e.g. on Mesa's lavapipe).

@@ -1,5 +1,5 @@
 //! `beliefscope sweep`: a sweep's steps one at a time — `plan`, `run` (some or all jobs),
-//! `merge`, `status` — for splitting one over machines.
+//! `merge`, `status`, `slurm` — for splitting one over machines or a cluster.
 
 use std::io::Write;
 use std::path::PathBuf;
@@ -7,7 +7,7 @@ use std::path::PathBuf;
 use anyhow::Result;
 use beliefscope::sweep;
 
-use super::eval::{SweepFlags, local_options, report_merge};
+use super::eval::{SlurmFlags, SweepFlags, local_options, report_merge, slurm};
 
 #[derive(Debug, clap::Args)]
 pub(crate) struct SweepArgs {
@@ -49,6 +49,14 @@ enum Step {
         /// The sweep's folder.
         dir: PathBuf,
     },
+    /// Write a Slurm job array for the plan in DIR (DIR/slurm/sweep.sbatch), its merge
+    /// (merge.sbatch, after the array) and submit.sh.
+    Slurm {
+        /// The sweep's folder.
+        dir: PathBuf,
+        #[command(flatten)]
+        flags: SlurmFlags,
+    },
 }
 
 pub(crate) fn sweep(args: &SweepArgs, out: &mut impl Write) -> Result<()> {
@@ -85,7 +93,8 @@ pub(crate) fn sweep(args: &SweepArgs, out: &mut impl Write) -> Result<()> {
                 summary.failed.len(),
                 summary.stopped.len()
             )?;
-            // A failed job's result (with its error) is written: the merge reports it.
+            // A failed job's result (with its error) is written: the merge reports it. The
+            // task itself succeeded, so that a Slurm merge after `afterok` still runs.
             for (id, e) in &summary.failed {
                 writeln!(out, "job {id} failed: {e}")?;
             }
@@ -117,5 +126,6 @@ pub(crate) fn sweep(args: &SweepArgs, out: &mut impl Write) -> Result<()> {
             )?;
             Ok(())
         }
+        Step::Slurm { dir, flags } => slurm(dir, flags, out),
     }
 }

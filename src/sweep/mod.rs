@@ -8,8 +8,8 @@
 //! skipping those already done, so a sweep cut short resumes where it was. [`merge`]
 //! reads whatever results a directory holds and writes `results.csv`, `table.md`,
 //! `worst.csv` and the plots, saying which jobs are missing or failed. The jobs of a plan
-//! can as well be run one by one (`beliefscope sweep run DIR --job K`); every way gives
-//! the same `results.csv`, byte for byte.
+//! can as well be run one by one (`beliefscope sweep run DIR --job K`) or as a Slurm job
+//! array ([`slurm`]); every way gives the same `results.csv`, byte for byte.
 //!
 //! ```
 //! use beliefscope::sweep::{self, JobOptions, SweepSpec};
@@ -34,6 +34,7 @@
 
 mod merge;
 pub mod plots;
+pub mod slurm;
 
 use std::path::{Path, PathBuf};
 use std::sync::Arc;
