@@ -93,6 +93,23 @@ impl TrackerMetrics {
     pub fn mean_step_ms(&self) -> f64 {
         mean(self.frames.iter().map(|f| f.step_ms))
     }
+
+    /// The frame with the largest ADD-S and that ADD-S, metres (the earliest of equal
+    /// ones; `None` without ground truth).
+    pub fn worst_frame(&self) -> Option<(usize, f64)> {
+        largest(
+            self.frames
+                .iter()
+                .filter_map(|f| f.add_s.map(|d| (f.frame, d))),
+        )
+    }
+}
+
+/// The entry with the largest finite value (the earliest of equal ones).
+fn largest(entries: impl Iterator<Item = (usize, f64)>) -> Option<(usize, f64)> {
+    entries
+        .filter(|(_, v)| v.is_finite())
+        .max_by(|a, b| a.1.total_cmp(&b.1).then(b.0.cmp(&a.0)))
 }
 
 fn mean(values: impl Iterator<Item = f64>) -> f64 {
@@ -218,6 +235,20 @@ impl BpMetrics {
     /// The mean step time, milliseconds.
     pub fn mean_step_ms(&self) -> f64 {
         mean(self.frames.iter().map(|f| f.step_ms))
+    }
+
+    /// The frame with the largest mean link error and that mean, metres (the earliest of
+    /// equal ones; `None` without ground truth).
+    pub fn worst_frame(&self) -> Option<(usize, f64)> {
+        largest(
+            self.frames
+                .iter()
+                .filter(|f| !f.link_errors_m.is_empty())
+                .map(|f| {
+                    let sum: f64 = f.link_errors_m.iter().map(|(_, e)| e).sum();
+                    (f.frame, sum / f.link_errors_m.len() as f64)
+                }),
+        )
     }
 }
 

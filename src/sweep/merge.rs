@@ -408,11 +408,7 @@ fn object_outputs(
             rows.iter().filter(|(_, _, m)| m.tracker == *t).collect();
         mine.sort_by(|a, b| a.2.auc_add_s.total_cmp(&b.2.auc_add_s).then(a.0.cmp(&b.0)));
         for (id, _, m) in mine.into_iter().take(5) {
-            let worst = m
-                .frames
-                .iter()
-                .filter_map(|f| f.add_s.map(|d| (f.frame, d)))
-                .max_by(|a, b| a.1.total_cmp(&b.1).then(b.0.cmp(&a.0)));
+            let worst = m.worst_frame();
             let (frame, add_s) = worst.map_or((String::new(), String::new()), |(f, d)| {
                 (f.to_string(), format!("{d:.6}"))
             });
@@ -660,18 +656,7 @@ fn robot_outputs(
                 .then(a.0.cmp(&b.0))
         });
         for (id, m) in mine.into_iter().take(5) {
-            let worst = m
-                .frames
-                .iter()
-                .filter(|f| !f.link_errors_m.is_empty())
-                .map(|f| {
-                    let n = f.link_errors_m.len() as f64;
-                    (
-                        f.frame,
-                        f.link_errors_m.iter().map(|(_, e)| e).sum::<f64>() / n,
-                    )
-                })
-                .max_by(|a, b| a.1.total_cmp(&b.1).then(b.0.cmp(&a.0)));
+            let worst = m.worst_frame();
             let (frame, error) = worst.map_or((String::new(), String::new()), |(f, e)| {
                 (f.to_string(), format!("{e:.6}"))
             });

@@ -364,33 +364,11 @@ impl JobResult {
     /// The frame with the largest error: ADD-S for 6D trackers, the mean link error for
     /// articulated ones (`None` without ground truth).
     pub fn worst_frame(&self) -> Option<(usize, f64)> {
-        let worst = |v: Vec<(usize, f64)>| {
-            v.into_iter()
-                .filter(|(_, e)| e.is_finite())
-                .max_by(|a, b| a.1.total_cmp(&b.1).then(b.0.cmp(&a.0)))
-        };
-        if let Some(m) = &self.object {
-            return worst(
-                m.frames
-                    .iter()
-                    .filter_map(|f| f.add_s.map(|e| (f.frame, e)))
-                    .collect(),
-            );
+        match (&self.object, &self.robot) {
+            (Some(m), _) => m.worst_frame(),
+            (None, Some(m)) => m.worst_frame(),
+            (None, None) => None,
         }
-        let m = self.robot.as_ref()?;
-        worst(
-            m.frames
-                .iter()
-                .filter(|f| !f.link_errors_m.is_empty())
-                .map(|f| {
-                    let n = f.link_errors_m.len() as f64;
-                    (
-                        f.frame,
-                        f.link_errors_m.iter().map(|(_, e)| e).sum::<f64>() / n,
-                    )
-                })
-                .collect(),
-        )
     }
 }
 
@@ -471,26 +449,11 @@ pub fn run_job(job: &Job, options: &JobOptions) -> Option<JobResult> {
     match job.run.open() {
         Err(e) => result.error = Some(e.to_string()),
         Ok(AnyRun::Object(mut run)) => {
-            if let Some(stop) = options.stop.clone() {
-                run.set_stop(move || stop());
-            }
             let mut metrics = ObjectMetrics::new(run.info(), &run.subject().object);
-            let mut bar = progress_bar(options, run.len(), &label);
-            let mut observers: Vec<&mut dyn Observer<_>> = vec![&mut metrics];
-            if let Some(bar) = bar.as_mut() {
-                observers.push(bar);
-            }
-            match run.run_all(&mut observers) {
-                Ok(crate::run::RunStatus::Stopped { .. }) => stopped = true,
-                Ok(_) => {}
-                Err(e) => result.error = Some(e.to_string()),
-            }
+            (stopped, result.error) = run_to_end(&mut run, &mut metrics, options, &label);
             result.object = metrics.finish().into_iter().next();
         }
         Ok(AnyRun::Robot(mut run)) => {
-            if let Some(stop) = options.stop.clone() {
-                run.set_stop(move || stop());
-            }
             let links = run
                 .subject()
                 .link_names()
@@ -498,20 +461,37 @@ pub fn run_job(job: &Job, options: &JobOptions) -> Option<JobResult> {
                 .map(String::from)
                 .collect();
             let mut metrics = LinkMetrics::new(run.info(), links);
-            let mut bar = progress_bar(options, run.len(), &label);
-            let mut observers: Vec<&mut dyn Observer<_>> = vec![&mut metrics];
-            if let Some(bar) = bar.as_mut() {
-                observers.push(bar);
-            }
-            match run.run_all(&mut observers) {
-                Ok(crate::run::RunStatus::Stopped { .. }) => stopped = true,
-                Ok(_) => {}
-                Err(e) => result.error = Some(e.to_string()),
-            }
+            (stopped, result.error) = run_to_end(&mut run, &mut metrics, options, &label);
             result.robot = metrics.finish().into_iter().next();
         }
     }
     (!stopped).then_some(result)
+}
+
+/// Runs every frame of `run` into `metrics` (with a progress bar and the stop condition
+/// of `options`); returns whether it was stopped, and its error.
+fn run_to_end<R: crate::run::RunReport>(
+    run: &mut crate::run::Run<R>,
+    metrics: &mut dyn Observer<R>,
+    options: &JobOptions,
+    label: &str,
+) -> (bool, Option<String>)
+where
+    crate::run::FrameProgress: Observer<R>,
+{
+    if let Some(stop) = options.stop.clone() {
+        run.set_stop(move || stop());
+    }
+    let mut bar = progress_bar(options, run.len(), label);
+    let mut observers: Vec<&mut dyn Observer<R>> = vec![metrics];
+    if let Some(bar) = bar.as_mut() {
+        observers.push(bar);
+    }
+    match run.run_all(&mut observers) {
+        Ok(crate::run::RunStatus::Stopped { .. }) => (true, None),
+        Ok(crate::run::RunStatus::Reached) => (false, None),
+        Err(e) => (false, Some(e.to_string())),
+    }
 }
 
 fn progress_bar(

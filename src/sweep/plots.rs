@@ -232,78 +232,99 @@ pub(crate) fn write_object_plots(
     }
 
     let path = dir.join("accuracy_add_s.png");
-    draw(&path, |root| {
-        let area = titled_with_legend(root, "Frames with ADD-S below a threshold", &names)?;
-        let mut chart = ChartBuilder::on(&area)
-            .margin(16)
-            .x_label_area_size(48)
-            .y_label_area_size(64)
-            .build_cartesian_2d(0.0..10.0, 0.0..1.0)
-            .map_err(text)?;
-        chart
-            .configure_mesh()
-            .x_desc("ADD-S threshold (cm)")
-            .y_desc("share of frames below (0–1)")
-            .label_style((FONT, 15))
-            .axis_desc_style((FONT, 17))
-            .draw()
-            .map_err(text)?;
-        for (i, s) in series.iter().enumerate() {
+    let accuracy: Vec<Vec<(f64, f64)>> = series
+        .iter()
+        .map(|s| {
             let n = s.add_s_m.len().max(1) as f64;
-            let points: Vec<(f64, f64)> = (0..=100)
+            (0..=100)
                 .map(|mm| {
                     let t = f64::from(mm) / 1000.0;
                     let share = s.add_s_m.iter().filter(|&&d| d < t).count() as f64 / n;
                     (f64::from(mm) / 10.0, share)
                 })
-                .collect();
-            let c = colour(i);
-            chart
-                .draw_series(LineSeries::new(points, c.stroke_width(2)))
-                .map_err(text)?;
-        }
-        Ok(())
-    })?;
+                .collect()
+        })
+        .collect();
+    lines_plot(
+        &path,
+        "Frames with ADD-S below a threshold",
+        &names,
+        &accuracy,
+        (0.0, 10.0, false),
+        ("ADD-S threshold (cm)", "share of frames below (0–1)"),
+    )?;
     written.push(path);
 
     let path = dir.join("rate.png");
-    draw(&path, |root| {
-        let frames = series
-            .iter()
-            .map(|s| s.mean_rate.len())
-            .max()
-            .unwrap_or(1)
-            .max(2);
-        let mut chart = ChartBuilder::on(root)
-            .caption("Mean reinvigoration rate over the frames", (FONT, 24))
+    let frames = series
+        .iter()
+        .map(|s| s.mean_rate.len())
+        .max()
+        .unwrap_or(1)
+        .max(2);
+    let rates: Vec<Vec<(f64, f64)>> = series
+        .iter()
+        .map(|s| {
+            s.mean_rate
+                .iter()
+                .enumerate()
+                .map(|(k, &r)| (k as f64, r))
+                .collect()
+        })
+        .collect();
+    lines_plot(
+        &path,
+        "Mean reinvigoration rate over the frames",
+        &names,
+        &rates,
+        (0.0, (frames - 1) as f64, true),
+        ("frame", "reinvigoration rate (0–1)"),
+    )?;
+    written.push(path);
+    Ok(written)
+}
+
+/// A plot of one line per tracker (`lines[i]` in tracker `i`'s colour) over
+/// `x = (from, to, whole numbers only)` and y in [0, 1], titled, with the trackers'
+/// legend under the title and the axes described by `(x, y)`.
+fn lines_plot(
+    path: &Path,
+    title: &str,
+    names: &[String],
+    lines: &[Vec<(f64, f64)>],
+    (from, to, whole): (f64, f64, bool),
+    (x_desc, y_desc): (&str, &str),
+) -> Result<(), SweepError> {
+    draw(path, |root| {
+        let area = titled_with_legend(root, title, names)?;
+        let mut chart = ChartBuilder::on(&area)
             .margin(16)
             .x_label_area_size(48)
             .y_label_area_size(64)
-            .build_cartesian_2d(0.0..(frames - 1) as f64, 0.0..1.0)
+            .build_cartesian_2d(from..to, 0.0..1.0)
             .map_err(text)?;
-        chart
-            .configure_mesh()
-            .x_labels(frames.min(12))
-            .x_label_formatter(&|x| format!("{x:.0}"))
-            .x_desc("frame")
-            .y_desc("reinvigoration rate (0–1)")
+        let whole_numbers = |x: &f64| format!("{x:.0}");
+        let mut mesh = chart.configure_mesh();
+        if whole {
+            mesh.x_labels(((to - from) as usize + 1).min(12))
+                .x_label_formatter(&whole_numbers);
+        }
+        mesh.x_desc(x_desc)
+            .y_desc(y_desc)
             .label_style((FONT, 15))
             .axis_desc_style((FONT, 17))
             .draw()
             .map_err(text)?;
-        for (i, s) in series.iter().enumerate() {
-            let c = colour(i);
+        for (i, line) in lines.iter().enumerate() {
             chart
                 .draw_series(LineSeries::new(
-                    s.mean_rate.iter().enumerate().map(|(k, &r)| (k as f64, r)),
-                    c.stroke_width(2),
+                    line.iter().copied(),
+                    colour(i).stroke_width(2),
                 ))
                 .map_err(text)?;
         }
         Ok(())
-    })?;
-    written.push(path);
-    Ok(written)
+    })
 }
 
 /// One panel of the fig. 3.3 view: per condition a group of bars, one per tracker, with
@@ -375,33 +396,25 @@ pub(crate) fn write_joint_curve(
     thresholds_m: &[f64],
     errors_m: &[Vec<f64>],
 ) -> Result<(), SweepError> {
-    draw(path, |root| {
-        let last = thresholds_m.last().copied().unwrap_or(0.9);
-        let area = titled_with_legend(root, title, names)?;
-        let mut chart = ChartBuilder::on(&area)
-            .margin(16)
-            .x_label_area_size(48)
-            .y_label_area_size(64)
-            .build_cartesian_2d(0.0..last, 0.0..1.0)
-            .map_err(text)?;
-        chart
-            .configure_mesh()
-            .x_desc("threshold on the distance to the true link centre (m)")
-            .y_desc("share of link estimates below (0–1)")
-            .label_style((FONT, 15))
-            .axis_desc_style((FONT, 17))
-            .draw()
-            .map_err(text)?;
-        for (i, e) in errors_m.iter().enumerate() {
-            let c = colour(i);
-            let shares = crate::run::fraction_below(e, thresholds_m);
-            chart
-                .draw_series(LineSeries::new(
-                    thresholds_m.iter().copied().zip(shares),
-                    c.stroke_width(2),
-                ))
-                .map_err(text)?;
-        }
-        Ok(())
-    })
+    let lines: Vec<Vec<(f64, f64)>> = errors_m
+        .iter()
+        .map(|e| {
+            thresholds_m
+                .iter()
+                .copied()
+                .zip(crate::run::fraction_below(e, thresholds_m))
+                .collect()
+        })
+        .collect();
+    lines_plot(
+        path,
+        title,
+        names,
+        &lines,
+        (0.0, thresholds_m.last().copied().unwrap_or(0.9), false),
+        (
+            "threshold on the distance to the true link centre (m)",
+            "share of link estimates below (0–1)",
+        ),
+    )
 }

@@ -65,6 +65,27 @@ pub fn scenario(name: &str, frames: usize, seed: u64) -> AnalyticScenario {
     AnalyticScenario::generate(params, seed)
 }
 
+/// A fresh scratch folder `beliefscope-<tag>-<pid>` in the system's temporary folder.
+pub fn scratch(tag: &str) -> std::path::PathBuf {
+    let dir = std::env::temp_dir().join(format!("beliefscope-{tag}-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&dir);
+    std::fs::create_dir_all(&dir).expect("a scratch folder");
+    dir
+}
+
+/// Runs the `beliefscope` binary with `args`: (success, stdout, stderr).
+pub fn beliefscope(args: &[&str]) -> (bool, String, String) {
+    let out = std::process::Command::new(env!("CARGO_BIN_EXE_beliefscope"))
+        .args(args)
+        .output()
+        .expect("the binary runs");
+    (
+        out.status.success(),
+        String::from_utf8_lossy(&out.stdout).into_owned(),
+        String::from_utf8_lossy(&out.stderr).into_owned(),
+    )
+}
+
 /// `../shared/<relative>` beside the checkout, or `None` with a skip message when absent.
 pub fn shared_path(relative: &str) -> Option<std::path::PathBuf> {
     let path = std::path::PathBuf::from(env!("CARGO_MANIFEST_DIR"))
