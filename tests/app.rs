@@ -461,3 +461,48 @@ fn the_articulated_debugger_restarts_with_edited_parameters() {
     assert_eq!(after.particles.len(), 12);
     assert!(h.query_all_by_label("0.750").next().is_some());
 }
+
+/// The PoseRBPF baselines run in the debugger beside the rules: their panel says what
+/// they are, and a clicked particle's inspector shows the share of its rotation posterior
+/// in the bin its pose comes from, as the report has it.
+#[test]
+fn a_pose_rbpf_particle_shows_its_rotation_posterior_share() {
+    let mut app = App::new(&options(&["chpf", "rbpf++"], 20), || {}).expect("app");
+    app.go_to(2);
+    app.wait_idle();
+    let report = app.records(1)[2].report.clone();
+    assert_eq!(report.rotation_mass.len(), report.particles.len());
+    assert!(app.config(1).is_none(), "no reinvigoration rule to edit");
+    let best = report.best_index;
+    select_particle(&mut app, 1, best);
+    let mut h = egui_kittest::Harness::builder()
+        .with_size(egui::vec2(300.0, 500.0))
+        .build_ui_state(|ui, app: &mut App| Panel::Inspector.show(app, ui), app);
+    h.run_steps(2);
+    let share = format!(
+        "{:.1} % of the posterior",
+        100.0 * report.rotation_mass[best]
+    );
+    assert!(
+        h.query_all_by_label(&share).next().is_some(),
+        "no `{share}` in the inspector"
+    );
+    assert!(h.query_all_by_label("best rotation bin").next().is_some());
+    let mut rules = egui_kittest::Harness::builder()
+        .with_size(egui::vec2(300.0, 700.0))
+        .build_ui_state(
+            |ui, app: &mut App| Panel::Rules.show(app, ui),
+            App::new(&options(&["chpf", "rbpf++"], 20), || {}).expect("app"),
+        );
+    rules.run_steps(2);
+    assert!(
+        rules
+            .query_all_by_label_contains("PoseRBPF")
+            .next()
+            .is_some()
+    );
+    assert!(
+        rules.query_all_by_label("50 %").next().is_some(),
+        "rbpf++ redraws half"
+    );
+}
