@@ -109,7 +109,7 @@ fn start_cluster(dir: &Path) -> Cluster {
     let d = dir.display();
     let conf = format!(
         "ClusterName=beliefscope-test\n\
-         SlurmctldHost={host}\n\
+         SlurmctldHost={host}(127.0.0.1)\n\
          SlurmUser=root\n\
          SlurmdUser=root\n\
          AuthType=auth/munge\n\
@@ -132,7 +132,7 @@ fn start_cluster(dir: &Path) -> Cluster {
          SelectTypeParameters=CR_Core\n\
          ReturnToService=2\n\
          MpiDefault=none\n\
-         NodeName={host} CPUs={cpus} State=UNKNOWN\n\
+         NodeName={host} NodeAddr=127.0.0.1 CPUs={cpus} State=UNKNOWN\n\
          PartitionName=test Nodes=ALL Default=YES MaxTime=INFINITE State=UP\n",
         socket = socket.display(),
         ctld = free_port(),
