@@ -533,14 +533,16 @@ impl BpApp {
 }
 
 /// Opens the articulated debugger in a window; `make` builds it, given the function
-/// that asks the window to repaint.
+/// that asks the window to repaint. It closes when the user closes it or `close` holds.
 pub fn run_articulated(
     make: impl FnOnce(Box<dyn Fn() + Send>) -> Result<BpApp, String>,
+    close: Option<super::CloseWhen>,
 ) -> Result<(), String> {
-    struct Window(BpApp);
+    struct Window(BpApp, Option<super::CloseWhen>);
     impl eframe::App for Window {
         fn ui(&mut self, ui: &mut egui::Ui, _frame: &mut eframe::Frame) {
             self.0.ui(ui);
+            let _ = super::close_when(ui, self.1.as_ref());
         }
     }
     let native = super::native_options("beliefscope: articulated", [1200.0, 900.0]);
@@ -552,7 +554,7 @@ pub fn run_articulated(
         Box::new(move |cc| {
             let ctx = cc.egui_ctx.clone();
             match make(Box::new(move || ctx.request_repaint())) {
-                Ok(app) => Ok(Box::new(Window(app))),
+                Ok(app) => Ok(Box::new(Window(app, close))),
                 Err(e) => {
                     *failure_slot = Some(e.clone());
                     Err(e.into())

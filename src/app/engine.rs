@@ -485,11 +485,10 @@ fn work<R: EngineReport>(
 impl<R: EngineReport> Drop for EngineWorker<R> {
     fn drop(&mut self) {
         // Closing the channel ends the thread after its current command, which stops at
-        // the next frame.
+        // the next frame. It is not waited for: a closing window should not wait on a
+        // tracker step, and the thread touches nothing but its own engine.
         self.commands = None;
         self.pending.fetch_add(1, Ordering::SeqCst);
-        if let Some(t) = self.thread.take() {
-            let _ = t.join();
-        }
+        self.thread = None;
     }
 }

@@ -516,9 +516,31 @@ impl App {
     }
 }
 
+/// A condition the window checks every UI frame, and at least every 100 ms: when it
+/// holds, the window closes as if its close button had been pressed (settings saved).
+/// `beliefscope view` passes "Ctrl-C or SIGTERM arrived".
+pub type CloseWhen = std::sync::Arc<dyn Fn() -> bool + Send + Sync>;
+
+/// Closes the window once `close` holds (and says so); keeps asking again while it does
+/// not.
+pub(crate) fn close_when(ui: &egui::Ui, close: Option<&CloseWhen>) -> bool {
+    let Some(close) = close else {
+        return false;
+    };
+    if close() {
+        ui.ctx().send_viewport_cmd(egui::ViewportCommand::Close);
+        true
+    } else {
+        ui.ctx()
+            .request_repaint_after(std::time::Duration::from_millis(100));
+        false
+    }
+}
+
 /// The app in eframe: settings from storage, the 3D pipeline on eframe's wgpu device.
 struct EframeApp {
     app: App,
+    close: Option<CloseWhen>,
     /// The settings last written to storage, and when.
     saved: Settings,
     saved_at_s: f64,
@@ -527,10 +549,12 @@ struct EframeApp {
 impl eframe::App for EframeApp {
     fn ui(&mut self, ui: &mut egui::Ui, frame: &mut eframe::Frame) {
         self.app.ui(ui);
-        // Settings are written when they change (at most once a second), not only at a
-        // clean exit, so a killed window keeps them too.
+        let closing = close_when(ui, self.close.as_ref());
+        // Settings are written when they change (at most once a second) and when the
+        // window is closed by a signal, not only at a clean exit, so a killed window keeps
+        // them too.
         let now_s = ui.input(|i| i.time);
-        if self.app.settings != self.saved && now_s - self.saved_at_s >= 1.0 {
+        if closing || (self.app.settings != self.saved && now_s - self.saved_at_s >= 1.0) {
             if let Some(storage) = frame.storage_mut() {
                 eframe::set_value(storage, SETTINGS_KEY, &self.app.settings);
                 storage.flush();
@@ -559,8 +583,13 @@ pub(crate) fn native_options(title: &str, size: [f32; 2]) -> eframe::NativeOptio
     }
 }
 
-/// Opens the app on `spec` in a window (`beliefscope view`), at frame `start`.
-pub fn run_native(spec: RunSpec, start: usize) -> Result<(), EngineError> {
+/// Opens the app on `spec` in a window (`beliefscope view`), at frame `start`; it closes
+/// when the user closes it or `close` holds.
+pub fn run_native(
+    spec: RunSpec,
+    start: usize,
+    close: Option<CloseWhen>,
+) -> Result<(), EngineError> {
     let native = native_options("beliefscope", [1400.0, 900.0]);
     let mut failure: Option<EngineError> = None;
     let failure_slot = &mut failure;
@@ -588,6 +617,7 @@ pub fn run_native(spec: RunSpec, start: usize) -> Result<(), EngineError> {
             let saved = app.settings.clone();
             Ok(Box::new(EframeApp {
                 app,
+                close,
                 saved,
                 saved_at_s: 0.0,
             }))

@@ -101,6 +101,19 @@ fn has_display() -> bool {
     }
 }
 
+/// The window's close condition: Ctrl-C or SIGTERM arrived. The first time it is asked
+/// the window is up, which it says on standard error.
+#[cfg(feature = "app")]
+fn close_on_signal() -> beliefscope::app::CloseWhen {
+    let announced = std::sync::atomic::AtomicBool::new(false);
+    std::sync::Arc::new(move || {
+        if !announced.swap(true, std::sync::atomic::Ordering::SeqCst) {
+            eprintln!("beliefscope view: the window is open (close it, or Ctrl-C)");
+        }
+        super::interrupted()
+    })
+}
+
 #[cfg(feature = "app")]
 pub(crate) fn view(args: &ViewArgs) -> Result<()> {
     use beliefscope::app::articulated::{BpApp, BpAppSetup, run_articulated};
@@ -111,15 +124,19 @@ pub(crate) fn view(args: &ViewArgs) -> Result<()> {
         );
     }
     if spec.is_articulated() {
-        return run_articulated(move |repaint| {
-            let mut app = BpApp::new(BpAppSetup { spec, model: None }, repaint)?;
-            app.go_to(start.unwrap_or(0));
-            Ok(app)
-        })
+        return run_articulated(
+            move |repaint| {
+                let mut app = BpApp::new(BpAppSetup { spec, model: None }, repaint)?;
+                app.go_to(start.unwrap_or(0));
+                Ok(app)
+            },
+            Some(close_on_signal()),
+        )
         .map_err(anyhow::Error::msg)
         .context("beliefscope view");
     }
-    beliefscope::app::run_native(spec, start.unwrap_or(0)).context("beliefscope view")
+    beliefscope::app::run_native(spec, start.unwrap_or(0), Some(close_on_signal()))
+        .context("beliefscope view")
 }
 
 #[cfg(feature = "app")]
