@@ -117,6 +117,79 @@ fn bad_input_gives_a_clear_error_not_a_panic() {
     assert!(!ok && err.contains("nowhere"), "{err}");
     let (ok, _, err) = beliefscope(&["run", "--particles", "0"]);
     assert!(!ok && err.contains("particles"), "{err}");
+    // Inputs that used to be taken without a word.
+    let (ok, out, err) = beliefscope(&["run", "--frames", "0"]);
+    assert!(!ok && err.contains("--frames 0"), "{out}{err}");
+    assert!(!out.contains("NaN"), "{out}");
+    let (ok, _, err) = beliefscope(&[
+        "eval",
+        "--sequences",
+        "builtin:bench-00",
+        "--frames",
+        "0",
+        "--out",
+        std::env::temp_dir()
+            .join("beliefscope-frames-0")
+            .to_str()
+            .unwrap(),
+    ]);
+    assert!(!ok && err.contains("--frames 0"), "{err}");
+    let (ok, _, err) = beliefscope(&["run", "--mode", "grey"]);
+    assert!(!ok && err.contains("--mode `grey`"), "{err}");
+    let (ok, _, err) = beliefscope(&["run", "--mode", "rgb"]);
+    assert!(!ok && err.contains("analytic:flip has no images"), "{err}");
+    let dir = std::env::temp_dir().join(format!("beliefscope-cli-bad-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let srl = dir.join("srl.toml");
+    std::fs::write(&srl, "[rule]\nname = \"srl\"\nbeta = 2.0\n").unwrap();
+    let (ok, _, err) = beliefscope(&[
+        "run",
+        "--tracker",
+        "chpf",
+        "--frames",
+        "2",
+        "--particles",
+        "10",
+        "--config",
+        srl.to_str().unwrap(),
+    ]);
+    assert!(ok, "{err}");
+    assert!(
+        err.contains("warning") && err.contains("sets rule `srl`"),
+        "a config whose rule is not run is said: {err}"
+    );
+    // The metrics of an analytic run are written too, with each frame's errors.
+    let metrics = dir.join("analytic.json");
+    let (ok, out, err) = beliefscope(&[
+        "run",
+        "--tracker",
+        "chpf",
+        "--frames",
+        "3",
+        "--particles",
+        "20",
+        "--metrics",
+        metrics.to_str().unwrap(),
+    ]);
+    assert!(ok && out.contains("wrote"), "{out}{err}");
+    let m: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(&metrics).unwrap()).unwrap();
+    let frames = m["frames"].as_array().unwrap();
+    assert_eq!(frames.len(), 3);
+    assert!(frames.iter().all(|f| f["rotation_error_rad"].is_number()));
+    let _ = std::fs::remove_dir_all(&dir);
+    // A folder of scenes is named as such, its message said once.
+    if let Ok(scenes) = std::path::Path::new(env!("CARGO_MANIFEST_DIR"))
+        .join("../shared/data/ycbv/scenes")
+        .canonicalize()
+    {
+        let (ok, _, err) = beliefscope(&["run", "--sequence", scenes.to_str().unwrap()]);
+        assert!(
+            !ok && err.contains("holds scenes (0001, 0002, 0049)"),
+            "{err}"
+        );
+        assert_eq!(err.matches("holds scenes").count(), 1, "{err}");
+    }
 }
 
 #[test]

@@ -458,6 +458,11 @@ fn spawn_without_a_viewer_says_how_to_install_one() {
     let stderr = String::from_utf8_lossy(&out.stderr);
     assert!(stderr.contains("spawned viewer"), "{stderr}");
     assert!(stderr.contains("rerun-sdk==0.36.3"), "{stderr}");
+    assert_eq!(
+        stderr.matches("rerun-sdk==0.36.3").count(),
+        1,
+        "the install hint once: {stderr}"
+    );
     let _ = std::fs::remove_dir_all(dir);
 }
 

@@ -31,6 +31,16 @@ pub enum SessionError {
         "sequence `{0}` is not a folder, builtin:NAME or analytic:NAME (`beliefscope synth --list` lists the built-in ones)"
     )]
     NotASequence(String),
+    /// The folder holds scene folders, not a scene.
+    #[error("{folder} holds scenes ({scenes}), not one scene: pass one of them, e.g. {example}")]
+    FolderOfScenes {
+        /// The folder given.
+        folder: PathBuf,
+        /// Its scene folders' names, comma-separated.
+        scenes: String,
+        /// One of them, as a path.
+        example: PathBuf,
+    },
     /// The object is not in the sequence.
     #[error("object `{object}` is not in {sequence}; it has {available}")]
     UnknownObject {
@@ -228,6 +238,9 @@ pub fn open_sequence(
             colours,
         });
     }
+    if let Some(e) = folder_of_scenes(dir) {
+        return Err(e);
+    }
     let scene = YcbVideoScene::open(dir, models).map_err(dataset)?;
     let object = pick_object(&scene, object, spec)?;
     let model_dir = scene.model_dir(&object);
@@ -241,6 +254,39 @@ pub fn open_sequence(
         mesh,
         model_points,
         colours: None,
+    })
+}
+
+/// The error for a folder that holds scene folders (YCB-Video or BOP) but no frames of
+/// its own, naming them; `None` for any other folder.
+fn folder_of_scenes(dir: &Path) -> Option<SessionError> {
+    let is_scene = |d: &Path| {
+        d.join("scene_gt.json").exists()
+            || std::fs::read_dir(d).is_ok_and(|entries| {
+                entries
+                    .flatten()
+                    .any(|e| e.file_name().to_string_lossy().ends_with("-meta.mat"))
+            })
+    };
+    if is_scene(dir) {
+        return None;
+    }
+    let mut scenes: Vec<PathBuf> = std::fs::read_dir(dir)
+        .ok()?
+        .flatten()
+        .map(|e| e.path())
+        .filter(|p| p.is_dir() && is_scene(p))
+        .collect();
+    scenes.sort();
+    let example = scenes.first()?.clone();
+    let names: Vec<String> = scenes
+        .iter()
+        .filter_map(|p| p.file_name().map(|n| n.to_string_lossy().into_owned()))
+        .collect();
+    Some(SessionError::FolderOfScenes {
+        folder: dir.to_path_buf(),
+        scenes: names.join(", "),
+        example,
     })
 }
 
