@@ -384,7 +384,11 @@ impl PairwiseModel {
             std::fs::create_dir_all(dir).map_err(|e| io(&e))?;
         }
         let json = serde_json::to_string(self).map_err(|e| io(&e))?;
-        std::fs::write(path, json).map_err(|e| io(&e))
+        // Written beside and renamed into place, so that a run reading the cache while
+        // another writes it never sees half a file.
+        let tmp = path.with_extension(format!("tmp-{}", std::process::id()));
+        std::fs::write(&tmp, json).map_err(|e| io(&e))?;
+        std::fs::rename(&tmp, path).map_err(|e| io(&e))
     }
 }
 
