@@ -405,11 +405,12 @@ fn run_robot(args: &RunArgs, mut run: Run<BpReport>, out: &mut impl Write) -> Re
         writeln!(out, "wrote the recording to {}", r.recorder().target())?;
     }
     let all = metrics.finish();
-    let particles: Vec<String> = spec
+    let mut particles: Vec<String> = spec
         .trackers
         .iter()
         .map(|t| t.particles().to_string())
         .collect();
+    particles.dedup();
     writeln!(
         out,
         "sequence {} ({n_links} links), seed {}, {} particles per node",
