@@ -795,7 +795,40 @@ pub(crate) fn noisy_depth(
     out
 }
 
-/// Lambert-like shading from the clean depth's normals, object colours by label.
+/// How a scene is lit and what its background looks like.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub(crate) struct Lighting {
+    /// Direction towards the light, camera frame.
+    pub(crate) light: Vec3,
+    /// Ambient brightness.
+    pub(crate) ambient: f32,
+    /// Lambertian brightness at normal incidence.
+    pub(crate) diffuse: f32,
+    /// Colour of the background wall.
+    pub(crate) wall: [u8; 3],
+    /// Depth of the wall, metres: unlabelled pixels within 5 cm of it are wall.
+    pub(crate) wall_m: f32,
+    /// Colour of the other unlabelled surfaces (occluders).
+    pub(crate) clutter: [u8; 3],
+    /// σ of the per-channel image noise, grey levels.
+    pub(crate) noise: f32,
+}
+
+impl Default for Lighting {
+    fn default() -> Self {
+        Self {
+            light: Vec3::new(-0.3, -0.5, 1.0),
+            ambient: 0.35,
+            diffuse: 0.65,
+            wall: [150, 150, 145],
+            wall_m: 1.4,
+            clutter: [110, 90, 70],
+            noise: 3.0,
+        }
+    }
+}
+
+/// The RGB image of a rendered scene under the default lighting.
 pub(crate) fn shade(
     camera: &PinholeCamera,
     depth: &[f32],
@@ -803,8 +836,23 @@ pub(crate) fn shade(
     objects: &[SynthObject],
     rng: &mut Xoshiro256PlusPlus,
 ) -> RgbImage {
+    let colours: Vec<[u8; 3]> = objects.iter().map(|o| o.color).collect();
+    shade_lit(camera, depth, labels, &colours, &Lighting::default(), rng)
+}
+
+/// The RGB image of a rendered scene: Lambertian shading from depth normals, object
+/// `l` (label `l ≥ 1`) in `colours[l − 1]`, with per-channel noise drawn from `rng`.
+pub(crate) fn shade_lit(
+    camera: &PinholeCamera,
+    depth: &[f32],
+    labels: &[u16],
+    colours: &[[u8; 3]],
+    lighting: &Lighting,
+    rng: &mut Xoshiro256PlusPlus,
+) -> RgbImage {
     let (w, h) = (camera.width as usize, camera.height as usize);
     let mut rgb = vec![0u8; w * h * 3];
+    let light = lighting.light.normalize_or_zero();
     for y in 0..h {
         for x in 0..w {
             let k = y * w + x;
@@ -814,18 +862,17 @@ pub(crate) fn shade(
             let dzdx = (depth[y * w + xr] - z) * camera.fx / z.max(0.1);
             let dzdy = (depth[yd * w + x] - z) * camera.fy / z.max(0.1);
             let n = Vec3::new(-dzdx, -dzdy, 1.0).normalize_or_zero();
-            let light = Vec3::new(-0.3, -0.5, 1.0).normalize_or_zero();
-            let lambert = 0.35 + 0.65 * n.dot(light).max(0.0);
+            let lambert = lighting.ambient + lighting.diffuse * n.dot(light).max(0.0);
             let base = match labels[k] {
-                0 if (z - 1.4).abs() < 0.05 => [150u8, 150, 145],
-                0 => [110, 90, 70],
-                l => objects
+                0 if (z - lighting.wall_m).abs() < 0.05 => lighting.wall,
+                0 => lighting.clutter,
+                l => colours
                     .get(l as usize - 1)
-                    .map(|o| o.color)
+                    .copied()
                     .unwrap_or([255, 0, 255]),
             };
             for c in 0..3 {
-                let v = f32::from(base[c]) * lambert + 3.0 * standard_normal(rng);
+                let v = f32::from(base[c]) * lambert + lighting.noise * standard_normal(rng);
                 rgb[3 * k + c] = v.clamp(0.0, 255.0) as u8;
             }
         }
