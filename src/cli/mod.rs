@@ -7,6 +7,7 @@ mod eval;
 mod run;
 mod sweep;
 mod synth;
+mod train;
 mod view;
 
 use std::io::Write;
@@ -65,6 +66,9 @@ enum Command {
     },
     /// The built-in synthetic sequences (`builtin:NAME` wherever a sequence is taken).
     Synth(Box<synth::SynthArgs>),
+    /// Train a learned evidence model (the counter-hypothetical classifier) on pairs
+    /// rendered from random synthetic scenes, and write its weights and card.
+    Train(Box<train::TrainArgs>),
     /// Print the default tracker config as TOML (a starting point for --config).
     Config {
         /// Rule whose defaults to fill in.
@@ -97,7 +101,8 @@ pub(crate) struct SpecArgs {
     /// --seed; replaces the dataset's boxes).
     #[arg(long, default_value = "dataset")]
     detector: String,
-    /// The evidence model: `depth` or `rgb` (default: the mode's).
+    /// The evidence model: `depth`, `rgb`, `learned` (the shipped doubt classifier of the
+    /// mode) or `learned:FILE` (default: the mode's).
     #[arg(long)]
     evidence: Option<String>,
     /// The side of the crops the image evidence renders and compares, pixels (default
@@ -250,6 +255,7 @@ pub fn main() -> ExitCode {
         Command::Rules => write!(out, "{}", rules_text()).map_err(Into::into),
         Command::Bench { json, seconds } => bench::run(json, seconds, &mut out),
         Command::Synth(args) => synth::synth(&args, &mut out),
+        Command::Train(args) => train::train(&args, &mut out),
         Command::Config { tracker } => RuleConfig::default_for(&tracker)
             .with_context(|| format!("unknown rule `{tracker}`; `beliefscope rules` lists them"))
             .and_then(|rule| {

@@ -79,6 +79,22 @@ impl CropRenderer {
         frame: usize,
         compare: impl Fn(&BoxPx, &[f32]) -> Evidence + Sync,
     ) -> Result<(), EvidenceError> {
+        self.map_each(camera, hypotheses, out, frame, |_, b, rendered| match b {
+            Some(b) => compare(b, rendered),
+            None => Evidence::new(0.0, 0.0, 1.0),
+        })
+    }
+
+    /// Renders every hypothesis into its crop and sets `out[i] = f(i, box, crop)`, the box
+    /// `None` (and the crop empty of the object) for hypotheses without a crop.
+    pub(crate) fn map_each<T: Send>(
+        &self,
+        camera: &PinholeCamera,
+        hypotheses: &[Pose],
+        out: &mut [T],
+        frame: usize,
+        f: impl Fn(usize, Option<&BoxPx>, &[f32]) -> T + Sync,
+    ) -> Result<(), EvidenceError> {
         let mut guard = self
             .buffers
             .lock()
@@ -108,15 +124,17 @@ impl CropRenderer {
                 CropCameras::PerHypothesis(cameras),
                 hypotheses,
                 out,
-                |i, rendered| match &boxes[i] {
-                    Some(b) => compare(b, rendered),
-                    None => Evidence::new(0.0, 0.0, 1.0),
-                },
+                |i, rendered| f(i, boxes[i].as_ref(), rendered),
             )
             .map_err(|e| EvidenceError::MissingInput {
                 frame,
                 what: format!("rendering failed: {e}"),
             })
+    }
+
+    /// The centre of the object's bounding sphere (object frame) and its radius, metres.
+    pub(crate) fn sphere(&self) -> (Vec3, f32) {
+        (self.center, self.radius_m)
     }
 
     /// One hypothesis' crop box and rendered crop, `None` without a crop.

@@ -13,7 +13,7 @@
 //! tests and simulation. Others plug in behind the same [`EvidenceModel`] trait.
 
 mod analytic;
-mod crop;
+pub(crate) mod crop;
 mod depth;
 mod rgb;
 

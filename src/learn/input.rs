@@ -1,0 +1,187 @@
+//! What the learned models see of one hypothesis: two images of the same square crop
+//! around the projection of the hypothesis' bounding sphere (the crop every image
+//! evidence model uses), one of the observation and one of the hypothesis' rendering,
+//! with the same four channels so that one encoder reads both.
+//!
+//! | channel | observed | rendered |
+//! |---|---|---|
+//! | 0–2 | RGB, `v/255 − ½`; 0 off the image | `+½` on the object, `−½` off it |
+//! | 3 | RGB-D: depth relative to the hypothesis, `clamp((d − z)/r, −2, 2)/2`; 0 unmeasured; RGB: 0 | the rendered depth the same way on the object, `1` (far) off it |
+//!
+//! `z` is the depth of the hypothesis' bounding-sphere centre and `r` the sphere's radius,
+//! so depth reads "in front of / on / behind the hypothesised object", whatever the
+//! object's distance and size: this is what lets one model serve every object.
+
+use crate::dataset::Frame;
+use crate::evidence::EvidenceError;
+use crate::evidence::crop::CropRenderer;
+use crate::geometry::{BoxPx, Pose};
+use crate::mesh::TriangleMesh;
+use crate::session::Mode;
+
+/// Channels of each input image.
+pub const INPUT_CHANNELS: usize = 4;
+
+/// Triangle budget of the mesh the inputs are rendered from.
+const RENDER_TRIANGLES: usize = 3000;
+/// Crop side as a multiple of the bounding sphere's projected diameter (as the depth
+/// model's default).
+pub(crate) const CROP_MARGIN: f64 = 1.1;
+
+/// Builds the two input images of hypotheses for one mesh.
+pub(crate) struct CropInputs {
+    crops: CropRenderer,
+    mode: Mode,
+}
+
+impl std::fmt::Debug for CropInputs {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("CropInputs")
+            .field("crops", &self.crops)
+            .field("mode", &self.mode)
+            .finish()
+    }
+}
+
+/// The two images of a batch, `[n, INPUT_CHANNELS, side, side]` each, flattened.
+#[derive(Debug, Default, Clone)]
+pub struct InputBatch {
+    /// The observation's crops.
+    pub observed: Vec<f32>,
+    /// The renderings' crops.
+    pub rendered: Vec<f32>,
+    /// Whether each hypothesis projects to a crop at all (without one, nothing refutes
+    /// it and its doubt is 0).
+    pub has_crop: Vec<bool>,
+}
+
+impl CropInputs {
+    /// Inputs of `side` pixels for `mesh` in `mode`.
+    pub(crate) fn new(mesh: &TriangleMesh, side: u32, mode: Mode) -> Self {
+        Self {
+            crops: CropRenderer::new(mesh, RENDER_TRIANGLES, side, CROP_MARGIN),
+            mode,
+        }
+    }
+
+    /// Side of the crops, pixels.
+    pub(crate) fn side(&self) -> u32 {
+        self.crops.side()
+    }
+
+    /// The crop box of a hypothesis in `frame`.
+    pub(crate) fn crop_box(&self, frame: &Frame, hypothesis: &Pose) -> Option<BoxPx> {
+        self.crops.crop_box(&frame.camera, hypothesis)
+    }
+
+    /// The inputs of every hypothesis on `frame`.
+    pub(crate) fn build(
+        &self,
+        frame: &Frame,
+        hypotheses: &[Pose],
+    ) -> Result<InputBatch, EvidenceError> {
+        let rgb = frame
+            .rgb
+            .as_ref()
+            .ok_or_else(|| EvidenceError::MissingInput {
+                frame: frame.index,
+                what: "the learned evidence needs colour images, and this frame has none".into(),
+            })?;
+        let camera = frame.camera;
+        if (rgb.width, rgb.height) != (camera.width, camera.height) {
+            return Err(EvidenceError::MissingInput {
+                frame: frame.index,
+                what: format!(
+                    "the colour image is {}×{} but the camera is {}×{}",
+                    rgb.width, rgb.height, camera.width, camera.height
+                ),
+            });
+        }
+        let depth = match self.mode {
+            Mode::Rgb => None,
+            Mode::Rgbd => Some(frame.depth.as_ref().ok_or_else(|| {
+                EvidenceError::MissingInput {
+                    frame: frame.index,
+                    what: "the RGB-D learned evidence needs a depth image (this sequence is RGB-only; use --mode rgb)".into(),
+                }
+            })?),
+        };
+        if let Some(d) = depth
+            && (d.width(), d.height()) != (camera.width, camera.height)
+        {
+            return Err(EvidenceError::MissingInput {
+                frame: frame.index,
+                what: format!(
+                    "depth image is {}×{} but the camera is {}×{}",
+                    d.width(),
+                    d.height(),
+                    camera.width,
+                    camera.height
+                ),
+            });
+        }
+        let (center, radius) = self.crops.sphere();
+        let radius = radius.max(1e-3);
+        let pixels = (self.side() * self.side()) as usize;
+        let plane = pixels;
+        let image = INPUT_CHANNELS * pixels;
+        // The reference depth of each hypothesis: its sphere centre's.
+        let z_ref: Vec<f32> = hypotheses
+            .iter()
+            .map(|h| h.transform_point(center).z)
+            .collect();
+        let mut indexed: Vec<Option<Vec<f32>>> = vec![None; hypotheses.len()];
+        self.crops
+            .map_each(&camera, hypotheses, &mut indexed, frame.index, |i, b, r| {
+                let b = b?;
+                let z = z_ref[i];
+                let mut out = vec![0.0f32; 2 * image];
+                let (obs, ren) = out.split_at_mut(image);
+                for (k, &r) in r.iter().enumerate() {
+                    let on = r > 0.0;
+                    let m = if on { 0.5 } else { -0.5 };
+                    ren[k] = m;
+                    ren[plane + k] = m;
+                    ren[2 * plane + k] = m;
+                    ren[3 * plane + k] = if on {
+                        relative_depth(r, z, radius)
+                    } else {
+                        1.0
+                    };
+                    let p = self.crops.pixel_centre(b, k);
+                    if let Some((x, y)) = camera.pixel_of(p) {
+                        let at = 3 * (y as usize * rgb.width as usize + x as usize);
+                        for c in 0..3 {
+                            obs[c * plane + k] = f32::from(rgb.rgb[at + c]) / 255.0 - 0.5;
+                        }
+                        if let Some(d) = depth.and_then(|d| d.at(x, y)) {
+                            obs[3 * plane + k] = relative_depth(d, z, radius);
+                        }
+                    }
+                }
+                Some(out)
+            })?;
+        let mut observed = vec![0.0f32; hypotheses.len() * image];
+        let mut rendered = vec![0.0f32; hypotheses.len() * image];
+        let mut has_crop = vec![false; hypotheses.len()];
+        for (i, pair) in indexed.into_iter().enumerate() {
+            if let Some(pair) = pair {
+                observed[i * image..(i + 1) * image].copy_from_slice(&pair[..image]);
+                rendered[i * image..(i + 1) * image].copy_from_slice(&pair[image..]);
+                has_crop[i] = true;
+            }
+        }
+        Ok(InputBatch {
+            observed,
+            rendered,
+            has_crop,
+        })
+    }
+}
+
+/// Depth `d` relative to the hypothesis' centre depth `z`, in sphere radii, squashed to
+/// `[−1, 1]`.
+#[inline]
+fn relative_depth(d: f32, z: f32, radius: f32) -> f32 {
+    ((d - z) / radius).clamp(-2.0, 2.0) / 2.0
+}

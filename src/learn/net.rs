@@ -1,0 +1,264 @@
+//! The counter-hypothetical classifier of §3.4.2: one convolutional encoder applied with
+//! shared weights to the observed crop and to the hypothesis' rendering in the same crop
+//! ("duplicates of the encoder network"), the two embeddings through three fully
+//! connected layers to one logit, whose sigmoid is the doubt `C`.
+//!
+//! The encoder keeps a coarse spatial layout (its last feature map, flattened, is the
+//! embedding), so that the head can compare *where* the observation and the rendering
+//! agree; the head sees both embeddings and their element-wise product.
+//!
+//! Parameters are plain burn `Param`s initialised from our own seeded generator (not the
+//! backend's global one), so that a model is a function of its seed, and they move to and
+//! from [`Weights`](super::Weights) by name.
+
+use burn::module::{Module, Param};
+use burn::tensor::activation::relu;
+use burn::tensor::module::{conv2d, linear};
+use burn::tensor::ops::ConvOptions;
+use burn::tensor::{Device, Gradients, Tensor, TensorData};
+use rand::{Rng, SeedableRng};
+use rand_xoshiro::Xoshiro256PlusPlus;
+use serde::{Deserialize, Serialize};
+
+use super::LearnError;
+use super::weights::{NamedTensor, Weights};
+
+/// The shape of a [`DoubtNet`]: crop side, encoder channels and head widths.
+#[derive(Debug, Clone, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Architecture {
+    /// Side of the input crops, pixels (a multiple of `2^layers`).
+    pub side_px: u32,
+    /// Channels of each input image.
+    pub input_channels: usize,
+    /// Output channels of each 3×3, stride-2 convolution of the encoder.
+    pub encoder_channels: Vec<usize>,
+    /// Widths of the head's two hidden fully connected layers (the third gives the logit).
+    pub hidden: [usize; 2],
+}
+
+impl Default for Architecture {
+    fn default() -> Self {
+        Self {
+            side_px: 32,
+            input_channels: super::INPUT_CHANNELS,
+            encoder_channels: vec![16, 32, 32],
+            hidden: [128, 64],
+        }
+    }
+}
+
+impl Architecture {
+    /// Side of the encoder's last feature map.
+    pub fn embedding_side(&self) -> usize {
+        let mut s = self.side_px as usize;
+        for _ in &self.encoder_channels {
+            s = s.div_ceil(2);
+        }
+        s
+    }
+
+    /// Length of one embedding.
+    pub fn embedding_len(&self) -> usize {
+        let side = self.embedding_side();
+        self.encoder_channels.last().copied().unwrap_or(0) * side * side
+    }
+
+    /// The name and shape of every parameter, in order.
+    pub fn parameter_shapes(&self) -> Vec<(String, Vec<usize>)> {
+        let mut shapes = Vec::new();
+        let mut c_in = self.input_channels;
+        for (i, &c_out) in self.encoder_channels.iter().enumerate() {
+            shapes.push((format!("encoder.{i}.weight"), vec![c_out, c_in, 3, 3]));
+            shapes.push((format!("encoder.{i}.bias"), vec![c_out]));
+            c_in = c_out;
+        }
+        let widths = [3 * self.embedding_len(), self.hidden[0], self.hidden[1], 1];
+        for i in 0..3 {
+            shapes.push((format!("head.{i}.weight"), vec![widths[i], widths[i + 1]]));
+            shapes.push((format!("head.{i}.bias"), vec![widths[i + 1]]));
+        }
+        shapes
+    }
+
+    /// A check that the shape makes sense.
+    pub fn validate(&self) -> Result<(), String> {
+        if self.encoder_channels.is_empty() || self.input_channels == 0 {
+            return Err("the encoder needs at least one layer and one input channel".into());
+        }
+        if self.side_px < 4 || self.side_px > 512 {
+            return Err(format!("crop side {} px is outside 4..=512", self.side_px));
+        }
+        if self.hidden.contains(&0) || self.encoder_channels.contains(&0) {
+            return Err("a layer has no units".into());
+        }
+        Ok(())
+    }
+}
+
+/// The classifier's parameters as a burn module (train it on an autodiff device).
+#[derive(Module, Debug)]
+pub struct DoubtNet {
+    encoder_weights: Vec<Param<Tensor<4>>>,
+    encoder_biases: Vec<Param<Tensor<1>>>,
+    head_weights: Vec<Param<Tensor<2>>>,
+    head_biases: Vec<Param<Tensor<1>>>,
+}
+
+impl DoubtNet {
+    /// A freshly initialised network (He-uniform weights, zero biases) from `seed`.
+    pub fn init(architecture: &Architecture, seed: u64, device: &Device) -> Self {
+        let mut rng = Xoshiro256PlusPlus::seed_from_u64(seed ^ 0x6E65_745F_696E_6974);
+        let tensors = architecture
+            .parameter_shapes()
+            .into_iter()
+            .map(|(name, shape)| {
+                let len: usize = shape.iter().product();
+                let values = if name.ends_with(".bias") {
+                    vec![0.0; len]
+                } else {
+                    let fan_in: usize = shape[1..].iter().product::<usize>().max(1);
+                    // Head weights are [in, out]: their fan-in is the first dimension.
+                    let fan_in = if shape.len() == 2 { shape[0] } else { fan_in };
+                    let k = (6.0 / fan_in as f32).sqrt();
+                    (0..len).map(|_| rng.random_range(-k..k)).collect()
+                };
+                NamedTensor {
+                    name,
+                    shape,
+                    values,
+                }
+            })
+            .collect();
+        let weights = Weights {
+            tensors,
+            ..Weights::empty(architecture.clone())
+        };
+        // The tensors were made for this architecture: loading cannot fail.
+        Self::from_weights_unchecked(&weights, device)
+    }
+
+    /// The network holding `weights`, which must match their architecture.
+    pub fn from_weights(weights: &Weights, device: &Device) -> Result<Self, LearnError> {
+        weights.check_shapes().map_err(LearnError::Format)?;
+        Ok(Self::from_weights_unchecked(weights, device))
+    }
+
+    fn from_weights_unchecked(weights: &Weights, device: &Device) -> Self {
+        let mut net = DoubtNet {
+            encoder_weights: Vec::new(),
+            encoder_biases: Vec::new(),
+            head_weights: Vec::new(),
+            head_biases: Vec::new(),
+        };
+        for t in &weights.tensors {
+            let data = TensorData::new(t.values.clone(), t.shape.clone());
+            let is_bias = t.name.ends_with(".bias");
+            if t.name.starts_with("encoder.") {
+                if is_bias {
+                    net.encoder_biases
+                        .push(Param::from_tensor(Tensor::from_data(data, device)));
+                } else {
+                    net.encoder_weights
+                        .push(Param::from_tensor(Tensor::from_data(data, device)));
+                }
+            } else if is_bias {
+                net.head_biases
+                    .push(Param::from_tensor(Tensor::from_data(data, device)));
+            } else {
+                net.head_weights
+                    .push(Param::from_tensor(Tensor::from_data(data, device)));
+            }
+        }
+        net
+    }
+
+    /// The parameters as named tensors, in [`Architecture::parameter_shapes`] order.
+    pub fn tensors(&self, architecture: &Architecture) -> Result<Vec<NamedTensor>, LearnError> {
+        let mut values: Vec<(Vec<usize>, Vec<f32>)> = Vec::new();
+        let read = |data: TensorData| -> Result<(Vec<usize>, Vec<f32>), LearnError> {
+            let shape = data.shape().to_vec();
+            let v = data
+                .try_to_vec::<f32>()
+                .map_err(|e| LearnError::Backend(format!("{e:?}")))?;
+            Ok((shape, v))
+        };
+        for (w, b) in self.encoder_weights.iter().zip(&self.encoder_biases) {
+            values.push(read(w.val().into_data())?);
+            values.push(read(b.val().into_data())?);
+        }
+        for (w, b) in self.head_weights.iter().zip(&self.head_biases) {
+            values.push(read(w.val().into_data())?);
+            values.push(read(b.val().into_data())?);
+        }
+        Ok(architecture
+            .parameter_shapes()
+            .into_iter()
+            .zip(values)
+            .map(|((name, _), (shape, values))| NamedTensor {
+                name,
+                shape,
+                values,
+            })
+            .collect())
+    }
+
+    /// The gradient of every parameter in `grads`, in [`Architecture::parameter_shapes`]
+    /// order (zeros for a parameter the loss does not reach).
+    pub fn gradients(&self, grads: &Gradients) -> Result<Vec<Vec<f32>>, LearnError> {
+        fn read<const D: usize>(
+            p: &Param<Tensor<D>>,
+            grads: &Gradients,
+        ) -> Result<Vec<f32>, LearnError> {
+            let t = p.val();
+            match t.grad(grads) {
+                Some(g) => g
+                    .into_data()
+                    .try_to_vec::<f32>()
+                    .map_err(|e| LearnError::Backend(format!("{e:?}"))),
+                None => Ok(vec![0.0; t.shape().num_elements()]),
+            }
+        }
+        let mut out = Vec::new();
+        for (w, b) in self.encoder_weights.iter().zip(&self.encoder_biases) {
+            out.push(read(w, grads)?);
+            out.push(read(b, grads)?);
+        }
+        for (w, b) in self.head_weights.iter().zip(&self.head_biases) {
+            out.push(read(w, grads)?);
+            out.push(read(b, grads)?);
+        }
+        Ok(out)
+    }
+
+    /// Embeddings `[n, E]` of `n` images `[n, channels, side, side]`.
+    pub fn encode(&self, images: Tensor<4>) -> Tensor<2> {
+        let options = ConvOptions::new([2, 2], [1, 1], [1, 1], 1);
+        let mut h = images;
+        for (w, b) in self.encoder_weights.iter().zip(&self.encoder_biases) {
+            h = relu(conv2d(h, w.val(), Some(b.val()), options.clone()));
+        }
+        let [n, c, y, x] = h.dims();
+        h.reshape([n, c * y * x])
+    }
+
+    /// Logits `[n, 1]` of the doubt of `n` (observation, rendering) pairs, each
+    /// `[n, channels, side, side]`; `C = sigmoid(logit)`.
+    pub fn logits(&self, observed: Tensor<4>, rendered: Tensor<4>) -> Tensor<2> {
+        let n = observed.dims()[0];
+        // One pass of the shared encoder over both halves.
+        let both = self.encode(Tensor::cat(vec![observed, rendered], 0));
+        let e = both.dims()[1];
+        let eo = both.clone().slice([0..n, 0..e]);
+        let eh = both.slice([n..2 * n, 0..e]);
+        let mut h = Tensor::cat(vec![eo.clone(), eh.clone(), eo * eh], 1);
+        let layers = self.head_weights.len();
+        for (i, (w, b)) in self.head_weights.iter().zip(&self.head_biases).enumerate() {
+            h = linear(h, w.val(), Some(b.val()));
+            if i + 1 < layers {
+                h = relu(h);
+            }
+        }
+        h
+    }
+}
