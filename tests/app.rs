@@ -506,3 +506,41 @@ fn a_pose_rbpf_particle_shows_its_rotation_posterior_share() {
         "rbpf++ redraws half"
     );
 }
+
+/// With learned evidence the rule panel says so, and a clicked particle's inspector shows
+/// its learned doubt, the value the report holds for it, with the gradient image.
+#[test]
+fn a_particle_under_learned_evidence_shows_its_learned_doubt() {
+    let spec = RunSpec {
+        evidence: Some(beliefscope::run::EvidenceChoice::Learned(None)),
+        ..options(&["chpf"], 20)
+    };
+    let mut app = App::new(&spec, || {}).expect("app");
+    app.go_to(2);
+    app.wait_idle();
+    let report = app.records(0)[2].report.clone();
+    let best = report.best_index;
+    select_particle(&mut app, 0, best);
+    let mut h = egui_kittest::Harness::builder()
+        .with_size(egui::vec2(300.0, 700.0))
+        .build_ui_state(|ui, app: &mut App| Panel::Inspector.show(app, ui), app);
+    h.run_steps(2);
+    let doubt = format!("learned C {:.3}", report.evidence[best].doubt);
+    assert!(
+        h.query_all_by_label_contains(&doubt).next().is_some(),
+        "no `{doubt}` in the inspector"
+    );
+    let mut rules = egui_kittest::Harness::builder()
+        .with_size(egui::vec2(300.0, 700.0))
+        .build_ui_state(
+            |ui, app: &mut App| Panel::Rules.show(app, ui),
+            App::new(&spec, || {}).expect("app"),
+        );
+    rules.run_steps(2);
+    assert!(
+        rules
+            .query_all_by_label("evidence: learned")
+            .next()
+            .is_some()
+    );
+}

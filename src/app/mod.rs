@@ -23,7 +23,7 @@ pub use view3d::{OrbitCamera, PointPipeline, PointsCallback, ScenePoint};
 
 use crate::TrackerConfig;
 use crate::dataset::Frame;
-use crate::evidence::{DepthEvidence, Explanation};
+use crate::evidence::{DepthEvidence, DoubtExplanation, Explanation, LearnedEvidence};
 use crate::filter::RuleConfig;
 use crate::mesh::{TriangleMesh, simplify_to_budget};
 use crate::run::{RunSpec, TrackerSpec};
@@ -144,6 +144,9 @@ struct Selection {
     particle: usize,
     explanation: Option<Explanation>,
     texture: Option<egui::TextureHandle>,
+    /// The learned doubt and the gradient image of it, with learned evidence.
+    doubt: Option<DoubtExplanation>,
+    doubt_texture: Option<egui::TextureHandle>,
     /// The particle's silhouette on the image (for a PoseRBPF particle: its best bin's
     /// template at its translation).
     outline_px: Vec<glam::Vec2>,
@@ -165,6 +168,9 @@ pub struct App {
     /// Surface samples of the object (object frame) for the 3D view.
     surface: Vec<Vec3>,
     depth_evidence: Option<Arc<DepthEvidence>>,
+    learned_evidence: Option<Arc<LearnedEvidence>>,
+    /// The name of the run's evidence model, shown with the trackers.
+    evidence_name: String,
     current: usize,
     playing: bool,
     last_advance_s: Option<f64>,
@@ -204,6 +210,12 @@ impl App {
         let mut rng = <rand_xoshiro::Xoshiro256PlusPlus as rand::SeedableRng>::seed_from_u64(0);
         let surface = subject.mesh.sample_surface(300, &mut rng);
         let depth_evidence = subject.depth_evidence.clone();
+        let learned_evidence = subject.learned_evidence.clone();
+        let evidence_name = if spec.sequence.starts_with("analytic:") {
+            "analytic".to_string()
+        } else {
+            spec.evidence_choice().name()
+        };
         let n = names.len();
         let mut app = Self {
             worker: EngineWorker::spawn(engine, wake),
@@ -216,6 +228,8 @@ impl App {
             outline_mesh,
             surface,
             depth_evidence,
+            learned_evidence,
+            evidence_name,
             current: 0,
             playing: false,
             last_advance_s: None,

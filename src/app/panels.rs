@@ -456,12 +456,25 @@ pub(super) fn select(app: &mut App, tracker: usize, particle: usize) {
         },
         _ => None,
     };
+    let doubt = match (pose, &app.learned_evidence, app.frames.get(&frame_index)) {
+        (Some(pose), Some(model), Some(frame)) => match model.explain(frame, &pose) {
+            Ok(e) => e,
+            Err(e) => {
+                app.messages
+                    .push(format!("explaining particle {particle}'s doubt: {e}"));
+                None
+            }
+        },
+        _ => None,
+    };
     app.selection = Some(Selection {
         tracker,
         frame: frame_index,
         particle,
         explanation,
         texture: None,
+        doubt,
+        doubt_texture: None,
         outline_px,
     });
 }
@@ -485,6 +498,25 @@ pub(super) fn inspector(app: &mut App, ui: &mut egui::Ui) {
     };
     ui.label(format!("frame {}", sel.frame));
     particle_numbers(ui, &app.names[sel.tracker], &record, sel.particle);
+    if let Some(doubt) = &sel.doubt {
+        ui.label(format!(
+            "learned C {:.3}: why it was doubted (|dC/dpixel|, bright = drives the doubt)",
+            doubt.doubt
+        ));
+        if sel.doubt_texture.is_none() {
+            let side = doubt.side_px as usize;
+            let image = egui::ColorImage::from_gray([side, side], &doubt.gradient_grey());
+            sel.doubt_texture = Some(ui.ctx().load_texture(
+                format!("doubt-{}-{}-{}", sel.tracker, sel.frame, sel.particle),
+                image,
+                egui::TextureOptions::NEAREST,
+            ));
+        }
+        if let Some(t) = &sel.doubt_texture {
+            let side = ui.available_width().clamp(64.0, 220.0);
+            ui.image((t.id(), Vec2::splat(side)));
+        }
+    }
     let Some(explanation) = &sel.explanation else {
         ui.label("no explanation (RGB mode, or the particle projects off the image)");
         return;
@@ -751,6 +783,7 @@ pub(super) fn rules(app: &mut App, ui: &mut egui::Ui) {
             .default_open(true)
             .show(ui, |ui| {
                 ui.label(egui::RichText::new(rule.summary()).small());
+                ui.label(egui::RichText::new(format!("evidence: {}", app.evidence_name)).small());
                 let mut kind = rule.name();
                 egui::ComboBox::new(("kind", t), "rule")
                     .selected_text(kind)

@@ -15,7 +15,8 @@ use beliefscope::record::{RecordTarget, Recorder};
 use beliefscope::render::WgpuRenderer;
 use beliefscope::render::{CpuRenderer, CropCameras, DepthCrops, Renderer, reference_case};
 use beliefscope::run::{
-    Observer, ObserverError, Run, RunReport, RunSpec, StepRecord, TrackerOptions, TrackerSpec,
+    EvidenceChoice, Observer, ObserverError, Run, RunReport, RunSpec, StepRecord, TrackerOptions,
+    TrackerSpec,
 };
 use beliefscope::{EvidenceModel, ParticleFilter, StepReport, TrackerConfig};
 use serde::Serialize;
@@ -45,6 +46,8 @@ struct TrackFigure {
     tracker: String,
     particles: usize,
     mode: String,
+    /// `depth`, or `learned` (the depth model's `L` and the shipped classifier's `C`).
+    evidence: String,
     crop: u32,
     /// Where the frame came from.
     frame: String,
@@ -187,28 +190,32 @@ fn clocked(
 /// tracking sequence's frames after the first ten.
 fn track_figures() -> Result<Vec<TrackFigure>> {
     let mut out = Vec::new();
-    for n in [50usize, 200] {
-        let spec = tracking_spec(TrackerSpec::from_names(
-            "chpf",
-            &TrackerOptions::particles(n),
-        )?);
-        let mut run = spec.open_object()?;
-        let frame = run.info().spec.sequence.clone();
-        let clock = clocked(&mut run, None)?;
-        let steps: Vec<f64> = clock
-            .step_ms
-            .iter()
-            .filter(|(f, _)| *f >= WARM_UP)
-            .map(|(_, ms)| *ms)
-            .collect();
-        out.push(TrackFigure {
-            tracker: "chpf".into(),
-            particles: n,
-            mode: "rgbd".into(),
-            crop: 128,
-            frame,
-            fps: 1e3 / median(steps).max(1e-9),
-        });
+    for evidence in [EvidenceChoice::Depth, EvidenceChoice::Learned(None)] {
+        for n in [50usize, 200] {
+            let mut spec = tracking_spec(TrackerSpec::from_names(
+                "chpf",
+                &TrackerOptions::particles(n),
+            )?);
+            spec.evidence = Some(evidence.clone());
+            let mut run = spec.open_object()?;
+            let frame = run.info().spec.sequence.clone();
+            let clock = clocked(&mut run, None)?;
+            let steps: Vec<f64> = clock
+                .step_ms
+                .iter()
+                .filter(|(f, _)| *f >= WARM_UP)
+                .map(|(_, ms)| *ms)
+                .collect();
+            out.push(TrackFigure {
+                tracker: "chpf".into(),
+                particles: n,
+                mode: "rgbd".into(),
+                evidence: evidence.name(),
+                crop: 128,
+                frame,
+                fps: 1e3 / median(steps).max(1e-9),
+            });
+        }
     }
     Ok(out)
 }
@@ -536,20 +543,22 @@ pub(crate) fn run(json: bool, seconds: f64, out: &mut impl Write) -> Result<()> 
     if let Some(first) = figures.track.first() {
         writeln!(
             out,
-            "tracking (whole steps, depth evidence on {0}×{0} crops) on {1}",
-            first.crop, first.frame
+            "tracking (whole steps; depth evidence on {0}×{0} crops, learned: its L and the classifier's C on {2}×{2}) on {1}",
+            first.crop,
+            first.frame,
+            beliefscope::learn::Architecture::default().side_px
         )?;
     }
     writeln!(
         out,
-        "{:<8} {:>9} {:>6} {:>10}",
-        "tracker", "particles", "mode", "frames/s"
+        "{:<8} {:>9} {:>6} {:>8} {:>10}",
+        "tracker", "particles", "mode", "evidence", "frames/s"
     )?;
     for t in &figures.track {
         writeln!(
             out,
-            "{:<8} {:>9} {:>6} {:>10.1}",
-            t.tracker, t.particles, t.mode, t.fps
+            "{:<8} {:>9} {:>6} {:>8} {:>10.1}",
+            t.tracker, t.particles, t.mode, t.evidence, t.fps
         )?;
     }
     writeln!(out, "recording to an .rrd file (same frame, 128×128 crops)")?;

@@ -52,7 +52,7 @@ pub(crate) struct SweepFlags {
     /// `dataset` or `sim` (see `run --detector`).
     #[arg(long, default_value = "dataset")]
     detector: String,
-    /// `depth` or `rgb` (default: each mode's).
+    /// `depth`, `rgb`, `learned` or `learned:FILE` (default: each mode's).
     #[arg(long)]
     evidence: Option<String>,
     /// The side of the image evidence's crops, pixels (default 64).

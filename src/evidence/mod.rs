@@ -9,16 +9,20 @@
 //! The three are non-negative and need not sum to one (ch. 3.4 of the dissertation).
 //! [`DepthEvidence`] compares rendered hypotheses with the observed depth (free-space
 //! reasoning); [`RgbEvidence`] compares their silhouettes with the image's colours
-//! against an object and a background colour model (RGB-only sequences); [`AnalyticEvidence`] is a closed-form model around a hidden true pose, for
+//! against an object and a background colour model (RGB-only sequences); [`LearnedEvidence`]
+//! takes its doubt from a trained counter-hypothetical classifier, independently of the
+//! likelihood; [`AnalyticEvidence`] is a closed-form model around a hidden true pose, for
 //! tests and simulation. Others plug in behind the same [`EvidenceModel`] trait.
 
 mod analytic;
 pub(crate) mod crop;
 mod depth;
+mod learned;
 mod rgb;
 
 pub use analytic::{AnalyticEvidence, AnalyticEvidenceParams};
 pub use depth::{DepthEvidence, DepthEvidenceParams, Explanation, PixelClass};
+pub use learned::{DoubtExplanation, LearnedEvidence};
 pub use rgb::{COLOUR_BINS, ColourModel, RgbEvidence, RgbEvidenceParams, colour_bin};
 
 use serde::{Deserialize, Serialize};

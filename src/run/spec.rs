@@ -98,26 +98,48 @@ impl DetectorSource {
     }
 }
 
-/// The evidence model scoring the 6D trackers' hypotheses.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
-#[serde(rename_all = "lowercase")]
+/// The evidence model scoring the 6D trackers' hypotheses. In TOML and on the command
+/// line: `depth`, `rgb`, `learned` (the shipped classifier of the run's mode) or
+/// `learned:FILE` (a weights file made by `beliefscope train`).
+#[derive(Debug, Clone, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(try_from = "String", into = "String")]
 pub enum EvidenceChoice {
     /// Depth free-space reasoning on rendered crops ([`DepthEvidence`]); RGB-D only.
     Depth,
     /// Colour evidence against object and background histograms
     /// ([`crate::evidence::RgbEvidence`]).
     Rgb,
+    /// The mode's model for `L`, the doubt from the counter-hypothetical classifier
+    /// ([`crate::evidence::LearnedEvidence`]): the shipped weights of the mode, or these.
+    Learned(Option<PathBuf>),
+}
+
+impl TryFrom<String> for EvidenceChoice {
+    type Error = SpecError;
+    fn try_from(s: String) -> Result<Self, SpecError> {
+        Self::parse(&s)
+    }
+}
+
+impl From<EvidenceChoice> for String {
+    fn from(e: EvidenceChoice) -> String {
+        e.name()
+    }
 }
 
 impl EvidenceChoice {
-    /// Parses `depth` or `rgb`.
+    /// Parses `depth`, `rgb`, `learned` or `learned:FILE`.
     pub fn parse(s: &str) -> Result<Self, SpecError> {
         match s {
             "depth" => Ok(Self::Depth),
             "rgb" => Ok(Self::Rgb),
-            other => Err(invalid(format!(
-                "--evidence `{other}`: expected depth or rgb"
-            ))),
+            "learned" => Ok(Self::Learned(None)),
+            other => match other.strip_prefix("learned:") {
+                Some(file) if !file.is_empty() => Ok(Self::Learned(Some(PathBuf::from(file)))),
+                _ => Err(invalid(format!(
+                    "--evidence `{other}`: expected depth, rgb, learned or learned:FILE"
+                ))),
+            },
         }
     }
 
@@ -130,11 +152,18 @@ impl EvidenceChoice {
     }
 
     /// The name used on the command line.
-    pub fn name(self) -> &'static str {
+    pub fn name(&self) -> String {
         match self {
-            Self::Depth => "depth",
-            Self::Rgb => "rgb",
+            Self::Depth => "depth".into(),
+            Self::Rgb => "rgb".into(),
+            Self::Learned(None) => "learned".into(),
+            Self::Learned(Some(file)) => format!("learned:{}", file.display()),
         }
+    }
+
+    /// True for the learned evidence.
+    pub fn is_learned(&self) -> bool {
+        matches!(self, Self::Learned(_))
     }
 }
 
@@ -406,8 +435,10 @@ pub struct ObjectSubject {
     /// Its model points for ADD / ADD-S.
     pub model_points: ModelPoints,
     /// The depth evidence model of the run, for explaining one hypothesis' pixels (RGB-D
-    /// runs with depth evidence).
+    /// runs with depth evidence, or with learned evidence on the depth model's `L`).
     pub depth_evidence: Option<Arc<DepthEvidence>>,
+    /// The learned evidence of the run, for explaining a hypothesis' learned doubt.
+    pub learned_evidence: Option<Arc<crate::evidence::LearnedEvidence>>,
 }
 
 /// True when `sequence` is an articulated one (`builtin:lumber…`, or a folder in the
@@ -478,6 +509,7 @@ impl RunSpec {
     /// The evidence model it uses.
     pub fn evidence_choice(&self) -> EvidenceChoice {
         self.evidence
+            .clone()
             .unwrap_or_else(|| EvidenceChoice::of_mode(self.mode))
     }
 
@@ -583,6 +615,9 @@ impl RunSpec {
         // The colours of RGB evidence (and of the PoseRBPF baselines in RGB mode): the
         // model's own, else learnt from frame 0's detection.
         let needs_colours = evidence_kind == EvidenceChoice::Rgb || self.mode == Mode::Rgb;
+        // Learned evidence takes its likelihood from the mode's model: colour in RGB.
+        let colour_evidence = evidence_kind == EvidenceChoice::Rgb
+            || (evidence_kind.is_learned() && self.mode == Mode::Rgb);
         let colours = if needs_colours {
             Some(match &opened.colours {
                 Some(c) => c.clone(),
@@ -595,13 +630,24 @@ impl RunSpec {
         } else {
             None
         };
-        let evidence_colours = colours
-            .as_ref()
-            .filter(|_| evidence_kind == EvidenceChoice::Rgb);
+        let evidence_colours = colours.as_ref().filter(|_| colour_evidence);
         if self.crop_px.is_some_and(|c| !(8..=512).contains(&c)) {
             return Err(invalid("--crop-px must be in [8, 512]"));
         }
         let (evidence, depth_evidence) = evidence_model(&mesh, evidence_colours, self.crop_px);
+        let (evidence, learned) = match &evidence_kind {
+            EvidenceChoice::Learned(file) => {
+                let learned = learned_evidence(
+                    evidence,
+                    evidence_colours.is_some(),
+                    &mesh,
+                    file.as_deref(),
+                    self.mode,
+                )?;
+                (learned.clone() as Arc<dyn EvidenceModel>, Some(learned))
+            }
+            _ => (evidence, None),
+        };
         let depth_source = match self.mode {
             Mode::Rgbd => DepthSource::Measured,
             Mode::Rgb => DepthSource::Uniform,
@@ -673,6 +719,7 @@ impl RunSpec {
             model_points: ModelPoints::new(opened.model_points.clone()),
             mesh,
             depth_evidence,
+            learned_evidence: learned,
         };
         Ok(Run::new(
             self.clone(),
@@ -760,6 +807,7 @@ impl RunSpec {
             mesh,
             model_points: ModelPoints::new(points),
             depth_evidence: None,
+            learned_evidence: None,
         };
         Ok(Run::new(
             self.clone(),
@@ -895,4 +943,34 @@ fn open_lumber(spec: &str, robot: &Robot) -> Result<Box<dyn Sequence>, SpecError
     let rgb = crate::dataset::load_rgb_png(&first, None).map_err(DatasetError::from)?;
     let camera = AZURE_KINECT.crop(&AZURE_KINECT.full_box(), rgb.width, rgb.height);
     Ok(Box::new(LumberSequence::open(dir, robot, camera, 15.0)?))
+}
+
+/// The learned evidence on `base` (the colour model when `colour_base`, else the depth
+/// model, both at their default σ), with the classifier in `file` or the shipped one of
+/// `mode`.
+fn learned_evidence(
+    base: Arc<dyn EvidenceModel>,
+    colour_base: bool,
+    mesh: &TriangleMesh,
+    file: Option<&Path>,
+    mode: Mode,
+) -> Result<Arc<crate::evidence::LearnedEvidence>, SpecError> {
+    let classifier = match file {
+        Some(path) => crate::learn::DoubtClassifier::load(path, mode),
+        None => crate::learn::shipped_doubt_classifier(mode),
+    }
+    .map_err(|e| invalid(e.to_string()))?;
+    let sigma = if colour_base {
+        crate::evidence::RgbEvidenceParams::default().support_sigma
+    } else {
+        crate::evidence::DepthEvidenceParams::default().support_sigma
+    };
+    let peak = crate::evidence::unexplained_likelihood(0.0, sigma);
+    Ok(Arc::new(crate::evidence::LearnedEvidence::new(
+        base,
+        peak,
+        mesh,
+        Arc::new(classifier),
+        mode,
+    )))
 }

@@ -270,7 +270,7 @@ impl SweepSpec {
                 object: None,
                 models: self.models.clone(),
                 detector: self.detector,
-                evidence: self.evidence,
+                evidence: self.evidence.clone(),
                 crop_px: self.crop_px,
                 frames: self.frames,
                 potentials: self.potentials.clone(),

@@ -1,0 +1,453 @@
+//! The learned evidence: the doubt classifier's training, its shipped weights, its
+//! independence from the likelihood on shapes it never saw, and its failures.
+
+#![allow(clippy::unwrap_used, clippy::expect_used)] // test code: a failed expectation is the failure
+
+mod common;
+
+use std::path::{Path, PathBuf};
+use std::sync::Arc;
+
+use beliefscope::evidence::{DepthEvidence, DepthEvidenceParams, LearnedEvidence};
+use beliefscope::learn::train::{Progress, batch_of, card_path, evaluate};
+use beliefscope::learn::{
+    Architecture, Card, DoubtClassifier, LearnError, ModelKind, PairGenerator, PairSpec, ShapeSet,
+    TrainSpec, Weights, auroc, shipped_doubt_classifier,
+};
+use beliefscope::session::Mode;
+use beliefscope::{Evidence, EvidenceModel};
+
+/// A network small enough to train in a test.
+fn tiny() -> TrainSpec {
+    TrainSpec {
+        steps: 200,
+        batch: 16,
+        learning_rate: 2e-3,
+        architecture: Architecture {
+            side_px: 16,
+            input_channels: 4,
+            encoder_channels: vec![6, 8],
+            hidden: [16, 8],
+        },
+        frame_px: 32,
+        validation_pairs: 96,
+        validate_every: 50,
+        checkpoint_every: 1000,
+        ..TrainSpec::default()
+    }
+}
+
+fn one_thread<T: Send>(f: impl FnOnce() -> T + Send) -> T {
+    rayon::ThreadPoolBuilder::new()
+        .num_threads(1)
+        .build()
+        .expect("pool")
+        .install(f)
+}
+
+fn train_to(spec: &TrainSpec, out: &Path, stop_at: Option<usize>) -> Result<Card, LearnError> {
+    beliefscope::learn::train(spec, out, "test", &mut |p| match p {
+        Progress::Logged(point) => Some(point.step) != stop_at,
+        _ => true,
+    })
+}
+
+#[test]
+fn a_short_training_run_lowers_the_loss_the_same_way_twice_and_resumes_exactly() {
+    let dir = common::scratch("learned-train");
+    let spec = tiny();
+    let (a, b, c) = (dir.join("a.bsw"), dir.join("b.bsw"), dir.join("c.bsw"));
+    let card = one_thread(|| train_to(&spec, &a, None)).expect("train");
+    let first = &card.log[0];
+    let last = card.log.last().expect("log");
+    assert!(
+        last.train_loss < 0.85 * first.train_loss && last.validation_loss < first.validation_loss,
+        "the loss did not fall: {:?}",
+        card.log
+    );
+    assert!(last.validation_auroc > 0.7, "{:?}", card.log);
+    // The same spec, the same weights, bit for bit.
+    one_thread(|| train_to(&spec, &b, None)).expect("train again");
+    assert_eq!(std::fs::read(&a).unwrap(), std::fs::read(&b).unwrap());
+    // Stopped at step 100 and resumed: the same weights as without the stop.
+    let stopped = one_thread(|| train_to(&spec, &c, Some(100)));
+    assert!(
+        matches!(stopped, Err(LearnError::Interrupted { step: 100, .. })),
+        "{stopped:?}"
+    );
+    assert!(!c.exists());
+    let resumed = one_thread(|| train_to(&spec, &c, None)).expect("resume");
+    assert_eq!(std::fs::read(&a).unwrap(), std::fs::read(&c).unwrap());
+    assert_eq!(resumed.log, card.log);
+    // The card says how the weights were made and what they score.
+    let written: Card =
+        serde_json::from_str(&std::fs::read_to_string(card_path(&a)).unwrap()).unwrap();
+    assert_eq!(written.spec, spec);
+    assert_eq!(written.validation_auroc, last.validation_auroc);
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+fn shipped_card(mode: Mode) -> Card {
+    let path = Path::new(env!("CARGO_MANIFEST_DIR"))
+        .join("assets")
+        .join(format!("chpf-doubt-{}.json", mode.name()));
+    serde_json::from_str(&std::fs::read_to_string(&path).expect("card")).expect("card json")
+}
+
+#[test]
+fn the_shipped_weights_reproduce_their_cards_validation_auroc() {
+    for mode in [Mode::Rgbd, Mode::Rgb] {
+        let card = shipped_card(mode);
+        let classifier = shipped_doubt_classifier(mode).expect("shipped weights");
+        assert_eq!(classifier.architecture(), &card.spec.architecture);
+        assert_eq!(card.validation_pairs.mode, mode);
+        assert!(
+            card.command.starts_with("beliefscope train "),
+            "{}",
+            card.command
+        );
+        let generator = PairGenerator::new(card.validation_pairs.clone()).unwrap();
+        let (inputs, labels, _) = batch_of(
+            &generator,
+            0..card.spec.validation_pairs as u64,
+            card.spec.architecture.side_px,
+        )
+        .unwrap();
+        let (_, measured) = evaluate(classifier.weights(), &inputs, &labels).unwrap();
+        assert!(
+            (measured - card.validation_auroc).abs() <= 0.01,
+            "{}: AUROC {measured} against the card's {}",
+            mode.name(),
+            card.validation_auroc
+        );
+    }
+}
+
+/// AUROC of `scores` for negatives (label 1) in every decile of `likelihood` that holds
+/// at least `min_each` of both kinds, with the decile's likelihood range.
+fn auroc_by_likelihood_decile(
+    likelihood: &[f64],
+    scores: &[f64],
+    negative: &[bool],
+    min_each: usize,
+) -> Vec<(f64, f64, f64)> {
+    let mut order: Vec<usize> = (0..likelihood.len()).collect();
+    order.sort_by(|&a, &b| likelihood[a].total_cmp(&likelihood[b]));
+    let mut out = Vec::new();
+    for d in 0..10 {
+        let part = &order[d * order.len() / 10..(d + 1) * order.len() / 10];
+        let neg = part.iter().filter(|&&i| negative[i]).count();
+        if neg < min_each || part.len() - neg < min_each {
+            continue;
+        }
+        let s: Vec<f64> = part.iter().map(|&i| scores[i]).collect();
+        let n: Vec<bool> = part.iter().map(|&i| negative[i]).collect();
+        out.push((
+            likelihood[part[0]],
+            likelihood[part[part.len() - 1]],
+            auroc(&s, &n),
+        ));
+    }
+    out
+}
+
+#[test]
+fn the_learned_doubt_separates_held_out_pairs_even_among_equal_likelihoods() {
+    // Shapes training never saw (tori, ellipsoids, capsules) and another seed.
+    let generator = PairGenerator::new(PairSpec {
+        seed: 424_242,
+        shapes: ShapeSet::HeldOut,
+        ..PairSpec::default()
+    })
+    .unwrap();
+    let classifier = shipped_doubt_classifier(Mode::Rgbd).unwrap();
+    let side = classifier.architecture().side_px;
+    let (inputs, labels, pairs) = batch_of(&generator, 0..4000, side).unwrap();
+    let learned: Vec<f64> = classifier
+        .doubt(&inputs)
+        .unwrap()
+        .iter()
+        .map(|&c| f64::from(c))
+        .collect();
+    let negative: Vec<bool> = labels.iter().map(|&y| y > 0.5).collect();
+    // The depth model's L and C on the same pairs.
+    let (mut likelihood, mut depth_doubt) = (Vec::new(), Vec::new());
+    for p in &pairs {
+        let model = DepthEvidence::new(&p.mesh, DepthEvidenceParams::default());
+        let mut e = [Evidence::default()];
+        model.score(&p.frame, &[p.hypothesis], &mut e).unwrap();
+        likelihood.push(e[0].likelihood);
+        depth_doubt.push(e[0].doubt);
+    }
+    let overall = auroc(&learned, &negative);
+    let learned_deciles = auroc_by_likelihood_decile(&likelihood, &learned, &negative, 25);
+    let depth_deciles = auroc_by_likelihood_decile(&likelihood, &depth_doubt, &negative, 25);
+    println!(
+        "held-out AUROC: learned C {overall:.3}, depth C {:.3}",
+        auroc(&depth_doubt, &negative)
+    );
+    for ((lo, hi, a), (_, _, d)) in learned_deciles.iter().zip(&depth_deciles) {
+        println!("L in [{lo:.3}, {hi:.3}]: learned C {a:.3}, depth C {d:.3}");
+    }
+    assert!(overall >= 0.9, "learned C's AUROC {overall}");
+    assert!(
+        learned_deciles.len() >= 2,
+        "too few deciles of L hold both kinds: {learned_deciles:?}"
+    );
+    for (lo, hi, a) in &learned_deciles {
+        assert!(*a >= 0.75, "AUROC {a} among pairs with L in [{lo}, {hi}]");
+    }
+}
+
+#[test]
+fn the_rgb_doubt_separates_held_out_pairs() {
+    let generator = PairGenerator::new(PairSpec {
+        seed: 424_243,
+        mode: Mode::Rgb,
+        shapes: ShapeSet::HeldOut,
+        ..PairSpec::default()
+    })
+    .unwrap();
+    let classifier = shipped_doubt_classifier(Mode::Rgb).unwrap();
+    let (inputs, labels, _) =
+        batch_of(&generator, 0..2000, classifier.architecture().side_px).unwrap();
+    let learned: Vec<f64> = classifier
+        .doubt(&inputs)
+        .unwrap()
+        .iter()
+        .map(|&c| f64::from(c))
+        .collect();
+    let negative: Vec<bool> = labels.iter().map(|&y| y > 0.5).collect();
+    let a = auroc(&learned, &negative);
+    println!("held-out RGB AUROC: learned C {a:.3}");
+    assert!(a >= 0.85, "RGB learned C's AUROC {a}");
+}
+
+fn write_bytes(dir: &Path, name: &str, bytes: &[u8]) -> PathBuf {
+    let p = dir.join(name);
+    std::fs::write(&p, bytes).unwrap();
+    p
+}
+
+#[test]
+fn a_weights_file_of_the_wrong_kind_shape_modality_or_version_is_a_clear_error() {
+    let dir = common::scratch("learned-bad-weights");
+    let good = dir.join("good.bsw");
+    let weights = shipped_doubt_classifier(Mode::Rgbd)
+        .unwrap()
+        .weights()
+        .clone();
+    weights.save(&good).unwrap();
+    let bytes = std::fs::read(&good).unwrap();
+    let header_end = bytes
+        .iter()
+        .enumerate()
+        .filter(|(_, b)| **b == b'\n')
+        .nth(1)
+        .map(|(i, _)| i)
+        .unwrap();
+    let header = String::from_utf8(bytes[..header_end].to_vec()).unwrap();
+    let with_header = |h: String| {
+        let mut v = h.into_bytes();
+        v.extend_from_slice(&bytes[header_end..]);
+        v
+    };
+    let check = |path: &Path, mode: Mode, needle: &str| {
+        let err = DoubtClassifier::load(path, mode)
+            .expect_err("must fail")
+            .to_string();
+        assert!(
+            err.contains(&path.display().to_string()) && err.contains(needle),
+            "{err}"
+        );
+    };
+    check(&good, Mode::Rgb, "trained for --mode rgbd");
+    check(
+        &write_bytes(&dir, "png.bsw", b"\x89PNG\r\n\x1a\n"),
+        Mode::Rgbd,
+        "not a beliefscope weights file",
+    );
+    check(
+        &write_bytes(
+            &dir,
+            "v9.bsw",
+            &with_header(header.replace("\"version\":1", "\"version\":9")),
+        ),
+        Mode::Rgbd,
+        "format version 9",
+    );
+    check(
+        &write_bytes(
+            &dir,
+            "shape.bsw",
+            &with_header(header.replacen("[16,4,3,3]", "[16,3,3,3]", 1)),
+        ),
+        Mode::Rgbd,
+        "shape",
+    );
+    check(
+        &write_bytes(&dir, "short.bsw", &bytes[..bytes.len() - 100]),
+        Mode::Rgbd,
+        "truncated",
+    );
+    // Through the command line, the file named.
+    let (ok, _, err) = common::beliefscope(&[
+        "run",
+        "--sequence",
+        "builtin:banana-flip",
+        "--tracker",
+        "chpf",
+        "--frames",
+        "2",
+        "--evidence",
+        &format!("learned:{}", dir.join("png.bsw").display()),
+    ]);
+    assert!(
+        !ok && err.contains("png.bsw") && err.contains("not a beliefscope weights file"),
+        "{err}"
+    );
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+/// The first frame of `builtin:banana-flip`, its mesh, and hypotheses around the truth.
+fn banana_frame() -> (
+    beliefscope::dataset::Frame,
+    beliefscope::mesh::TriangleMesh,
+    Vec<beliefscope::Pose>,
+) {
+    use beliefscope::dataset::Sequence;
+    use beliefscope::dataset::synth::{SynthScenario, SynthSequence};
+    let sequence = SynthSequence::new(SynthScenario::named("banana-flip").unwrap()).unwrap();
+    let frame = sequence.frame(5).unwrap();
+    let mesh = sequence.mesh("banana").unwrap().clone();
+    let truth = *frame.ground_truth("banana").unwrap();
+    let hypotheses = (0..200)
+        .map(|i| {
+            let a = i as f32 * 0.37;
+            beliefscope::Pose::new(
+                (glam::Quat::from_rotation_y(0.03 * (i % 7) as f32) * truth.rotation).normalize(),
+                truth.translation
+                    + glam::Vec3::new(a.sin(), a.cos(), (2.0 * a).sin()) * 0.002 * (i % 40) as f32,
+            )
+        })
+        .collect();
+    (frame, mesh, hypotheses)
+}
+
+fn learned_on(
+    mesh: &beliefscope::mesh::TriangleMesh,
+    classifier: DoubtClassifier,
+) -> LearnedEvidence {
+    let base: Arc<dyn EvidenceModel> =
+        Arc::new(DepthEvidence::new(mesh, DepthEvidenceParams::default()));
+    LearnedEvidence::new(base, 2.66, mesh, Arc::new(classifier), Mode::Rgbd)
+}
+
+#[test]
+fn the_learned_evidence_is_the_same_at_any_thread_count() {
+    let (frame, mesh, hypotheses) = banana_frame();
+    let model = learned_on(&mesh, shipped_doubt_classifier(Mode::Rgbd).unwrap());
+    let score = |threads: usize| {
+        rayon::ThreadPoolBuilder::new()
+            .num_threads(threads)
+            .build()
+            .unwrap()
+            .install(|| {
+                let mut out = vec![Evidence::default(); hypotheses.len()];
+                model.score(&frame, &hypotheses, &mut out).unwrap();
+                out
+            })
+    };
+    let one = score(1);
+    assert!(one.iter().any(|e| e.doubt > 0.0) && one.iter().all(|e| e.is_valid()));
+    for threads in [2, 3] {
+        assert_eq!(score(threads), one, "{threads} threads");
+    }
+    // The doubt is the classifier's, not the depth model's count.
+    let depth = DepthEvidence::new(&mesh, DepthEvidenceParams::default());
+    let mut plain = vec![Evidence::default(); hypotheses.len()];
+    depth.score(&frame, &hypotheses, &mut plain).unwrap();
+    assert!(
+        one.iter()
+            .zip(&plain)
+            .all(|(l, d)| l.likelihood == d.likelihood && l.ambiguity == d.ambiguity)
+    );
+    assert!(one.iter().zip(&plain).any(|(l, d)| l.doubt != d.doubt));
+}
+
+#[test]
+fn a_nan_from_the_network_stops_the_step_with_the_filters_error() {
+    let (frame, mesh, _) = banana_frame();
+    let mut weights: Weights = shipped_doubt_classifier(Mode::Rgbd)
+        .unwrap()
+        .weights()
+        .clone();
+    let last = weights.tensors.last_mut().unwrap();
+    assert_eq!(last.name, "head.2.bias");
+    last.values[0] = f32::NAN;
+    let evidence: Arc<dyn EvidenceModel> =
+        Arc::new(learned_on(&mesh, DoubtClassifier::new(weights).unwrap()));
+    let config = beliefscope::TrackerConfig::default();
+    let mut filter =
+        beliefscope::ParticleFilter::new("chpf", config, "banana", evidence, 0).unwrap();
+    let err = filter
+        .step(&frame)
+        .expect_err("a NaN doubt must stop the step");
+    let text = err.to_string();
+    assert!(
+        text.contains("doubt") && text.contains("NaN") && text.contains("learned"),
+        "{text}"
+    );
+    assert_eq!(ModelKind::ChpfDoubt.name(), "chpf-doubt");
+}
+
+/// Per frame of CH-PF on `builtin:banana-flip` (N = 100, seed `seed`): ADD (m) and rate,
+/// with `evidence`.
+fn banana_run(evidence: &str, seed: u64) -> Vec<(f64, f64)> {
+    use beliefscope::run::{EvidenceChoice, ObjectMetrics, RunSpec, TrackerOptions, TrackerSpec};
+    let spec = RunSpec {
+        sequence: "builtin:banana-flip".into(),
+        trackers: TrackerSpec::from_names("chpf", &TrackerOptions::particles(100)).unwrap(),
+        evidence: Some(EvidenceChoice::parse(evidence).unwrap()),
+        seed,
+        ..RunSpec::default()
+    };
+    let mut run = spec.open_object().unwrap();
+    let mut metrics = ObjectMetrics::new(run.info(), &run.subject().object);
+    run.run_all(&mut [&mut metrics]).unwrap();
+    metrics.finish()[0]
+        .frames
+        .iter()
+        .map(|f| (f.add.unwrap(), f.rate))
+        .collect()
+}
+
+#[test]
+fn with_learned_doubt_chpf_keeps_reinvigorating_while_its_estimate_is_wrong() {
+    // On builtin:banana-flip CH-PF starts on the flipped banana and, when the post slides
+    // away, its estimate ends up tens of centimetres off. The depth model's doubt is a
+    // share of the same pixels that make its likelihood, so a wrong estimate that fits
+    // some surface well is not doubted and the rate falls; the classifier doubts it.
+    let mean = |v: &[f64]| v.iter().sum::<f64>() / v.len().max(1) as f64;
+    for seed in 0..3 {
+        let (mut learned_wrong, mut depth_wrong) = (Vec::new(), Vec::new());
+        for (add, rate) in banana_run("learned", seed) {
+            if add > 0.05 {
+                learned_wrong.push(rate);
+            }
+        }
+        for (add, rate) in banana_run("depth", seed) {
+            if add > 0.3 {
+                depth_wrong.push(rate);
+            }
+        }
+        assert!(
+            learned_wrong.len() >= 20 && !depth_wrong.is_empty(),
+            "seed {seed}: the estimate was not wrong long enough to test"
+        );
+        let (l, d) = (mean(&learned_wrong), mean(&depth_wrong));
+        println!("seed {seed}: rate while wrong, learned {l:.2}, depth {d:.2}");
+        assert!(l > 0.4, "seed {seed}: learned rate while wrong {l}");
+        assert!(d < 0.2, "seed {seed}: depth rate while far off {d}");
+    }
+}
