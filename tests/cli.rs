@@ -278,9 +278,17 @@ fn bench_prints_computed_figures_as_json() {
             .all(|f| f["bookkeeping_us"].as_f64().expect("number") > 0.0)
     );
     let track = json["track"].as_array().expect("tracking figures");
-    assert_eq!(track.len(), 2);
+    // CH-PF at N = 50 and 200, with the depth model and with the learned doubt.
+    assert_eq!(track.len(), 4);
+    for evidence in ["depth", "learned"] {
+        assert_eq!(
+            track.iter().filter(|t| t["evidence"] == evidence).count(),
+            2,
+            "{evidence}"
+        );
+    }
     for t in track {
-        for key in ["tracker", "particles", "mode", "fps"] {
+        for key in ["tracker", "particles", "mode", "evidence", "fps"] {
             assert!(!t[key].is_null(), "no `{key}` in {t}");
         }
         assert!(t["fps"].as_f64().expect("number") > 0.0);

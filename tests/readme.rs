@@ -8,7 +8,10 @@
 //! cache); with `comments`, what follows a `#` in the block is an annotation (a TOML
 //! comment) and not compared. Runs on `../shared/data` are part of it; where that is absent they are skipped
 //! with a message (as the other real-data tests are). The long runs (a whole benchmark
-//! sweep) are their own tests, so that they run beside the others.
+//! sweep) are their own tests, so that they run beside the others. They run in the
+//! default build only: these commands print the same without the front ends, and the
+//! sweeps are the longest part of the check.
+#![cfg(feature = "app")]
 #![allow(clippy::unwrap_used, clippy::expect_used)] // test code: a failed expectation is the failure
 
 mod common;

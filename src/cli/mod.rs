@@ -57,7 +57,7 @@ enum Command {
     Bench {
         /// Print JSON: `{"render": [{"backend", "crop", "particles", "triangles",
         /// "hypotheses_per_s"}, …], "filter": [{"rule", "particles", "bookkeeping_us"}, …],
-        /// "track": [{"tracker", "particles", "mode", "fps"}, …], …}`.
+        /// "track": [{"tracker", "particles", "mode", "evidence", "fps"}, …], …}`.
         #[arg(long)]
         json: bool,
         /// Seconds spent measuring each configuration.
