@@ -6,7 +6,7 @@
 //! - [`PairGenerator`]: (observation, hypothesis, label) pairs rendered from random
 //!   synthetic scenes, deterministic in a seed, made one at a time;
 //! - [`DoubtNet`]: the shared-weight encoder and the three-layer head (burn);
-//! - [`train`]: binary cross-entropy with Adam, checkpoints, resumption, validation AUROC,
+//! - [`mod@train`]: binary cross-entropy with Adam, checkpoints, resumption, validation AUROC,
 //!   a JSON card beside the weights;
 //! - [`Weights`]: the file format, checked on load against kind, modality and shape;
 //! - [`DoubtClassifier`]: batched inference on the CPU backend.
