@@ -370,6 +370,24 @@ pub fn train(
         architecture: spec.architecture.clone(),
         tensors: tensors.to_vec(),
     };
+    let checkpoint = |params: &[NamedTensor],
+                      adam: &Adam,
+                      step: usize,
+                      log: &[LogPoint],
+                      since: &[f64]|
+     -> Result<(), LearnError> {
+        save_checkpoint(
+            &ckpt,
+            &weights_of(params),
+            adam,
+            &CheckpointState {
+                spec: spec.clone(),
+                step,
+                log: log.to_vec(),
+                losses_since_log: since.to_vec(),
+            },
+        )
+    };
     while step < spec.steps {
         let start = (step * spec.batch) as u64;
         let (inputs, labels, _) = batch_of(&generator, start..start + spec.batch as u64, side)?;
@@ -418,17 +436,7 @@ pub fn train(
             let go_on = progress(Progress::Logged(&point));
             log.push(point);
             if !go_on && step < spec.steps {
-                save_checkpoint(
-                    &ckpt,
-                    &weights_of(&params),
-                    &adam,
-                    &CheckpointState {
-                        spec: spec.clone(),
-                        step,
-                        log: log.clone(),
-                        losses_since_log: since.clone(),
-                    },
-                )?;
+                checkpoint(&params, &adam, step, &log, &since)?;
                 return Err(LearnError::Interrupted {
                     step,
                     checkpoint: ckpt,
@@ -436,17 +444,7 @@ pub fn train(
             }
         }
         if step % spec.checkpoint_every.max(1) == 0 && step < spec.steps {
-            save_checkpoint(
-                &ckpt,
-                &weights_of(&params),
-                &adam,
-                &CheckpointState {
-                    spec: spec.clone(),
-                    step,
-                    log: log.clone(),
-                    losses_since_log: since.clone(),
-                },
-            )?;
+            checkpoint(&params, &adam, step, &log, &since)?;
             let _ = progress(Progress::Checkpoint(step, &ckpt));
         }
     }
