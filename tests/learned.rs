@@ -123,6 +123,16 @@ fn the_shipped_weights_reproduce_their_cards_validation_auroc() {
     }
 }
 
+/// The classifier's doubt of every pair of `inputs`.
+fn doubts(classifier: &DoubtClassifier, inputs: &beliefscope::learn::InputBatch) -> Vec<f64> {
+    classifier
+        .doubt(inputs)
+        .unwrap()
+        .iter()
+        .map(|&c| f64::from(c))
+        .collect()
+}
+
 /// AUROC of `scores` for negatives (label 1) in every decile of `likelihood` that holds
 /// at least `min_each` of both kinds, with the decile's likelihood range.
 fn auroc_by_likelihood_decile(
@@ -163,12 +173,7 @@ fn the_learned_doubt_separates_held_out_pairs_even_among_equal_likelihoods() {
     let classifier = shipped_doubt_classifier(Mode::Rgbd).unwrap();
     let side = classifier.architecture().side_px;
     let (inputs, labels, pairs) = batch_of(&generator, 0..4000, side).unwrap();
-    let learned: Vec<f64> = classifier
-        .doubt(&inputs)
-        .unwrap()
-        .iter()
-        .map(|&c| f64::from(c))
-        .collect();
+    let learned = doubts(&classifier, &inputs);
     let negative: Vec<bool> = labels.iter().map(|&y| y > 0.5).collect();
     // The depth model's L and C on the same pairs.
     let (mut likelihood, mut depth_doubt) = (Vec::new(), Vec::new());
@@ -211,12 +216,7 @@ fn the_rgb_doubt_separates_held_out_pairs() {
     let classifier = shipped_doubt_classifier(Mode::Rgb).unwrap();
     let (inputs, labels, _) =
         batch_of(&generator, 0..2000, classifier.architecture().side_px).unwrap();
-    let learned: Vec<f64> = classifier
-        .doubt(&inputs)
-        .unwrap()
-        .iter()
-        .map(|&c| f64::from(c))
-        .collect();
+    let learned = doubts(&classifier, &inputs);
     let negative: Vec<bool> = labels.iter().map(|&y| y > 0.5).collect();
     let a = auroc(&learned, &negative);
     println!("held-out RGB AUROC: learned C {a:.3}");
@@ -450,4 +450,22 @@ fn with_learned_doubt_chpf_keeps_reinvigorating_while_its_estimate_is_wrong() {
         assert!(l > 0.4, "seed {seed}: learned rate while wrong {l}");
         assert!(d < 0.2, "seed {seed}: depth rate while far off {d}");
     }
+}
+
+#[test]
+fn a_colour_image_that_does_not_fit_its_camera_is_an_error_not_a_panic() {
+    let (mut frame, mesh, hypotheses) = banana_frame();
+    let model = learned_on(&mesh, shipped_doubt_classifier(Mode::Rgbd).unwrap());
+    if let Some(rgb) = frame.rgb.as_mut() {
+        rgb.rgb.truncate(rgb.rgb.len() / 2);
+    }
+    let mut out = vec![Evidence::default(); hypotheses.len()];
+    let err = model
+        .score(&frame, &hypotheses, &mut out)
+        .expect_err("a short colour image must be refused")
+        .to_string();
+    assert!(
+        err.contains("colour image") && err.contains("bytes"),
+        "{err}"
+    );
 }

@@ -8,6 +8,7 @@ use std::sync::Mutex;
 use glam::{Vec2, Vec3};
 
 use super::{Evidence, EvidenceError};
+use crate::dataset::{DepthImage, Frame, RgbImage};
 use crate::geometry::{BoxPx, PinholeCamera, Pose};
 use crate::mesh::{TriangleMesh, simplify_to_budget};
 use crate::render::{CpuRenderer, CropCameras, DepthCrops, Renderer};
@@ -27,12 +28,7 @@ impl CropRenderer {
     /// the bounding sphere's projected diameter.
     pub(crate) fn new(mesh: &TriangleMesh, triangles: usize, side: u32, margin: f64) -> Self {
         let mesh = simplify_to_budget(mesh, triangles.max(4));
-        let center = mesh.bounds().map(|b| b.center()).unwrap_or(Vec3::ZERO);
-        let radius_m = mesh
-            .positions
-            .iter()
-            .map(|p| p.distance(center))
-            .fold(0.0f32, f32::max);
+        let (center, radius_m) = mesh.bounding_sphere();
         Self {
             mesh,
             center,
@@ -170,4 +166,65 @@ impl std::fmt::Debug for CropRenderer {
             .field("side", &self.side)
             .finish()
     }
+}
+
+/// The frame's colour image, checked against its camera; `model` names who needs it in
+/// the error (`the RGB evidence model`).
+pub(crate) fn checked_rgb<'a>(
+    frame: &'a Frame,
+    model: &str,
+) -> Result<&'a RgbImage, EvidenceError> {
+    let image = frame
+        .rgb
+        .as_ref()
+        .ok_or_else(|| EvidenceError::MissingInput {
+            frame: frame.index,
+            what: format!("{model} needs a colour image"),
+        })?;
+    let camera = frame.camera;
+    if (image.width, image.height) != (camera.width, camera.height)
+        || image.rgb.len() != 3 * image.width as usize * image.height as usize
+    {
+        return Err(EvidenceError::MissingInput {
+            frame: frame.index,
+            what: format!(
+                "colour image is {}×{} ({} bytes) but the camera is {}×{}",
+                image.width,
+                image.height,
+                image.rgb.len(),
+                camera.width,
+                camera.height
+            ),
+        });
+    }
+    Ok(image)
+}
+
+/// The frame's depth image, checked against its camera; `model` names who needs it in
+/// the error.
+pub(crate) fn checked_depth<'a>(
+    frame: &'a Frame,
+    model: &str,
+) -> Result<&'a DepthImage, EvidenceError> {
+    let depth = frame
+        .depth
+        .as_ref()
+        .ok_or_else(|| EvidenceError::MissingInput {
+            frame: frame.index,
+            what: format!("{model} needs a depth image (this sequence is RGB-only; use an RGB evidence model or --mode rgb)"),
+        })?;
+    let camera = frame.camera;
+    if (depth.width(), depth.height()) != (camera.width, camera.height) {
+        return Err(EvidenceError::MissingInput {
+            frame: frame.index,
+            what: format!(
+                "depth image is {}×{} but the camera is {}×{}",
+                depth.width(),
+                depth.height(),
+                camera.width,
+                camera.height
+            ),
+        });
+    }
+    Ok(depth)
 }

@@ -162,27 +162,7 @@ impl DepthEvidence {
 
     /// The frame's depth image, checked against its camera.
     fn checked_depth(frame: &Frame) -> Result<&DepthImage, EvidenceError> {
-        let depth = frame
-            .depth
-            .as_ref()
-            .ok_or_else(|| EvidenceError::MissingInput {
-                frame: frame.index,
-                what: "the depth evidence model needs a depth image (this sequence is RGB-only; use an RGB evidence model or --mode rgb)".into(),
-            })?;
-        let camera = frame.camera;
-        if (depth.width(), depth.height()) != (camera.width, camera.height) {
-            return Err(EvidenceError::MissingInput {
-                frame: frame.index,
-                what: format!(
-                    "depth image is {}×{} but the camera is {}×{}",
-                    depth.width(),
-                    depth.height(),
-                    camera.width,
-                    camera.height
-                ),
-            });
-        }
-        Ok(depth)
+        super::crop::checked_depth(frame, "the depth evidence model")
     }
 }
 

@@ -247,29 +247,8 @@ impl EvidenceModel for RgbEvidence {
         out: &mut [Evidence],
     ) -> Result<(), EvidenceError> {
         EvidenceError::check_buffer(hypotheses.len(), out.len())?;
-        let image = frame
-            .rgb
-            .as_ref()
-            .ok_or_else(|| EvidenceError::MissingInput {
-                frame: frame.index,
-                what: "the RGB evidence model needs a colour image".into(),
-            })?;
+        let image = super::crop::checked_rgb(frame, "the RGB evidence model")?;
         let camera = frame.camera;
-        if (image.width, image.height) != (camera.width, camera.height)
-            || image.rgb.len() != 3 * image.width as usize * image.height as usize
-        {
-            return Err(EvidenceError::MissingInput {
-                frame: frame.index,
-                what: format!(
-                    "colour image is {}×{} ({} bytes) but the camera is {}×{}",
-                    image.width,
-                    image.height,
-                    image.rgb.len(),
-                    camera.width,
-                    camera.height
-                ),
-            });
-        }
         let background =
             ColourModel::of_image(image).ok_or_else(|| EvidenceError::MissingInput {
                 frame: frame.index,

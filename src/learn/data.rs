@@ -293,13 +293,8 @@ impl PairGenerator {
             LearnError::Data(format!("pair {index}: the hypothesis is behind the camera"))
         })?;
         let camera = full.crop(&window, side, side);
-        let center = mesh.bounds().map(|b| b.center()).unwrap_or(Vec3::ZERO);
-        let radius = mesh
-            .positions
-            .iter()
-            .map(|p| p.distance(center))
-            .fold(0.0f32, f32::max)
-            .max(0.01);
+        let (center, radius) = mesh.bounding_sphere();
+        let radius = radius.max(0.01);
         let c = truth.transform_point(center);
         let mut occluders = Vec::new();
         if rng.random_bool(self.spec.occlusion) {
@@ -418,12 +413,7 @@ impl PairGenerator {
 /// The crop box (in `camera`'s image) of `hypothesis` the evidence models take, without
 /// clipping to the image.
 fn window_box(camera: &PinholeCamera, mesh: &TriangleMesh, hypothesis: &Pose) -> Option<BoxPx> {
-    let center = mesh.bounds().map(|b| b.center()).unwrap_or(Vec3::ZERO);
-    let radius = mesh
-        .positions
-        .iter()
-        .map(|p| p.distance(center))
-        .fold(0.0f32, f32::max);
+    let (center, radius) = mesh.bounding_sphere();
     let c = hypothesis.transform_point(center);
     if c.z <= radius + 0.01 {
         return None;

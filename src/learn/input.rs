@@ -14,7 +14,7 @@
 
 use crate::dataset::Frame;
 use crate::evidence::EvidenceError;
-use crate::evidence::crop::CropRenderer;
+use crate::evidence::crop::{CropRenderer, checked_depth, checked_rgb};
 use crate::geometry::{BoxPx, Pose};
 use crate::mesh::TriangleMesh;
 use crate::session::Mode;
@@ -80,46 +80,12 @@ impl CropInputs {
         frame: &Frame,
         hypotheses: &[Pose],
     ) -> Result<InputBatch, EvidenceError> {
-        let rgb = frame
-            .rgb
-            .as_ref()
-            .ok_or_else(|| EvidenceError::MissingInput {
-                frame: frame.index,
-                what: "the learned evidence needs colour images, and this frame has none".into(),
-            })?;
-        let camera = frame.camera;
-        if (rgb.width, rgb.height) != (camera.width, camera.height) {
-            return Err(EvidenceError::MissingInput {
-                frame: frame.index,
-                what: format!(
-                    "the colour image is {}×{} but the camera is {}×{}",
-                    rgb.width, rgb.height, camera.width, camera.height
-                ),
-            });
-        }
+        let rgb = checked_rgb(frame, "the learned evidence")?;
         let depth = match self.mode {
             Mode::Rgb => None,
-            Mode::Rgbd => Some(frame.depth.as_ref().ok_or_else(|| {
-                EvidenceError::MissingInput {
-                    frame: frame.index,
-                    what: "the RGB-D learned evidence needs a depth image (this sequence is RGB-only; use --mode rgb)".into(),
-                }
-            })?),
+            Mode::Rgbd => Some(checked_depth(frame, "the RGB-D learned evidence")?),
         };
-        if let Some(d) = depth
-            && (d.width(), d.height()) != (camera.width, camera.height)
-        {
-            return Err(EvidenceError::MissingInput {
-                frame: frame.index,
-                what: format!(
-                    "depth image is {}×{} but the camera is {}×{}",
-                    d.width(),
-                    d.height(),
-                    camera.width,
-                    camera.height
-                ),
-            });
-        }
+        let camera = frame.camera;
         let (center, radius) = self.crops.sphere();
         let radius = radius.max(1e-3);
         let pixels = (self.side() * self.side()) as usize;

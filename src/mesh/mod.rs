@@ -96,6 +96,18 @@ impl TriangleMesh {
         })
     }
 
+    /// The sphere about the centre of the bounding box (the origin for an empty mesh)
+    /// through the farthest vertex: its centre and radius, metres.
+    pub fn bounding_sphere(&self) -> (Vec3, f32) {
+        let center = self.bounds().map(|b| b.center()).unwrap_or(Vec3::ZERO);
+        let radius = self
+            .positions
+            .iter()
+            .map(|p| p.distance(center))
+            .fold(0.0f32, f32::max);
+        (center, radius)
+    }
+
     /// Number of triangles.
     pub fn triangle_count(&self) -> usize {
         self.triangles.len()
