@@ -4,7 +4,7 @@
 
 #![allow(clippy::unwrap_used, clippy::expect_used)] // test code: a failed expectation is the failure
 
-use std::path::PathBuf;
+mod common;
 
 use beliefscope::Evidence;
 use beliefscope::dataset::ycb::YcbVideoScene;
@@ -203,15 +203,9 @@ fn an_rgb_only_frame_is_a_clear_error() {
 
 #[test]
 fn on_real_frames_the_ground_truth_is_supported_and_a_shifted_pose_doubted() {
-    let root = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../shared/data/ycbv");
-    let dir = root.join("scenes/0001");
-    if !dir.is_dir() {
-        eprintln!(
-            "skipped: the YCB-Video test frames are not at {}",
-            dir.display()
-        );
+    let Some(dir) = common::shared_path("data/ycbv/scenes/0001") else {
         return;
-    }
+    };
     let scene = YcbVideoScene::open(&dir, None).unwrap();
     let frame = scene.frame(0).unwrap();
     for object in ["004_sugar_box", "002_master_chef_can"] {

@@ -20,11 +20,8 @@ fn data_dir() -> Option<PathBuf> {
 }
 
 fn scene(name: &str) -> Option<YcbVideoScene> {
-    let dir = data_dir()?.join("scenes").join(name);
-    if !dir.is_dir() {
-        eprintln!("skipped: scene {} is absent", dir.display());
-        return None;
-    }
+    data_dir()?;
+    let dir = common::shared_path(&format!("data/ycbv/scenes/{name}"))?;
     Some(YcbVideoScene::open(&dir, None).expect("scene opens"))
 }
 

@@ -86,7 +86,24 @@ pub fn beliefscope(args: &[&str]) -> (bool, String, String) {
     )
 }
 
-/// `../shared/<relative>` beside the checkout, or `None` with a skip message when absent.
+/// Whether `BELIEFSCOPE_REQUIRE_DATA` is set (`.ci/run` sets it): then a test that needs
+/// `../shared` (the real frames, the Digit URDF, the metrics tool and a Python to run it)
+/// fails instead of skipping.
+pub fn data_required() -> bool {
+    std::env::var_os("BELIEFSCOPE_REQUIRE_DATA").is_some_and(|v| !v.is_empty() && v != "0")
+}
+
+/// Skips a test with `why`, or fails it when [`data_required`].
+pub fn skip_or_fail(why: &str) {
+    assert!(
+        !data_required(),
+        "BELIEFSCOPE_REQUIRE_DATA is set but {why}"
+    );
+    eprintln!("skipped: {why}");
+}
+
+/// `../shared/<relative>` beside the checkout, or `None` with a skip message when absent
+/// (a failure under `BELIEFSCOPE_REQUIRE_DATA`).
 pub fn shared_path(relative: &str) -> Option<std::path::PathBuf> {
     let path = std::path::PathBuf::from(env!("CARGO_MANIFEST_DIR"))
         .join("../shared")
@@ -94,13 +111,13 @@ pub fn shared_path(relative: &str) -> Option<std::path::PathBuf> {
     if path.exists() {
         Some(path)
     } else {
-        eprintln!("skipped: {} is absent", path.display());
+        skip_or_fail(&format!("{} is absent", path.display()));
         None
     }
 }
 
 /// A Python with numpy and scipy (`BELIEFSCOPE_PYTHON`, set by `.ci/run`, else
-/// `python3`), or `None` with a skip message.
+/// `python3`), or `None` with a skip message (a failure under `BELIEFSCOPE_REQUIRE_DATA`).
 pub fn python_with_numpy() -> Option<String> {
     let python = std::env::var("BELIEFSCOPE_PYTHON").unwrap_or_else(|_| "python3".into());
     let ok = std::process::Command::new(&python)
@@ -110,14 +127,15 @@ pub fn python_with_numpy() -> Option<String> {
     if ok {
         Some(python)
     } else {
-        eprintln!("skipped: {python} has no numpy and scipy");
+        skip_or_fail(&format!("{python} has no numpy and scipy"));
         None
     }
 }
 
 /// Runs the independent `../shared/tools/recompute_metrics.py` on a metrics file and
 /// returns its JSON; `None` (with a skip message) without the tool or a Python with numpy
-/// and scipy (`BELIEFSCOPE_PYTHON`, set by `.ci/run`, else `python3`).
+/// and scipy (`BELIEFSCOPE_PYTHON`, set by `.ci/run`, else `python3`). Under
+/// `BELIEFSCOPE_REQUIRE_DATA` either absence fails the test.
 pub fn recompute_metrics(
     metrics: &std::path::Path,
     scene: &std::path::Path,
@@ -131,7 +149,9 @@ pub fn recompute_metrics(
         .output()
         .is_ok_and(|o| o.status.success());
     if !has_numpy {
-        eprintln!("skipped: {python} has no numpy and scipy for recompute_metrics.py");
+        skip_or_fail(&format!(
+            "{python} has no numpy and scipy for recompute_metrics.py"
+        ));
         return None;
     }
     let out = Command::new(&python)
