@@ -309,79 +309,172 @@ fn learned_shape_cues_tell_links_apart_on_held_out_frames() {
     );
 }
 
-/// Frames after `displace_at` until the left arm's mean error is below 15 cm (the whole
-/// window when it never is), for a tracker whose left-arm particles are all moved 60 cm
-/// up (into free space above the shoulder) just before frame `displace_at`.
-fn frames_to_bring_the_left_arm_back(
+/// What a displaced-arm run measured: the left arm's mean error (over its links' estimates)
+/// at every frame, and the frames after `displace_at` until it is below 15 cm (the whole
+/// window when it never is).
+struct Recovery {
+    arm_error_m: Vec<f32>,
+    /// The mean error of the displaced arm particles' weighted means (the set the step at
+    /// `displace_at` starts from) against the truth at `displace_at`.
+    displaced_error_m: f32,
+    frames_back: usize,
+}
+
+/// Runs `rule` with the left arm's particles all moved 60 cm up (into free space above the
+/// shoulder) just before frame `displace_at`. For WAGER it checks, at every frame after the
+/// first, each node's shares against eqs. 5.4 and 5.5 computed here from the previous
+/// frame's reported node evidence: α = ΣL / (ΣL + ΣC) and β = (1 − α) · the mean α of the
+/// node's neighbours in the learned graph.
+fn displaced_arm_run(
     rule: BpRule,
     seed: u64,
     frames: &[beliefscope::dataset::Frame],
     truth: &[Vec<Vec3>],
     displace_at: usize,
-) -> usize {
+) -> Recovery {
     let robot = humanoid().unwrap();
+    let model = model();
     let arm: Vec<usize> = beliefscope::robot::LEFT_ARM_LINKS
         .iter()
         .map(|l| robot.link_index(l).unwrap())
         .collect();
+    let mut neighbours = vec![Vec::new(); robot.links.len()];
+    for (p, c, _) in &model.edges {
+        neighbours[*p].push(*c);
+        neighbours[*c].push(*p);
+    }
     let mut t = BpTracker::new(
         rule.name(),
         &robot,
-        model(),
+        model.clone(),
         rule,
-        BpParams::default(),
+        BpParams {
+            particles: 200,
+            ..BpParams::default()
+        },
         seed,
     )
     .unwrap();
+    let offset_m = Vec3::new(0.0, -0.6, 0.0);
+    let mut arm_error_m = Vec::new();
+    let mut displaced_error_m = f32::NAN;
+    let mut previous: Option<beliefscope::bp::BpReport> = None;
     for (k, f) in frames.iter().enumerate() {
         if k == displace_at {
-            t.displace(&arm, Vec3::new(0.0, -0.6, 0.0));
+            t.displace(&arm, offset_m);
+            let prev = previous.as_ref().unwrap();
+            displaced_error_m = arm
+                .iter()
+                .map(|&s| {
+                    let node = &prev.nodes[s];
+                    let mean = node
+                        .particles
+                        .iter()
+                        .zip(&node.weights)
+                        .fold(Vec3::ZERO, |m, (p, w)| m + Vec3::from(*p) * *w as f32);
+                    (mean + offset_m - truth[k][s]).length()
+                })
+                .sum::<f32>()
+                / arm.len() as f32;
         }
         let r = t.step(f).unwrap();
-        let error = arm
-            .iter()
-            .map(|&s| (Vec3::from(r.nodes[s].estimate) - truth[k][s]).length())
-            .sum::<f32>()
-            / arm.len() as f32;
-        if k >= displace_at && error < 0.15 {
-            return k - displace_at;
+        if let (BpRule::Wager, Some(prev)) = (rule, &previous) {
+            let alpha_of = |s: usize| {
+                let (l, c) = prev.nodes[s]
+                    .evidence
+                    .iter()
+                    .fold((0.0, 0.0), |(l, c), e| (l + e.likelihood, c + e.doubt));
+                l / (l + c)
+            };
+            for (s, node) in r.nodes.iter().enumerate() {
+                let alpha = alpha_of(s);
+                let mean_n = neighbours[s].iter().map(|&u| alpha_of(u)).sum::<f64>()
+                    / neighbours[s].len() as f64;
+                let beta = (1.0 - alpha) * mean_n;
+                assert!(
+                    (node.alpha - alpha).abs() < 1e-9 && (node.beta - beta).abs() < 1e-9,
+                    "frame {k}, {}: α {} β {} reported, eqs. 5.4–5.5 give {alpha} {beta}",
+                    node.link,
+                    node.alpha,
+                    node.beta
+                );
+            }
         }
+        arm_error_m.push(
+            arm.iter()
+                .map(|&s| (Vec3::from(r.nodes[s].estimate) - truth[k][s]).length())
+                .sum::<f32>()
+                / arm.len() as f32,
+        );
+        previous = Some(r);
     }
-    frames.len() - displace_at
+    let frames_back = arm_error_m[displace_at..]
+        .iter()
+        .position(|&e| e < 0.15)
+        .unwrap_or(frames.len() - displace_at);
+    Recovery {
+        arm_error_m,
+        displaced_error_m,
+        frames_back,
+    }
 }
 
 /// The chapter's recovery result (ch. 5): with the left arm visible (the unoccluded
-/// torso-and-arms motion) and its particles moved 60 cm away at frame 10, WAGER-DNBP brings
-/// them back in fewer frames than DNBP, summed over four seeds, and in at least three of
-/// them within the 20 frames. WAGER's α drops where the moved particles meet doubt, and
-/// its β redraws them from the torso through the learned pairwise sampler; DNBP's share of
-/// uniform samples is only λ^t by then.
+/// torso-and-arms motion, 200 particles per node) and its particles moved 60 cm away at
+/// frame 24, WAGER-DNBP brings them back in fewer frames than DNBP in at least three of
+/// four seeds, and within the 12 frames in at least three. Both trackers had the arm
+/// (within 15 cm) just before the displacement, and the displaced particles are over 40 cm
+/// off, so what is measured is recovery. (At frame 10 or with 100 particles the trackers
+/// do not yet hold the arm on every seed.)
+/// WAGER's α drops where the moved particles meet doubt (checked against eq. 5.4 at every
+/// frame), and its β redraws them from the torso through the learned pairwise sampler;
+/// DNBP's share of uniform samples is only λ^t by then.
 #[test]
 fn wager_brings_a_displaced_arm_back_sooner_than_dnbp() {
     let robot = humanoid().unwrap();
     let seq = sequence("lumber/unoccluded/torso-arms", 60);
-    let (displace_at, len) = (10, 30);
+    let (displace_at, len) = (24, 36);
     let frames: Vec<_> = (0..len).map(|k| seq.frame(k).unwrap()).collect();
     let truth: Vec<Vec<Vec3>> = (0..len)
         .map(|k| robot.link_centres(&seq.labels(k).unwrap().0))
         .collect();
-    let (mut wager, mut dnbp, mut wager_back) = (0, 0, 0);
+    let (mut faster, mut wager_back) = (0, 0);
     for seed in 0..4 {
-        let w =
-            frames_to_bring_the_left_arm_back(BpRule::Wager, seed, &frames, &truth, displace_at);
-        let d = frames_to_bring_the_left_arm_back(
+        let w = displaced_arm_run(BpRule::Wager, seed, &frames, &truth, displace_at);
+        let d = displaced_arm_run(
             BpRule::Dnbp { lambda: 0.9 },
             seed,
             &frames,
             &truth,
             displace_at,
         );
-        eprintln!("seed {seed}: WAGER {w} frames, DNBP {d}");
-        wager += w;
-        dnbp += d;
-        wager_back += usize::from(w < len - displace_at);
+        eprintln!(
+            "seed {seed}: WAGER {} frames, DNBP {}; arm error before/displaced: WAGER {:.3}/{:.3} m, DNBP {:.3}/{:.3} m",
+            w.frames_back,
+            d.frames_back,
+            w.arm_error_m[displace_at - 1],
+            w.displaced_error_m,
+            d.arm_error_m[displace_at - 1],
+            d.displaced_error_m,
+        );
+        for (name, run) in [("WAGER", &w), ("DNBP", &d)] {
+            let (before, after) = (run.arm_error_m[displace_at - 1], run.displaced_error_m);
+            assert!(
+                before < 0.15,
+                "seed {seed}: {name} had no arm before: {before} m"
+            );
+            assert!(
+                after > 0.40,
+                "seed {seed}: {name}'s displaced arm is near: {after} m"
+            );
+        }
+        faster += usize::from(w.frames_back < d.frames_back);
+        wager_back += usize::from(w.frames_back < len - displace_at);
     }
-    assert!(wager < dnbp, "WAGER {wager} frames in all, DNBP {dnbp}");
+    assert!(
+        faster >= 3,
+        "WAGER was faster than DNBP in {faster} of 4 runs"
+    );
     assert!(
         wager_back >= 3,
         "WAGER brought the arm back in {wager_back} of 4 runs"
