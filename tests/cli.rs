@@ -91,16 +91,22 @@ fn run_writes_reports_that_match_the_config() {
     for f in frames {
         assert_eq!(f["particles"].as_array().expect("particles").len(), 30);
     }
-    // The config's β = 100 is the one used: rate = 1 − mean(L)/100.
+    // The config's β = 100 is the one used: rate = 1 − mean(L)/100 (eq. 3.6), with mean(L)
+    // recomputed here from the particles' likelihoods the report of frame t − 1 holds.
     assert_eq!(frames[0]["plan"]["rate"].as_f64(), Some(1.0));
-    for f in &frames[1..] {
+    for (t, f) in frames.iter().enumerate().skip(1) {
         let rate = f["plan"]["rate"].as_f64().expect("rate");
-        let diag = &f["plan"]["diagnostics"][0];
-        assert_eq!(diag[0].as_str(), Some("mean_likelihood"));
-        let mean = diag[1].as_f64().expect("mean");
+        let previous = frames[t - 1]["evidence"].as_array().expect("evidence");
+        assert_eq!(previous.len(), 30);
+        let mean = previous
+            .iter()
+            .map(|e| e["likelihood"].as_f64().expect("L"))
+            .sum::<f64>()
+            / previous.len() as f64;
         assert!(
             (rate - (1.0 - mean / 100.0)).abs() < 1e-12,
-            "{rate} vs {mean}"
+            "frame {t}: rate {rate}, but mean L of frame {} is {mean}",
+            t - 1
         );
     }
     let _ = std::fs::remove_dir_all(&dir);
@@ -615,6 +621,47 @@ fn articulated_run_and_eval_write_per_link_errors_and_the_joint_curve() {
         assert!(fractions.windows(2).all(|w| w[0] <= w[1]), "{fractions:?}");
         assert!(fractions[18] <= 1.0);
     }
+    // The curve recomputed here from the per-link errors each job wrote: for each tracker
+    // the share of all its link errors (every link, frame, seed and sequence) strictly
+    // below 5 cm · k.
+    let mut errors: std::collections::BTreeMap<String, Vec<f64>> = Default::default();
+    for entry in std::fs::read_dir(eval_dir.join("jobs")).unwrap() {
+        let path = entry.unwrap().path();
+        if path.extension().is_none_or(|x| x != "json") {
+            continue;
+        }
+        let job: serde_json::Value =
+            serde_json::from_str(&std::fs::read_to_string(&path).unwrap()).unwrap();
+        let robot = &job["robot"];
+        let e = errors
+            .entry(robot["tracker"].as_str().unwrap().to_string())
+            .or_default();
+        for f in robot["frames"].as_array().unwrap() {
+            let links = f["link_errors_m"].as_array().unwrap();
+            assert_eq!(links.len(), 29);
+            e.extend(links.iter().map(|l| l[1].as_f64().unwrap()));
+        }
+    }
+    for (tracker, e) in &errors {
+        assert_eq!(e.len(), 29 * 2 * 2 * 2, "{tracker}");
+        let ours: Vec<&Vec<String>> = rows.iter().filter(|r| &r[0] == tracker).collect();
+        for (k, row) in ours.iter().enumerate() {
+            let threshold_m = 0.05 * k as f64;
+            assert_eq!(row[1], format!("{threshold_m:.2}"));
+            let below = e.iter().filter(|&&x| x < threshold_m).count() as f64 / e.len() as f64;
+            let written: f64 = row[2].parse().unwrap();
+            assert!(
+                (written - below).abs() < 1e-6,
+                "{tracker} at {threshold_m} m: {written} written, {below} recomputed"
+            );
+        }
+        let at_90 = e.iter().filter(|&&x| x < 0.9).count();
+        assert!(
+            0 < at_90 && at_90 < e.len(),
+            "{tracker}: a curve that says nothing"
+        );
+    }
+    assert_eq!(errors.len(), 2);
     assert!(eval_dir.join("joint_curve.png").exists());
     // Per setup: the same curve for each of the two setups, which hold as many link
     // estimates each, so that their mean is the overall curve.
@@ -666,6 +713,19 @@ fn articulated_run_and_eval_write_per_link_errors_and_the_joint_curve() {
 
 /// `snapshot` on an articulated sequence renders the articulated debugger with the link
 /// asked for; an unknown link is a clear error naming it.
+/// A PNG's decoded bytes.
+#[cfg(feature = "app")]
+fn decoded_png(path: &std::path::Path) -> Vec<u8> {
+    let decoder = png::Decoder::new(std::io::BufReader::new(
+        std::fs::File::open(path).expect("the PNG is there"),
+    ));
+    let mut reader = decoder.read_info().expect("a PNG");
+    let mut buf = vec![0; reader.output_buffer_size().expect("a size")];
+    let info = reader.next_frame(&mut buf).expect("its pixels decode");
+    buf.truncate(info.buffer_size());
+    buf
+}
+
 #[cfg(feature = "app")]
 #[test]
 fn snapshot_of_an_articulated_sequence_shows_the_link_asked_for() {
@@ -692,6 +752,27 @@ fn snapshot_of_an_articulated_sequence_shows_the_link_asked_for() {
     ];
     let (ok, out, err) = beliefscope(&[&common[..], &["--link", "right_elbow"]].concat());
     expect_snapshot_png((ok, &out, &err), &png, (700, 600));
+    if ok {
+        // Another link gives another picture (its particles, its inspector), decoded.
+        let elbow = decoded_png(&png);
+        let (ok, out, err) = beliefscope(&[&common[..], &["--link", "left_shin"]].concat());
+        expect_snapshot_png((ok, &out, &err), &png, (700, 600));
+        let shin = decoded_png(&png);
+        assert_eq!(elbow.len(), shin.len());
+        let differing = elbow
+            .chunks_exact(4)
+            .zip(shin.chunks_exact(4))
+            .filter(|(a, b)| a != b)
+            .count();
+        assert!(
+            differing > 200,
+            "the right elbow's and the left shin's snapshots differ in {differing} places"
+        );
+        // And the same link twice gives the same picture.
+        let (ok, out, err) = beliefscope(&[&common[..], &["--link", "left_shin"]].concat());
+        expect_snapshot_png((ok, &out, &err), &png, (700, 600));
+        assert!(decoded_png(&png) == shin);
+    }
     let (ok, _, err) = beliefscope(&[&common[..], &["--link", "tail"]].concat());
     assert!(!ok);
     assert!(
