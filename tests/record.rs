@@ -513,8 +513,11 @@ fn the_debuggers_engine_saves_what_it_ran() {
     let _ = std::fs::remove_dir_all(dir);
 }
 
-/// An articulated run's recording: every link's particles with L, C, A and weight, and
-/// its node's α, β, γ, on every frame.
+/// An articulated run's recording holds, value for value, the `BpReport`s the run wrote
+/// with `--reports`: for both trackers, every link's particles (positions, colours from
+/// their weights, L, C, A and weight per point), its node's α, β, γ, and all estimates
+/// labelled by link, on every frame. α itself is checked against eq. 5.4 from the previous
+/// frame's recorded L and C (WAGER) and against `1 − λ^t` (DNBP).
 #[test]
 fn an_articulated_run_records_every_links_particles_and_shares() {
     let Some(python) = python_with_rerun() else {
@@ -522,20 +525,29 @@ fn an_articulated_run_records_every_links_particles_and_shares() {
     };
     let dir = scratch("bp");
     let file = dir.join("bp.rrd");
+    let reports_file = dir.join("reports.json");
     let potentials = dir.join("potentials.json");
+    let frames = 3;
+    let particles = 12;
+    let Some(beliefscope::bp::BpRule::Dnbp { lambda }) = beliefscope::bp::BpRule::named("dnbp")
+    else {
+        panic!("dnbp is DNBP");
+    };
     let status = beliefscope(
         &[
             "run",
             "--sequence",
             "builtin:lumber/pole/lateral-walk",
             "--frames",
-            "2",
+            &frames.to_string(),
             "--particles",
-            "12",
+            &particles.to_string(),
             "--tracker",
-            "wager",
+            "dnbp,wager",
             "--potentials",
             &potentials.to_string_lossy(),
+            "--reports",
+            &reports_file.to_string_lossy(),
             "--save",
             &file.to_string_lossy(),
         ],
@@ -549,18 +561,164 @@ fn an_articulated_run_records_every_links_particles_and_shares() {
         String::from_utf8_lossy(&status.stderr)
     );
     verify(&python, &file);
-    let particles = "/trackers/wager/links/left_elbow/particles";
-    let alpha = "/trackers/wager/links/left_elbow/alpha";
-    let summary = read(&python, &file, &[particles, alpha]);
-    assert_eq!(frames_of(&summary, particles), vec![0, 1]);
-    assert_eq!(frames_of(&summary, alpha), vec![0, 1]);
-    for f in 0..2 {
-        let l = column(&summary, particles, "likelihood", f);
-        assert_eq!(l.len(), 12);
-        assert!(l.iter().all(|v| v.is_finite() && *v >= 0.0));
-        let w = column(&summary, particles, "weight", f);
-        assert!((w.iter().sum::<f64>() - 1.0).abs() < 1e-9);
+    let reports: Value = serde_json::from_slice(&std::fs::read(&reports_file).unwrap()).unwrap();
+    let trackers = ["dnbp", "wager"];
+    let reports = reports.as_array().unwrap();
+    assert_eq!(reports.len(), trackers.len());
+    let links: Vec<String> = reports[0][0]["nodes"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|n| n["link"].as_str().unwrap().to_string())
+        .collect();
+    assert!(links.len() > 10, "{links:?}");
+    assert!(links.iter().any(|l| l == "left_elbow"), "{links:?}");
+    let mut wanted: Vec<String> = Vec::new();
+    for t in trackers {
+        wanted.push(format!("/trackers/{t}/estimates"));
+        for link in &links {
+            for leaf in ["particles", "alpha", "beta", "gamma"] {
+                wanted.push(format!("/trackers/{t}/links/{link}/{leaf}"));
+            }
+        }
     }
-    assert_eq!(column(&summary, alpha, "Scalars:scalars", 0), vec![0.0]);
+    let wanted_refs: Vec<&str> = wanted.iter().map(String::as_str).collect();
+    let summary = read(&python, &file, &wanted_refs);
+    let all_frames: Vec<u64> = (0..frames as u64).collect();
+    for e in &wanted {
+        assert_eq!(frames_of(&summary, e), all_frames, "{e}");
+    }
+
+    // The raw JSON values of one column at one frame (strings and colours stay as they are).
+    let raw = |entity: &str, name: &str, f: usize| -> Vec<Value> {
+        let v = &summary["values"][entity][name][f.to_string()];
+        assert!(!v.is_null(), "{entity} has no {name} at frame {f}");
+        v.as_array().unwrap().clone()
+    };
+    // f32 values (positions) as the report's JSON gives them, to within f32 rounding.
+    let f32s = |v: &Value| -> Vec<f64> {
+        v.as_array()
+            .unwrap()
+            .iter()
+            .flat_map(|p| p.as_array().unwrap().iter().map(|x| x.as_f64().unwrap()))
+            .collect()
+    };
+    let same_f32 = |got: &[f64], want: &[f64], what: &str| {
+        assert_eq!(got.len(), want.len(), "{what}");
+        for (i, (g, w)) in got.iter().zip(want).enumerate() {
+            assert!(
+                (g - w).abs() <= 2.0 * f64::from(f32::EPSILON) * w.abs().max(1e-3),
+                "{what}[{i}]: recorded {g}, reported {w}"
+            );
+        }
+    };
+    let numbers = |v: &Value| -> Vec<f64> {
+        v.as_array()
+            .unwrap()
+            .iter()
+            .map(|x| x.as_f64().unwrap())
+            .collect()
+    };
+    for (k, t) in trackers.iter().enumerate() {
+        let tracker_reports = reports[k].as_array().unwrap();
+        assert_eq!(tracker_reports.len(), frames, "{t}");
+        for (f, report) in tracker_reports.iter().enumerate() {
+            assert_eq!(report["tracker"], *t);
+            assert_eq!(report["frame"].as_u64(), Some(f as u64));
+            let nodes = report["nodes"].as_array().unwrap();
+            assert_eq!(nodes.len(), links.len(), "{t} frame {f}");
+            for (node, link) in nodes.iter().zip(&links) {
+                assert_eq!(node["link"].as_str(), Some(link.as_str()));
+                let what = format!("{t} {link} frame {f}");
+                let entity = format!("/trackers/{t}/links/{link}/particles");
+                let got = |name: &str| column(&summary, &entity, name, f);
+                let evidence = node["evidence"].as_array().unwrap();
+                assert_eq!(evidence.len(), particles, "{what}");
+                let want = |key: &str| -> Vec<f64> {
+                    evidence.iter().map(|e| e[key].as_f64().unwrap()).collect()
+                };
+                assert_eq!(got("likelihood"), want("likelihood"), "{what}: L");
+                assert_eq!(got("doubt"), want("doubt"), "{what}: C");
+                assert_eq!(got("ambiguity"), want("ambiguity"), "{what}: A");
+                let weights = numbers(&node["weights"]);
+                assert_eq!(got("weight"), weights, "{what}: weights");
+                assert!((weights.iter().sum::<f64>() - 1.0).abs() < 1e-9, "{what}");
+                same_f32(
+                    &got("Points3D:positions"),
+                    &f32s(&node["particles"]),
+                    &format!("{what}: positions"),
+                );
+                // Each point's colour is its weight relative to the heaviest on the ramp.
+                let max = weights.iter().copied().fold(0.0f64, f64::max);
+                let colours: Vec<u64> = raw(&entity, "Points3D:colors", f)
+                    .iter()
+                    .map(|c| c.as_u64().unwrap())
+                    .collect();
+                let want_colours: Vec<u64> = weights
+                    .iter()
+                    .map(|w| {
+                        let [r, g, b] = beliefscope::record::weight_rgb(w / max);
+                        u64::from(u32::from_be_bytes([r, g, b, 255]))
+                    })
+                    .collect();
+                assert_eq!(colours, want_colours, "{what}: colours");
+                let share = |leaf: &str| {
+                    column(
+                        &summary,
+                        &format!("/trackers/{t}/links/{link}/{leaf}"),
+                        "Scalars:scalars",
+                        f,
+                    )
+                };
+                let (alpha, beta, gamma) = (
+                    node["alpha"].as_f64().unwrap(),
+                    node["beta"].as_f64().unwrap(),
+                    node["gamma"].as_f64().unwrap(),
+                );
+                assert_eq!(share("alpha"), vec![alpha], "{what}: α");
+                assert_eq!(share("beta"), vec![beta], "{what}: β");
+                assert_eq!(share("gamma"), vec![gamma], "{what}: γ");
+                assert!((alpha + beta + gamma - 1.0).abs() < 1e-12, "{what}");
+                // α from what the recording held the frame before.
+                let expected_alpha = match (*t, f) {
+                    (_, 0) => 0.0,
+                    ("dnbp", f) => 1.0 - lambda.powi(f as i32),
+                    (_, f) => {
+                        let sum =
+                            |name: &str| column(&summary, &entity, name, f - 1).iter().sum::<f64>();
+                        let (l, c) = (sum("likelihood"), sum("doubt"));
+                        (l / (l + c)).clamp(0.0, 1.0)
+                    }
+                };
+                assert!(
+                    (alpha - expected_alpha).abs() < 1e-12,
+                    "{what}: α {alpha}, expected {expected_alpha}"
+                );
+            }
+            let estimates = format!("/trackers/{t}/estimates");
+            let want_estimates: Vec<f64> =
+                nodes.iter().flat_map(|n| numbers(&n["estimate"])).collect();
+            same_f32(
+                &column(&summary, &estimates, "Points3D:positions", f),
+                &want_estimates,
+                &format!("{t} frame {f}: estimates"),
+            );
+            let labels: Vec<String> = raw(&estimates, "Points3D:labels", f)
+                .iter()
+                .map(|l| l.as_str().unwrap().to_string())
+                .collect();
+            assert_eq!(labels, links, "{t} frame {f}: estimate labels");
+        }
+    }
+    // The two trackers differ (their recordings are not one logged twice).
+    let first = |t: &str| {
+        column(
+            &summary,
+            &format!("/trackers/{t}/links/left_elbow/particles"),
+            "weight",
+            2,
+        )
+    };
+    assert_ne!(first("dnbp"), first("wager"));
     let _ = std::fs::remove_dir_all(dir);
 }
