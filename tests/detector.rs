@@ -1,5 +1,6 @@
-//! The simulated detector: boxes around the visible pixels, misses, noisy 6D estimates
-//! with flips and occlusion failures, seeded per frame and object.
+//! The simulated detector: boxes around the visible pixels (tight: the pixels' own bounds
+//! plus the margin, jittered by the configured σ), misses, noisy 6D estimates with flips
+//! and occlusion failures, seeded per frame and object.
 
 #![allow(clippy::unwrap_used, clippy::expect_used)] // test code: a failed expectation is the failure
 
@@ -10,13 +11,46 @@ use beliefscope::dataset::detector::{
 };
 use beliefscope::dataset::synth::{SynthScenario, SynthSequence};
 use beliefscope::dataset::ycb::YcbVideoScene;
-use beliefscope::dataset::{Frame, Sequence};
+use beliefscope::dataset::{Frame, LabelImage, Sequence};
+use beliefscope::geometry::BoxPx;
 use beliefscope::mesh::load_obj;
 
 fn mug_frame(index: usize) -> (SynthSequence, Frame) {
     let s = SynthSequence::new(SynthScenario::named("bowl-open").unwrap()).unwrap();
     let f = s.frame(index).unwrap();
     (s, f)
+}
+
+/// The bounds of the pixels labelled `label`, computed here from the label image: the
+/// first and last column and row holding one, as the box `[x0 − ½, x1 + ½] × [y0 − ½, y1 + ½]`
+/// of their pixel squares (pixel centres at integers).
+fn tight_box(labels: &LabelImage, label: u16) -> BoxPx {
+    let (mut x0, mut y0, mut x1, mut y1) = (u32::MAX, u32::MAX, 0, 0);
+    for y in 0..labels.height {
+        for x in 0..labels.width {
+            if labels.at(x, y) == Some(label) {
+                (x0, y0, x1, y1) = (x0.min(x), y0.min(y), x1.max(x), y1.max(y));
+            }
+        }
+    }
+    assert!(x0 <= x1, "no pixel is labelled {label}");
+    BoxPx::new(
+        x0 as f32 - 0.5,
+        y0 as f32 - 0.5,
+        x1 as f32 + 0.5,
+        y1 as f32 + 0.5,
+    )
+}
+
+/// How far each edge of `b` lies outside `tight` widened by `margin` (left, top, right,
+/// bottom; negative: inside).
+fn edge_offsets(b: &BoxPx, tight: &BoxPx, margin: f32) -> [f32; 4] {
+    [
+        (tight.x1 - margin) - b.x1,
+        (tight.y1 - margin) - b.y1,
+        b.x2 - (tight.x2 + margin),
+        b.y2 - (tight.y2 + margin),
+    ]
 }
 
 #[test]
@@ -48,12 +82,110 @@ fn boxes_hold_the_visible_pixels_and_estimates_stay_near_the_truth() {
             }
         }
     }
+    // Without jitter the box is the labelled pixels' bounds plus the margin, exactly: a
+    // box any wider (the whole image holds the pixels too) fails.
+    let tight = tight_box(labels, 1);
+    let margin = detector.params.box_margin_px;
+    assert!(tight.width() > 20.0 && tight.height() > 20.0, "{tight:?}");
+    for (edge, offset) in ["left", "top", "right", "bottom"]
+        .iter()
+        .zip(edge_offsets(&b, &tight, margin))
+    {
+        assert!(
+            offset.abs() < 1e-3,
+            "{edge} edge {offset} px off the tight box {tight:?} + {margin} px: {b:?}"
+        );
+    }
     let truth = f.ground_truth("bowl").unwrap();
     let e = estimates[0].camera_from_object;
     assert!(
         e.translation_distance_to(truth) < 0.06 && e.rotation_angle_to(truth) < 0.6,
         "{e:?}"
     );
+}
+
+/// With the default jitter, each edge of the box scatters around the tight box plus the
+/// margin as `N(0, σ²)`: over many frames and seeds the offsets have mean 0 and standard
+/// deviation σ, and none is beyond 5σ. A box widened by a few pixels, or not jittered,
+/// fails.
+#[test]
+fn box_edges_scatter_by_the_configured_jitter_around_the_tight_box() {
+    let s = SynthSequence::new(SynthScenario::named("bowl-open").unwrap()).unwrap();
+    let mesh = s.mesh("bowl").unwrap();
+    let object = DetectorObject {
+        name: "bowl",
+        mesh,
+        label: Some(1),
+        flip_axis: None,
+    };
+    let params = DetectorParams::default();
+    let (sigma, margin) = (params.box_sigma_px, params.box_margin_px);
+    assert!(sigma > 0.5, "the default jitters the boxes");
+    let mut offsets = Vec::new();
+    for index in (0..60).step_by(6) {
+        let f = s.frame(index).unwrap();
+        let tight = tight_box(f.labels.as_ref().unwrap(), 1);
+        for seed in 0..10 {
+            let detector = SimulatedDetector {
+                params: params.clone(),
+                seed,
+            };
+            let (boxes, _) = detector.detect(&f, &[object]);
+            let b = boxes[0].bbox;
+            for offset in edge_offsets(&b, &tight, margin) {
+                assert!(
+                    offset.abs() < 5.0 * sigma,
+                    "frame {index} seed {seed}: {b:?} vs tight {tight:?}"
+                );
+                offsets.push(f64::from(offset));
+            }
+        }
+    }
+    let n = offsets.len() as f64;
+    let mean = offsets.iter().sum::<f64>() / n;
+    let sd = (offsets.iter().map(|o| (o - mean).powi(2)).sum::<f64>() / n).sqrt();
+    // n = 400: the mean's standard error is σ/20, the deviation's about σ/28.
+    assert!(mean.abs() < 0.2 * f64::from(sigma), "mean offset {mean} px");
+    assert!(
+        (sd / f64::from(sigma) - 1.0).abs() < 0.15,
+        "offsets' deviation {sd} px for σ = {sigma} px"
+    );
+}
+
+/// Without labels the visible pixels are the rendered ones the depth agrees with: on a
+/// synthetic frame with no occluder that is the labelled object, less the silhouette
+/// pixels the sensor dropped, so the box is the labels' tight box plus the margin to
+/// within the pixel or two of dropped edges (here exactly), and never larger.
+#[test]
+fn without_labels_a_synthetic_box_is_as_tight_as_the_labels_one() {
+    let s = SynthSequence::new(SynthScenario::named("bowl-open").unwrap()).unwrap();
+    let object = DetectorObject {
+        name: "bowl",
+        mesh: s.mesh("bowl").unwrap(),
+        label: None,
+        flip_axis: None,
+    };
+    let detector = SimulatedDetector {
+        params: DetectorParams {
+            box_sigma_px: 0.0,
+            ..Default::default()
+        },
+        seed: 0,
+    };
+    let margin = detector.params.box_margin_px;
+    for index in [0, 30, 59] {
+        let mut f = s.frame(index).unwrap();
+        let tight = tight_box(f.labels.as_ref().unwrap(), 1);
+        f.labels = None;
+        let (boxes, _) = detector.detect(&f, &[object]);
+        let b = boxes[0].bbox;
+        for offset in edge_offsets(&b, &tight, margin) {
+            assert!(
+                (-2.0..=0.0).contains(&offset),
+                "frame {index}: {b:?} vs the labels' {tight:?} + {margin} px"
+            );
+        }
+    }
 }
 
 #[test]

@@ -4,8 +4,10 @@
 
 #![allow(clippy::unwrap_used, clippy::expect_used)] // test code: a failed expectation is the failure
 
-use beliefscope::dataset::Sequence;
+use beliefscope::dataset::detector::DetectorParams;
 use beliefscope::dataset::synth::{SynthScenario, SynthSequence};
+use beliefscope::dataset::{LabelImage, Sequence};
+use beliefscope::geometry::BoxPx;
 use beliefscope::render::{CpuRenderer, CropCameras, DepthCrops, Renderer};
 
 fn sequence(name: &str) -> SynthSequence {
@@ -101,27 +103,91 @@ fn background_noise_follows_the_model() {
     );
 }
 
-#[test]
-fn detections_cover_the_visible_object() {
-    let s = sequence("occluded-mug");
-    for index in [0, 25, 50] {
-        let f = s.frame(index).unwrap();
-        let b = f.detection("mug").expect("visible mug is detected").bbox;
-        let labels = f.labels.as_ref().unwrap();
-        for y in 0..labels.height {
-            for x in 0..labels.width {
-                if labels.at(x, y) == Some(1) {
-                    assert!(
-                        x as f32 > b.x1 - 8.0
-                            && (x as f32) < b.x2 + 8.0
-                            && y as f32 > b.y1 - 8.0
-                            && (y as f32) < b.y2 + 8.0,
-                        "frame {index}: pixel ({x}, {y}) outside {b:?}"
-                    );
-                }
+/// The bounds of the pixels labelled `label` (their pixel squares: centres at integers),
+/// computed here from the label image.
+fn tight_box(labels: &LabelImage, label: u16) -> Option<BoxPx> {
+    let (mut x0, mut y0, mut x1, mut y1) = (u32::MAX, u32::MAX, 0, 0);
+    for y in 0..labels.height {
+        for x in 0..labels.width {
+            if labels.at(x, y) == Some(label) {
+                (x0, y0, x1, y1) = (x0.min(x), y0.min(y), x1.max(x), y1.max(y));
             }
         }
     }
+    (x0 <= x1).then(|| {
+        BoxPx::new(
+            x0 as f32 - 0.5,
+            y0 as f32 - 0.5,
+            x1 as f32 + 0.5,
+            y1 as f32 + 0.5,
+        )
+    })
+}
+
+/// How far each edge of `b` lies outside `tight` widened by the detector's margin (left,
+/// top, right, bottom; negative: inside).
+fn edge_offsets(b: &BoxPx, tight: &BoxPx) -> [f32; 4] {
+    let m = DetectorParams::default().box_margin_px;
+    [
+        (tight.x1 - m) - b.x1,
+        (tight.y1 - m) - b.y1,
+        b.x2 - (tight.x2 + m),
+        b.y2 - (tight.y2 + m),
+    ]
+}
+
+/// The generated boxes are the visible pixels' bounds plus the detector's margin, with its
+/// jitter: every labelled pixel lies within the jitter's reach of the box, and every edge
+/// within 4σ of the tight box (so a box much wider than the object, the whole image say,
+/// fails); over the sequence the edges are not biased outwards or inwards.
+#[test]
+fn detections_cover_the_visible_object() {
+    let s = sequence("occluded-mug");
+    let sigma = DetectorParams::default().box_sigma_px;
+    let reach = 4.0 * sigma;
+    let mut offsets = Vec::new();
+    for index in 0..60 {
+        let f = s.frame(index).unwrap();
+        let labels = f.labels.as_ref().unwrap();
+        let visible = labels.labels.iter().filter(|&&l| l == 1).count();
+        let Some(d) = f.detection("mug") else {
+            // Missed only when too little of it shows.
+            assert!(
+                visible < DetectorParams::default().min_visible_px,
+                "frame {index}: {visible} visible pixels and no box"
+            );
+            continue;
+        };
+        let (b, tight) = (d.bbox, tight_box(labels, 1).unwrap());
+        if [0, 25, 50].contains(&index) {
+            for y in 0..labels.height {
+                for x in 0..labels.width {
+                    if labels.at(x, y) == Some(1) {
+                        assert!(
+                            x as f32 > b.x1 - reach
+                                && (x as f32) < b.x2 + reach
+                                && y as f32 > b.y1 - reach
+                                && (y as f32) < b.y2 + reach,
+                            "frame {index}: pixel ({x}, {y}) outside {b:?}"
+                        );
+                    }
+                }
+            }
+        }
+        for offset in edge_offsets(&b, &tight) {
+            assert!(
+                offset.abs() < reach,
+                "frame {index}: {b:?} is not the tight {tight:?} plus the margin"
+            );
+            offsets.push(f64::from(offset));
+        }
+    }
+    assert!(offsets.len() >= 4 * 50, "{} edges", offsets.len());
+    let mean = offsets.iter().sum::<f64>() / offsets.len() as f64;
+    assert!(
+        mean.abs() < 0.3 * f64::from(sigma),
+        "mean edge offset {mean} px"
+    );
 }
 
 #[test]
@@ -172,6 +238,7 @@ fn two_objects_get_their_own_labels_boxes_and_poses() {
     assert_eq!(s.objects().len(), 2);
     let f = s.frame(10).unwrap();
     let labels = &f.labels.as_ref().unwrap().labels;
+    let reach = 4.0 * DetectorParams::default().box_sigma_px;
     for (i, name) in ["mug", "can"].iter().enumerate() {
         let label = i as u16 + 1;
         assert!(
@@ -182,6 +249,13 @@ fn two_objects_get_their_own_labels_boxes_and_poses() {
             f.detection(name).is_some()
                 && f.ground_truth(name).is_some()
                 && f.pose_estimate(name).is_some()
+        );
+        // Each box is its own object's: tight around that object's label.
+        let tight = tight_box(f.labels.as_ref().unwrap(), label).unwrap();
+        let b = f.detection(name).unwrap().bbox;
+        assert!(
+            edge_offsets(&b, &tight).iter().all(|o| o.abs() < reach),
+            "{name}: {b:?} vs its label's {tight:?}"
         );
     }
 }
