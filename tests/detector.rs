@@ -4,7 +4,7 @@
 
 #![allow(clippy::unwrap_used, clippy::expect_used)] // test code: a failed expectation is the failure
 
-use std::path::PathBuf;
+mod common;
 
 use beliefscope::dataset::detector::{
     DetectorObject, DetectorParams, SimulatedDetector, longest_axis,
@@ -250,14 +250,9 @@ fn detections_are_seeded_per_frame() {
 
 #[test]
 fn without_labels_the_visible_pixels_come_from_the_depth() {
-    let dir = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../shared/data/ycbv/scenes/0001");
-    if !dir.is_dir() {
-        eprintln!(
-            "skipped: the YCB-Video test frames are not at {}",
-            dir.display()
-        );
+    let Some(dir) = common::shared_path("data/ycbv/scenes/0001") else {
         return;
-    }
+    };
     let scene = YcbVideoScene::open(&dir, None).unwrap();
     let mut f = scene.frame(0).unwrap();
     let dataset_box = f.detection("004_sugar_box").unwrap().bbox;
