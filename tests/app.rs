@@ -1,8 +1,10 @@
 //! The debugger app: the engine's re-run from an edited frame (earlier frames and other
 //! trackers untouched, checkpoints exact), the UI driven through egui_kittest (keys,
-//! buttons, a rule parameter edited in its panel), and snapshots of the main window and
-//! each panel rendered with wgpu (Mesa's lavapipe in CI) against `tests/snapshots/`.
-//! `UPDATE_SNAPSHOTS=1 cargo test --test app` regenerates the pictures.
+//! buttons, a rule parameter edited in its panel, the articulated debugger's parameters
+//! typed into their widgets), the numbers the panels show read through the harness and
+//! checked against the engine's reports, and snapshots of the main window and each panel
+//! rendered with wgpu (Mesa's lavapipe in CI, where no pixel may differ) against
+//! `tests/snapshots/`. `UPDATE_SNAPSHOTS=1 cargo test --test app` regenerates the pictures.
 #![allow(clippy::unwrap_used, clippy::expect_used)] // test code: a failed expectation is the failure
 #![cfg(feature = "app")]
 
@@ -10,8 +12,9 @@ use beliefscope::StepReport;
 use beliefscope::app::{App, Engine, Panel, harness, select_particle};
 use beliefscope::filter::{FixedParams, RuleConfig};
 use beliefscope::render::WgpuRenderer;
+use egui::accesskit::Role;
 use egui_kittest::SnapshotOptions;
-use egui_kittest::kittest::Queryable;
+use egui_kittest::kittest::{NodeT, Queryable, by};
 
 use beliefscope::run::{RunSpec, TrackerOptions, TrackerSpec};
 
@@ -180,29 +183,181 @@ fn gpu_available() -> bool {
     }
 }
 
-fn snapshot_options() -> SnapshotOptions {
-    // Renders on one software rasteriser are identical; a few pixels of slack for text
-    // anti-aliasing on another driver.
-    SnapshotOptions::new().threshold(0.6).max_failed_pixels(20)
+/// The adapter the snapshots render on (the one egui_kittest's default setup picks, a
+/// software rasteriser first, as `beliefscope::app::snapshot_renderer` asks for it), and
+/// whether it is Mesa's lavapipe: `llvmpipe …` on Vulkan (not llvmpipe behind GL).
+fn snapshot_adapter() -> &'static (String, bool) {
+    use eframe::egui_wgpu::wgpu::Backend;
+    static ADAPTER: std::sync::OnceLock<(String, bool)> = std::sync::OnceLock::new();
+    ADAPTER.get_or_init(|| {
+        let state = egui_kittest::wgpu::create_render_state(
+            egui_kittest::wgpu::default_wgpu_setup(),
+            eframe::egui_wgpu::RendererOptions::PREDICTABLE,
+        );
+        let info = state.adapter.get_info();
+        let lavapipe = info.backend == Backend::Vulkan && info.name.starts_with("llvmpipe");
+        (format!("{} ({:?})", info.name, info.backend), lavapipe)
+    })
 }
 
-/// The app at frame 5 with a particle of CH-PF selected, shown as `panel`.
-fn snapshot_of(panel: Panel, size: [f32; 2], name: &str) {
-    if !gpu_available() {
-        return;
+/// How close a render must be to its golden. On Mesa's lavapipe (what CI installs, and
+/// what the goldens were made with) a render is reproduced bit for bit, so no pixel may
+/// differ at all (threshold 0: any change of colour fails): a changed digit, a moved
+/// line, a recoloured particle fail. On any other adapter text anti-aliasing and
+/// blending differ a little from lavapipe's, so the comparison is tolerant there (20
+/// pixels, each by up to 0.6) and pins the layout only; the numbers shown are checked
+/// through the harness either way ([`check_shown_numbers`]).
+fn snapshot_options() -> SnapshotOptions {
+    let (adapter, lavapipe) = snapshot_adapter();
+    if *lavapipe {
+        SnapshotOptions::new().threshold(0.0).max_failed_pixels(0)
+    } else {
+        eprintln!("snapshots on {adapter}, not lavapipe: compared with tolerance");
+        SnapshotOptions::new().threshold(0.6).max_failed_pixels(20)
     }
-    let mut app = App::new(&options(&["chpf", "srl", "augmcl"], 60), || {})
+}
+
+/// The run the 6D snapshots show, at [`SNAPSHOT_FRAME`].
+fn snapshot_spec() -> RunSpec {
+    options(&["chpf", "srl", "augmcl"], 60)
+}
+
+const SNAPSHOT_FRAME: usize = 5;
+
+/// The engine's own reports of [`snapshot_spec`] at [`SNAPSHOT_FRAME`], one per tracker:
+/// a run of its own, apart from the app's worker, once for this file.
+fn engine_reports_at_snapshot_frame() -> &'static [StepReport] {
+    static REPORTS: std::sync::OnceLock<Vec<StepReport>> = std::sync::OnceLock::new();
+    REPORTS.get_or_init(|| {
+        let mut engine = Engine::open(&snapshot_spec()).expect("engine");
+        engine.run_to(SNAPSHOT_FRAME, |_, _| {}).expect("run");
+        (0..engine.tracker_names().len())
+            .map(|t| engine.steps(t)[SNAPSHOT_FRAME].report.without_timings())
+            .collect()
+    })
+}
+
+/// Every node's text in the order the UI laid them out: a label's text, a widget's name.
+fn texts<State>(h: &egui_kittest::Harness<'_, State>) -> Vec<String> {
+    h.query_all(by())
+        .filter_map(|n| {
+            let node = n.accesskit_node();
+            if node.role() == Role::Label {
+                node.value()
+            } else {
+                node.label()
+            }
+        })
+        .collect()
+}
+
+/// The texts shown right after each `key` (a grid's value beside its name).
+fn after<'a>(texts: &'a [String], key: &str) -> Vec<&'a str> {
+    texts
+        .windows(2)
+        .filter(|w| w[0] == key)
+        .map(|w| w[1].as_str())
+        .collect()
+}
+
+/// The numbers `panel` shows at [`SNAPSHOT_FRAME`] with CH-PF's best particle selected,
+/// read through the harness, are the engine's: the frame's time, each tracker's rate at
+/// this frame (in its own rule panel), the particle's L / C / A and weight (as the report
+/// holds them for it) and the L / C / A its explanation's pixels give.
+fn check_shown_numbers<State>(h: &egui_kittest::Harness<'_, State>, panel: Panel, len: usize) {
+    let reports = engine_reports_at_snapshot_frame();
+    let shown = texts(h);
+    let has = |want: &str| shown.iter().any(|t| t == want);
+    if matches!(panel, Panel::Main | Panel::Timeline) {
+        let time = format!(
+            "{SNAPSHOT_FRAME} / {}   t = {:.3} s",
+            len - 1,
+            reports[0].time_s
+        );
+        assert!(has(&time), "no `{time}` in {shown:?}");
+    }
+    if matches!(panel, Panel::Main | Panel::Rules) {
+        // The rates differ, so a rate shown in another tracker's panel is caught too.
+        let rates: Vec<f64> = reports.iter().map(|r| r.plan.rate).collect();
+        for (i, a) in rates.iter().enumerate() {
+            for b in &rates[i + 1..] {
+                assert_ne!(format!("{a:.3}"), format!("{b:.3}"), "rates {rates:?}");
+            }
+        }
+        for r in reports {
+            let header = format!("{} · rule ", r.tracker);
+            let from = shown
+                .iter()
+                .position(|t| t.starts_with(&header))
+                .unwrap_or_else(|| panic!("no `{header}` panel in {shown:?}"));
+            let rate = shown[from..]
+                .iter()
+                .find(|t| t.starts_with("rate at this frame"))
+                .unwrap_or_else(|| panic!("no rate in {}'s panel", r.tracker));
+            assert_eq!(
+                *rate,
+                format!("rate at this frame: {:.3}", r.plan.rate),
+                "{}'s rate at frame {SNAPSHOT_FRAME}",
+                r.tracker
+            );
+        }
+    }
+    if matches!(panel, Panel::Main | Panel::Inspector) {
+        let r = &reports[0];
+        let best = r.best_index;
+        let e = r.evidence[best];
+        for (key, want) in [
+            ("tracker", format!("{}, particle {best}", r.tracker)),
+            ("support L", format!("{:.4}", e.likelihood)),
+            ("doubt C", format!("{:.4}", e.doubt)),
+            ("ambiguity A", format!("{:.4}", e.ambiguity)),
+            ("weight", format!("{:.5}", r.weights[best])),
+        ] {
+            assert_eq!(after(&shown, key), [want.as_str()], "the inspector's {key}");
+        }
+        assert!(has(&format!("frame {SNAPSHOT_FRAME}")), "{shown:?}");
+        let pixels = format!(
+            "from these pixels: L {:.3}, C {:.3}, A {:.3}",
+            e.likelihood, e.doubt, e.ambiguity
+        );
+        assert!(has(&pixels), "no `{pixels}` in {shown:?}");
+    }
+}
+
+/// The app at frame 5 with CH-PF's best particle selected, shown as `panel`: the numbers
+/// it shows checked against the engine's reports, and where an adapter exists, its
+/// picture against the golden `name`.
+fn snapshot_of(panel: Panel, size: [f32; 2], name: &str) {
+    let gpu = gpu_available();
+    let mut app = App::new(&snapshot_spec(), || {})
         .expect("app")
         .with_timings(false);
-    app.go_to(5);
+    app.go_to(SNAPSHOT_FRAME);
     app.wait_idle();
-    let best = app.records(0)[5].report.best_index;
+    let len = app.len();
+    for (t, want) in engine_reports_at_snapshot_frame().iter().enumerate() {
+        assert_eq!(
+            app.records(t)[SNAPSHOT_FRAME].report.without_timings(),
+            *want,
+            "the app's tracker {t} is the engine's"
+        );
+    }
+    let best = app.records(0)[SNAPSHOT_FRAME].report.best_index;
     select_particle(&mut app, 0, best);
-    let mut h = harness(app, panel, size).expect("an adapter");
+    let mut h = if gpu {
+        harness(app, panel, size).expect("an adapter")
+    } else {
+        egui_kittest::Harness::builder()
+            .with_size(egui::vec2(size[0], size[1]))
+            .build_ui_state(move |ui, app: &mut App| panel.show(app, ui), app)
+    };
     h.run_steps(3);
     h.state_mut().wait_idle();
     h.run_steps(3);
-    h.snapshot_options(name, &snapshot_options());
+    check_shown_numbers(&h, panel, len);
+    if gpu {
+        h.snapshot_options(name, &snapshot_options());
+    }
 }
 
 #[test]
@@ -414,13 +569,12 @@ fn lumber_model() -> beliefscope::bp::PairwiseModel {
         .clone()
 }
 
-/// The trackers' parameters are edited in the articulated debugger and "restart" tracks
-/// again with them: DNBP's α at frame 2 follows the new λ (1 − λ²) and its nodes have the
-/// new particle count.
+/// The trackers' parameters are typed into the articulated debugger's widgets and
+/// "restart" tracks again with them: DNBP's α at frame 2 follows the new λ (1 − λ²) and
+/// its nodes have the new particle count.
 #[test]
 fn the_articulated_debugger_restarts_with_edited_parameters() {
     use beliefscope::app::articulated::{BpApp, BpAppSetup};
-    use beliefscope::bp::BpRule;
 
     let setup = BpAppSetup {
         spec: RunSpec {
@@ -447,9 +601,34 @@ fn the_articulated_debugger_restarts_with_edited_parameters() {
     h.get_by_label("parameters").click();
     // `run` checks that every widget of the open panel has an accessible name.
     h.run();
-    assert!(h.query_all_by_label("dnbp lambda").next().is_some());
-    h.state_mut().trackers_mut()[0].1 = BpRule::Dnbp { lambda: 0.5 };
-    h.state_mut().params_mut().particles = 12;
+    // Type the new values into the widgets as a user does: a click turns the value into
+    // a text field with its text selected, the typing replaces it, Enter commits it.
+    let shown = |h: &egui_kittest::Harness<'_, BpApp>, name: &str| {
+        let text = h.get_by_label(name).value().expect("a value");
+        text.parse::<f64>()
+            .unwrap_or_else(|e| panic!("{name} shows `{text}`: {e}"))
+    };
+    for (name, was, typed) in [("dnbp lambda", 0.9, "0.5"), ("particles", 20.0, "12")] {
+        assert_eq!(shown(&h, name), was, "{name}");
+        h.get_by_label(name).click();
+        h.run();
+        assert!(h.get_by_label(name).is_focused(), "{name} is being edited");
+        h.get_by_label(name).type_text(typed);
+        h.run();
+        h.key_press(egui::Key::Enter);
+        h.run();
+        assert!(!h.get_by_label(name).is_focused(), "{name} is committed");
+        assert_eq!(shown(&h, name).to_string(), typed, "{name}");
+    }
+    // Nothing tracks with the edits before the restart.
+    assert_eq!(
+        h.state()
+            .selected_node(0)
+            .expect("a report")
+            .particles
+            .len(),
+        20
+    );
     h.get_by_label("restart").click();
     h.run_steps(1);
     h.state_mut().wait_done();
