@@ -21,6 +21,17 @@ fn mug_frame(index: usize) -> (SynthSequence, Frame) {
     (s, f)
 }
 
+/// The simulated detector with the defaults but no box jitter.
+fn without_jitter(seed: u64) -> SimulatedDetector {
+    SimulatedDetector {
+        params: DetectorParams {
+            box_sigma_px: 0.0,
+            ..Default::default()
+        },
+        seed,
+    }
+}
+
 /// The bounds of the pixels labelled `label`, computed here from the label image: the
 /// first and last column and row holding one, as the box `[x0 − ½, x1 + ½] × [y0 − ½, y1 + ½]`
 /// of their pixel squares (pixel centres at integers).
@@ -63,13 +74,7 @@ fn boxes_hold_the_visible_pixels_and_estimates_stay_near_the_truth() {
         label: Some(1),
         flip_axis: None,
     };
-    let detector = SimulatedDetector {
-        params: DetectorParams {
-            box_sigma_px: 0.0,
-            ..Default::default()
-        },
-        seed: 1,
-    };
+    let detector = without_jitter(1);
     let (boxes, estimates) = detector.detect(&f, &[object]);
     let b = boxes[0].bbox;
     let labels = f.labels.as_ref().unwrap();
@@ -165,13 +170,7 @@ fn without_labels_a_synthetic_box_is_as_tight_as_the_labels_one() {
         label: None,
         flip_axis: None,
     };
-    let detector = SimulatedDetector {
-        params: DetectorParams {
-            box_sigma_px: 0.0,
-            ..Default::default()
-        },
-        seed: 0,
-    };
+    let detector = without_jitter(0);
     let margin = detector.params.box_margin_px;
     for index in [0, 30, 59] {
         let mut f = s.frame(index).unwrap();
@@ -264,13 +263,7 @@ fn without_labels_the_visible_pixels_come_from_the_depth() {
         label: None,
         flip_axis: None,
     };
-    let detector = SimulatedDetector {
-        params: DetectorParams {
-            box_sigma_px: 0.0,
-            ..Default::default()
-        },
-        seed: 0,
-    };
+    let detector = without_jitter(0);
     let (boxes, _) = detector.detect(&f, &[object]);
     let b = boxes[0].bbox;
     let inter = (b.x2.min(dataset_box.x2) - b.x1.max(dataset_box.x1)).max(0.0)
