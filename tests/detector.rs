@@ -21,6 +21,16 @@ fn mug_frame(index: usize) -> (SynthSequence, Frame) {
     (s, f)
 }
 
+/// The sequence's bowl, found in the label images by its label 1, never flipped.
+fn labelled_bowl(s: &SynthSequence) -> DetectorObject<'_> {
+    DetectorObject {
+        name: "bowl",
+        mesh: s.mesh("bowl").unwrap(),
+        label: Some(1),
+        flip_axis: None,
+    }
+}
+
 /// The simulated detector with the defaults but no box jitter.
 fn without_jitter(seed: u64) -> SimulatedDetector {
     SimulatedDetector {
@@ -67,13 +77,7 @@ fn edge_offsets(b: &BoxPx, tight: &BoxPx, margin: f32) -> [f32; 4] {
 #[test]
 fn boxes_hold_the_visible_pixels_and_estimates_stay_near_the_truth() {
     let (s, f) = mug_frame(5);
-    let mesh = s.mesh("bowl").unwrap();
-    let object = DetectorObject {
-        name: "bowl",
-        mesh,
-        label: Some(1),
-        flip_axis: None,
-    };
+    let object = labelled_bowl(&s);
     let detector = without_jitter(1);
     let (boxes, estimates) = detector.detect(&f, &[object]);
     let b = boxes[0].bbox;
@@ -116,13 +120,7 @@ fn boxes_hold_the_visible_pixels_and_estimates_stay_near_the_truth() {
 #[test]
 fn box_edges_scatter_by_the_configured_jitter_around_the_tight_box() {
     let s = SynthSequence::new(SynthScenario::named("bowl-open").unwrap()).unwrap();
-    let mesh = s.mesh("bowl").unwrap();
-    let object = DetectorObject {
-        name: "bowl",
-        mesh,
-        label: Some(1),
-        flip_axis: None,
-    };
+    let object = labelled_bowl(&s);
     let params = DetectorParams::default();
     let (sigma, margin) = (params.box_sigma_px, params.box_margin_px);
     assert!(sigma > 0.5, "the default jitters the boxes");
@@ -230,12 +228,7 @@ fn flips_and_misses_happen_as_configured() {
 #[test]
 fn detections_are_seeded_per_frame() {
     let (s, f) = mug_frame(7);
-    let object = DetectorObject {
-        name: "bowl",
-        mesh: s.mesh("bowl").unwrap(),
-        label: Some(1),
-        flip_axis: None,
-    };
+    let object = labelled_bowl(&s);
     let d = |seed| {
         SimulatedDetector {
             params: DetectorParams::default(),
