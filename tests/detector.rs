@@ -11,8 +11,7 @@ use beliefscope::dataset::detector::{
 };
 use beliefscope::dataset::synth::{SynthScenario, SynthSequence};
 use beliefscope::dataset::ycb::YcbVideoScene;
-use beliefscope::dataset::{Frame, LabelImage, Sequence};
-use beliefscope::geometry::BoxPx;
+use beliefscope::dataset::{Frame, Sequence};
 use beliefscope::mesh::load_obj;
 
 fn mug_frame(index: usize) -> (SynthSequence, Frame) {
@@ -42,38 +41,6 @@ fn without_jitter(seed: u64) -> SimulatedDetector {
     }
 }
 
-/// The bounds of the pixels labelled `label`, computed here from the label image: the
-/// first and last column and row holding one, as the box `[x0 − ½, x1 + ½] × [y0 − ½, y1 + ½]`
-/// of their pixel squares (pixel centres at integers).
-fn tight_box(labels: &LabelImage, label: u16) -> BoxPx {
-    let (mut x0, mut y0, mut x1, mut y1) = (u32::MAX, u32::MAX, 0, 0);
-    for y in 0..labels.height {
-        for x in 0..labels.width {
-            if labels.at(x, y) == Some(label) {
-                (x0, y0, x1, y1) = (x0.min(x), y0.min(y), x1.max(x), y1.max(y));
-            }
-        }
-    }
-    assert!(x0 <= x1, "no pixel is labelled {label}");
-    BoxPx::new(
-        x0 as f32 - 0.5,
-        y0 as f32 - 0.5,
-        x1 as f32 + 0.5,
-        y1 as f32 + 0.5,
-    )
-}
-
-/// How far each edge of `b` lies outside `tight` widened by `margin` (left, top, right,
-/// bottom; negative: inside).
-fn edge_offsets(b: &BoxPx, tight: &BoxPx, margin: f32) -> [f32; 4] {
-    [
-        (tight.x1 - margin) - b.x1,
-        (tight.y1 - margin) - b.y1,
-        b.x2 - (tight.x2 + margin),
-        b.y2 - (tight.y2 + margin),
-    ]
-}
-
 #[test]
 fn boxes_hold_the_visible_pixels_and_estimates_stay_near_the_truth() {
     let (s, f) = mug_frame(5);
@@ -93,12 +60,12 @@ fn boxes_hold_the_visible_pixels_and_estimates_stay_near_the_truth() {
     }
     // Without jitter the box is the labelled pixels' bounds plus the margin, exactly: a
     // box any wider (the whole image holds the pixels too) fails.
-    let tight = tight_box(labels, 1);
+    let tight = common::tight_box(labels, 1).unwrap();
     let margin = detector.params.box_margin_px;
     assert!(tight.width() > 20.0 && tight.height() > 20.0, "{tight:?}");
     for (edge, offset) in ["left", "top", "right", "bottom"]
         .iter()
-        .zip(edge_offsets(&b, &tight, margin))
+        .zip(common::edge_offsets(&b, &tight, margin))
     {
         assert!(
             offset.abs() < 1e-3,
@@ -127,7 +94,7 @@ fn box_edges_scatter_by_the_configured_jitter_around_the_tight_box() {
     let mut offsets = Vec::new();
     for index in (0..60).step_by(6) {
         let f = s.frame(index).unwrap();
-        let tight = tight_box(f.labels.as_ref().unwrap(), 1);
+        let tight = common::tight_box(f.labels.as_ref().unwrap(), 1).unwrap();
         for seed in 0..10 {
             let detector = SimulatedDetector {
                 params: params.clone(),
@@ -135,7 +102,7 @@ fn box_edges_scatter_by_the_configured_jitter_around_the_tight_box() {
             };
             let (boxes, _) = detector.detect(&f, &[object]);
             let b = boxes[0].bbox;
-            for offset in edge_offsets(&b, &tight, margin) {
+            for offset in common::edge_offsets(&b, &tight, margin) {
                 assert!(
                     offset.abs() < 5.0 * sigma,
                     "frame {index} seed {seed}: {b:?} vs tight {tight:?}"
@@ -172,11 +139,11 @@ fn without_labels_a_synthetic_box_is_as_tight_as_the_labels_one() {
     let margin = detector.params.box_margin_px;
     for index in [0, 30, 59] {
         let mut f = s.frame(index).unwrap();
-        let tight = tight_box(f.labels.as_ref().unwrap(), 1);
+        let tight = common::tight_box(f.labels.as_ref().unwrap(), 1).unwrap();
         f.labels = None;
         let (boxes, _) = detector.detect(&f, &[object]);
         let b = boxes[0].bbox;
-        for offset in edge_offsets(&b, &tight, margin) {
+        for offset in common::edge_offsets(&b, &tight, margin) {
             assert!(
                 (-2.0..=0.0).contains(&offset),
                 "frame {index}: {b:?} vs the labels' {tight:?} + {margin} px"

@@ -4,10 +4,11 @@
 
 #![allow(clippy::unwrap_used, clippy::expect_used)] // test code: a failed expectation is the failure
 
+mod common;
+
+use beliefscope::dataset::Sequence;
 use beliefscope::dataset::detector::DetectorParams;
 use beliefscope::dataset::synth::{SynthScenario, SynthSequence};
-use beliefscope::dataset::{LabelImage, Sequence};
-use beliefscope::geometry::BoxPx;
 use beliefscope::render::{CpuRenderer, CropCameras, DepthCrops, Renderer};
 
 fn sequence(name: &str) -> SynthSequence {
@@ -103,39 +104,6 @@ fn background_noise_follows_the_model() {
     );
 }
 
-/// The bounds of the pixels labelled `label` (their pixel squares: centres at integers),
-/// computed here from the label image.
-fn tight_box(labels: &LabelImage, label: u16) -> Option<BoxPx> {
-    let (mut x0, mut y0, mut x1, mut y1) = (u32::MAX, u32::MAX, 0, 0);
-    for y in 0..labels.height {
-        for x in 0..labels.width {
-            if labels.at(x, y) == Some(label) {
-                (x0, y0, x1, y1) = (x0.min(x), y0.min(y), x1.max(x), y1.max(y));
-            }
-        }
-    }
-    (x0 <= x1).then(|| {
-        BoxPx::new(
-            x0 as f32 - 0.5,
-            y0 as f32 - 0.5,
-            x1 as f32 + 0.5,
-            y1 as f32 + 0.5,
-        )
-    })
-}
-
-/// How far each edge of `b` lies outside `tight` widened by the detector's margin (left,
-/// top, right, bottom; negative: inside).
-fn edge_offsets(b: &BoxPx, tight: &BoxPx) -> [f32; 4] {
-    let m = DetectorParams::default().box_margin_px;
-    [
-        (tight.x1 - m) - b.x1,
-        (tight.y1 - m) - b.y1,
-        b.x2 - (tight.x2 + m),
-        b.y2 - (tight.y2 + m),
-    ]
-}
-
 /// The generated boxes are the visible pixels' bounds plus the detector's margin, with its
 /// jitter: every labelled pixel lies within the jitter's reach of the box, and every edge
 /// within 4σ of the tight box (so a box much wider than the object, the whole image say,
@@ -158,7 +126,7 @@ fn detections_cover_the_visible_object() {
             );
             continue;
         };
-        let (b, tight) = (d.bbox, tight_box(labels, 1).unwrap());
+        let (b, tight) = (d.bbox, common::tight_box(labels, 1).unwrap());
         if [0, 25, 50].contains(&index) {
             for y in 0..labels.height {
                 for x in 0..labels.width {
@@ -174,7 +142,7 @@ fn detections_cover_the_visible_object() {
                 }
             }
         }
-        for offset in edge_offsets(&b, &tight) {
+        for offset in common::edge_offsets(&b, &tight, DetectorParams::default().box_margin_px) {
             assert!(
                 offset.abs() < reach,
                 "frame {index}: {b:?} is not the tight {tight:?} plus the margin"
@@ -251,10 +219,12 @@ fn two_objects_get_their_own_labels_boxes_and_poses() {
                 && f.pose_estimate(name).is_some()
         );
         // Each box is its own object's: tight around that object's label.
-        let tight = tight_box(f.labels.as_ref().unwrap(), label).unwrap();
+        let tight = common::tight_box(f.labels.as_ref().unwrap(), label).unwrap();
         let b = f.detection(name).unwrap().bbox;
         assert!(
-            edge_offsets(&b, &tight).iter().all(|o| o.abs() < reach),
+            common::edge_offsets(&b, &tight, DetectorParams::default().box_margin_px)
+                .iter()
+                .all(|o| o.abs() < reach),
             "{name}: {b:?} vs its label's {tight:?}"
         );
     }

@@ -168,3 +168,43 @@ pub fn recompute_metrics(
     );
     Some(serde_json::from_slice(&out.stdout).expect("the tool prints JSON"))
 }
+
+/// The bounds of the pixels labelled `label`, computed from the label image: the first
+/// and last column and row holding one, as the box `[x0 − ½, x1 + ½] × [y0 − ½, y1 + ½]` of
+/// their pixel squares (pixel centres at integers); `None` when no pixel has the label.
+pub fn tight_box(
+    labels: &beliefscope::dataset::LabelImage,
+    label: u16,
+) -> Option<beliefscope::geometry::BoxPx> {
+    let (mut x0, mut y0, mut x1, mut y1) = (u32::MAX, u32::MAX, 0, 0);
+    for y in 0..labels.height {
+        for x in 0..labels.width {
+            if labels.at(x, y) == Some(label) {
+                (x0, y0, x1, y1) = (x0.min(x), y0.min(y), x1.max(x), y1.max(y));
+            }
+        }
+    }
+    (x0 <= x1).then(|| {
+        beliefscope::geometry::BoxPx::new(
+            x0 as f32 - 0.5,
+            y0 as f32 - 0.5,
+            x1 as f32 + 0.5,
+            y1 as f32 + 0.5,
+        )
+    })
+}
+
+/// How far each edge of `b` lies outside `tight` widened by `margin_px` (left, top, right,
+/// bottom; negative: inside).
+pub fn edge_offsets(
+    b: &beliefscope::geometry::BoxPx,
+    tight: &beliefscope::geometry::BoxPx,
+    margin_px: f32,
+) -> [f32; 4] {
+    [
+        (tight.x1 - margin_px) - b.x1,
+        (tight.y1 - margin_px) - b.y1,
+        b.x2 - (tight.x2 + margin_px),
+        b.y2 - (tight.y2 + margin_px),
+    ]
+}
