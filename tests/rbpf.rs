@@ -204,3 +204,54 @@ fn without_depth_it_scores_by_colour() {
     let mean = errors.iter().sum::<f64>() / errors.len() as f64;
     assert!(mean < 0.03, "ADD-S {errors:?}");
 }
+
+#[test]
+fn box_drawn_lineages_survive_the_next_redraw_at_the_expected_rate() {
+    use beliefscope::filter::Origin;
+    // PoseRBPF++ redraws k of n particles each frame. A particle resampled from frame t's
+    // box draws must survive frame t+1's redraw with probability 1 − k/n, whatever its
+    // slot; the number resampled from particle i is ⌊n·wᵢ⌋ or ⌈n·wᵢ⌉ (systematic).
+    let sequence = SynthSequence::new(SynthScenario::named("occluded-mug").unwrap()).unwrap();
+    let mesh = sequence.mesh("mug").unwrap().clone();
+    let n = 40;
+    let mut tracker = RbpfTracker::new(
+        "rbpf++",
+        "mug",
+        &mesh,
+        RbpfParams {
+            reinvigorate: 0.5,
+            ..params(n)
+        },
+        7,
+    );
+    let reports: Vec<_> = (0..24)
+        .map(|i| tracker.step(&sequence.frame(i).unwrap()).unwrap())
+        .collect();
+    let (mut expected, mut survived) = (0.0, 0usize);
+    for pair in reports[1..].windows(2) {
+        let (before, after) = (&pair[0], &pair[1]);
+        let drawn: Vec<usize> = (0..n)
+            .filter(|&i| before.origins[i] == Origin::Candidate)
+            .collect();
+        assert_eq!(drawn.len(), n / 2);
+        let redrawn = after.from_candidates as f64 / n as f64;
+        expected += drawn
+            .iter()
+            .map(|&i| n as f64 * before.weights[i])
+            .sum::<f64>()
+            * (1.0 - redrawn);
+        survived += after
+            .origins
+            .iter()
+            .filter(|o| matches!(o, Origin::Belief { ancestor } if drawn.contains(&(*ancestor as usize))))
+            .count();
+    }
+    // The box draws carry weight here (the mug is found from the box), so the count is
+    // large enough to compare.
+    assert!(expected > 30.0, "expected survivors {expected:.1}");
+    let ratio = survived as f64 / expected;
+    assert!(
+        (0.8..1.25).contains(&ratio),
+        "{survived} descendants of box draws survived against {expected:.3} expected"
+    );
+}

@@ -11,12 +11,22 @@
 //! bin's nearest neighbours, multiplied by `exp(−(1 − s/s_max)² / 2σ²)`, and each
 //! particle is weighted by its posterior's mass before systematic resampling. The
 //! estimate is the weighted mean translation with the rotation bin of largest pooled
-//! posterior. PoseRBPF++ redraws a share of the particles from the detection box every
-//! frame. The grid is coarse by default (`viewpoints × in_plane` = 80 × 12 bins, ≈ 25°
+//! posterior. The grid is coarse by default (`viewpoints × in_plane` = 80 × 12 bins, ≈ 25°
 //! apart, against the original's 191,808 bins of 5°).
 //!
+//! A particle drawn from the detection box (every particle on the first frame, and the
+//! share PoseRBPF++ redraws each frame) starts, as a fresh PoseRBPF particle does, with
+//! its rotation posterior set to the codebook match at its own translation, and is then
+//! updated with the frame like every other particle. Its weight is therefore comparable
+//! with that of a surviving particle whose posterior has settled, instead of being the
+//! match averaged over every bin (which starved the redrawn particles). PoseRBPF++'s
+//! redrawn slots are chosen uniformly at random, without replacement, from the filter's
+//! RNG: systematic resampling lists ancestors in ascending order, so overwriting slots
+//! `0..k` would wipe the descendants of last frame's box draws first.
+//!
 //! The step reports each particle at its most probable bin, with the evidence triple
-//! `(posterior mass, 0, 1 − visible share)`: PoseRBPF has no doubt.
+//! `(posterior mass, 0, 1 − visible share)`: PoseRBPF has no doubt. A particle's
+//! [`Origin::Belief`] names its ancestor's index in the previous frame's reported set.
 
 use std::time::Instant;
 
@@ -445,6 +455,7 @@ struct RbParticle {
 pub struct RbpfCheckpoint {
     rng: FilterRng,
     particles: Vec<RbParticle>,
+    ancestors: Vec<u32>,
 }
 
 /// The PoseRBPF-style tracker ([`RbpfParams`]).
@@ -456,6 +467,8 @@ pub struct RbpfTracker {
     seed: u64,
     rng: FilterRng,
     particles: Vec<RbParticle>,
+    /// Per particle: its ancestor's index in the set the last step reported.
+    ancestors: Vec<u32>,
     /// The set being resampled into, swapped with `particles` (its posteriors reused).
     next: Vec<RbParticle>,
     /// One posterior's copy while it is blurred.
@@ -514,6 +527,7 @@ impl RbpfTracker {
             seed,
             rng: FilterRng::seed_from_u64(seed),
             particles: Vec::new(),
+            ancestors: Vec::new(),
             next: Vec::new(),
             scratch: Vec::new(),
             colours: None,
@@ -542,6 +556,7 @@ impl RbpfTracker {
     pub fn reset(&mut self) {
         self.rng = FilterRng::seed_from_u64(self.seed);
         self.particles.clear();
+        self.ancestors.clear();
     }
 
     /// The state after the last step (see [`RbpfCheckpoint`]).
@@ -549,6 +564,7 @@ impl RbpfTracker {
         RbpfCheckpoint {
             rng: self.rng.clone(),
             particles: self.particles.clone(),
+            ancestors: self.ancestors.clone(),
         }
     }
 
@@ -556,9 +572,11 @@ impl RbpfTracker {
     pub fn restore(&mut self, checkpoint: &RbpfCheckpoint) {
         self.rng = checkpoint.rng.clone();
         self.particles.clone_from(&checkpoint.particles);
+        self.ancestors.clone_from(&checkpoint.ancestors);
     }
 
-    /// A particle drawn around the detection box with a uniform rotation posterior.
+    /// A particle drawn around the detection box; its rotation posterior is set from the
+    /// codebook match when the frame is scored.
     fn draw_from_box(
         &mut self,
         frame: &Frame,
@@ -614,6 +632,8 @@ impl RbpfTracker {
             (depth, d.bbox.center())
         });
         let mut origins = vec![Origin::Belief { ancestor: 0 }; n];
+        // Particles drawn from the box this frame: their posterior starts from the match.
+        let mut fresh = vec![false; n];
         let mut from_candidates = 0;
         if self.particles.is_empty() {
             let (d, c) = detection.ok_or_else(|| RbpfError::NoDetection {
@@ -622,6 +642,7 @@ impl RbpfTracker {
             })?;
             self.particles = (0..n).map(|_| self.draw_from_box(frame, d, c)).collect();
             origins.fill(Origin::Candidate);
+            fresh.fill(true);
             from_candidates = n;
         } else {
             // Motion: translation noise, and a blur of each rotation posterior.
@@ -645,14 +666,18 @@ impl RbpfTracker {
                         / NEIGHBOURS as f64;
                     *post = (1.0 - blur) * old[k] + blur * spread;
                 }
-                origins[i] = Origin::Belief { ancestor: i as u32 };
+                origins[i] = Origin::Belief {
+                    ancestor: self.ancestors.get(i).copied().unwrap_or(i as u32),
+                };
             }
-            // PoseRBPF++: a share redrawn from the detection box.
+            // PoseRBPF++: a share redrawn from the detection box, into slots chosen
+            // uniformly at random.
             let redraw = ((self.params.reinvigorate.clamp(0.0, 1.0)) * n as f64).round() as usize;
             if let Some((d, c)) = detection {
-                for (i, origin) in origins.iter_mut().enumerate().take(redraw.min(n)) {
+                for i in random_slots(n, redraw.min(n), &mut self.rng) {
                     self.particles[i] = self.draw_from_box(frame, d, c);
-                    *origin = Origin::Candidate;
+                    origins[i] = Origin::Candidate;
+                    fresh[i] = true;
                 }
                 from_candidates = redraw.min(n);
             }
@@ -683,11 +708,24 @@ impl RbpfTracker {
         let sigma = self.params.sigma.max(1e-6);
         let mut masses = Vec::with_capacity(n);
         let mut evidence = Vec::with_capacity(n);
-        for (p, (score, visible)) in self.particles.iter_mut().zip(&scores) {
-            let mut mass = 0.0;
-            for (post, &s) in p.posterior.iter_mut().zip(score) {
+        let mut likelihood = Vec::with_capacity(cb.bins());
+        for ((p, (score, visible)), &fresh) in self.particles.iter_mut().zip(&scores).zip(&fresh) {
+            likelihood.clear();
+            likelihood.extend(score.iter().map(|&s| {
                 let x = 1.0 - f64::from(s / s_max);
-                *post *= (-(x * x) / (2.0 * sigma * sigma)).exp();
+                (-(x * x) / (2.0 * sigma * sigma)).exp()
+            }));
+            if fresh {
+                // A fresh particle's prior: the codebook match at its translation.
+                let sum: f64 = likelihood.iter().sum();
+                let bins = likelihood.len() as f64;
+                for (post, &l) in p.posterior.iter_mut().zip(&likelihood) {
+                    *post = if sum > 0.0 { l / sum } else { 1.0 / bins };
+                }
+            }
+            let mut mass = 0.0;
+            for (post, &l) in p.posterior.iter_mut().zip(&likelihood) {
+                *post *= l;
                 mass += *post;
             }
             if mass > 0.0 {
@@ -738,6 +776,8 @@ impl RbpfTracker {
         // Resample (systematic), carrying each particle's posterior.
         let mut picks = Vec::with_capacity(n);
         systematic(&weights, n, &mut self.rng, &mut picks);
+        self.ancestors.clear();
+        self.ancestors.extend(picks.iter().map(|&i| i as u32));
         self.next.truncate(n);
         for (j, &i) in picks.iter().enumerate() {
             let from = &self.particles[i];
@@ -781,6 +821,18 @@ impl RbpfTracker {
             },
         })
     }
+}
+
+/// `k` distinct slots of `0..n`, uniformly at random (a partial Fisher–Yates shuffle), in
+/// the order drawn.
+fn random_slots(n: usize, k: usize, rng: &mut FilterRng) -> Vec<usize> {
+    let mut slots: Vec<usize> = (0..n).collect();
+    for j in 0..k.min(n) {
+        let pick = rng.random_range(j..n);
+        slots.swap(j, pick);
+    }
+    slots.truncate(k.min(n));
+    slots
 }
 
 fn argmax(values: &[f64]) -> usize {
