@@ -205,6 +205,98 @@ fn without_depth_it_scores_by_colour() {
     assert!(mean < 0.03, "ADD-S {errors:?}");
 }
 
+/// A sequence of the box held still at `camera_from_object`, nothing in the way,
+/// seen by a wide camera (f = 400 px at 640×480), so that an object near the corner is
+/// seen some 30° off the optical axis.
+fn still_box(camera_from_object: beliefscope::geometry::Pose) -> SynthSequence {
+    use beliefscope::dataset::synth::Trajectory;
+    let mut scenario = SynthScenario::named("box-shelf").unwrap();
+    scenario.camera = beliefscope::geometry::PinholeCamera {
+        fx: 400.0,
+        fy: 400.0,
+        cx: 319.5,
+        cy: 239.5,
+        width: 640,
+        height: 480,
+    };
+    scenario.occluders.clear();
+    scenario.frames = 8;
+    scenario.objects[0].trajectory = Trajectory::fixed(camera_from_object);
+    SynthSequence::new(scenario).unwrap()
+}
+
+/// The rotation error of the estimate and of the highest-weight particle after 8 frames,
+/// radians, up to the box's half-turns.
+fn rotation_errors_after_eight_frames(
+    camera_from_object: beliefscope::geometry::Pose,
+    seed: u64,
+) -> (f32, f32) {
+    let sequence = still_box(camera_from_object);
+    let mesh = sequence.mesh("box").unwrap().clone();
+    // A grid of ≈ 12° (240 × 30 bins), fine next to the 32° of the ray.
+    let grid = RbpfParams {
+        viewpoints: 240,
+        in_plane: 30,
+        ..params(30)
+    };
+    let mut tracker = RbpfTracker::new("rbpf", "box", &mesh, grid, seed);
+    let mut last = None;
+    for i in 0..8 {
+        last = Some(tracker.step(&sequence.frame(i).unwrap()).unwrap());
+    }
+    let report = last.unwrap();
+    // The box looks alike turned half about an axis: count the nearest of the turns.
+    let error = |q: glam::Quat| {
+        [glam::Vec3::X, glam::Vec3::Y, glam::Vec3::Z]
+            .iter()
+            .map(|&axis| {
+                let flip = glam::Quat::from_axis_angle(axis, std::f32::consts::PI);
+                q.angle_between(camera_from_object.rotation * flip)
+            })
+            .fold(q.angle_between(camera_from_object.rotation), f32::min)
+    };
+    let best = report.particles[report.best_index]
+        .camera_from_object
+        .rotation;
+    (error(report.estimate.rotation), error(best))
+}
+
+#[test]
+fn off_axis_objects_get_the_rotation_of_their_viewing_ray() {
+    use beliefscope::geometry::Pose;
+    use glam::{Quat, Vec3};
+    // On the optical axis, then near the image's corner with the same appearance: the
+    // whole scene turned about the camera centre so that the axis points along the ray
+    // through pixel (520, 390), 32° off the axis. The codebook sees the same crop in both,
+    // so the rotation error must be the same; a bin's rotation used without the turn is
+    // off by the ray's angle.
+    let on_axis = Pose::new(
+        Quat::from_rotation_x(-0.5) * Quat::from_rotation_z(0.2),
+        Vec3::new(0.0, 0.0, 0.6),
+    );
+    let ray = Vec3::new(200.5 / 400.0, 150.5 / 400.0, 1.0).normalize_or_zero();
+    let turn = Quat::from_rotation_arc(Vec3::Z, ray);
+    let off_axis = Pose::new(turn * on_axis.rotation, ray * 0.6);
+    assert!(turn.angle_between(Quat::IDENTITY) > 0.55);
+    let (mut centre, mut corner) = ([0f32; 2], [0f32; 2]);
+    let seeds = 4;
+    for seed in 0..seeds {
+        let (a, b) = rotation_errors_after_eight_frames(on_axis, seed);
+        let (c, d) = rotation_errors_after_eight_frames(off_axis, seed);
+        centre = [centre[0] + a.to_degrees(), centre[1] + b.to_degrees()];
+        corner = [corner[0] + c.to_degrees(), corner[1] + d.to_degrees()];
+    }
+    let [centre, corner] = [centre, corner].map(|e| e.map(|x| x / seeds as f32));
+    for (what, i) in [("estimate", 0), ("highest-weight particle", 1)] {
+        assert!(
+            centre[i] < 15.0 && corner[i] < 15.0 && corner[i] < centre[i] + 5.0,
+            "mean rotation error of the {what} over {seeds} seeds: {:.1}° on the axis, {:.1}° near the corner",
+            centre[i],
+            corner[i]
+        );
+    }
+}
+
 #[test]
 fn box_drawn_lineages_survive_the_next_redraw_at_the_expected_rate() {
     use beliefscope::filter::Origin;

@@ -4,7 +4,9 @@
 //! Without an autoencoder, the codebook holds a rendered depth template per rotation bin:
 //! the object at a canonical distance on the optical axis, depth relative to its centre.
 //! Each particle cuts the observed depth around its projection, scaled by its distance,
-//! and compares it with every template: the score of bin `k` is
+//! measures it along its viewing ray (each point's depth in a frame turned so that the ray
+//! is the optical axis, relative to the particle's range), and compares it with every
+//! template: the score of bin `k` is
 //! `(1 − mean clamp(|Δ| / τ, 0, 1)) × visible share` over the template's pixels, as in
 //! PoseRBPF's depth term. Per frame: translations move by `N(0, pixel_sigma)` in the
 //! image and `N(0, depth_sigma_m)` in depth, rotation posteriors are blurred over each
@@ -13,6 +15,11 @@
 //! estimate is the weighted mean translation with the rotation bin of largest pooled
 //! posterior. The grid is coarse by default (`viewpoints × in_plane` = 80 × 12 bins, ≈ 25°
 //! apart, against the original's 191,808 bins of 5°).
+//!
+//! A bin is a rotation *relative to the viewing ray*: a template is rendered on the optical
+//! axis, so an object seen off-axis with the template's appearance has the template's
+//! rotation turned by the ray's angle (`Codebook::rotation_at`). The estimate, the
+//! reported particles and the codebook candidates all use that one function.
 //!
 //! A particle drawn from the detection box (every particle on the first frame, and the
 //! share PoseRBPF++ redraws each frame) starts, as a fresh PoseRBPF particle does, with
@@ -236,8 +243,16 @@ impl Codebook {
         tau: f32,
     ) -> (Vec<f32>, Vec<f32>) {
         let side = self.side as usize;
-        let z = translation_m.z;
-        let observed = self.observe(camera, translation_m, |x, y| depth.at(x, y).map(|d| d - z));
+        // Depth relative to the centre along the viewing ray, as the template has it along
+        // its optical axis: each observed point in the frame turned so that the ray is z.
+        let range = translation_m.length();
+        let to_ray = Quat::from_rotation_arc(translation_m.normalize_or(Vec3::Z), Vec3::Z);
+        let observed = self.observe(camera, translation_m, |x, y| {
+            depth.at(x, y).map(|d| {
+                let point = camera.back_project(Vec2::new(x as f32, y as f32), d);
+                (to_ray * point).z - range
+            })
+        });
         let mut score = vec![0f32; self.bins()];
         let mut visible = vec![0f32; self.bins()];
         for k in 0..self.bins() {
@@ -344,6 +359,7 @@ impl Codebook {
 
     /// Bin `k`'s rotation for an object centred at `translation_m`: the template's
     /// rotation turned so that the template's optical axis points along the ray to it.
+    /// The only way a bin becomes a camera-frame rotation.
     fn rotation_at(&self, k: usize, translation_m: Vec3) -> Quat {
         let ray = translation_m.normalize_or(Vec3::Z);
         Quat::from_rotation_arc(Vec3::Z, ray) * self.rotations[k]
@@ -757,7 +773,7 @@ impl RbpfTracker {
                 *a += w * q;
             }
         }
-        let rotation = self.codebook.rotations[argmax(&pooled)];
+        let rotation = self.codebook.rotation_at(argmax(&pooled), translation);
         let estimate = Pose::new(rotation, translation);
         // Each particle as its translation with its best bin's rotation, and that bin's
         // share of its rotation posterior.
@@ -767,7 +783,10 @@ impl RbpfTracker {
             .map(|p| {
                 let best = argmax(&p.posterior);
                 (
-                    Particle::at_rest(Pose::new(self.codebook.rotations[best], p.translation_m)),
+                    Particle::at_rest(Pose::new(
+                        self.codebook.rotation_at(best, p.translation_m),
+                        p.translation_m,
+                    )),
                     p.posterior[best],
                 )
             })
@@ -843,4 +862,62 @@ fn argmax(values: &[f64]) -> usize {
             if v > best.1 { (i, v) } else { best }
         })
         .0
+}
+
+#[cfg(test)]
+mod tests {
+    #![allow(clippy::unwrap_used, clippy::expect_used)]
+
+    use super::*;
+    use crate::dataset::Sequence;
+    use crate::dataset::synth::{SynthScenario, SynthSequence, Trajectory};
+
+    /// The depth image of the banana alone at `camera_from_object`, seen by a wide
+    /// camera (f = 400 px at 640×480).
+    fn banana_depth(camera_from_object: Pose) -> (PinholeCamera, DepthImage, TriangleMesh) {
+        let mut scenario = SynthScenario::named("banana-flip").unwrap();
+        scenario.camera = PinholeCamera {
+            fx: 400.0,
+            fy: 400.0,
+            cx: 319.5,
+            cy: 239.5,
+            width: 640,
+            height: 480,
+        };
+        scenario.occluders.clear();
+        scenario.objects[0].trajectory = Trajectory::fixed(camera_from_object);
+        let sequence = SynthSequence::new(scenario).unwrap();
+        let frame = sequence.frame(0).unwrap();
+        let mesh = sequence.mesh("banana").unwrap().clone();
+        (frame.camera, frame.depth.unwrap(), mesh)
+    }
+
+    #[test]
+    fn a_bin_seen_off_the_axis_scores_best_at_its_own_bin() {
+        // The object at a bin's rotation turned onto the viewing ray, on the axis and 32°
+        // off it: the observed crop, measured along the ray, matches that bin's template.
+        let mesh = banana_depth(Pose::IDENTITY).2;
+        let params = RbpfParams::default();
+        let codebook = Codebook::build(&mesh, &params);
+        let ray = Vec3::new(200.5 / 400.0, 150.5 / 400.0, 1.0).normalize_or_zero();
+        for k in [7, 100, 333, 500, 777] {
+            for t in [Vec3::new(0.0, 0.0, 0.6), ray * 0.6] {
+                let truth = codebook.rotation_at(k, t);
+                // The centre of the mesh's bounds at `t`, as the templates have it.
+                let center = mesh.bounds().unwrap().center();
+                let pose = Pose::new(truth, t - truth * center);
+                let (camera, depth, _) = banana_depth(pose);
+                let (score, _) = codebook.scores(&camera, &depth, t, params.tolerance_m as f32);
+                let best = argmax(&score.iter().map(|&s| f64::from(s)).collect::<Vec<_>>());
+                let off = codebook.rotation_at(best, t).angle_between(truth);
+                assert!(
+                    off < 0.05,
+                    "bin {k} at {t}: bin {best} scores best ({} against {}), {:.1}° away",
+                    score[best],
+                    score[k],
+                    off.to_degrees()
+                );
+            }
+        }
+    }
 }
