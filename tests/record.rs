@@ -722,3 +722,126 @@ fn an_articulated_run_records_every_links_particles_and_shares() {
     assert_ne!(first("dnbp"), first("wager"));
     let _ = std::fs::remove_dir_all(dir);
 }
+
+/// A port no socket of this machine uses now.
+fn free_port() -> u16 {
+    std::net::TcpListener::bind(("127.0.0.1", 0))
+        .unwrap()
+        .local_addr()
+        .unwrap()
+        .port()
+}
+
+/// The local addresses (hex, as the kernel writes them) of the sockets listening on
+/// `port`, from `/proc/net/tcp` and `/proc/net/tcp6`.
+fn listening_on(port: u16) -> Vec<String> {
+    let suffix = format!(":{port:04X}");
+    ["/proc/net/tcp", "/proc/net/tcp6"]
+        .iter()
+        .filter_map(|f| std::fs::read_to_string(f).ok())
+        .flat_map(|table| {
+            table
+                .lines()
+                .skip(1)
+                .filter_map(|line| {
+                    let fields: Vec<&str> = line.split_whitespace().collect();
+                    // Field 1 is `ADDR:PORT`, field 3 the state (0A: listening).
+                    let local = fields.get(1)?;
+                    (fields.get(3) == Some(&"0A") && local.ends_with(&suffix))
+                        .then(|| local.trim_end_matches(&suffix).to_string())
+                })
+                .collect::<Vec<_>>()
+        })
+        .collect()
+}
+
+/// Waits up to 20 s for a listener on `port` while `alive()` holds.
+fn wait_for_listener(port: u16, mut alive: impl FnMut() -> bool) -> Vec<String> {
+    let start = std::time::Instant::now();
+    while start.elapsed() < std::time::Duration::from_secs(20) && alive() {
+        let found = listening_on(port);
+        if !found.is_empty() {
+            return found;
+        }
+        std::thread::sleep(std::time::Duration::from_millis(50));
+    }
+    Vec::new()
+}
+
+/// IPv4 loopback as `/proc/net/tcp` writes it (127.0.0.1, little-endian), or IPv6's.
+fn is_loopback_hex(addr: &str) -> bool {
+    addr == "0100007F" || addr == "00000000000000000000000001000000"
+}
+
+#[test]
+fn run_serve_listens_on_loopback_only_unless_told() {
+    if !std::path::Path::new("/proc/net/tcp").exists() {
+        common::skip_or_fail("no /proc/net/tcp: cannot see which address the server binds");
+        return;
+    }
+    let dir = scratch("serve");
+    // The command's default: a long run, watched while it serves.
+    let port = free_port();
+    let port_arg = port.to_string();
+    let mut child = beliefscope(
+        &[
+            "run",
+            "--serve",
+            "--port",
+            &port_arg,
+            "--frames",
+            "3000",
+            "--tracker",
+            "chpf",
+        ],
+        &dir,
+    )
+    .stdout(Stdio::piped())
+    .stderr(Stdio::piped())
+    .spawn()
+    .unwrap();
+    let found = wait_for_listener(port, || matches!(child.try_wait(), Ok(None)));
+    child.kill().ok();
+    let output = child.wait_with_output().unwrap();
+    let stderr = String::from_utf8_lossy(&output.stderr);
+    assert!(
+        !found.is_empty(),
+        "nothing listened on port {port}: {stderr}"
+    );
+    assert!(
+        found.iter().all(|a| is_loopback_hex(a)),
+        "run --serve listens on {found:?}, not only on loopback"
+    );
+    assert!(!stderr.contains("warning"), "{stderr}");
+    assert!(
+        String::from_utf8_lossy(&output.stdout).contains(&format!("127.0.0.1:{port}")),
+        "the address is not said"
+    );
+
+    // Asked for every interface: it listens there, and the warning names the address.
+    let port = free_port();
+    let any = RecordTarget::Serve {
+        bind: std::net::Ipv4Addr::UNSPECIFIED.into(),
+        port,
+    };
+    let warning = any.exposure_warning().unwrap();
+    assert!(warning.contains(&format!("0.0.0.0:{port}")), "{warning}");
+    assert!(RecordTarget::serve_local().exposure_warning().is_none());
+    let recorder = Recorder::open(&any, "exposed").unwrap();
+    let found = wait_for_listener(port, || true);
+    drop(recorder);
+    assert_eq!(found, vec!["00000000".to_string()], "--bind 0.0.0.0");
+    let (ok, _, stderr) = common::beliefscope(&[
+        "run",
+        "--bind",
+        "0.0.0.0",
+        "--frames",
+        "2",
+        "--tracker",
+        "chpf",
+    ]);
+    assert!(
+        !ok && stderr.contains("--serve"),
+        "--bind without --serve: {stderr}"
+    );
+}

@@ -48,9 +48,23 @@ pub(crate) struct RunArgs {
     /// Stream the recording live to a running Rerun viewer (default: the local one).
     #[arg(long, num_args = 0..=1, default_missing_value = "", value_name = "URL", conflicts_with_all = ["save", "serve"])]
     connect: Option<String>,
-    /// Serve the recording over gRPC for viewers to connect to (`rerun --connect`).
+    /// Serve the recording over gRPC for viewers to connect to (`rerun --connect
+    /// rerun+http://127.0.0.1:9876/proxy`), on this machine only unless --bind says
+    /// otherwise.
     #[arg(long, conflicts_with = "save")]
     serve: bool,
+    /// The address --serve listens on. The server has no authentication and the recording
+    /// holds the camera's images: another address than loopback is warned about.
+    #[arg(
+        long,
+        requires = "serve",
+        default_value = "127.0.0.1",
+        value_name = "ADDR"
+    )]
+    bind: std::net::IpAddr,
+    /// The port --serve listens on.
+    #[arg(long, requires = "serve", default_value_t = 9876)]
+    port: u16,
     /// Put the frames' RGB and depth images in the recording (`--record-images false`
     /// for small files: particles, estimates and plots only).
     #[arg(long, default_value_t = true, action = clap::ArgAction::Set)]
@@ -69,7 +83,10 @@ fn record_target(args: &RunArgs, name: &str) -> Option<beliefscope::record::Reco
         return Some(RecordTarget::Spawn);
     }
     if args.serve {
-        return Some(RecordTarget::Serve);
+        return Some(RecordTarget::Serve {
+            bind: args.bind,
+            port: args.port,
+        });
     }
     if let Some(url) = &args.connect {
         return Some(RecordTarget::Connect(
@@ -125,6 +142,9 @@ fn open_recorder(
         && let Some(dir) = path.parent().filter(|d| !d.as_os_str().is_empty())
     {
         std::fs::create_dir_all(dir).with_context(|| format!("creating {}", dir.display()))?;
+    }
+    if let Some(warning) = target.exposure_warning() {
+        eprintln!("warning: {warning}");
     }
     let recorder =
         beliefscope::record::Recorder::open(&target, name)?.with_images(args.record_images);

@@ -79,8 +79,42 @@ pub enum RecordTarget {
     Spawn,
     /// A running viewer at a gRPC address (`None`: the default local one).
     Connect(Option<String>),
-    /// A gRPC server of its own that viewers connect to.
-    Serve,
+    /// A gRPC server of its own that viewers connect to (`rerun --connect
+    /// rerun+http://ADDR:PORT/proxy`). It has no authentication and the recording holds
+    /// the camera's images: [`RecordTarget::serve_local`] listens on this machine only.
+    Serve {
+        /// The address it listens on.
+        bind: std::net::IpAddr,
+        /// Its port.
+        port: u16,
+    },
+}
+
+impl RecordTarget {
+    /// Rerun's default server port.
+    pub const DEFAULT_PORT: u16 = rerun::DEFAULT_SERVER_PORT;
+
+    /// A gRPC server on the loopback address at Rerun's default port: reachable from this
+    /// machine only.
+    pub fn serve_local() -> Self {
+        RecordTarget::Serve {
+            bind: std::net::IpAddr::V4(std::net::Ipv4Addr::LOCALHOST),
+            port: Self::DEFAULT_PORT,
+        }
+    }
+
+    /// For a server listening beyond this machine, a warning naming the address.
+    pub fn exposure_warning(&self) -> Option<String> {
+        match self {
+            RecordTarget::Serve { bind, port } if !bind.is_loopback() => Some(format!(
+                "the recording is served on {} without authentication: anyone who can reach \
+                 this machine can watch it, camera images included (use --bind 127.0.0.1 for \
+                 this machine only)",
+                std::net::SocketAddr::new(*bind, *port)
+            )),
+            _ => None,
+        }
+    }
 }
 
 impl std::fmt::Display for RecordTarget {
@@ -90,7 +124,11 @@ impl std::fmt::Display for RecordTarget {
             RecordTarget::Spawn => write!(f, "a spawned viewer"),
             RecordTarget::Connect(Some(url)) => write!(f, "viewer at {url}"),
             RecordTarget::Connect(None) => write!(f, "the local viewer"),
-            RecordTarget::Serve => write!(f, "gRPC server"),
+            RecordTarget::Serve { bind, port } => write!(
+                f,
+                "gRPC server on {}",
+                std::net::SocketAddr::new(*bind, *port)
+            ),
         }
     }
 }
@@ -137,7 +175,14 @@ impl Recorder {
             RecordTarget::Spawn => builder.spawn(),
             RecordTarget::Connect(Some(url)) => builder.connect_grpc_opts(url.clone()),
             RecordTarget::Connect(None) => builder.connect_grpc(),
-            RecordTarget::Serve => builder.serve_grpc(),
+            RecordTarget::Serve { bind, port } => builder.serve_grpc_opts(
+                bind.to_string(),
+                *port,
+                rerun::ServerOptions {
+                    memory_limit: rerun::MemoryLimit::from_fraction_of_total(0.25),
+                    ..Default::default()
+                },
+            ),
         }
         .map_err(|source| RecordError::Open {
             target: description.clone(),
