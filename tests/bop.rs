@@ -138,7 +138,10 @@ fn bad_files_are_named() {
     let missing = BopScene::open(Path::new("no/such/bop/scene"), None)
         .unwrap_err()
         .to_string();
-    assert!(missing.contains("scene_camera.json"), "{missing}");
+    assert!(
+        missing.contains("no/such/bop/scene/scene_gt.json"),
+        "{missing}"
+    );
     let _ = std::fs::remove_dir_all(&dir);
 }
 
@@ -504,5 +507,119 @@ fn a_hand_written_bop_scene_reads_with_the_formats_conventions() {
     assert!(sequence.frame(0).is_ok() && sequence.frame(2).is_ok());
     let e = sequence.frame(1).unwrap_err().to_string();
     assert!(e.contains("000007.png"), "{e}");
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+#[test]
+fn a_scene_without_boxes_says_so_once_and_the_dataset_camera_and_scene_models_are_found() {
+    let (seq, scene_dir, dir) = written("lacking", "occluded-mug", 2);
+    let before = BopScene::open(&scene_dir, None).unwrap();
+    assert!(before.warnings().is_empty());
+    let frame = before.frame(1).unwrap();
+
+    // No scene_camera.json: the dataset's camera.json (BOP's own keys) serves every image.
+    let k = seq.frame(0).unwrap().camera;
+    std::fs::remove_file(scene_dir.join("scene_camera.json")).unwrap();
+    let e = BopScene::open(&scene_dir, None).unwrap_err().to_string();
+    assert!(
+        e.contains("scene_camera.json") && e.contains("camera.json"),
+        "{e}"
+    );
+    std::fs::write(
+        dir.join("camera.json"),
+        format!(
+            "{{\"cx\": {}, \"cy\": {}, \"depth_scale\": 0.1, \"fx\": {}, \"fy\": {}, \"height\": 480, \"width\": 640}}",
+            k.cx, k.cy, k.fx, k.fy
+        ),
+    )
+    .unwrap();
+    let scene = BopScene::open(&scene_dir, None).unwrap();
+    assert_eq!(scene.len(), 2);
+    let again = scene.frame(1).unwrap();
+    assert_eq!(again.camera, frame.camera);
+    assert_eq!(
+        again.depth, frame.depth,
+        "depth_scale of camera.json applied"
+    );
+
+    // Models in the scene folder (or its models/ folder) are found.
+    let model = "obj_000001.ply";
+    for place in [scene_dir.join("models"), scene_dir.clone()] {
+        std::fs::create_dir_all(&place).unwrap();
+        std::fs::rename(dir.join("models").join(model), place.join(model)).unwrap();
+        let scene = BopScene::open(&scene_dir, None).unwrap();
+        assert_eq!(scene.model_path("obj_000001"), place.join(model));
+        load_ply(&scene.model_path("obj_000001"), 0.001).unwrap();
+        std::fs::rename(place.join(model), dir.join("models").join(model)).unwrap();
+    }
+
+    // No scene_gt_info.json: no boxes, which `run` and `eval` say once, naming the file.
+    let info = scene_dir.join("scene_gt_info.json");
+    std::fs::remove_file(&info).unwrap();
+    let scene = BopScene::open(&scene_dir, None).unwrap();
+    assert!(scene.frame(0).unwrap().detections.is_empty());
+    assert_eq!(scene.warnings().len(), 1);
+    assert!(scene.warnings()[0].contains(info.to_str().unwrap()));
+    let sequence = scene_dir.to_str().unwrap();
+    let run = |extra: &[&str]| {
+        let out = Command::new(env!("CARGO_BIN_EXE_beliefscope"))
+            .args([
+                "run",
+                "--sequence",
+                sequence,
+                "--tracker",
+                "chpf",
+                "--frames",
+                "2",
+            ])
+            .args(extra)
+            .output()
+            .unwrap();
+        assert!(
+            out.status.success(),
+            "{}",
+            String::from_utf8_lossy(&out.stderr)
+        );
+        String::from_utf8_lossy(&out.stderr).into_owned()
+    };
+    let stderr = run(&[]);
+    assert_eq!(stderr.matches("warning:").count(), 1, "{stderr}");
+    assert!(
+        stderr.contains("scene_gt_info.json") && stderr.contains("--detector sim"),
+        "{stderr}"
+    );
+    let stderr = run(&["--detector", "sim"]);
+    assert!(
+        !stderr.contains("warning"),
+        "boxes from the simulator: {stderr}"
+    );
+    let out_dir = dir.join("eval");
+    let out = Command::new(env!("CARGO_BIN_EXE_beliefscope"))
+        .args([
+            "eval",
+            "--sequences",
+            sequence,
+            "--trackers",
+            "chpf,srl",
+            "--seeds",
+            "2",
+            "--frames",
+            "2",
+            "--particles",
+            "10",
+            "--out",
+        ])
+        .arg(&out_dir)
+        .output()
+        .unwrap();
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert!(out.status.success(), "{stderr}");
+    assert_eq!(
+        stderr.matches("scene_gt_info.json is missing").count(),
+        1,
+        "four jobs, one warning: {stderr}"
+    );
+    let table = std::fs::read_to_string(out_dir.join("table.md")).unwrap();
+    assert!(table.contains("## Warnings") && table.contains("scene_gt_info.json"));
     let _ = std::fs::remove_dir_all(&dir);
 }

@@ -227,6 +227,9 @@ pub(crate) fn local_options() -> JobOptions {
 
 /// Prints what a merge found and wrote; an error when jobs are missing or failed.
 pub(crate) fn report_merge(summary: &sweep::MergeSummary, out: &mut impl Write) -> Result<()> {
+    for warning in &summary.warnings {
+        eprintln!("warning: {warning}");
+    }
     write!(out, "{}", summary.table)?;
     for path in &summary.written {
         writeln!(out, "wrote {}", path.display())?;

@@ -224,6 +224,9 @@ fn finish(status: Result<RunStatus, RunError>, frames: usize, out: &mut impl Wri
 }
 
 fn run_object(args: &RunArgs, mut run: Run<StepReport>, out: &mut impl Write) -> Result<()> {
+    for note in run.notes() {
+        eprintln!("warning: {note}");
+    }
     let spec = run.info().spec.clone();
     let object = run.subject().object.clone();
     let analytic = spec.sequence.starts_with("analytic:");

@@ -4,9 +4,14 @@
 //! A scene folder holds `scene_camera.json` (`cam_K` row-major, `depth_scale`: millimetres
 //! per depth unit), `scene_gt.json` (`cam_R_m2c` row-major, `cam_t_m2c` in mm, `obj_id`),
 //! `scene_gt_info.json` (`bbox_visib` as `[x, y, w, h]` pixels, `visib_fract`), and the
-//! folders `rgb/`, `depth/`, `mask_visib/` (`IMID_GTIDX.png`). Models are
-//! `<scene>/../../models/obj_NNNNNN.ply` (millimetres). A release without `depth/` is read
-//! as RGB-only: frames have no depth, and depth evidence says so.
+//! folders `rgb/`, `depth/`, `mask_visib/` (`IMID_GTIDX.png`). A scene without
+//! `scene_camera.json` takes the dataset's own `camera.json` (`<scene>/../../camera.json`:
+//! `fx`, `fy`, `cx`, `cy`, `depth_scale`) for every image of `scene_gt.json`. Models
+//! (`obj_NNNNNN.ply`, millimetres) are looked for in the folder given, else in
+//! `<scene>/models/`, the scene folder itself, and `<scene>/../../models/`, in that order.
+//! A release without `depth/` is read as RGB-only: frames have no depth, and depth
+//! evidence says so. A scene without `scene_gt_info.json` has no detection boxes, which
+//! [`BopScene::warnings`] says.
 
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
@@ -31,6 +36,16 @@ pub fn bop_object_name(obj_id: u32) -> String {
 struct CameraEntry {
     #[serde(rename = "cam_K")]
     cam_k: [f64; 9],
+    depth_scale: f64,
+}
+
+/// A BOP dataset's `camera.json`: one camera for every image.
+#[derive(Debug, Clone, Deserialize)]
+struct DatasetCamera {
+    fx: f64,
+    fy: f64,
+    cx: f64,
+    cy: f64,
     depth_scale: f64,
 }
 
@@ -83,8 +98,10 @@ pub struct BopScene {
     gt: BTreeMap<u32, Vec<GtEntry>>,
     gt_info: BTreeMap<u32, Vec<GtInfoEntry>>,
     objects: Vec<ObjectInfo>,
-    models_dir: PathBuf,
+    /// Where models are looked for, in order.
+    model_dirs: Vec<PathBuf>,
     has_depth: bool,
+    warnings: Vec<String>,
 }
 
 fn read_json<T: for<'de> Deserialize<'de>>(path: &Path) -> Result<BTreeMap<u32, T>, DatasetError> {
@@ -108,15 +125,53 @@ fn read_json<T: for<'de> Deserialize<'de>>(path: &Path) -> Result<BTreeMap<u32, 
         .collect()
 }
 
+fn read_dataset_camera(path: &Path) -> Result<DatasetCamera, DatasetError> {
+    let text = std::fs::read_to_string(path).map_err(|e| DatasetError::Io {
+        path: path.to_path_buf(),
+        message: e.to_string(),
+    })?;
+    serde_json::from_str(&text).map_err(|e| DatasetError::Meta {
+        path: path.to_path_buf(),
+        message: format!("not a BOP camera.json: {e}"),
+    })
+}
+
 impl BopScene {
-    /// Opens a scene folder; `models_dir` defaults to `<scene>/../../models`.
+    /// Opens a scene folder; models are looked for in `models_dir` when given, else as
+    /// the module docs say.
     pub fn open(dir: &Path, models_dir: Option<&Path>) -> Result<Self, DatasetError> {
-        let cameras: BTreeMap<u32, CameraEntry> = read_json(&dir.join("scene_camera.json"))?;
         let gt: BTreeMap<u32, Vec<GtEntry>> = read_json(&dir.join("scene_gt.json"))?;
+        let scene_camera = dir.join("scene_camera.json");
+        let dataset_camera = dir.join("..").join("..").join("camera.json");
+        let cameras: BTreeMap<u32, CameraEntry> = if scene_camera.exists() {
+            read_json(&scene_camera)?
+        } else if dataset_camera.exists() {
+            let c = read_dataset_camera(&dataset_camera)?;
+            let entry = CameraEntry {
+                cam_k: [c.fx, 0.0, c.cx, 0.0, c.fy, c.cy, 0.0, 0.0, 1.0],
+                depth_scale: c.depth_scale,
+            };
+            gt.keys().map(|&id| (id, entry.clone())).collect()
+        } else {
+            return Err(DatasetError::Layout {
+                path: scene_camera,
+                message: format!(
+                    "missing, and there is no dataset camera {} either",
+                    dataset_camera.display()
+                ),
+            });
+        };
         let gt_info_path = dir.join("scene_gt_info.json");
+        let mut warnings = Vec::new();
         let gt_info: BTreeMap<u32, Vec<GtInfoEntry>> = if gt_info_path.exists() {
             read_json(&gt_info_path)?
         } else {
+            warnings.push(format!(
+                "{} is missing: the frames have no detection boxes, so the trackers draw \
+                 candidates from the whole image (--detector sim makes boxes from the ground \
+                 truth)",
+                gt_info_path.display()
+            ));
             BTreeMap::new()
         };
         let image_ids: Vec<u32> = cameras.keys().copied().collect();
@@ -147,11 +202,39 @@ impl BopScene {
             gt,
             gt_info,
             objects,
-            models_dir: models_dir
-                .map(Path::to_path_buf)
-                .unwrap_or_else(|| dir.join("..").join("..").join("models")),
+            model_dirs: match models_dir {
+                Some(d) => vec![d.to_path_buf()],
+                None => vec![
+                    dir.join("models"),
+                    dir.to_path_buf(),
+                    dir.join("..").join("..").join("models"),
+                ],
+            },
             has_depth: dir.join("depth").is_dir(),
+            warnings,
         })
+    }
+
+    /// What the scene lacks that changes a run and that a user should hear once (e.g. no
+    /// `scene_gt_info.json`, so no detection boxes), each naming the file.
+    pub fn warnings(&self) -> &[String] {
+        &self.warnings
+    }
+
+    /// The folder the models are in: the first of the candidates holding a model of the
+    /// scene's objects (else the last, the standard layout, which errors then name).
+    fn models_dir(&self) -> &Path {
+        let holds_one = |d: &PathBuf| {
+            self.objects
+                .iter()
+                .any(|o| d.join(format!("{}.ply", o.name)).is_file())
+        };
+        self.model_dirs
+            .iter()
+            .find(|d| holds_one(d))
+            .or(self.model_dirs.last())
+            .map(PathBuf::as_path)
+            .unwrap_or(Path::new("models"))
     }
 
     /// True when the release has depth images.
@@ -162,7 +245,7 @@ impl BopScene {
     /// The entry of `models_info.json` for an object (`obj_NNNNNN`), when the models
     /// folder has that file.
     pub fn model_info(&self, object: &str) -> Result<Option<BopModelInfo>, DatasetError> {
-        let path = self.models_dir.join("models_info.json");
+        let path = self.models_dir().join("models_info.json");
         if !path.exists() {
             return Ok(None);
         }
@@ -172,7 +255,7 @@ impl BopScene {
 
     /// The PLY model file of an object (`obj_NNNNNN`).
     pub fn model_path(&self, object: &str) -> PathBuf {
-        self.models_dir.join(format!("{object}.ply"))
+        self.models_dir().join(format!("{object}.ply"))
     }
 }
 

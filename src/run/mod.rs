@@ -355,8 +355,9 @@ impl<R: RunReport> Run<R> {
         &self.subject
     }
 
-    /// What resolving the spec did that a user should know (e.g. potentials learnt and
-    /// cached).
+    /// What resolving the spec did or found that a user should know once: potentials
+    /// learnt and cached (articulated runs), or what the sequence lacks, e.g. a BOP scene
+    /// without detection boxes (object runs, where each note is a warning).
     pub fn notes(&self) -> &[String] {
         &self.notes
     }

@@ -721,13 +721,19 @@ impl RunSpec {
             depth_evidence,
             learned_evidence: learned,
         };
+        // Missing boxes do not matter when the simulated detector makes them.
+        let notes = if self.detector == DetectorSource::Sim {
+            Vec::new()
+        } else {
+            opened.warnings.clone()
+        };
         Ok(Run::new(
             self.clone(),
             opened.sequence,
             prepare,
             subject,
             trackers,
-            Vec::new(),
+            notes,
         ))
     }
 

@@ -132,6 +132,8 @@ pub struct OpenedSequence {
     pub model_points: Vec<Vec3>,
     /// Its model colours, where the model has them (for the RGB evidence model).
     pub colours: Option<ColourModel>,
+    /// What the sequence lacks that a user should hear once, each naming the file.
+    pub warnings: Vec<String>,
 }
 
 impl OpenedSequence {
@@ -211,6 +213,7 @@ pub fn open_sequence(
             mesh,
             model_points,
             colours,
+            warnings: Vec::new(),
         });
     }
     let dir = Path::new(spec);
@@ -224,6 +227,7 @@ pub fn open_sequence(
             return Err(SessionError::NoDepth(dir.to_path_buf()));
         }
         let ply = load_ply(&scene.model_path(&object), 0.001)?;
+        let warnings = scene.warnings().to_vec();
         // BOP evaluates ADD on the model's vertices.
         let model_points = ply.mesh.positions.clone();
         let colours = ply
@@ -236,6 +240,7 @@ pub fn open_sequence(
             mesh: ply.mesh,
             model_points,
             colours,
+            warnings,
         });
     }
     if let Some(e) = folder_of_scenes(dir) {
@@ -254,6 +259,7 @@ pub fn open_sequence(
         mesh,
         model_points,
         colours: None,
+        warnings: Vec::new(),
     })
 }
 

@@ -22,6 +22,8 @@ pub struct MergeSummary {
     pub written: Vec<PathBuf>,
     /// The text of `table.md`.
     pub table: String,
+    /// The distinct warnings of the merged jobs' sequences (also in `table.md`).
+    pub warnings: Vec<String>,
 }
 
 /// Reads the plan and every job result in `dir` and writes, for the 6D trackers,
@@ -57,6 +59,11 @@ pub fn merge(dir: &Path) -> Result<MergeSummary, SweepError> {
             continue;
         }
         summary.merged += 1;
+        for w in result.warnings {
+            if !summary.warnings.contains(&w) {
+                summary.warnings.push(w);
+            }
+        }
         if let Some(m) = result.object {
             object.push((job.id, result.occluded, m));
         }
@@ -75,6 +82,12 @@ pub fn merge(dir: &Path) -> Result<MergeSummary, SweepError> {
             "results_articulated.csv"
         };
         table.push_str(&robot_outputs(dir, &robot, csv_name, &mut summary.written)?);
+    }
+    if !summary.warnings.is_empty() {
+        table.push_str("\n## Warnings\n\n");
+        for w in &summary.warnings {
+            table.push_str(&format!("- {w}\n"));
+        }
     }
     if !summary.missing.is_empty() || !summary.failed.is_empty() {
         table.push_str(&format!(

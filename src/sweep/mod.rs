@@ -352,6 +352,9 @@ pub struct JobResult {
     pub object: Option<TrackerMetrics>,
     /// An articulated tracker's metrics.
     pub robot: Option<BpMetrics>,
+    /// What its sequence lacks ([`Run::notes`](crate::run::Run::notes) of a 6D run).
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub warnings: Vec<String>,
 }
 
 impl JobResult {
@@ -438,6 +441,7 @@ pub fn run_job(job: &Job, options: &JobOptions) -> Option<JobResult> {
         error: None,
         object: None,
         robot: None,
+        warnings: Vec::new(),
     };
     let label = format!(
         "job {} {} {}",
@@ -449,6 +453,7 @@ pub fn run_job(job: &Job, options: &JobOptions) -> Option<JobResult> {
     match job.run.open() {
         Err(e) => result.error = Some(e.to_string()),
         Ok(AnyRun::Object(mut run)) => {
+            result.warnings = run.notes().to_vec();
             let mut metrics = ObjectMetrics::new(run.info(), &run.subject().object);
             (stopped, result.error) = run_to_end(&mut run, &mut metrics, options, &label);
             result.object = metrics.finish().into_iter().next();
