@@ -75,6 +75,63 @@ pub struct TrackerConfig {
     /// The rotation grid and the likelihood of the template codebook (used by
     /// `candidate.rotations = "codebook"`) and the PoseRBPF baselines' parameters.
     pub rbpf: RbpfParams,
+    /// How the particle filters form their pose estimate.
+    pub estimate: EstimateParams,
+}
+
+/// How a particle filter's pose estimate is formed from its weighted particles.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum EstimateKind {
+    /// The weighted mean over every particle (translation mean, Markley rotation mean),
+    /// as PoseRBPF forms its translation.
+    #[default]
+    Mean,
+    /// The weighted mean of the heaviest cluster of particles
+    /// ([`heaviest_cluster_mean`](crate::geometry::heaviest_cluster_mean)): does not mix
+    /// a flipped mode, or fresh candidates, with the belief.
+    Mode,
+}
+
+/// The estimate of the particle filters (`[estimate]` in TOML).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct EstimateParams {
+    /// `mean` or `mode`.
+    pub kind: EstimateKind,
+    /// `mode`: the largest translation from a cluster's seed, metres.
+    pub cluster_m: f32,
+    /// `mode`: the largest rotation from a cluster's seed, radians.
+    pub cluster_rad: f32,
+}
+
+impl Default for EstimateParams {
+    fn default() -> Self {
+        Self {
+            kind: EstimateKind::Mean,
+            cluster_m: 0.03,
+            cluster_rad: 0.35,
+        }
+    }
+}
+
+impl EstimateParams {
+    /// The estimate of `poses` weighted by `weights` (`None` when no weight is positive).
+    pub fn of(
+        &self,
+        poses: &[crate::geometry::Pose],
+        weights: &[f64],
+    ) -> Option<crate::geometry::Pose> {
+        match self.kind {
+            EstimateKind::Mean => crate::geometry::average_poses(poses, weights),
+            EstimateKind::Mode => crate::geometry::heaviest_cluster_mean(
+                poses,
+                weights,
+                self.cluster_m,
+                self.cluster_rad,
+            ),
+        }
+    }
 }
 
 impl Default for TrackerConfig {
@@ -86,6 +143,7 @@ impl Default for TrackerConfig {
             motion: MotionConfig::default(),
             candidate: BoxCandidateParams::default(),
             rbpf: RbpfParams::default(),
+            estimate: EstimateParams::default(),
         }
     }
 }
@@ -180,6 +238,15 @@ impl TrackerConfig {
                 "candidate.box_scale".into(),
                 format!("must be in (0, 1], got {}", c.box_scale),
             ));
+        }
+        let e = &self.estimate;
+        for (key, v) in [("cluster_m", e.cluster_m), ("cluster_rad", e.cluster_rad)] {
+            if !(v.is_finite() && v > 0.0) {
+                return Err((
+                    format!("estimate.{key}"),
+                    format!("must be a finite number > 0, got {v}"),
+                ));
+            }
         }
         Ok(())
     }

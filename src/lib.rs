@@ -27,7 +27,7 @@ pub mod run;
 pub mod session;
 pub mod sweep;
 
-pub use config::{ConfigError, TrackerConfig};
+pub use config::{ConfigError, EstimateKind, EstimateParams, TrackerConfig};
 pub use evidence::{Evidence, EvidenceModel};
 pub use filter::{ParticleFilter, StepReport};
 pub use geometry::{PinholeCamera, Pose};

@@ -31,9 +31,14 @@ fn a_full_file_sets_every_part() {
         [candidate]
         depth_source = "uniform"
         min_depth_m = 0.4
+        [estimate]
+        kind = "mode"
+        cluster_m = 0.05
         "#,
     )
     .expect("valid");
+    assert_eq!(config.estimate.kind, beliefscope::EstimateKind::Mode);
+    assert_eq!(config.estimate.cluster_m, 0.05);
     assert_eq!(config.particles, 50);
     assert_eq!(config.resampling, ResamplingScheme::Residual);
     assert_eq!(config.rule, RuleConfig::Srl(SrlParams { beta: 0.25 }));
@@ -105,6 +110,7 @@ fn out_of_range_values_are_named() {
             "[rule]\nname = \"e2e\"\nrotation_sigma_rad = nan\n",
             "rule.rotation_sigma_rad",
         ),
+        ("[estimate]\ncluster_rad = 0.0\n", "estimate.cluster_rad"),
     ] {
         let msg = error_text(text);
         assert!(msg.contains(&format!("`{key}`")), "{text:?} gave: {msg}");

@@ -13,7 +13,7 @@ use super::{
 use crate::config::TrackerConfig;
 use crate::dataset::Frame;
 use crate::evidence::{Evidence, EvidenceError, EvidenceModel};
-use crate::geometry::{Pose, average_poses};
+use crate::geometry::Pose;
 
 /// A failure of a filter step. The filter's particle set is left as it was before the
 /// failing step.
@@ -443,7 +443,11 @@ impl ParticleFilter {
                 if w > bw { (i, w) } else { (bi, bw) }
             })
             .0;
-        let estimate = average_poses(&self.poses, &self.weights).unwrap_or(self.poses[best_index]);
+        let estimate = self
+            .config
+            .estimate
+            .of(&self.poses, &self.weights)
+            .unwrap_or(self.poses[best_index]);
 
         std::mem::swap(&mut self.particles, &mut self.next);
         self.evidence.clear();

@@ -15,5 +15,5 @@ mod so3;
 
 pub use camera::{BoxPx, PinholeCamera};
 pub use normal::{NormalSampler, standard_normal, standard_normal_pair, standard_normal6};
-pub use pose::{Pose, average_poses};
+pub use pose::{Pose, average_poses, heaviest_cluster_mean};
 pub use so3::{gaussian_rotation, so3_exp, so3_log, uniform_rotation};

@@ -154,6 +154,60 @@ impl std::ops::Mul for Pose {
     }
 }
 
+/// The mean of the heaviest cluster of weighted poses: a mode-seeking estimate. Clusters
+/// are grown greedily from the heaviest pose not yet taken, each taking the untaken poses
+/// within `radius_m` and `angle_rad` of its seed; the cluster of largest total weight
+/// wins (the first on ties) and its [`average_poses`] is returned. Unlike the mean over
+/// every pose it does not mix two modes (a flipped hypothesis and the right one) into a
+/// pose between them. Non-positive and non-finite weights are ignored; `None` when no
+/// weight is positive.
+pub fn heaviest_cluster_mean(
+    poses: &[Pose],
+    weights: &[f64],
+    radius_m: f32,
+    angle_rad: f32,
+) -> Option<Pose> {
+    let valid = |w: f64| w > 0.0 && w.is_finite();
+    let mut order: Vec<usize> = (0..poses.len().min(weights.len()))
+        .filter(|&i| valid(weights[i]))
+        .collect();
+    // Heaviest first; equal weights by index, so the result does not depend on sorting.
+    order.sort_by(|&a, &b| weights[b].total_cmp(&weights[a]).then(a.cmp(&b)));
+    let mut taken = vec![false; poses.len()];
+    let mut left: f64 = order.iter().map(|&i| weights[i]).sum();
+    let mut best: Option<(f64, Vec<usize>)> = None;
+    let mut members = Vec::new();
+    for &seed in &order {
+        if taken[seed] {
+            continue;
+        }
+        // No cluster of what is left can outweigh the best one.
+        if best.as_ref().is_some_and(|(w, _)| *w >= left) {
+            break;
+        }
+        members.clear();
+        let centre = poses[seed];
+        let mut total = 0.0;
+        for &j in &order {
+            if !taken[j]
+                && poses[j].translation.distance(centre.translation) <= radius_m
+                && poses[j].rotation.angle_between(centre.rotation) <= angle_rad
+            {
+                taken[j] = true;
+                members.push(j);
+                total += weights[j];
+            }
+        }
+        left -= total;
+        if best.as_ref().is_none_or(|(w, _)| total > *w) {
+            best = Some((total, members.clone()));
+        }
+    }
+    let (_, members) = best?;
+    let (p, w): (Vec<Pose>, Vec<f64>) = members.iter().map(|&i| (poses[i], weights[i])).unzip();
+    average_poses(&p, &w)
+}
+
 /// The weighted mean of poses on SE(3): the weighted mean of translations, and for the
 /// rotation the eigenvector of `Σ wᵢ qᵢ qᵢᵀ` with the largest eigenvalue (Markley et al.,
 /// "Averaging quaternions", 2007), which is sign-invariant and exact for any spread.
@@ -318,5 +372,65 @@ mod tests {
     fn average_with_no_positive_weight_is_none() {
         let p = Pose::IDENTITY;
         assert!(average_poses(&[p, p], &[0.0, f64::NAN]).is_none());
+        assert!(heaviest_cluster_mean(&[p, p], &[0.0, f64::NAN], 0.03, 0.35).is_none());
+    }
+
+    #[test]
+    fn the_heaviest_cluster_does_not_mix_a_second_mode_in() {
+        // 12 particles around the truth (total weight 0.6), 8 around a second hypothesis
+        // 6 cm away and turned a quarter about x (0.4), as fresh candidates elsewhere: the
+        // mean over all lies between the modes; the cluster mean is the truth's.
+        let truth = Pose::new(
+            Quat::from_rotation_y(0.4) * Quat::from_rotation_z(0.3),
+            Vec3::new(0.1, -0.05, 0.8),
+        );
+        let flipped = Pose::new(
+            truth.rotation * Quat::from_rotation_x(std::f32::consts::FRAC_PI_2),
+            truth.translation + Vec3::new(0.06, 0.0, 0.0),
+        );
+        let jitter = |k: usize| {
+            let a = 0.0008 * (k as f32 - 10.0);
+            Pose::new(
+                Quat::from_rotation_z(a * 5.0) * Quat::from_rotation_x(-a * 3.0),
+                Vec3::new(a, -a, 0.5 * a),
+            )
+        };
+        let mut poses = Vec::new();
+        let mut weights = Vec::new();
+        for k in 0..20 {
+            let (base, w) = if k % 5 < 3 {
+                (truth, 0.05)
+            } else {
+                (flipped, 0.05)
+            };
+            let j = jitter(k);
+            poses.push(Pose::new(
+                j.rotation * base.rotation,
+                base.translation + j.translation,
+            ));
+            weights.push(w);
+        }
+        let near: Vec<usize> = (0..20).filter(|k| k % 5 < 3).collect();
+        assert_eq!(near.len(), 12);
+        let mean = average_poses(&poses, &weights).expect("weights");
+        let mode = heaviest_cluster_mean(&poses, &weights, 0.03, 0.35).expect("weights");
+        assert!(mean.rotation.angle_between(truth.rotation) > 0.2);
+        assert!(mean.translation.distance(truth.translation) > 0.02);
+        assert!(mode.rotation.angle_between(truth.rotation) < 0.05);
+        assert!(mode.translation.distance(truth.translation) < 0.005);
+        let (p, w): (Vec<Pose>, Vec<f64>) = near.iter().map(|&k| (poses[k], weights[k])).unzip();
+        assert_eq!(
+            Some(mode),
+            average_poses(&p, &w),
+            "the mean of exactly the 12"
+        );
+        // Heavier second particles: that cluster wins.
+        for (k, w) in weights.iter_mut().enumerate() {
+            if k % 5 >= 3 {
+                *w = 0.1;
+            }
+        }
+        let mode = heaviest_cluster_mean(&poses, &weights, 0.03, 0.35).expect("weights");
+        assert!(mode.rotation.angle_between(flipped.rotation) < 0.05);
     }
 }
