@@ -205,6 +205,7 @@ impl TrackerConfig {
         }
         self.rule.validate()?;
         self.motion.validate()?;
+        self.rbpf.validate()?;
         let c = &self.candidate;
         let finite_non_negative = |key: &str, v: f64| {
             if v.is_finite() && v >= 0.0 {

@@ -100,6 +100,8 @@ pub struct BopScene {
     objects: Vec<ObjectInfo>,
     /// Where models are looked for, in order.
     model_dirs: Vec<PathBuf>,
+    /// The file the cameras came from (`scene_camera.json` or the dataset's `camera.json`).
+    camera_file: PathBuf,
     has_depth: bool,
     warnings: Vec<String>,
 }
@@ -143,6 +145,11 @@ impl BopScene {
         let gt: BTreeMap<u32, Vec<GtEntry>> = read_json(&dir.join("scene_gt.json"))?;
         let scene_camera = dir.join("scene_camera.json");
         let dataset_camera = dir.join("..").join("..").join("camera.json");
+        let camera_file = if scene_camera.exists() {
+            scene_camera.clone()
+        } else {
+            dataset_camera.clone()
+        };
         let cameras: BTreeMap<u32, CameraEntry> = if scene_camera.exists() {
             read_json(&scene_camera)?
         } else if dataset_camera.exists() {
@@ -211,6 +218,7 @@ impl BopScene {
                 ],
             },
             has_depth: dir.join("depth").is_dir(),
+            camera_file,
             warnings,
         })
     }
@@ -292,6 +300,22 @@ impl Sequence for BopScene {
             width: rgb.width,
             height: rgb.height,
         };
+        // In single precision, as the camera holds them (1e39 is finite only in `f64`).
+        if ![camera.fx, camera.fy, camera.cx, camera.cy]
+            .iter()
+            .all(|v| v.is_finite())
+            || camera.fx <= 0.0
+            || camera.fy <= 0.0
+        {
+            return Err(DatasetError::Meta {
+                path: self.camera_file.clone(),
+                message: format!(
+                    "image {id}: the camera has focal lengths {} and {} and principal point \
+                     ({}, {}); expected finite numbers and positive focal lengths",
+                    camera.fx, camera.fy, camera.cx, camera.cy
+                ),
+            });
+        }
         let depth = if self.has_depth {
             // Metres = value · depth_scale / 1000.
             let factor = (1000.0 / cam.depth_scale) as f32;
@@ -311,16 +335,6 @@ impl Sequence for BopScene {
         let mut labels = vec![0u16; rgb.width as usize * rgb.height as usize];
         let mut have_masks = false;
         for (k, g) in gts.iter().enumerate() {
-            if g.cam_r_m2c
-                .iter()
-                .chain(&g.cam_t_m2c)
-                .any(|v| !v.is_finite())
-            {
-                return Err(DatasetError::Meta {
-                    path: gt_path(),
-                    message: format!("image {id}, object {k}: pose is not finite"),
-                });
-            }
             let r = g.cam_r_m2c.map(|v| v as f32);
             // Row-major: row i is r[3i..3i+3]; glam takes columns.
             let rotation = Mat3::from_cols(
@@ -328,28 +342,36 @@ impl Sequence for BopScene {
                 Vec3::new(r[1], r[4], r[7]),
                 Vec3::new(r[2], r[5], r[8]),
             );
-            let det = rotation.determinant();
-            if (det - 1.0).abs() > 0.01 {
-                return Err(DatasetError::Meta {
-                    path: gt_path(),
-                    message: format!("image {id}, object {k}: rotation has determinant {det}"),
-                });
-            }
             let t = Vec3::new(
                 g.cam_t_m2c[0] as f32,
                 g.cam_t_m2c[1] as f32,
                 g.cam_t_m2c[2] as f32,
             ) * 0.001;
+            let pose =
+                Pose::from_rigid_parts(rotation, t, 0.01).map_err(|e| DatasetError::Meta {
+                    path: gt_path(),
+                    message: format!("image {id}, object {k}: pose is {e}"),
+                })?;
             let object = bop_object_name(g.obj_id);
             ground_truth.push(ObjectPose {
                 object: object.clone(),
-                camera_from_object: Pose::from_rotation_matrix(rotation, t),
+                camera_from_object: pose,
             });
             if let Some(info) = infos.get(k)
                 && info.bbox_visib[2] > 0.0
                 && info.bbox_visib[3] > 0.0
             {
                 let [x, y, w, h] = info.bbox_visib.map(|v| v as f32);
+                if ![x, y, w, h].iter().all(|v| v.is_finite()) {
+                    return Err(DatasetError::Meta {
+                        path: self.dir.join("scene_gt_info.json"),
+                        message: format!(
+                            "image {id}, object {k}: `bbox_visib` {:?} is not finite in \
+                             single precision",
+                            info.bbox_visib
+                        ),
+                    });
+                }
                 detections.push(Detection {
                     object,
                     bbox: BoxPx::new(x - 0.5, y - 0.5, x + w - 0.5, y + h - 0.5),

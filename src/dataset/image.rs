@@ -81,9 +81,27 @@ fn decode_png(path: &Path) -> Result<Decoded, ImageError> {
         path: path.to_path_buf(),
         message: e.to_string(),
     };
+    let file_len = file.metadata().map(|m| m.len()).unwrap_or(u64::MAX);
     let mut decoder = png::Decoder::new(std::io::BufReader::new(file));
     decoder.set_transformations(png::Transformations::EXPAND);
     let mut reader = decoder.read_info().map_err(decode_error)?;
+    // Deflate expands at most 1032:1, so a header that claims more image data than the
+    // file can hold is corrupt: an error before the decoded image is allocated.
+    let info = reader.info();
+    let bits_per_row = u128::from(info.width)
+        * info.color_type.samples() as u128
+        * u128::from(info.bit_depth as u8);
+    let raw_bytes = u128::from(info.height) * (bits_per_row.div_ceil(8) + 1);
+    if raw_bytes > 1032 * u128::from(file_len) {
+        return Err(ImageError::Format {
+            path: path.to_path_buf(),
+            message: format!(
+                "the header claims {}×{} pixels ({raw_bytes} bytes of image data), more than \
+                 a file of {file_len} bytes can hold",
+                info.width, info.height
+            ),
+        });
+    }
     let size = reader
         .output_buffer_size()
         .ok_or_else(|| ImageError::Format {

@@ -11,7 +11,7 @@
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 
-use glam::{Mat4, Quat, Vec3};
+use glam::{Mat3, Quat, Vec3};
 use rand::SeedableRng;
 use rand_xoshiro::Xoshiro256PlusPlus;
 use serde::{Deserialize, Serialize};
@@ -99,19 +99,16 @@ fn pose_to_rows(p: &Pose) -> [[f64; 4]; 4] {
     rows
 }
 
-fn rows_to_pose(rows: &[[f64; 4]; 4], path: &Path) -> Result<Pose, DatasetError> {
-    let mut cols = [0f32; 16];
-    for r in 0..4 {
-        for c in 0..4 {
-            cols[c * 4 + r] = rows[r][c] as f32;
-        }
-    }
-    let m = Mat4::from_cols_array(&cols);
-    let (scale, rotation, translation) = m.to_scale_rotation_translation();
-    if !m.is_finite() || (scale - Vec3::ONE).abs().max_element() > 1e-3 {
-        return Err(meta(path, "a link pose is not a finite rigid transform"));
-    }
-    Ok(Pose::new(rotation.normalize(), translation))
+fn rows_to_pose(name: &str, rows: &[[f64; 4]; 4], path: &Path) -> Result<Pose, DatasetError> {
+    let at = |r: usize, c: usize| rows[r][c] as f32;
+    let rotation = Mat3::from_cols(
+        Vec3::new(at(0, 0), at(1, 0), at(2, 0)),
+        Vec3::new(at(0, 1), at(1, 1), at(2, 1)),
+        Vec3::new(at(0, 2), at(1, 2), at(2, 2)),
+    );
+    let translation = Vec3::new(at(0, 3), at(1, 3), at(2, 3));
+    Pose::from_rigid_parts(rotation, translation, 1e-3)
+        .map_err(|e| meta(path, format!("link `{name}`: pose is {e}")))
 }
 
 /// Writes a minimal NPY file (version 1.0) of `u8` values with shape `(h, w)`.
@@ -178,7 +175,8 @@ pub fn read_npy_u8(path: &Path) -> Result<(u32, u32, Vec<u8>), DatasetError> {
         ));
     };
     let data = &bytes[start + header_len..];
-    if data.len() != (w * h) as usize {
+    // In 64 bits: `w × h` of two `u32`s cannot overflow there.
+    if data.len() as u64 != u64::from(w) * u64::from(h) {
         return Err(meta(
             path,
             format!("{} bytes of data for shape ({h}, {w})", data.len()),
@@ -271,7 +269,7 @@ impl LumberSequence {
             .map(|(name, rows)| {
                 Ok(ObjectPose {
                     object: name.clone(),
-                    camera_from_object: rows_to_pose(rows, &path)?,
+                    camera_from_object: rows_to_pose(name, rows, &path)?,
                 })
             })
             .collect()

@@ -204,37 +204,18 @@ pub fn read_meta(path: &Path) -> Result<YcbMeta, DatasetError> {
         path: path.to_path_buf(),
         message,
     };
-    let file = std::fs::File::open(path).map_err(|e| DatasetError::Io {
+    let bytes = std::fs::read(path).map_err(|e| DatasetError::Io {
         path: path.to_path_buf(),
         message: e.to_string(),
     })?;
-    let mat = matfile::MatFile::parse(std::io::BufReader::new(file))
-        .map_err(|e| meta_error(format!("not a readable MATLAB 5 file: {e:?}")))?;
+    let arrays = super::mat::read_mat(&bytes)
+        .map_err(|e| meta_error(format!("not a readable MATLAB 5 file: {e}")))?;
     let doubles = |name: &str| -> Result<(Vec<usize>, Vec<f64>), DatasetError> {
-        let array = mat
-            .find_by_name(name)
-            .ok_or_else(|| meta_error(format!("no `{name}` variable")))?;
-        let values: Vec<f64> = match array.data() {
-            matfile::NumericData::Double { real, .. } => real.clone(),
-            matfile::NumericData::Single { real, .. } => {
-                real.iter().map(|&v| f64::from(v)).collect()
-            }
-            matfile::NumericData::UInt8 { real, .. } => {
-                real.iter().map(|&v| f64::from(v)).collect()
-            }
-            matfile::NumericData::Int32 { real, .. } => {
-                real.iter().map(|&v| f64::from(v)).collect()
-            }
-            matfile::NumericData::UInt16 { real, .. } => {
-                real.iter().map(|&v| f64::from(v)).collect()
-            }
-            _ => {
-                return Err(meta_error(format!(
-                    "`{name}` has an unsupported numeric type"
-                )));
-            }
-        };
-        Ok((array.size().clone(), values))
+        arrays
+            .iter()
+            .find(|a| a.name == name)
+            .map(|a| (a.dims.clone(), a.values.clone()))
+            .ok_or_else(|| meta_error(format!("no `{name}` variable")))
     };
     let (k_size, k) = doubles("intrinsic_matrix")?;
     if k_size != [3, 3] || k.iter().any(|v| !v.is_finite()) {
@@ -244,6 +225,11 @@ pub fn read_meta(path: &Path) -> Result<YcbMeta, DatasetError> {
     }
     // Column-major: K[r][c] = k[r + 3c].
     let intrinsics = [k[0] as f32, k[4] as f32, k[6] as f32, k[7] as f32];
+    if !intrinsics.iter().all(|v| v.is_finite()) {
+        return Err(meta_error(format!(
+            "`intrinsic_matrix` {intrinsics:?} is not finite in single precision"
+        )));
+    }
     if intrinsics[0] <= 0.0 || intrinsics[1] <= 0.0 {
         return Err(meta_error(format!(
             "focal lengths {} and {} are not positive",
@@ -286,17 +272,10 @@ pub fn read_meta(path: &Path) -> Result<YcbMeta, DatasetError> {
             Vec3::new(at(0, 1), at(1, 1), at(2, 1)),
             Vec3::new(at(0, 2), at(1, 2), at(2, 2)),
         );
-        let det = rotation.determinant();
-        if (det - 1.0).abs() > 0.01 {
-            return Err(meta_error(format!(
-                "pose {k}: rotation has determinant {det}, not 1"
-            )));
-        }
         let translation = Vec3::new(at(0, 3), at(1, 3), at(2, 3));
-        poses.push((
-            class as u16,
-            Pose::from_rotation_matrix(rotation, translation),
-        ));
+        let pose = Pose::from_rigid_parts(rotation, translation, 0.01)
+            .map_err(|e| meta_error(format!("pose {k} (class {class}) is {e}")))?;
+        poses.push((class as u16, pose));
     }
     Ok(YcbMeta {
         intrinsics,

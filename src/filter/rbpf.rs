@@ -111,6 +111,37 @@ impl Default for RbpfParams {
     }
 }
 
+impl RbpfParams {
+    /// Checks the parameters read from a config: every length, σ and spread a finite
+    /// number ≥ 0 (NaN would reach every particle), `blur` in `[0, 1]`. On failure returns
+    /// the key (`rbpf.…`) and what is wrong.
+    pub fn validate(&self) -> Result<(), (String, String)> {
+        for (key, v) in [
+            ("tolerance_m", self.tolerance_m),
+            ("sigma", self.sigma),
+            ("pixel_sigma", self.pixel_sigma),
+            ("depth_sigma_m", self.depth_sigma_m),
+            ("init_pixel_spread", self.init_pixel_spread),
+            ("init_depth_spread_m", self.init_depth_spread_m),
+            ("surface_to_center_m", self.surface_to_center_m),
+        ] {
+            if !(v.is_finite() && v >= 0.0) {
+                return Err((
+                    format!("rbpf.{key}"),
+                    format!("must be a finite number ≥ 0, got {v}"),
+                ));
+            }
+        }
+        if !(0.0..=1.0).contains(&self.blur) {
+            return Err((
+                "rbpf.blur".into(),
+                format!("must be in [0, 1], got {}", self.blur),
+            ));
+        }
+        Ok(())
+    }
+}
+
 /// What a frame is scored on.
 enum Observation<'a> {
     Depth(&'a DepthImage),

@@ -98,6 +98,31 @@ impl Pose {
         Pose::new(Quat::from_mat3(&rotation).normalize(), translation)
     }
 
+    /// A pose from a rotation matrix and a translation as a file gives them, checked: every
+    /// entry finite, the columns orthonormal and the determinant 1, each within
+    /// `tolerance`. A shear or scaling of determinant 1 is no rotation: its quaternion
+    /// would be meaningless, or NaN. The error (`not finite`, `not rigid: …`) is worded to
+    /// follow "pose … is".
+    pub fn from_rigid_parts(
+        rotation: Mat3,
+        translation: Vec3,
+        tolerance: f32,
+    ) -> Result<Pose, String> {
+        if !(rotation.is_finite() && translation.is_finite()) {
+            return Err("not finite".into());
+        }
+        let gram = (rotation.transpose() * rotation - Mat3::IDENTITY).to_cols_array();
+        let off = gram.iter().fold(0.0f32, |m, v| m.max(v.abs()));
+        let det = rotation.determinant();
+        if off > tolerance || (det - 1.0).abs() > tolerance {
+            return Err(format!(
+                "not rigid: the rotation has determinant {det} and its columns are off \
+                 orthonormal by {off}"
+            ));
+        }
+        Ok(Pose::from_rotation_matrix(rotation, translation))
+    }
+
     /// True when every component is finite.
     pub fn is_finite(&self) -> bool {
         self.rotation.is_finite() && self.translation.is_finite()

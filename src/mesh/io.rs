@@ -16,7 +16,20 @@ pub fn load_obj(path: &Path) -> Result<TriangleMesh, MeshError> {
         ignore_points: true,
         ignore_lines: true,
     };
-    let (models, _materials) = tobj::load_obj(path, &options).map_err(|e| MeshError::Read {
+    let text = std::fs::read_to_string(path).map_err(|e| MeshError::Read {
+        path: path.to_path_buf(),
+        message: e.to_string(),
+    })?;
+    check_obj_indices(&text).map_err(|message| MeshError::Invalid {
+        path: path.to_path_buf(),
+        message,
+    })?;
+    // Material libraries are ignored, so they are never opened: an `mtllib` line could
+    // name any file (`/dev/zero` would be read without end).
+    let (models, _materials) = tobj::load_obj_buf(&mut text.as_bytes(), &options, |_| {
+        Err(tobj::LoadError::OpenFileFailed)
+    })
+    .map_err(|e| MeshError::Read {
         path: path.to_path_buf(),
         message: e.to_string(),
     })?;
@@ -55,6 +68,64 @@ pub fn load_obj(path: &Path) -> Result<TriangleMesh, MeshError> {
         });
     }
     Ok(mesh)
+}
+
+/// Checks the indices of the face and line records, which `tobj` resolves unchecked: a
+/// relative index reaching before the first record, or an absolute one past the last,
+/// wraps or overflows there. Indices are 1-based; negative ones count back from the
+/// records read so far.
+fn check_obj_indices(text: &str) -> Result<(), String> {
+    const KINDS: [&str; 3] = ["vertex", "texture coordinate", "normal"];
+    let mut total = [0usize; 3];
+    for line in text.lines() {
+        match line.split_whitespace().next() {
+            Some("v") => total[0] += 1,
+            Some("vt") => total[1] += 1,
+            Some("vn") => total[2] += 1,
+            _ => {}
+        }
+    }
+    let mut seen = [0usize; 3];
+    for (line_no, line) in text.lines().enumerate() {
+        let mut words = line.split_whitespace();
+        match words.next() {
+            Some("v") => seen[0] += 1,
+            Some("vt") => seen[1] += 1,
+            Some("vn") => seen[2] += 1,
+            Some("f" | "l") => {
+                for word in words {
+                    for (k, part) in word.split('/').enumerate().take(3) {
+                        // Empty parts (`1//2`) and unparsable ones are tobj's to report;
+                        // without any texture coordinates or normals it ignores their
+                        // indices.
+                        let Ok(i) = part.parse::<i64>() else {
+                            continue;
+                        };
+                        if k > 0 && total[k] == 0 {
+                            continue;
+                        }
+                        let ok = match i {
+                            0 => false,
+                            i if i < 0 => i.unsigned_abs() <= seen[k] as u64,
+                            i => i.unsigned_abs() <= total[k] as u64,
+                        };
+                        if !ok {
+                            return Err(format!(
+                                "line {}: {} index {i} is out of range ({} in the file, {} \
+                                 before this line)",
+                                line_no + 1,
+                                KINDS[k],
+                                total[k],
+                                seen[k]
+                            ));
+                        }
+                    }
+                }
+            }
+            _ => {}
+        }
+    }
+    Ok(())
 }
 
 /// Loads a YCB-Video `points.xyz` file: one `x y z` point per line, metres, object frame.

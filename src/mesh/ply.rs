@@ -148,6 +148,24 @@ pub fn load_ply(path: &Path, scale: f32) -> Result<PlyMesh, MeshError> {
     reader
         .read_to_end(&mut rest)
         .map_err(|e| invalid(format!("body: {e}")))?;
+    // Every entry of an element with properties takes at least one byte of the body, so
+    // more entries than bytes is a corrupt header; the bound also keeps an element without
+    // properties (whose entries take nothing) from looping or allocating without end.
+    let entries = elements
+        .iter()
+        .try_fold(0usize, |sum, e| sum.checked_add(e.count));
+    if entries.is_none_or(|n| n > rest.len()) {
+        let claims: Vec<String> = elements
+            .iter()
+            .map(|e| format!("{} {}", e.count, e.name))
+            .collect();
+        return Err(invalid(format!(
+            "the header claims {} entries, more than the body's {} bytes can hold",
+            claims.join(" + "),
+            rest.len()
+        )));
+    }
+    let body_len = rest.len();
     let text;
     let mut tokens: Box<dyn Iterator<Item = &str>> = if binary {
         Box::new(std::iter::empty())
@@ -196,14 +214,31 @@ pub fn load_ply(path: &Path, scale: f32) -> Result<PlyMesh, MeshError> {
                         }
                     }
                     Property::List(name, count, item) => {
-                        let n = next(*count, &mut tokens)? as usize;
+                        let c = next(*count, &mut tokens)?;
+                        // Each item takes at least one byte, so a count past the body's
+                        // length is corrupt (and must not size an allocation).
+                        if !(c >= 0.0 && c.fract() == 0.0 && c <= body_len as f64) {
+                            return Err(invalid(format!(
+                                "a `{name}` list claims {c} items, but the body has \
+                                 {body_len} bytes"
+                            )));
+                        }
+                        let n = c as usize;
+                        let indices = element.name == "face"
+                            && (name == "vertex_indices" || name == "vertex_index");
                         let mut corners = Vec::with_capacity(n);
                         for _ in 0..n {
-                            corners.push(next(*item, &mut tokens)? as u32);
+                            let v = next(*item, &mut tokens)?;
+                            if indices
+                                && !(v >= 0.0 && v.fract() == 0.0 && v <= f64::from(u32::MAX))
+                            {
+                                return Err(invalid(format!(
+                                    "a face lists {v}, not a vertex index"
+                                )));
+                            }
+                            corners.push(v as u32);
                         }
-                        if element.name == "face"
-                            && (name == "vertex_indices" || name == "vertex_index")
-                        {
+                        if indices {
                             for k in 1..n.saturating_sub(1) {
                                 triangles.push([corners[0], corners[k], corners[k + 1]]);
                             }
