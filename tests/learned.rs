@@ -469,3 +469,97 @@ fn a_colour_image_that_does_not_fit_its_camera_is_an_error_not_a_panic() {
         "{err}"
     );
 }
+
+#[test]
+fn fine_tuning_starts_from_the_given_weights_and_fits_the_object_better() {
+    let dir = common::scratch("learned-finetune");
+    // An object-agnostic start, a few steps on the training shapes.
+    let base = TrainSpec {
+        steps: 60,
+        ..tiny()
+    };
+    let start = dir.join("start.bsw");
+    one_thread(|| train_to(&base, &start, None)).expect("train the start");
+    let start_weights = Weights::load(&start, ModelKind::ChpfDoubt, Mode::Rgbd).unwrap();
+    // One object, a torus (never among the training shapes), as a mesh file.
+    let object = dir.join("torus.obj");
+    beliefscope::mesh::write_obj(
+        &object,
+        &beliefscope::mesh::builtin::torus(0.05, 0.018, 32, 16),
+    )
+    .unwrap();
+    let object_pairs = PairGenerator::new(PairSpec {
+        seed: 4242,
+        mode: Mode::Rgbd,
+        shapes: ShapeSet::Files,
+        mesh_files: vec![object.clone()],
+        frame_px: 32,
+        ..PairSpec::default()
+    })
+    .unwrap();
+    let (inputs, labels, _) = batch_of(&object_pairs, 0..128, 16).unwrap();
+    let (before, _) = evaluate(&start_weights, &inputs, &labels).unwrap();
+    let tune = |steps: usize, learning_rate: f64, out: &Path| {
+        let spec = TrainSpec {
+            steps,
+            learning_rate,
+            seed: 9,
+            shapes: ShapeSet::Files,
+            mesh_files: vec![object.clone()],
+            init: Some(start.clone()),
+            validate_every: steps,
+            ..tiny()
+        };
+        one_thread(|| train_to(&spec, out, None)).expect("fine-tune");
+        Weights::load(out, ModelKind::ChpfDoubt, Mode::Rgbd).unwrap()
+    };
+    // A step of no size keeps the start's weights: training began from them.
+    let kept = tune(1, 1e-30, &dir.join("kept.bsw"));
+    for (a, b) in kept.tensors.iter().zip(&start_weights.tensors) {
+        assert_eq!(a.name, b.name);
+        assert!(
+            a.values
+                .iter()
+                .zip(&b.values)
+                .all(|(x, y)| (x - y).abs() < 1e-6),
+            "{} moved",
+            a.name
+        );
+    }
+    // Fine-tuned on the torus, the loss on the torus' own (other-seed) pairs falls.
+    let tuned = tune(120, 2e-3, &dir.join("tuned.bsw"));
+    let (after, _) = evaluate(&tuned, &inputs, &labels).unwrap();
+    assert!(
+        after < 0.9 * before,
+        "loss on the object {before} → {after}"
+    );
+    // Weights of another modality, or another architecture, are refused, naming the file.
+    let rgb = dir.join("rgb.bsw");
+    Weights {
+        mode: Mode::Rgb,
+        ..start_weights.clone()
+    }
+    .save(&rgb)
+    .unwrap();
+    let wrong = TrainSpec {
+        init: Some(rgb.clone()),
+        ..base.clone()
+    };
+    let e = train_to(&wrong, &dir.join("x.bsw"), None)
+        .unwrap_err()
+        .to_string();
+    assert!(e.contains("rgb.bsw"), "{e}");
+    let wider = TrainSpec {
+        init: Some(start.clone()),
+        architecture: Architecture {
+            side_px: 32,
+            ..tiny().architecture
+        },
+        ..base
+    };
+    let e = train_to(&wider, &dir.join("y.bsw"), None)
+        .unwrap_err()
+        .to_string();
+    assert!(e.contains("start.bsw") && e.contains("architecture"), "{e}");
+    let _ = std::fs::remove_dir_all(&dir);
+}

@@ -18,8 +18,9 @@ pub(crate) struct TrainArgs {
     #[arg(long, default_value = "rgbd")]
     mode: String,
     /// The shapes of the training scenes: `training` (the built-in objects scaled, random
-    /// cuboids, cylinders and bowls) or `held-out` (tori, ellipsoids, capsules), plus any
-    /// mesh files (OBJ, PLY in mm, glTF), comma-separated.
+    /// cuboids, cylinders and bowls), `held-out` (tori, ellipsoids, capsules) or `files`
+    /// (only the mesh files given: per-object fine-tuning, with --init), plus any mesh
+    /// files (OBJ, PLY in mm, glTF), comma-separated.
     #[arg(long, default_value = "training")]
     objects: String,
     /// Where to write the weights (the card goes beside them as `.json`; a checkpoint
@@ -47,6 +48,10 @@ pub(crate) struct TrainArgs {
     /// Side of the network's crops, pixels.
     #[arg(long)]
     crop_px: Option<u32>,
+    /// Start from these weights instead of a fresh network: fine-tuning (e.g.
+    /// `--init assets/chpf-doubt-rgbd.bsw --objects files,MY_OBJECT.obj`).
+    #[arg(long, value_name = "WEIGHTS")]
+    init: Option<PathBuf>,
 }
 
 impl TrainArgs {
@@ -65,6 +70,7 @@ impl TrainArgs {
             match part {
                 "training" => spec.shapes = ShapeSet::Training,
                 "held-out" => spec.shapes = ShapeSet::HeldOut,
+                "files" => spec.shapes = ShapeSet::Files,
                 file => {
                     let path = PathBuf::from(file);
                     if !path.is_file() {
@@ -86,6 +92,7 @@ impl TrainArgs {
         if let Some(side) = self.crop_px {
             spec.architecture.side_px = side;
         }
+        spec.init = self.init.clone();
         Ok(spec)
     }
 }

@@ -51,6 +51,8 @@ pub enum ShapeSet {
     /// Tori, ellipsoids and capsule-like revolved profiles, none of which training sees:
     /// the held-out test of an object-agnostic model.
     HeldOut,
+    /// Only the mesh files given, at their own size: per-object fine-tuning.
+    Files,
 }
 
 /// What a stream of pairs is.
@@ -155,6 +157,11 @@ impl PairGenerator {
                     })
             })
             .collect::<Result<Vec<_>, _>>()?;
+        if spec.shapes == ShapeSet::Files && files.is_empty() {
+            return Err(LearnError::Spec(
+                "the shapes `files` need at least one mesh file".into(),
+            ));
+        }
         Ok(Self { spec, files })
     }
 
@@ -274,6 +281,10 @@ impl PairGenerator {
                     ("capsule", Arc::new(builtin::revolve(&profile, 32)))
                 }
             },
+            ShapeSet::Files => {
+                let pick = (u(0.0, 1.0) * files as f32) as usize;
+                ("file", self.files[pick.min(files - 1)].clone())
+            }
         }
     }
 

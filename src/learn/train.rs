@@ -50,6 +50,10 @@ pub struct TrainSpec {
     pub validate_every: usize,
     /// Steps between checkpoints.
     pub checkpoint_every: usize,
+    /// Weights to start from instead of a fresh initialisation: fine-tuning, e.g. the
+    /// shipped object-agnostic model on one object's mesh (`shapes = "files"`). Their
+    /// kind, modality and architecture must be this run's.
+    pub init: Option<PathBuf>,
 }
 
 impl Default for TrainSpec {
@@ -68,6 +72,7 @@ impl Default for TrainSpec {
             validation_pairs: 1000,
             validate_every: 100,
             checkpoint_every: 250,
+            init: None,
         }
     }
 }
@@ -358,8 +363,23 @@ pub fn train(
             (params, adam, state.step, state.log, state.losses_since_log)
         }
         None => {
-            let net = DoubtNet::init(&spec.architecture, spec.seed, &device);
-            let params = net.tensors(&spec.architecture)?;
+            let params = match &spec.init {
+                Some(path) => {
+                    let start = Weights::load(path, spec.kind, spec.mode)?;
+                    if start.architecture != spec.architecture {
+                        return Err(LearnError::Weights {
+                            path: path.clone(),
+                            message: format!(
+                                "its architecture {:?} is not this run's {:?} (--crop-px must match)",
+                                start.architecture, spec.architecture
+                            ),
+                        });
+                    }
+                    start.tensors
+                }
+                None => DoubtNet::init(&spec.architecture, spec.seed, &device)
+                    .tensors(&spec.architecture)?,
+            };
             let adam = Adam::zeros_like(&params);
             (params, adam, 0, Vec::new(), Vec::new())
         }
