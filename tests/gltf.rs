@@ -117,6 +117,14 @@ fn embedded_external_and_binary_gltf_read_back() {
     std::fs::write(dir.join("box.glb"), glb).unwrap();
     check(&dir.join("box.glb"));
 
+    // Without a scene, the roots are the nodes that are no node's child: the child node
+    // (with the mesh) is read once, under its parent's transform.
+    let (_, json) = document(Some(&data_uri));
+    let sceneless = json.replace(r#""scene": 0, "scenes": [{"nodes": [0]}],"#, "");
+    assert_ne!(sceneless, json);
+    std::fs::write(dir.join("sceneless.gltf"), sceneless).unwrap();
+    check(&dir.join("sceneless.gltf"));
+
     // A missing external buffer is named.
     std::fs::remove_file(dir.join("box.bin")).unwrap();
     let e = load_gltf(&dir.join("external.gltf"))

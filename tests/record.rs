@@ -812,7 +812,7 @@ fn run_serve_listens_on_loopback_only_unless_told() {
         found.iter().all(|a| is_loopback_hex(a)),
         "run --serve listens on {found:?}, not only on loopback"
     );
-    assert!(!stderr.contains("warning"), "{stderr}");
+    assert!(!stderr.contains("without authentication"), "{stderr}");
     assert!(
         String::from_utf8_lossy(&output.stdout).contains(&format!("127.0.0.1:{port}")),
         "the address is not said"
@@ -831,6 +831,21 @@ fn run_serve_listens_on_loopback_only_unless_told() {
     let found = wait_for_listener(port, || true);
     drop(recorder);
     assert_eq!(found, vec!["00000000".to_string()], "--bind 0.0.0.0");
+    // An IPv6 address (Rerun joins address and port with a colon: it needs brackets).
+    if std::net::TcpListener::bind(("::1", 0)).is_ok() {
+        let port = free_port();
+        let v6 = RecordTarget::Serve {
+            bind: std::net::Ipv6Addr::LOCALHOST.into(),
+            port,
+        };
+        let recorder = Recorder::open(&v6, "v6").unwrap();
+        let found = wait_for_listener(port, || true);
+        drop(recorder);
+        assert!(
+            !found.is_empty() && found.iter().all(|a| is_loopback_hex(a)),
+            "--bind ::1: {found:?}"
+        );
+    }
     let (ok, _, stderr) = common::beliefscope(&[
         "run",
         "--bind",

@@ -7,8 +7,9 @@
 //! folders `rgb/`, `depth/`, `mask_visib/` (`IMID_GTIDX.png`). A scene without
 //! `scene_camera.json` takes the dataset's own `camera.json` (`<scene>/../../camera.json`:
 //! `fx`, `fy`, `cx`, `cy`, `depth_scale`) for every image of `scene_gt.json`. Models
-//! (`obj_NNNNNN.ply`, millimetres) are looked for in the folder given, else in
-//! `<scene>/models/`, the scene folder itself, and `<scene>/../../models/`, in that order.
+//! (`obj_NNNNNN.ply`, millimetres) and `models_info.json` are looked for in the folder
+//! given, else in `<scene>/models/`, the scene folder itself, and `<scene>/../../models/`,
+//! each file in the first of these that has it.
 //! A release without `depth/` is read as RGB-only: frames have no depth, and depth
 //! evidence says so. A scene without `scene_gt_info.json` has no detection boxes, which
 //! [`BopScene::warnings`] says.
@@ -184,7 +185,7 @@ impl BopScene {
         let image_ids: Vec<u32> = cameras.keys().copied().collect();
         if image_ids.is_empty() {
             return Err(DatasetError::Layout {
-                path: dir.join("scene_camera.json"),
+                path: camera_file.clone(),
                 message: "no images".into(),
             });
         }
@@ -229,20 +230,15 @@ impl BopScene {
         &self.warnings
     }
 
-    /// The folder the models are in: the first of the candidates holding a model of the
-    /// scene's objects (else the last, the standard layout, which errors then name).
-    fn models_dir(&self) -> &Path {
-        let holds_one = |d: &PathBuf| {
-            self.objects
-                .iter()
-                .any(|o| d.join(format!("{}.ply", o.name)).is_file())
-        };
+    /// `file` in the first of the model folders that has it, else in the last (the
+    /// standard layout), which errors then name.
+    fn model_file(&self, file: &str) -> PathBuf {
         self.model_dirs
             .iter()
-            .find(|d| holds_one(d))
-            .or(self.model_dirs.last())
-            .map(PathBuf::as_path)
-            .unwrap_or(Path::new("models"))
+            .map(|d| d.join(file))
+            .find(|p| p.is_file())
+            .or_else(|| self.model_dirs.last().map(|d| d.join(file)))
+            .unwrap_or_else(|| PathBuf::from(file))
     }
 
     /// True when the release has depth images.
@@ -253,7 +249,7 @@ impl BopScene {
     /// The entry of `models_info.json` for an object (`obj_NNNNNN`), when the models
     /// folder has that file.
     pub fn model_info(&self, object: &str) -> Result<Option<BopModelInfo>, DatasetError> {
-        let path = self.models_dir().join("models_info.json");
+        let path = self.model_file("models_info.json");
         if !path.exists() {
             return Ok(None);
         }
@@ -263,7 +259,7 @@ impl BopScene {
 
     /// The PLY model file of an object (`obj_NNNNNN`).
     pub fn model_path(&self, object: &str) -> PathBuf {
-        self.models_dir().join(format!("{object}.ply"))
+        self.model_file(&format!("{object}.ply"))
     }
 }
 

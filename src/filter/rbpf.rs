@@ -4,9 +4,10 @@
 //! Without an autoencoder, the codebook holds a rendered depth template per rotation bin:
 //! the object at a canonical distance on the optical axis, depth relative to its centre.
 //! Each particle cuts the observed depth around its projection, scaled by its distance,
-//! measures it along its viewing ray (each point's depth in a frame turned so that the ray
-//! is the optical axis, relative to the particle's range), and compares it with every
-//! template: the score of bin `k` is
+//! measures its depths along its viewing ray (each point's depth in a frame turned so that
+//! the ray is the optical axis, relative to the particle's range; the crop itself is still
+//! sampled along the image's axes, so off the axis it is foreshortened by about the cosine
+//! of the ray's angle), and compares it with every template: the score of bin `k` is
 //! `(1 − mean clamp(|Δ| / τ, 0, 1)) × visible share` over the template's pixels, as in
 //! PoseRBPF's depth term. Per frame: translations move by `N(0, pixel_sigma)` in the
 //! image and `N(0, depth_sigma_m)` in depth, rotation posteriors are blurred over each
@@ -22,11 +23,12 @@
 //! reported particles and the codebook candidates all use that one function.
 //!
 //! A particle drawn from the detection box (every particle on the first frame, and the
-//! share PoseRBPF++ redraws each frame) starts, as a fresh PoseRBPF particle does, with
-//! its rotation posterior set to the codebook match at its own translation, and is then
-//! updated with the frame like every other particle. Its weight is therefore comparable
-//! with that of a surviving particle whose posterior has settled, instead of being the
-//! match averaged over every bin (which starved the redrawn particles). PoseRBPF++'s
+//! share PoseRBPF++ redraws each frame) gets, as a fresh PoseRBPF particle does, the
+//! codebook match at its own translation as its rotation posterior (this frame's
+//! likelihood, counted once), and as its weight the likelihood expected under that
+//! posterior, `Σ l² / Σ l`: comparable with a surviving particle whose posterior has
+//! settled, instead of the match averaged over every bin (which starved the redrawn
+//! particles). PoseRBPF++'s
 //! redrawn slots are chosen uniformly at random, without replacement, from the filter's
 //! RNG: systematic resampling lists ancestors in ascending order, so overwriting slots
 //! `0..k` would wipe the descendants of last frame's box draws first.
@@ -116,8 +118,36 @@ impl RbpfParams {
     /// number ≥ 0 (NaN would reach every particle), `blur` in `[0, 1]`. On failure returns
     /// the key (`rbpf.…`) and what is wrong.
     pub fn validate(&self) -> Result<(), (String, String)> {
+        if !(self.tolerance_m.is_finite() && self.tolerance_m > 0.0) {
+            return Err((
+                "rbpf.tolerance_m".into(),
+                format!("must be a finite number > 0, got {}", self.tolerance_m),
+            ));
+        }
+        // The grid's neighbour search is quadratic in its bins, and a template is crop²
+        // depths per bin: bounds that keep the codebook within a few hundred MB.
+        for (key, v, range) in [
+            ("viewpoints", self.viewpoints, 1..=20_000),
+            ("in_plane", self.in_plane, 1..=360),
+            ("crop_px", self.crop_px as usize, 8..=256),
+        ] {
+            if !range.contains(&v) {
+                return Err((
+                    format!("rbpf.{key}"),
+                    format!("must be in {}..={}, got {v}", range.start(), range.end()),
+                ));
+            }
+        }
+        if self.viewpoints * self.in_plane > 50_000 {
+            return Err((
+                "rbpf.viewpoints".into(),
+                format!(
+                    "viewpoints × in_plane must be at most 50000 bins, got {}",
+                    self.viewpoints * self.in_plane
+                ),
+            ));
+        }
         for (key, v) in [
-            ("tolerance_m", self.tolerance_m),
             ("sigma", self.sigma),
             ("pixel_sigma", self.pixel_sigma),
             ("depth_sigma_m", self.depth_sigma_m),
@@ -762,18 +792,24 @@ impl RbpfTracker {
                 let x = 1.0 - f64::from(s / s_max);
                 (-(x * x) / (2.0 * sigma * sigma)).exp()
             }));
+            let mut mass = 0.0;
             if fresh {
-                // A fresh particle's prior: the codebook match at its translation.
+                // A fresh particle's posterior is this frame's codebook match at its
+                // translation, counted once; its weight is the likelihood expected under
+                // that posterior, Σ l² / Σ l, as a settled particle's would be.
                 let sum: f64 = likelihood.iter().sum();
                 let bins = likelihood.len() as f64;
                 for (post, &l) in p.posterior.iter_mut().zip(&likelihood) {
                     *post = if sum > 0.0 { l / sum } else { 1.0 / bins };
+                    mass += *post * l;
                 }
-            }
-            let mut mass = 0.0;
-            for (post, &l) in p.posterior.iter_mut().zip(&likelihood) {
-                *post *= l;
-                mass += *post;
+                // The posterior is normalised below by `mass`: give it the match's scale.
+                p.posterior.iter_mut().for_each(|q| *q *= mass);
+            } else {
+                for (post, &l) in p.posterior.iter_mut().zip(&likelihood) {
+                    *post *= l;
+                    mass += *post;
+                }
             }
             if mass > 0.0 {
                 p.posterior.iter_mut().for_each(|q| *q /= mass);

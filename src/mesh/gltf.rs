@@ -257,7 +257,16 @@ pub fn load_gltf(path: &Path) -> Result<TriangleMesh, MeshError> {
     let mut mesh = TriangleMesh::default();
     let roots: Vec<gltf::Node> = match gltf.default_scene().or_else(|| gltf.scenes().next()) {
         Some(scene) => scene.nodes().collect(),
-        None => gltf.nodes().collect(),
+        // No scene: the nodes that are no node's child are the roots.
+        None => {
+            let children: std::collections::BTreeSet<usize> = gltf
+                .nodes()
+                .flat_map(|n| n.children().map(|c| c.index()).collect::<Vec<_>>())
+                .collect();
+            gltf.nodes()
+                .filter(|n| !children.contains(&n.index()))
+                .collect()
+        }
     };
     // The nodes form trees (glTF 2.0 §3.5.3): a node reached twice is a cycle or a shared
     // child, either of which would be walked without end.
@@ -303,10 +312,13 @@ pub fn load_gltf(path: &Path) -> Result<TriangleMesh, MeshError> {
                     )
                     .map_err(invalid)?;
                 }
-                if mesh.positions.len() + position.count() > max_vertices {
+                let index_count = primitive.indices().map_or(position.count(), |a| a.count());
+                if mesh.positions.len() + position.count() > max_vertices
+                    || 3 * mesh.triangles.len() + index_count > max_vertices
+                {
                     return Err(invalid(format!(
-                        "the scene instances more than {max_vertices} vertices, 16 per byte \
-                         of input"
+                        "the scene instances more than {max_vertices} vertices or indices, 16 \
+                         per byte of input"
                     )));
                 }
                 let reader = primitive.reader(|b| buffers.get(b.index()).map(Vec::as_slice));

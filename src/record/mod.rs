@@ -176,7 +176,11 @@ impl Recorder {
             RecordTarget::Connect(Some(url)) => builder.connect_grpc_opts(url.clone()),
             RecordTarget::Connect(None) => builder.connect_grpc(),
             RecordTarget::Serve { bind, port } => builder.serve_grpc_opts(
-                bind.to_string(),
+                // Rerun joins address and port with a colon: an IPv6 address needs brackets.
+                match bind {
+                    std::net::IpAddr::V4(a) => a.to_string(),
+                    std::net::IpAddr::V6(a) => format!("[{a}]"),
+                },
                 *port,
                 rerun::ServerOptions {
                     memory_limit: rerun::MemoryLimit::from_fraction_of_total(0.25),
