@@ -21,6 +21,7 @@ pub mod mesh;
 pub mod palette;
 #[cfg(feature = "record")]
 pub mod record;
+pub mod register;
 pub mod render;
 pub mod robot;
 pub mod run;
