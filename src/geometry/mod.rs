@@ -9,11 +9,13 @@
 //! the image spans `[−½, W − ½) × [−½, H − ½)`. [`PinholeCamera::pixel_of`] rounds.
 
 mod camera;
+mod linalg;
 mod normal;
 mod pose;
 mod so3;
 
 pub use camera::{BoxPx, PinholeCamera};
+pub(crate) use linalg::symmetric_eigen;
 pub use normal::{NormalSampler, standard_normal, standard_normal_pair, standard_normal6};
 pub use pose::{Pose, average_poses, heaviest_cluster_mean};
 pub use so3::{gaussian_rotation, so3_exp, so3_log, uniform_rotation};

@@ -4,6 +4,7 @@ use glam::{Mat3, Mat4, Quat, Vec3};
 use rand::Rng;
 use serde::{Deserialize, Serialize};
 
+use super::linalg::symmetric_eigen;
 use super::normal::standard_normal6;
 use super::so3::{so3_exp, so3_log};
 
@@ -297,61 +298,17 @@ pub fn average_poses(poses: &[Pose], weights: &[f64]) -> Option<Pose> {
     })
 }
 
-/// The unit eigenvector of the largest eigenvalue of a symmetric 4×4 matrix, by cyclic
-/// Jacobi rotations (deterministic, a fixed number of sweeps at most).
-#[allow(clippy::needless_range_loop)] // index-heavy linear algebra reads best with indices
-fn dominant_eigenvector_sym4(mut a: [[f64; 4]; 4]) -> [f64; 4] {
-    let mut v = [[0.0f64; 4]; 4];
-    for (i, row) in v.iter_mut().enumerate() {
-        row[i] = 1.0;
-    }
-    for _sweep in 0..32 {
-        let off: f64 = (0..4)
-            .flat_map(|i| ((i + 1)..4).map(move |j| (i, j)))
-            .map(|(i, j)| a[i][j] * a[i][j])
-            .sum();
-        let scale: f64 = (0..4).map(|i| a[i][i] * a[i][i]).sum::<f64>().max(1e-300);
-        if off <= 1e-30 * scale {
-            break;
-        }
-        for p in 0..4 {
-            for q in (p + 1)..4 {
-                if a[p][q].abs() < 1e-300 {
-                    continue;
-                }
-                let theta = (a[q][q] - a[p][p]) / (2.0 * a[p][q]);
-                let t = theta.signum() / (theta.abs() + (theta * theta + 1.0).sqrt());
-                let t = if theta == 0.0 { 1.0 } else { t };
-                let c = 1.0 / (t * t + 1.0).sqrt();
-                let s = t * c;
-                for k in 0..4 {
-                    let akp = a[k][p];
-                    let akq = a[k][q];
-                    a[k][p] = c * akp - s * akq;
-                    a[k][q] = s * akp + c * akq;
-                }
-                for k in 0..4 {
-                    let apk = a[p][k];
-                    let aqk = a[q][k];
-                    a[p][k] = c * apk - s * aqk;
-                    a[q][k] = s * apk + c * aqk;
-                }
-                for row in v.iter_mut() {
-                    let vkp = row[p];
-                    let vkq = row[q];
-                    row[p] = c * vkp - s * vkq;
-                    row[q] = s * vkp + c * vkq;
-                }
-            }
-        }
-    }
+/// The unit eigenvector of the largest eigenvalue of a symmetric 4×4 matrix (the first
+/// such on a tie), its scalar part (the last entry) made non-negative.
+fn dominant_eigenvector_sym4(a: [[f64; 4]; 4]) -> [f64; 4] {
+    let (values, v) = symmetric_eigen(a);
     let mut best = 0;
-    for i in 1..4 {
-        if a[i][i] > a[best][best] {
+    for (i, &value) in values.iter().enumerate().skip(1) {
+        if value > values[best] {
             best = i;
         }
     }
-    let mut out = [v[0][best], v[1][best], v[2][best], v[3][best]];
+    let mut out = [0, 1, 2, 3].map(|row| v[row][best]);
     // Fix the sign so that the scalar part is non-negative (a canonical representative).
     if out[3] < 0.0 {
         for x in &mut out {

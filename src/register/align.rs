@@ -1,10 +1,9 @@
-//! The closed-form rigid alignment of paired points (the absolute-orientation problem), and
-//! the small symmetric eigen-solver it rests on.
+//! The closed-form rigid alignment of paired points (the absolute-orientation problem).
 
 use glam::{DMat3, DQuat, DVec3, Vec3};
 
 use super::RegisterError;
-use crate::geometry::Pose;
+use crate::geometry::{Pose, symmetric_eigen};
 
 /// The rigid transform `target_from_source` that minimises `Σ |R pᵢ + t − qᵢ|²` over the
 /// pairs `(pᵢ, qᵢ)` = `(source, target)`: exact (to rounding) when the pairs are related by
@@ -115,61 +114,6 @@ pub(super) fn align_weighted(
     Ok((rotation, translation))
 }
 
-/// Eigenvalues and eigenvectors (the columns of the returned matrix, `m[row][column]`) of
-/// a symmetric `N × N` matrix, by cyclic Jacobi rotations: accurate to rounding for the
-/// small matrices used here (3 × 3, 4 × 4).
-#[allow(clippy::needless_range_loop)] // two matrices indexed alike: clearer by index
-pub(super) fn symmetric_eigen<const N: usize>(mut a: [[f64; N]; N]) -> ([f64; N], [[f64; N]; N]) {
-    let mut v = [[0.0f64; N]; N];
-    for (i, row) in v.iter_mut().enumerate() {
-        row[i] = 1.0;
-    }
-    let norm: f64 = a.iter().flatten().map(|x| x * x).sum::<f64>().sqrt();
-    for _sweep in 0..64 {
-        let off: f64 = (0..N)
-            .flat_map(|i| (0..N).filter(move |&j| j != i).map(move |j| (i, j)))
-            .map(|(i, j)| a[i][j] * a[i][j])
-            .sum::<f64>()
-            .sqrt();
-        if off <= 1e-15 * norm || off == 0.0 {
-            break;
-        }
-        for p in 0..N {
-            for q in p + 1..N {
-                if a[p][q] == 0.0 {
-                    continue;
-                }
-                // The rotation in the (p, q) plane that zeroes a[p][q].
-                let theta = (a[q][q] - a[p][p]) / (2.0 * a[p][q]);
-                let t = theta.signum() / (theta.abs() + (theta * theta + 1.0).sqrt());
-                let t = if theta == 0.0 { 1.0 } else { t };
-                let c = 1.0 / (t * t + 1.0).sqrt();
-                let s = t * c;
-                for k in 0..N {
-                    let (akp, akq) = (a[k][p], a[k][q]);
-                    a[k][p] = c * akp - s * akq;
-                    a[k][q] = s * akp + c * akq;
-                }
-                for k in 0..N {
-                    let (apk, aqk) = (a[p][k], a[q][k]);
-                    a[p][k] = c * apk - s * aqk;
-                    a[q][k] = s * apk + c * aqk;
-                }
-                for row in v.iter_mut() {
-                    let (vkp, vkq) = (row[p], row[q]);
-                    row[p] = c * vkp - s * vkq;
-                    row[q] = s * vkp + c * vkq;
-                }
-            }
-        }
-    }
-    let mut values = [0.0f64; N];
-    for (i, value) in values.iter_mut().enumerate() {
-        *value = a[i][i];
-    }
-    (values, v)
-}
-
 #[cfg(test)]
 mod tests {
     #![allow(clippy::unwrap_used, clippy::expect_used)]
@@ -177,28 +121,6 @@ mod tests {
     use glam::Quat;
     use rand::{Rng, SeedableRng};
     use rand_xoshiro::Xoshiro256PlusPlus;
-
-    #[test]
-    fn eigenvectors_reproduce_the_matrix() {
-        let m = [
-            [4.0, 1.0, -2.0, 0.5],
-            [1.0, 3.0, 0.0, 1.5],
-            [-2.0, 0.0, -1.0, 2.0],
-            [0.5, 1.5, 2.0, 0.0],
-        ];
-        let (values, v) = symmetric_eigen(m);
-        for k in 0..4 {
-            for r in 0..4 {
-                let mv: f64 = (0..4).map(|c| m[r][c] * v[c][k]).sum();
-                assert!(
-                    (mv - values[k] * v[r][k]).abs() < 1e-12,
-                    "column {k} row {r}"
-                );
-            }
-        }
-        // The trace is the sum of the eigenvalues.
-        assert!((values.iter().sum::<f64>() - 6.0).abs() < 1e-12);
-    }
 
     #[test]
     fn noiseless_pairs_give_the_motion_that_made_them() {

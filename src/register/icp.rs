@@ -25,7 +25,7 @@ pub enum IcpMetric {
     PointToPlane,
 }
 
-/// ICP's parameters (`[icp]` in TOML).
+/// ICP's parameters (serde, with defaults; no command reads them from TOML yet).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
 pub struct IcpParams {
