@@ -200,8 +200,8 @@ impl TrackerConfig {
 
     /// Checks every value; on failure returns the dotted key and what is wrong.
     pub fn validate(&self) -> Result<(), (String, String)> {
-        if self.particles == 0 {
-            return Err(("particles".into(), "must be ≥ 1, got 0".into()));
+        if let Err(reason) = check_particles(self.particles) {
+            return Err(("particles".into(), reason));
         }
         self.rule.validate()?;
         self.motion.validate()?;
@@ -255,5 +255,19 @@ impl TrackerConfig {
     /// The config as TOML text.
     pub fn to_toml(&self) -> String {
         toml::to_string(self).unwrap_or_default()
+    }
+}
+
+/// The most particles a tracker (or a node of an articulated one) may have: a step holds
+/// several buffers of this length, and a typo such as `particles = 2000000000` should be
+/// an error naming the key, not an allocation failure.
+pub const MAX_PARTICLES: usize = 1_000_000;
+
+/// `Ok` when `n` is in `[1, MAX_PARTICLES]`, else what is wrong.
+pub fn check_particles(n: usize) -> Result<(), String> {
+    if (1..=MAX_PARTICLES).contains(&n) {
+        Ok(())
+    } else {
+        Err(format!("must be in [1, {MAX_PARTICLES}], got {n}"))
     }
 }

@@ -123,6 +123,28 @@ fn bad_input_gives_a_clear_error_not_a_panic() {
     assert!(!ok && err.contains("nowhere"), "{err}");
     let (ok, _, err) = beliefscope(&["run", "--particles", "0"]);
     assert!(!ok && err.contains("particles"), "{err}");
+    // A typo's count is refused before anything is allocated, for every kind of tracker.
+    for tracker in ["chpf", "rbpf", "wager"] {
+        let sequence = if tracker == "wager" {
+            "builtin:lumber"
+        } else {
+            "builtin:banana-flip"
+        };
+        let (ok, _, err) = beliefscope(&[
+            "run",
+            "--sequence",
+            sequence,
+            "--tracker",
+            tracker,
+            "--particles",
+            "4000000000",
+        ]);
+        assert!(
+            !ok && err.contains("particles") && err.contains("1000000"),
+            "{tracker}: {err}"
+        );
+        assert!(!err.contains("panicked"), "{err}");
+    }
     // Inputs that used to be taken without a word.
     let (ok, out, err) = beliefscope(&["run", "--frames", "0"]);
     assert!(!ok && err.contains("--frames 0"), "{out}{err}");

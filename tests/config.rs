@@ -92,6 +92,7 @@ fn a_wrong_type_is_named() {
 fn out_of_range_values_are_named() {
     for (text, key) in [
         ("particles = 0\n", "particles"),
+        ("particles = 2000000000\n", "particles"),
         ("[rule]\nname = \"fixed\"\nrate = 1.5\n", "rule.rate"),
         ("[rule]\nname = \"srl\"\nbeta = 0.0\n", "rule.beta"),
         (

@@ -334,8 +334,8 @@ impl TrackerSpec {
                 reinvigorate,
                 ..
             } => {
-                if *particles == 0 {
-                    return Err(fail("`particles` must be ≥ 1, got 0".into()));
+                if let Err(reason) = crate::config::check_particles(*particles) {
+                    return Err(fail(format!("`particles` {reason}")));
                 }
                 if !(0.0..=1.0).contains(reinvigorate) {
                     return Err(fail(format!(
@@ -345,8 +345,8 @@ impl TrackerSpec {
                 Ok(())
             }
             TrackerSpec::Bp { params, rule, .. } => {
-                if params.particles == 0 {
-                    return Err(fail("`particles` must be ≥ 1, got 0".into()));
+                if let Err(reason) = crate::config::check_particles(params.particles) {
+                    return Err(fail(format!("`particles` {reason}")));
                 }
                 if let BpRule::Dnbp { lambda } = rule
                     && !(0.0..=1.0).contains(lambda)
