@@ -1,12 +1,52 @@
-//! Point clouds from depth images (with normals from the image grid), and the visible
+//! Point clouds from depth images (with normals fitted to image-grid windows), and the visible
 //! surface of a robot rendered at given joint values.
 
 use glam::{Vec2, Vec3};
 
 use super::RegisterError;
 use crate::dataset::DepthImage;
-use crate::geometry::{PinholeCamera, Pose};
+use crate::geometry::{PinholeCamera, Pose, symmetric_eigen};
 use crate::robot::Robot;
+
+/// How many grid steps a point's normal window reaches in each direction (a 5 × 5 window).
+pub const NORMAL_WINDOW: i64 = 2;
+
+/// The fewest pixels a normal is fitted to.
+pub const NORMAL_MIN_POINTS: usize = 8;
+
+/// The unit normal of the plane fitted to `points` by principal components (the
+/// direction of least spread), `None` for fewer than [`NORMAL_MIN_POINTS`] points or
+/// points that are not close to a plane.
+fn plane_normal(points: &[Vec3]) -> Option<Vec3> {
+    if points.len() < NORMAL_MIN_POINTS {
+        return None;
+    }
+    let n = points.len() as f64;
+    let mean = points
+        .iter()
+        .fold(glam::DVec3::ZERO, |m, p| m + p.as_dvec3())
+        / n;
+    let mut scatter = [[0.0f64; 3]; 3];
+    for p in points {
+        let d = (p.as_dvec3() - mean).to_array();
+        for (row, &da) in scatter.iter_mut().zip(&d) {
+            for (cell, &db) in row.iter_mut().zip(&d) {
+                *cell += da * db;
+            }
+        }
+    }
+    let (values, vectors) = symmetric_eigen(scatter);
+    let mut order = [0usize, 1, 2];
+    order.sort_by(|&a, &b| values[a].total_cmp(&values[b]));
+    let (least, middle) = (values[order[0]], values[order[1]]);
+    if !(middle > 0.0 && least <= 0.5 * middle) {
+        return None;
+    }
+    let k = order[0];
+    let normal = glam::DVec3::new(vectors[0][k], vectors[1][k], vectors[2][k]).as_vec3();
+    let normal = normal.normalize_or_zero();
+    (normal != Vec3::ZERO).then_some(normal)
+}
 
 /// Points in the camera frame (metres), each with a unit normal facing the camera, or
 /// `Vec3::ZERO` where the image grid gives none (a depth edge, a missing neighbour).
@@ -20,10 +60,15 @@ pub struct DepthCloud {
 
 impl DepthCloud {
     /// Back-projects every `stride`-th pixel (in both directions) of `depth` whose depth is
-    /// finite and in `(0, max_depth_m]`. A point's normal is the cross product of the
-    /// differences between its grid neighbours `stride` pixels away (left–right,
-    /// up–down), where all four are valid and none is more than 5 % of the depth away
-    /// along the ray (no normal across an occluding edge).
+    /// finite and in `(0, max_depth_m]`. A point's normal is that of the plane fitted (by
+    /// principal components) to its grid neighbourhood: the valid pixels up to
+    /// [`NORMAL_WINDOW`] grid steps of `stride` away in each direction whose depth is
+    /// within 5 % of the point's (so no normal is fitted across an occluding edge). It is
+    /// left zero when fewer than [`NORMAL_MIN_POINTS`] such pixels remain or they do not
+    /// lie close to a plane (the smallest spread not under half the middle one). A window,
+    /// rather than the two nearest neighbours' cross product, because a sensor's depth
+    /// noise between adjacent pixels is of the order of their spacing: the cross product's
+    /// normals scatter by tens of degrees there, and point-to-plane ICP with them.
     ///
     /// Errors when the image and the camera disagree in size, or `stride` is zero.
     pub fn from_depth(
@@ -51,32 +96,29 @@ impl DepthCloud {
         };
         let point = |x: u32, y: u32, d: f32| camera.back_project(Vec2::new(x as f32, y as f32), d);
         let mut cloud = DepthCloud::default();
+        let reach = i64::from(stride) * NORMAL_WINDOW;
+        let mut window: Vec<Vec3> = Vec::with_capacity((2 * NORMAL_WINDOW as usize + 1).pow(2));
         for y in (0..h).step_by(stride as usize) {
             for x in (0..w).step_by(stride as usize) {
                 let Some(d) = valid(x, y) else { continue };
                 let p = point(x, y, d);
-                let neighbour = |dx: i64, dy: i64| -> Option<Vec3> {
-                    let (nx, ny) = (i64::from(x) + dx, i64::from(y) + dy);
-                    if nx < 0 || ny < 0 || nx >= i64::from(w) || ny >= i64::from(h) {
-                        return None;
+                window.clear();
+                for dy in (-reach..=reach).step_by(stride as usize) {
+                    for dx in (-reach..=reach).step_by(stride as usize) {
+                        let (nx, ny) = (i64::from(x) + dx, i64::from(y) + dy);
+                        if nx < 0 || ny < 0 || nx >= i64::from(w) || ny >= i64::from(h) {
+                            continue;
+                        }
+                        let (nx, ny) = (nx as u32, ny as u32);
+                        if let Some(dn) = valid(nx, ny).filter(|dn| (dn - d).abs() <= 0.05 * d) {
+                            window.push(point(nx, ny, dn));
+                        }
                     }
-                    let (nx, ny) = (nx as u32, ny as u32);
-                    valid(nx, ny)
-                        .filter(|dn| (dn - d).abs() <= 0.05 * d)
-                        .map(|dn| point(nx, ny, dn))
-                };
-                let s = i64::from(stride);
-                let normal = match (
-                    neighbour(-s, 0),
-                    neighbour(s, 0),
-                    neighbour(0, -s),
-                    neighbour(0, s),
-                ) {
-                    (Some(l), Some(r), Some(u), Some(b)) => {
-                        let n = (r - l).cross(b - u).normalize_or_zero();
-                        if n.dot(p) > 0.0 { -n } else { n }
-                    }
-                    _ => Vec3::ZERO,
+                }
+                let normal = match plane_normal(&window) {
+                    Some(n) if n.dot(p) > 0.0 => -n,
+                    Some(n) => n,
+                    None => Vec3::ZERO,
                 };
                 cloud.points_in_camera.push(p);
                 cloud.normals_in_camera.push(normal);
@@ -189,20 +231,73 @@ mod tests {
         let image = DepthImage::new(64, 48, depth).unwrap();
         let cloud = DepthCloud::from_depth(&camera, &image, 2, 10.0).unwrap();
         assert_eq!(cloud.len(), 32 * 24);
-        let mut with_normal = 0;
         for (p, n) in cloud.points_in_camera.iter().zip(&cloud.normals_in_camera) {
             assert!((p.z - (1.0 + 0.5 * p.x)).abs() < 1e-5, "{p}");
-            if *n != Vec3::ZERO {
-                with_normal += 1;
-                assert!(n.dot(normal) > 0.9999, "{n} vs {normal}");
-            }
+            // The border's windows are cut short, but still span the plane.
+            assert!(n.dot(normal) > 0.9999, "{n} vs {normal}");
         }
-        // Only the border lacks a neighbour on some side.
-        assert_eq!(with_normal, 30 * 22);
         let wrong = DepthImage::new(10, 10, vec![1.0; 100]).unwrap();
         assert!(matches!(
             DepthCloud::from_depth(&camera, &wrong, 1, 10.0),
             Err(RegisterError::ImageSize { .. })
         ));
+    }
+
+    /// Normals on a noisy plane: the window fit stays within a few degrees where the two
+    /// nearest neighbours' cross product (computed here, independently) scatters widely.
+    #[test]
+    fn noisy_depth_still_gives_the_planes_normal() {
+        use rand::SeedableRng;
+        let camera = PinholeCamera {
+            fx: 500.0,
+            fy: 500.0,
+            cx: 63.5,
+            cy: 47.5,
+            width: 128,
+            height: 96,
+        };
+        let mut rng = rand_xoshiro::Xoshiro256PlusPlus::seed_from_u64(5);
+        // A wall 2 m away, tilted 30° about the vertical, with 2 mm of depth noise: about
+        // the spacing of adjacent pixels' points there (4 mm).
+        let normal = Vec3::new(0.5, 0.0, -(0.75f32).sqrt());
+        let depth: Vec<f32> = (0..96)
+            .flat_map(|y| (0..128).map(move |x| (x, y)))
+            .map(|(x, y)| {
+                let ray = camera.back_project(Vec2::new(x as f32, y as f32), 1.0);
+                let d = 2.0 * normal.z / normal.dot(ray);
+                d + 0.002 * crate::geometry::standard_normal(&mut rng)
+            })
+            .collect();
+        let image = DepthImage::new(128, 96, depth.clone()).unwrap();
+        let cloud = DepthCloud::from_depth(&camera, &image, 1, 10.0).unwrap();
+        let angle = |n: Vec3| n.dot(normal).clamp(-1.0, 1.0).acos().to_degrees();
+        let mut fitted: Vec<f32> = cloud.normals_in_camera.iter().map(|&n| angle(n)).collect();
+        fitted.sort_by(f32::total_cmp);
+        // The cross product of the four nearest neighbours' differences, as before.
+        let at = |x: u32, y: u32| {
+            camera.back_project(Vec2::new(x as f32, y as f32), depth[(y * 128 + x) as usize])
+        };
+        let mut crossed: Vec<f32> = Vec::new();
+        for y in 1..95 {
+            for x in 1..127 {
+                let n = (at(x + 1, y) - at(x - 1, y))
+                    .cross(at(x, y + 1) - at(x, y - 1))
+                    .normalize_or_zero();
+                crossed.push(angle(if n.dot(normal) < 0.0 { -n } else { n }));
+            }
+        }
+        crossed.sort_by(f32::total_cmp);
+        let median = |v: &[f32]| v[v.len() / 2];
+        assert!(
+            median(&fitted) < 5.0,
+            "window fit: median {}°",
+            median(&fitted)
+        );
+        assert!(
+            median(&crossed) > 3.0 * median(&fitted),
+            "cross product {}° vs window {}°",
+            median(&crossed),
+            median(&fitted)
+        );
     }
 }

@@ -14,7 +14,9 @@ mod cloud;
 mod icp;
 
 pub use align::align_pairs;
-pub use cloud::{DepthCloud, render_robot_depth, robot_surface_in_base};
+pub use cloud::{
+    DepthCloud, NORMAL_MIN_POINTS, NORMAL_WINDOW, render_robot_depth, robot_surface_in_base,
+};
 pub use icp::{IcpMetric, IcpParams, IcpReport, IcpTarget, icp};
 
 /// Why a registration could not be made.
