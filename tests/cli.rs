@@ -320,6 +320,22 @@ fn bench_prints_computed_figures_as_json() {
             assert!(!t[key].is_null(), "no `{key}` in {t}");
         }
         assert!(t["fps"].as_f64().expect("number") > 0.0);
+        // The step's parts: rendering alone, the comparison beyond it, the candidate
+        // draws and the bookkeeping, and the ratio of the step to its rendering.
+        let ms = |key: &str| {
+            t[key]
+                .as_f64()
+                .unwrap_or_else(|| panic!("no `{key}` in {t}"))
+        };
+        assert!(ms("render_ms") > 0.0, "{t}");
+        for key in ["evidence_ms", "candidates_ms", "bookkeeping_ms"] {
+            assert!(ms(key) >= 0.0 && ms(key).is_finite(), "{key} in {t}");
+        }
+        let ratio = ms("step_ms") / ms("render_ms");
+        assert!(
+            (ms("step_over_render") - ratio).abs() <= 1e-9 * ratio.max(1.0),
+            "{t}"
+        );
     }
     let app = &json["app"];
     if cfg!(not(feature = "app")) {

@@ -312,3 +312,25 @@ fn a_missed_detection_falls_back_to_the_whole_image() {
         .fold((f32::MAX, f32::MIN), |(a, b), &x| (a.min(x), b.max(x)));
     assert!(min < 20.0 && max > 140.0, "x range {min}..{max}");
 }
+
+#[test]
+fn the_timings_parts_add_up_to_the_step() {
+    let scenario = common::scenario("track", 4, 0);
+    let mut filter = common::filter_for(&scenario, "chpf", 64, 0);
+    for frame in &scenario.frames {
+        let t = filter.step(frame).expect("step").timings;
+        let parts = t.rule_us + t.draw_us + t.motion_us + t.score_us + t.weigh_us;
+        assert!(
+            (t.total_us - parts).abs() <= 1e-9 * t.total_us.max(1.0),
+            "{t:?}"
+        );
+        // The candidate draws are a part of the draws, and the bookkeeping is what the
+        // evidence model and the candidates leave of the step.
+        assert!(
+            t.candidates_us >= 0.0 && t.candidates_us <= t.draw_us,
+            "{t:?}"
+        );
+        let bookkeeping = t.rule_us + (t.draw_us - t.candidates_us) + t.motion_us + t.weigh_us;
+        assert!((t.bookkeeping_us() - bookkeeping).abs() <= 1e-6, "{t:?}");
+    }
+}

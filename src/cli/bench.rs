@@ -52,6 +52,22 @@ struct TrackFigure {
     /// Where the frame came from.
     frame: String,
     fps: f64,
+    /// The median whole step, milliseconds.
+    step_ms: f64,
+    /// The median time of rendering the step's hypotheses alone (the same crops, nothing
+    /// compared), milliseconds.
+    render_ms: f64,
+    /// The median time of the evidence model beyond its rendering (the comparison; the
+    /// network for learned evidence), milliseconds.
+    evidence_ms: f64,
+    /// The median time of the candidate draws (the detection box, the codebook match or
+    /// the pose estimate), milliseconds.
+    candidates_ms: f64,
+    /// The median time of the rest (rule, resampling, motion, weights, estimate),
+    /// milliseconds.
+    bookkeeping_ms: f64,
+    /// `step_ms / render_ms`: how far the step is from its rendering bound.
+    step_over_render: f64,
 }
 
 #[derive(Serialize)]
@@ -171,6 +187,48 @@ fn median(mut values: Vec<f64>) -> f64 {
     values.get(values.len() / 2).copied().unwrap_or(0.0)
 }
 
+/// Each step's parts, milliseconds, and the time of rendering its hypotheses alone
+/// (the evidence model's own crops, nothing compared), measured right after the step.
+struct Breakdown {
+    evidence: Arc<dyn EvidenceModel>,
+    /// Per frame after the warm-up: (step, render alone, evidence beyond rendering,
+    /// candidates, bookkeeping).
+    parts: Vec<[f64; 5]>,
+}
+
+impl Observer<StepReport> for Breakdown {
+    fn step(
+        &mut self,
+        _tracker: usize,
+        frame: &Frame,
+        record: &Arc<StepRecord<StepReport>>,
+    ) -> Result<(), ObserverError> {
+        if frame.index < WARM_UP {
+            return Ok(());
+        }
+        let timings = &record.report.timings;
+        let poses: Vec<_> = record
+            .report
+            .particles
+            .iter()
+            .map(|p| p.camera_from_object)
+            .collect();
+        let start = Instant::now();
+        self.evidence
+            .render_only(frame, &poses)
+            .map_err(|e| -> ObserverError { format!("rendering alone: {e}").into() })?;
+        let render_ms = start.elapsed().as_secs_f64() * 1e3;
+        self.parts.push([
+            timings.total_us / 1e3,
+            render_ms,
+            (timings.score_us / 1e3 - render_ms).max(0.0),
+            timings.candidates_us / 1e3,
+            timings.bookkeeping_us() / 1e3,
+        ]);
+        Ok(())
+    }
+}
+
 /// Runs `spec` through the run loop with `extra` observers and returns its clock.
 fn clocked(
     run: &mut Run<StepReport>,
@@ -199,7 +257,13 @@ fn track_figures() -> Result<Vec<TrackFigure>> {
             spec.evidence = Some(evidence.clone());
             let mut run = spec.open_object()?;
             let frame = run.info().spec.sequence.clone();
-            let clock = clocked(&mut run, None)?;
+            let mut breakdown = Breakdown {
+                evidence: run.subject().evidence.clone(),
+                parts: Vec::new(),
+            };
+            let clock = clocked(&mut run, Some(&mut breakdown))?;
+            let part = |k: usize| median(breakdown.parts.iter().map(|p| p[k]).collect());
+            let (step_ms, render_ms) = (part(0), part(1));
             let steps: Vec<f64> = clock
                 .step_ms
                 .iter()
@@ -214,6 +278,12 @@ fn track_figures() -> Result<Vec<TrackFigure>> {
                 crop: 128,
                 frame,
                 fps: 1e3 / median(steps).max(1e-9),
+                step_ms,
+                render_ms,
+                evidence_ms: part(2),
+                candidates_ms: part(3),
+                bookkeeping_ms: part(4),
+                step_over_render: step_ms / render_ms.max(1e-9),
             });
         }
     }
@@ -551,14 +621,34 @@ pub(crate) fn run(json: bool, seconds: f64, out: &mut impl Write) -> Result<()> 
     }
     writeln!(
         out,
-        "{:<8} {:>9} {:>6} {:>8} {:>10}",
-        "tracker", "particles", "mode", "evidence", "frames/s"
+        "{:<8} {:>9} {:>6} {:>8} {:>10} {:>8} {:>9} {:>11} {:>13} {:>14} {:>13}",
+        "tracker",
+        "particles",
+        "mode",
+        "evidence",
+        "frames/s",
+        "step_ms",
+        "render_ms",
+        "evidence_ms",
+        "candidates_ms",
+        "bookkeeping_ms",
+        "step/render"
     )?;
     for t in &figures.track {
         writeln!(
             out,
-            "{:<8} {:>9} {:>6} {:>8} {:>10.1}",
-            t.tracker, t.particles, t.mode, t.evidence, t.fps
+            "{:<8} {:>9} {:>6} {:>8} {:>10.1} {:>8.2} {:>9.2} {:>11.2} {:>13.2} {:>14.3} {:>13.2}",
+            t.tracker,
+            t.particles,
+            t.mode,
+            t.evidence,
+            t.fps,
+            t.step_ms,
+            t.render_ms,
+            t.evidence_ms,
+            t.candidates_ms,
+            t.bookkeeping_ms,
+            t.step_over_render
         )?;
     }
     writeln!(out, "recording to an .rrd file (same frame, 128×128 crops)")?;

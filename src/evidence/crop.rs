@@ -128,6 +128,24 @@ impl CropRenderer {
             })
     }
 
+    /// Renders every hypothesis into its crop as [`map_each`](Self::map_each) does, and
+    /// compares nothing.
+    pub(crate) fn render_only(
+        &self,
+        camera: &PinholeCamera,
+        hypotheses: &[Pose],
+        frame: usize,
+    ) -> Result<(), EvidenceError> {
+        let mut out = vec![0.0f32; hypotheses.len()];
+        // One pixel read per crop, so that the rendering cannot be optimised away.
+        self.map_each(camera, hypotheses, &mut out, frame, |_, _, rendered| {
+            std::hint::black_box(rendered)
+                .first()
+                .copied()
+                .unwrap_or(0.0)
+        })
+    }
+
     /// The centre of the object's bounding sphere (object frame) and its radius, metres.
     pub(crate) fn sphere(&self) -> (Vec3, f32) {
         (self.center, self.radius_m)

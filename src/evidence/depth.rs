@@ -242,4 +242,10 @@ impl EvidenceModel for DepthEvidence {
             })?;
         Ok(())
     }
+
+    fn render_only(&self, frame: &Frame, hypotheses: &[Pose]) -> Result<bool, EvidenceError> {
+        self.crops
+            .render_only(&frame.camera, hypotheses, frame.index)?;
+        Ok(true)
+    }
 }

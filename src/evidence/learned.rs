@@ -179,4 +179,11 @@ impl EvidenceModel for LearnedEvidence {
         }
         Ok(())
     }
+
+    /// The base model's renderings and the classifier's.
+    fn render_only(&self, frame: &Frame, hypotheses: &[Pose]) -> Result<bool, EvidenceError> {
+        self.base.render_only(frame, hypotheses)?;
+        self.inputs.render_only(frame, hypotheses)?;
+        Ok(true)
+    }
 }

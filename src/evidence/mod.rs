@@ -129,4 +129,12 @@ pub trait EvidenceModel: Send + Sync {
         hypotheses: &[Pose],
         out: &mut [Evidence],
     ) -> Result<(), EvidenceError>;
+
+    /// Renders what [`score`](Self::score) renders for `hypotheses` on `frame`, and
+    /// compares nothing: the cost of rendering alone, which `bench` sets against the
+    /// whole step. `Ok(false)` (the default) for a model that renders nothing.
+    fn render_only(&self, frame: &Frame, hypotheses: &[Pose]) -> Result<bool, EvidenceError> {
+        let _ = (frame, hypotheses);
+        Ok(false)
+    }
 }

@@ -293,4 +293,10 @@ impl EvidenceModel for RgbEvidence {
                 Evidence::new(unexplained_likelihood(u, sigma), c, a)
             })
     }
+
+    fn render_only(&self, frame: &Frame, hypotheses: &[Pose]) -> Result<bool, EvidenceError> {
+        self.crops
+            .render_only(&frame.camera, hypotheses, frame.index)?;
+        Ok(true)
+    }
 }

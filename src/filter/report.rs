@@ -13,6 +13,9 @@ pub struct StepTimings {
     pub rule_us: f64,
     /// Resampling and candidate draws.
     pub draw_us: f64,
+    /// Of `draw_us`, the candidate draws (from the detection box, the codebook match or
+    /// the pose estimate).
+    pub candidates_us: f64,
     /// The motion model.
     pub motion_us: f64,
     /// The evidence model.
@@ -21,6 +24,14 @@ pub struct StepTimings {
     pub weigh_us: f64,
     /// The whole step.
     pub total_us: f64,
+}
+
+impl StepTimings {
+    /// The step's bookkeeping: everything but the evidence model and the candidate
+    /// draws (the rule, resampling, the motion model, weights and the estimate).
+    pub fn bookkeeping_us(&self) -> f64 {
+        (self.total_us - self.score_us - self.candidates_us).max(0.0)
+    }
 }
 
 /// The outcome of one step of a particle filter.

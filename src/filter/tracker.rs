@@ -345,6 +345,7 @@ impl ParticleFilter {
                 .box_candidate
                 .sample(frame, from_candidates, &mut self.rng, &mut self.next),
         }
+        let candidates_us = micros(draw_start);
         let origin = match (first, plan.source) {
             (false, CandidateSource::PoseEstimate) => Origin::Estimate,
             _ => Origin::Candidate,
@@ -384,6 +385,7 @@ impl ParticleFilter {
             timings: StepTimings {
                 rule_us,
                 draw_us,
+                candidates_us,
                 motion_us,
                 ..StepTimings::default()
             },

@@ -64,6 +64,16 @@ impl CropInputs {
         }
     }
 
+    /// Renders the hypotheses' crops as [`build`](Self::build) does, and builds nothing.
+    pub(crate) fn render_only(
+        &self,
+        frame: &Frame,
+        hypotheses: &[Pose],
+    ) -> Result<(), EvidenceError> {
+        self.crops
+            .render_only(&frame.camera, hypotheses, frame.index)
+    }
+
     /// Side of the crops, pixels.
     pub(crate) fn side(&self) -> u32 {
         self.crops.side()

@@ -439,6 +439,9 @@ pub struct ObjectSubject {
     pub depth_evidence: Option<Arc<DepthEvidence>>,
     /// The learned evidence of the run, for explaining a hypothesis' learned doubt.
     pub learned_evidence: Option<Arc<crate::evidence::LearnedEvidence>>,
+    /// The evidence model the run's particle filters score with (`bench` times its
+    /// rendering alone against their steps).
+    pub evidence: Arc<dyn EvidenceModel>,
 }
 
 /// True when `sequence` is an articulated one (`builtin:lumber…`, or a folder in the
@@ -720,6 +723,7 @@ impl RunSpec {
             mesh,
             depth_evidence,
             learned_evidence: learned,
+            evidence: evidence.clone(),
         };
         // Missing boxes do not matter when the simulated detector makes them.
         let notes = if self.detector == DetectorSource::Sim {
@@ -814,6 +818,7 @@ impl RunSpec {
             model_points: ModelPoints::new(points),
             depth_evidence: None,
             learned_evidence: None,
+            evidence: model.clone(),
         };
         Ok(Run::new(
             self.clone(),
