@@ -145,6 +145,21 @@ fn bad_input_gives_a_clear_error_not_a_panic() {
         );
         assert!(!err.contains("panicked"), "{err}");
     }
+    // A PoseRBPF particle holds a posterior over every rotation bin: a million of them
+    // (960 bins each) would be 15 GB, refused with the product.
+    let (ok, _, err) = beliefscope(&[
+        "run",
+        "--sequence",
+        "builtin:banana-flip",
+        "--tracker",
+        "rbpf",
+        "--particles",
+        "1000000",
+    ]);
+    assert!(
+        !ok && err.contains("rotation bins") && err.contains("1000000 × 960"),
+        "{err}"
+    );
     // Inputs that used to be taken without a word.
     let (ok, out, err) = beliefscope(&["run", "--frames", "0"]);
     assert!(!ok && err.contains("--frames 0"), "{out}{err}");

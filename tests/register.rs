@@ -93,7 +93,8 @@ fn icp_undoes_a_known_offset_of_the_rendered_robot() {
                 // Behind the pole the trimmed correspondence set switches back and forth
                 // between a few states: the step never falls under the tolerance, and the
                 // report says so, but the RMSE has settled.
-                let tail = &report.rmse_per_iteration_m[report.rmse_per_iteration_m.len() - 20..];
+                let history = &report.rmse_per_iteration_m;
+                let tail = &history[history.len().saturating_sub(20)..];
                 let (lo, hi) = tail
                     .iter()
                     .fold((f32::MAX, 0.0f32), |(lo, hi), &e| (lo.min(e), hi.max(e)));

@@ -214,10 +214,18 @@ impl Observer<StepReport> for Breakdown {
             .map(|p| p.camera_from_object)
             .collect();
         let start = Instant::now();
-        self.evidence
+        let rendered = self
+            .evidence
             .render_only(frame, &poses)
             .map_err(|e| -> ObserverError { format!("rendering alone: {e}").into() })?;
         let render_ms = start.elapsed().as_secs_f64() * 1e3;
+        if !rendered {
+            return Err(format!(
+                "the `{}` evidence model renders nothing: no render-only time to set against the step",
+                self.evidence.name()
+            )
+            .into());
+        }
         self.parts.push([
             timings.total_us / 1e3,
             render_ms,
@@ -255,13 +263,18 @@ fn track_figures() -> Result<Vec<TrackFigure>> {
                 &TrackerOptions::particles(n),
             )?);
             spec.evidence = Some(evidence.clone());
+            // The frame rate from a run with nothing else in the loop; the breakdown from a
+            // second run of the same spec (the same particles), which renders each step's
+            // hypotheses again after it.
             let mut run = spec.open_object()?;
             let frame = run.info().spec.sequence.clone();
+            let clock = clocked(&mut run, None)?;
+            let mut run = spec.open_object()?;
             let mut breakdown = Breakdown {
                 evidence: run.subject().evidence.clone(),
                 parts: Vec::new(),
             };
-            let clock = clocked(&mut run, Some(&mut breakdown))?;
+            clocked(&mut run, Some(&mut breakdown))?;
             let part = |k: usize| median(breakdown.parts.iter().map(|p| p[k]).collect());
             let (step_ms, render_ms) = (part(0), part(1));
             let steps: Vec<f64> = clock

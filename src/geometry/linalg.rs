@@ -1,6 +1,6 @@
 //! Small dense linear algebra the geometry rests on: the symmetric eigen-solver behind the
-//! rotation mean ([`average_poses`](super::average_poses)) and the closed-form point-pair
-//! alignment of `register`.
+//! rotation mean ([`average_poses`](super::average_poses)), and in `register` the
+//! closed-form point-pair alignment and the plane fits of depth normals.
 
 /// Eigenvalues and eigenvectors (the columns of the returned matrix, `m[row][column]`) of
 /// a symmetric `N × N` matrix, by cyclic Jacobi rotations: accurate to rounding for the

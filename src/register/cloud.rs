@@ -8,8 +8,9 @@ use crate::dataset::DepthImage;
 use crate::geometry::{PinholeCamera, Pose, symmetric_eigen};
 use crate::robot::Robot;
 
-/// How many grid steps a point's normal window reaches in each direction (a 5 × 5 window).
-pub const NORMAL_WINDOW: i64 = 2;
+/// How many grid steps (of the cloud's stride) a point's normal window reaches in each
+/// direction: 2, a 5 × 5 window.
+pub const NORMAL_HALF_WINDOW_STEPS: u32 = 2;
 
 /// The fewest pixels a normal is fitted to.
 pub const NORMAL_MIN_POINTS: usize = 8;
@@ -49,7 +50,8 @@ fn plane_normal(points: &[Vec3]) -> Option<Vec3> {
 }
 
 /// Points in the camera frame (metres), each with a unit normal facing the camera, or
-/// `Vec3::ZERO` where the image grid gives none (a depth edge, a missing neighbour).
+/// `Vec3::ZERO` where none was fitted (fewer than [`NORMAL_MIN_POINTS`] valid pixels on
+/// the point's side of a depth edge, or a window not close to a plane).
 #[derive(Debug, Clone, Default, PartialEq)]
 pub struct DepthCloud {
     /// The points, camera frame, metres.
@@ -62,7 +64,7 @@ impl DepthCloud {
     /// Back-projects every `stride`-th pixel (in both directions) of `depth` whose depth is
     /// finite and in `(0, max_depth_m]`. A point's normal is that of the plane fitted (by
     /// principal components) to its grid neighbourhood: the valid pixels up to
-    /// [`NORMAL_WINDOW`] grid steps of `stride` away in each direction whose depth is
+    /// [`NORMAL_HALF_WINDOW_STEPS`] grid steps of `stride` away in each direction whose depth is
     /// within 5 % of the point's (so no normal is fitted across an occluding edge). It is
     /// left zero when fewer than [`NORMAL_MIN_POINTS`] such pixels remain or they do not
     /// lie close to a plane (the smallest spread not under half the middle one). A window,
@@ -96,8 +98,9 @@ impl DepthCloud {
         };
         let point = |x: u32, y: u32, d: f32| camera.back_project(Vec2::new(x as f32, y as f32), d);
         let mut cloud = DepthCloud::default();
-        let reach = i64::from(stride) * NORMAL_WINDOW;
-        let mut window: Vec<Vec3> = Vec::with_capacity((2 * NORMAL_WINDOW as usize + 1).pow(2));
+        let reach = i64::from(stride) * i64::from(NORMAL_HALF_WINDOW_STEPS);
+        let mut window: Vec<Vec3> =
+            Vec::with_capacity((2 * NORMAL_HALF_WINDOW_STEPS as usize + 1).pow(2));
         for y in (0..h).step_by(stride as usize) {
             for x in (0..w).step_by(stride as usize) {
                 let Some(d) = valid(x, y) else { continue };

@@ -332,10 +332,21 @@ impl TrackerSpec {
             TrackerSpec::Rbpf {
                 particles,
                 reinvigorate,
+                params,
                 ..
             } => {
                 if let Err(reason) = crate::config::check_particles(*particles) {
                     return Err(fail(format!("`particles` {reason}")));
+                }
+                // Each particle carries a posterior over every rotation bin, twice (the
+                // set and the next one): bound the entries, not just the particles.
+                let bins = params.viewpoints.saturating_mul(params.in_plane);
+                let entries = particles.saturating_mul(bins);
+                if entries > MAX_RBPF_POSTERIOR_ENTRIES {
+                    return Err(fail(format!(
+                        "`particles` × rotation bins must be at most {MAX_RBPF_POSTERIOR_ENTRIES} \
+                         (8 bytes each, two sets), got {particles} × {bins} = {entries}"
+                    )));
                 }
                 if !(0.0..=1.0).contains(reinvigorate) {
                     return Err(fail(format!(
@@ -424,6 +435,10 @@ pub enum AnyRun {
     /// BP trackers of a robot.
     Robot(Run<BpReport>),
 }
+
+/// The most posterior entries (particles × rotation bins) a PoseRBPF baseline may hold:
+/// 2²⁷, 1 GiB of `f64` per particle set (it keeps two).
+pub const MAX_RBPF_POSTERIOR_ENTRIES: usize = 1 << 27;
 
 /// The object of a 6D run: what its ground truth is compared through, and what the
 /// front ends draw.
