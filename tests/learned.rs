@@ -28,6 +28,7 @@ fn tiny() -> TrainSpec {
             input_channels: 4,
             encoder_channels: vec![6, 8],
             hidden: [16, 8],
+            code_len: 16,
         },
         frame_px: 32,
         validation_pairs: 96,

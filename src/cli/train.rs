@@ -11,7 +11,8 @@ use beliefscope::session::Mode;
 
 #[derive(Debug, clap::Args)]
 pub(crate) struct TrainArgs {
-    /// The model: `chpf-doubt`, the counter-hypothetical classifier (§3.4.2).
+    /// The model: `chpf-doubt`, the counter-hypothetical classifier (§3.4.2), or
+    /// `embedding`, the augmented autoencoder of the embedding likelihood.
     #[arg(long, default_value = "chpf-doubt")]
     kind: String,
     /// The observation it reads: `rgbd` or `rgb`.

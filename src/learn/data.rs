@@ -12,7 +12,7 @@
 //! object beside it; a wall 1.2–2.5 m away. The light direction, ambient level, object,
 //! wall and clutter colours are random; depth has the generator's Kinect-like noise.
 //!
-//! **The hypothesis and its label.** Half the pairs are positives: the truth perturbed by
+//! **The hypothesis and its label.** Half the pairs (by default) are positives: the truth perturbed by
 //! at most 1 cm (a random direction) and 5° (a random axis). Negatives are of four
 //! kinds ([`NegativeKind`]): translated 5–15 cm; rotated 30–180°; both; or, as hard
 //! negatives, turned 180° about one of the object's axes (the flips of symmetric-looking
@@ -71,6 +71,9 @@ pub struct PairSpec {
     pub frame_px: u32,
     /// Probability that boards or posts hide part of the object.
     pub occlusion: f64,
+    /// Share of the pairs that are negatives (the autoencoder's stream has none: it
+    /// learns from the truth).
+    pub negatives: f64,
 }
 
 impl Default for PairSpec {
@@ -82,6 +85,7 @@ impl Default for PairSpec {
             mesh_files: Vec::new(),
             frame_px: 64,
             occlusion: 0.6,
+            negatives: 0.5,
         }
     }
 }
@@ -145,6 +149,13 @@ impl PairGenerator {
                 spec.frame_px
             )));
         }
+        for (name, p) in [("occlusion", spec.occlusion), ("negatives", spec.negatives)] {
+            if !(0.0..=1.0).contains(&p) {
+                return Err(LearnError::Spec(format!(
+                    "the pairs' {name} probability {p} is outside [0, 1]"
+                )));
+            }
+        }
         let files = spec
             .mesh_files
             .iter()
@@ -189,12 +200,14 @@ impl PairGenerator {
                 z,
             )
         });
-        let negative = rng.random_bool(0.5).then(|| match rng.random_range(0..10) {
-            0..=2 => NegativeKind::Translation,
-            3..=5 => NegativeKind::Rotation,
-            6..=7 => NegativeKind::Both,
-            _ => NegativeKind::Flip,
-        });
+        let negative =
+            rng.random_bool(self.spec.negatives)
+                .then(|| match rng.random_range(0..10) {
+                    0..=2 => NegativeKind::Translation,
+                    3..=5 => NegativeKind::Rotation,
+                    6..=7 => NegativeKind::Both,
+                    _ => NegativeKind::Flip,
+                });
         let hypothesis = match negative {
             None => perturb(&truth, 0.01, 5f32.to_radians(), &mut rng),
             Some(kind) => {

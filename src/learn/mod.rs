@@ -9,11 +9,14 @@
 //! - [`mod@train`]: binary cross-entropy with Adam, checkpoints, resumption, validation AUROC,
 //!   a JSON card beside the weights;
 //! - [`Weights`]: the file format, checked on load against kind, modality and shape;
-//! - [`DoubtClassifier`]: batched inference on the CPU backend.
+//! - [`DoubtClassifier`]: batched inference on the CPU backend;
+//! - [`EmbedNet`] and [`Embedding`]: the augmented autoencoder whose codes give the
+//!   embedding likelihood (PoseRBPF's), its training on the same scenes, and inference.
 //!
 //! Networks run on burn's pure-Rust CPU backend (`flex`).
 
 pub mod data;
+mod embed;
 pub mod input;
 mod net;
 pub mod train;
@@ -26,6 +29,7 @@ use burn::tensor::{Device, Tensor, TensorData};
 use serde::{Deserialize, Serialize};
 
 pub use data::{NegativeKind, Pair, PairGenerator, PairSpec, ShapeSet};
+pub use embed::EmbedNet;
 pub use input::{INPUT_CHANNELS, InputBatch};
 pub use net::{Architecture, DoubtNet};
 pub use train::{Card, TrainSpec, auroc, train};
@@ -37,6 +41,9 @@ pub use weights::{NamedTensor, WEIGHTS_VERSION, Weights};
 pub enum ModelKind {
     /// The counter-hypothetical classifier: the doubt `C` of a hypothesis (§3.4.2).
     ChpfDoubt,
+    /// The augmented autoencoder whose codes give the embedding likelihood `L`
+    /// (PoseRBPF's, which ch. 3 gives every tracker).
+    Embedding,
 }
 
 impl ModelKind {
@@ -44,11 +51,9 @@ impl ModelKind {
     pub fn parse(s: &str) -> Result<Self, LearnError> {
         match s {
             "chpf-doubt" => Ok(Self::ChpfDoubt),
-            "embedding" => Err(LearnError::Spec(
-                "--kind embedding (PoseRBPF's augmented autoencoder as the likelihood) is not built yet; the one kind is chpf-doubt".into(),
-            )),
+            "embedding" => Ok(Self::Embedding),
             other => Err(LearnError::Spec(format!(
-                "--kind `{other}`: expected chpf-doubt"
+                "--kind `{other}`: expected chpf-doubt or embedding"
             ))),
         }
     }
@@ -57,6 +62,7 @@ impl ModelKind {
     pub fn name(self) -> &'static str {
         match self {
             Self::ChpfDoubt => "chpf-doubt",
+            Self::Embedding => "embedding",
         }
     }
 }
@@ -221,6 +227,153 @@ impl DoubtClassifier {
     }
 }
 
+/// The augmented autoencoder ready for inference on the CPU backend: codes of crops, and
+/// how alike an observed crop's code is to its hypothesis' rendering's.
+#[derive(Debug)]
+pub struct Embedding {
+    weights: Weights,
+    net: EmbedNet,
+    device: Device,
+    sigma: f64,
+}
+
+impl Embedding {
+    /// The autoencoder holding `weights`, with their likelihood width (an error if they
+    /// have none: weights of an unfinished training run).
+    pub fn new(weights: Weights) -> Result<Self, LearnError> {
+        let sigma = weights.likelihood_sigma.ok_or_else(|| {
+            LearnError::Format(
+                "the embedding has no likelihood width (made by an unfinished training run?)"
+                    .into(),
+            )
+        })?;
+        Self::with_sigma(weights, sigma)
+    }
+
+    /// The autoencoder holding `weights`, with likelihood width `sigma`.
+    pub fn with_sigma(weights: Weights, sigma: f64) -> Result<Self, LearnError> {
+        if !(sigma.is_finite() && sigma > 0.0) {
+            return Err(LearnError::Format(format!(
+                "likelihood width {sigma} is not a positive number"
+            )));
+        }
+        let device = Device::default();
+        let net = EmbedNet::from_weights(&weights, &device)?;
+        Ok(Self {
+            weights,
+            net,
+            device,
+            sigma,
+        })
+    }
+
+    /// The likelihood of a cosine similarity `cos` of codes: `exp(−½ ((1 − cos) / σ)²)`.
+    pub fn likelihood(&self, cos: f32) -> f64 {
+        let d = (1.0 - f64::from(cos)) / self.sigma;
+        (-0.5 * d * d).exp()
+    }
+
+    /// The likelihood width σ.
+    pub fn sigma(&self) -> f64 {
+        self.sigma
+    }
+
+    /// Loads an embedding for `mode` from `path`.
+    pub fn load(path: &std::path::Path, mode: crate::session::Mode) -> Result<Self, LearnError> {
+        let weights = Weights::load(path, ModelKind::Embedding, mode)?;
+        Self::new(weights).map_err(|e| LearnError::Weights {
+            path: path.to_path_buf(),
+            message: e.to_string(),
+        })
+    }
+
+    /// Its weights.
+    pub fn weights(&self) -> &Weights {
+        &self.weights
+    }
+
+    /// Its architecture.
+    pub fn architecture(&self) -> &Architecture {
+        &self.weights.architecture
+    }
+
+    /// The codes of `n` crops `[n, INPUT_CHANNELS, side, side]` (flattened), each
+    /// `code_len` values, in a row.
+    pub fn codes(&self, images: &[f32]) -> Result<Vec<f32>, LearnError> {
+        let side = self.weights.architecture.side_px as usize;
+        let image = INPUT_CHANNELS * side * side;
+        if !images.len().is_multiple_of(image) {
+            return Err(LearnError::Format(format!(
+                "{} values are not whole crops of {image}",
+                images.len()
+            )));
+        }
+        let n = images.len() / image;
+        let mut out = Vec::with_capacity(n * self.weights.architecture.code_len);
+        for start in (0..n).step_by(INFERENCE_BATCH) {
+            let m = INFERENCE_BATCH.min(n - start);
+            let x = Tensor::<4>::from_data(
+                TensorData::new(
+                    images[start * image..(start + m) * image].to_vec(),
+                    [m, INPUT_CHANNELS, side, side],
+                ),
+                &self.device,
+            );
+            let codes = self
+                .net
+                .encode(x)
+                .into_data()
+                .try_to_vec::<f32>()
+                .map_err(|e| LearnError::Backend(format!("{e:?}")))?;
+            out.extend(codes);
+        }
+        Ok(out)
+    }
+
+    /// The cosine similarity of the observed crop's code with the rendered crop's, for
+    /// every pair of `batch`; 0 (nothing alike) for hypotheses without a crop.
+    pub fn similarity(&self, batch: &InputBatch) -> Result<Vec<f32>, LearnError> {
+        let n = batch.has_crop.len();
+        let observed = self.codes(&batch.observed)?;
+        let rendered = self.codes(&batch.rendered)?;
+        let len = self.weights.architecture.code_len;
+        if observed.len() != n * len || rendered.len() != n * len {
+            return Err(LearnError::Format(format!(
+                "an input batch of {n} pairs gave {} and {} code values where {} each are needed",
+                observed.len(),
+                rendered.len(),
+                n * len
+            )));
+        }
+        Ok((0..n)
+            .map(|i| {
+                if !batch.has_crop[i] {
+                    return 0.0;
+                }
+                let a = &observed[i * len..(i + 1) * len];
+                let b = &rendered[i * len..(i + 1) * len];
+                cosine(a, b)
+            })
+            .collect())
+    }
+}
+
+/// The cosine of the angle between `a` and `b`; 0 when either is zero. A NaN in either
+/// passes on.
+pub fn cosine(a: &[f32], b: &[f32]) -> f32 {
+    let (mut ab, mut aa, mut bb) = (0.0f64, 0.0f64, 0.0f64);
+    for (&x, &y) in a.iter().zip(b) {
+        let (x, y) = (f64::from(x), f64::from(y));
+        ab += x * y;
+        aa += x * x;
+        bb += y * y;
+    }
+    if aa == 0.0 || bb == 0.0 {
+        return 0.0;
+    }
+    (ab / (aa.sqrt() * bb.sqrt())) as f32
+}
+
 /// The doubt classifier shipped for `mode` (`assets/chpf-doubt-MODE.bsw`, compiled in).
 pub fn shipped_doubt_classifier(mode: crate::session::Mode) -> Result<DoubtClassifier, LearnError> {
     let (bytes, name): (&[u8], &str) = match mode {
@@ -236,6 +389,27 @@ pub fn shipped_doubt_classifier(mode: crate::session::Mode) -> Result<DoubtClass
     }
     DoubtClassifier::new(weights)
 }
+
+/// The embedding shipped for `mode` (`assets/embedding-MODE.bsw`, compiled in).
+pub fn shipped_embedding(mode: crate::session::Mode) -> Result<Embedding, LearnError> {
+    let (bytes, name): (&[u8], &str) = match mode {
+        crate::session::Mode::Rgbd => (SHIPPED_EMBEDDING_RGBD, "assets/embedding-rgbd.bsw"),
+        crate::session::Mode::Rgb => (SHIPPED_EMBEDDING_RGB, "assets/embedding-rgb.bsw"),
+    };
+    let weights = Weights::from_bytes(bytes, std::path::Path::new(name))?;
+    if weights.kind != ModelKind::Embedding || weights.mode != mode {
+        return Err(LearnError::Weights {
+            path: name.into(),
+            message: "it is not the embedding of its mode".into(),
+        });
+    }
+    Embedding::new(weights)
+}
+
+/// The shipped RGB-D embedding's file.
+const SHIPPED_EMBEDDING_RGBD: &[u8] = include_bytes!("../../assets/embedding-rgbd.bsw");
+/// The shipped RGB embedding's file.
+const SHIPPED_EMBEDDING_RGB: &[u8] = include_bytes!("../../assets/embedding-rgb.bsw");
 
 /// The shipped RGB-D classifier's file (see `assets/README.md`).
 const SHIPPED_RGBD: &[u8] = include_bytes!("../../assets/chpf-doubt-rgbd.bsw");

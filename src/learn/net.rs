@@ -20,8 +20,8 @@ use rand::{Rng, SeedableRng};
 use rand_xoshiro::Xoshiro256PlusPlus;
 use serde::{Deserialize, Serialize};
 
-use super::LearnError;
 use super::weights::{NamedTensor, Weights};
+use super::{LearnError, ModelKind};
 
 /// The shape of a [`DoubtNet`]: crop side, encoder channels and head widths.
 #[derive(Debug, Clone, PartialEq, Eq, Serialize, Deserialize)]
@@ -35,6 +35,14 @@ pub struct Architecture {
     pub encoder_channels: Vec<usize>,
     /// Widths of the head's two hidden fully connected layers (the third gives the logit).
     pub hidden: [usize; 2],
+    /// Length of the augmented autoencoder's code (the embedding likelihood's); the doubt
+    /// classifier does not use it.
+    #[serde(default = "default_code_len")]
+    pub code_len: usize,
+}
+
+fn default_code_len() -> usize {
+    128
 }
 
 impl Default for Architecture {
@@ -44,6 +52,7 @@ impl Default for Architecture {
             input_channels: super::INPUT_CHANNELS,
             encoder_channels: vec![16, 32, 32],
             hidden: [128, 64],
+            code_len: default_code_len(),
         }
     }
 }
@@ -64,7 +73,15 @@ impl Architecture {
         self.encoder_channels.last().copied().unwrap_or(0) * side * side
     }
 
-    /// The name and shape of every parameter, in order.
+    /// The name and shape of every parameter of a `kind` model, in order.
+    pub fn parameter_shapes_of(&self, kind: ModelKind) -> Vec<(String, Vec<usize>)> {
+        match kind {
+            ModelKind::ChpfDoubt => self.parameter_shapes(),
+            ModelKind::Embedding => super::embed::parameter_shapes(self),
+        }
+    }
+
+    /// The name and shape of every parameter of the doubt classifier, in order.
     pub fn parameter_shapes(&self) -> Vec<(String, Vec<usize>)> {
         let mut shapes = Vec::new();
         let mut c_in = self.input_channels;
@@ -140,6 +157,12 @@ impl DoubtNet {
 
     /// The network holding `weights`, which must match their architecture.
     pub fn from_weights(weights: &Weights, device: &Device) -> Result<Self, LearnError> {
+        if weights.kind != ModelKind::ChpfDoubt {
+            return Err(LearnError::Format(format!(
+                "a `{}` model is not a doubt classifier",
+                weights.kind.name()
+            )));
+        }
         weights.check_shapes().map_err(LearnError::Format)?;
         Ok(Self::from_weights_unchecked(weights, device))
     }

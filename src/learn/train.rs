@@ -1,6 +1,15 @@
-//! Training the doubt classifier: binary cross-entropy on a stream of fresh pairs, Adam,
-//! a fixed validation set, checkpoints from which a run resumes exactly, and the card
-//! that says how the weights were made.
+//! Training the learned models on a stream of fresh pairs with Adam, a fixed validation
+//! set, checkpoints from which a run resumes exactly, and the card that says how the
+//! weights were made:
+//!
+//! - the doubt classifier: binary cross-entropy of its doubt against the pairs' labels;
+//!   validated by the AUROC of `C` (negatives against positives);
+//! - the embedding: the augmented autoencoder's mean squared error between its
+//!   reconstruction of the observed crop at the true pose and the rendering of that pose
+//!   (a stream of positives only); validated by its reconstruction error on the
+//!   validation set's positives and by the AUROC of `1 − cos` between the observed and
+//!   the rendered crop's codes over the whole set (how well the embedding likelihood
+//!   tells negatives from positives).
 //!
 //! Step `s` trains on pairs `s·batch … (s+1)·batch − 1` of the training stream, so a
 //! run is a function of its [`TrainSpec`] (and, through the tensor backend's reductions,
@@ -17,7 +26,10 @@ use serde::{Deserialize, Serialize};
 
 use super::data::{Pair, PairGenerator, PairSpec, ShapeSet};
 use super::input::{CropInputs, INPUT_CHANNELS, InputBatch};
-use super::{Architecture, DoubtClassifier, DoubtNet, LearnError, ModelKind, NamedTensor, Weights};
+use super::{
+    Architecture, DoubtClassifier, DoubtNet, EmbedNet, Embedding, LearnError, ModelKind,
+    NamedTensor, Weights,
+};
 use crate::session::Mode;
 
 /// What to train.
@@ -78,7 +90,8 @@ impl Default for TrainSpec {
 }
 
 impl TrainSpec {
-    /// The stream of training pairs.
+    /// The stream of training pairs (for the embedding, positives only: it learns from
+    /// the truth).
     pub fn training_pairs(&self) -> PairSpec {
         PairSpec {
             seed: self.seed,
@@ -86,20 +99,28 @@ impl TrainSpec {
             shapes: self.shapes,
             mesh_files: self.mesh_files.clone(),
             frame_px: self.frame_px,
+            negatives: match self.kind {
+                ModelKind::ChpfDoubt => PairSpec::default().negatives,
+                ModelKind::Embedding => 0.0,
+            },
             ..PairSpec::default()
         }
     }
 
-    /// The validation pairs: another seed, the same shapes.
+    /// The validation pairs: another seed, the same shapes, half of them negatives.
     pub fn validation_spec(&self) -> PairSpec {
         PairSpec {
             seed: self.seed.wrapping_add(1_000_003),
+            negatives: PairSpec::default().negatives,
             ..self.training_pairs()
         }
     }
 
     fn validate(&self) -> Result<(), LearnError> {
         self.architecture.validate().map_err(LearnError::Spec)?;
+        if self.kind == ModelKind::Embedding {
+            super::embed::validate(&self.architecture).map_err(LearnError::Spec)?;
+        }
         if self.batch == 0 || self.steps == 0 {
             return Err(LearnError::Spec(
                 "--steps and --batch must be at least 1".into(),
@@ -122,9 +143,11 @@ pub struct LogPoint {
     pub step: usize,
     /// Mean training loss over the steps since the last line.
     pub train_loss: f64,
-    /// Validation loss (mean binary cross-entropy).
+    /// Validation loss (the doubt classifier: mean binary cross-entropy; the embedding:
+    /// mean squared reconstruction error on the positives).
     pub validation_loss: f64,
-    /// Validation AUROC of `C` (negatives against positives).
+    /// Validation AUROC, negatives against positives, of `C` (the doubt classifier) or
+    /// of `1 − cos` between the codes (the embedding).
     pub validation_auroc: f64,
 }
 
@@ -147,6 +170,9 @@ pub struct Card {
     pub validation_auroc: f64,
     /// The final validation loss.
     pub validation_loss: f64,
+    /// An embedding's likelihood width (see [`Weights::likelihood_sigma`]).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub likelihood_sigma: Option<f64>,
     /// Threads of the training run.
     pub threads: usize,
     /// Wall-clock seconds of this run (not counting resumed-from parts).
@@ -248,6 +274,44 @@ pub fn batch_of(
     Ok((batch, labels, pairs))
 }
 
+/// The inputs of pairs `range` of `generator` at their *true* poses: the observed crop
+/// (what the autoencoder reads) and the rendered crop (what it reconstructs), of the
+/// positives only when `positives_only`.
+pub fn truth_batch_of(
+    generator: &PairGenerator,
+    range: std::ops::Range<u64>,
+    side: u32,
+    positives_only: bool,
+) -> Result<InputBatch, LearnError> {
+    let mode = generator.spec().mode;
+    let made: Vec<Option<InputBatch>> = range
+        .into_par_iter()
+        .map(|i| {
+            let pair = generator.pair(i)?;
+            if positives_only && pair.negative.is_some() {
+                return Ok(None);
+            }
+            CropInputs::new(&pair.mesh, side, mode)
+                .build(&pair.frame, std::slice::from_ref(&pair.truth))
+                .map(Some)
+                .map_err(|e| LearnError::Data(format!("pair {i}: {e}")))
+        })
+        .collect::<Result<_, LearnError>>()?;
+    let mut batch = InputBatch::default();
+    for inputs in made.into_iter().flatten() {
+        batch.observed.extend(inputs.observed);
+        batch.rendered.extend(inputs.rendered);
+        batch.has_crop.extend(inputs.has_crop);
+    }
+    Ok(batch)
+}
+
+/// Mean squared error between reconstructions and targets `[n, c, s, s]`.
+fn mse(reconstruction: Tensor<4>, target: Tensor<4>) -> Tensor<1> {
+    let d = reconstruction - target;
+    (d.clone() * d).mean()
+}
+
 /// Mean binary cross-entropy of logits against labels, and its tensor for backward.
 fn bce(logits: Tensor<2>, labels: &[f32], device: &Device) -> Tensor<1> {
     let n = labels.len();
@@ -315,6 +379,87 @@ pub fn evaluate(
     Ok((loss, auroc(&scores, &negatives)))
 }
 
+/// Validation loss (mean squared reconstruction error on `truths`, the positives at
+/// their true poses) and AUROC (of `1 − cos` between the codes of `inputs`' observed and
+/// rendered crops, negatives against positives) of embedding `weights`.
+pub fn evaluate_embedding(
+    weights: &Weights,
+    inputs: &InputBatch,
+    labels: &[f32],
+    truths: &InputBatch,
+) -> Result<(f64, f64), LearnError> {
+    let embedding = Embedding::with_sigma(weights.clone(), 1.0)?;
+    let cos = embedding.similarity(inputs)?;
+    let scores: Vec<f64> = cos.iter().map(|&c| 1.0 - f64::from(c)).collect();
+    let negatives: Vec<bool> = labels.iter().map(|&y| y > 0.5).collect();
+    let auroc = auroc(&scores, &negatives);
+    let side = weights.architecture.side_px as usize;
+    let image = INPUT_CHANNELS * side * side;
+    let device = Device::default();
+    let net = EmbedNet::from_weights(weights, &device)?;
+    let n = truths.has_crop.len();
+    let (mut sum, mut count) = (0.0f64, 0usize);
+    for start in (0..n).step_by(128) {
+        let m = 128.min(n - start);
+        let tensor = |v: &[f32]| -> Tensor<4> {
+            Tensor::from_data(
+                TensorData::new(
+                    v[start * image..(start + m) * image].to_vec(),
+                    [m, INPUT_CHANNELS, side, side],
+                ),
+                &device,
+            )
+        };
+        let r = net.decode(net.encode(tensor(&truths.observed)));
+        let loss = scalar(mse(r, tensor(&truths.rendered)))?;
+        sum += f64::from(loss) * m as f64;
+        count += m;
+    }
+    Ok((sum / count.max(1) as f64, auroc))
+}
+
+/// An embedding's likelihood width: the median of `1 − cos` over the positives of
+/// `inputs` (at least 10⁻³).
+pub fn likelihood_sigma(
+    weights: &Weights,
+    inputs: &InputBatch,
+    labels: &[f32],
+) -> Result<f64, LearnError> {
+    let embedding = Embedding::with_sigma(weights.clone(), 1.0)?;
+    let cos = embedding.similarity(inputs)?;
+    let mut distance: Vec<f64> = cos
+        .iter()
+        .zip(labels)
+        .zip(&inputs.has_crop)
+        .filter(|((_, y), has)| **y < 0.5 && **has)
+        .map(|((&c, _), _)| 1.0 - f64::from(c))
+        .collect();
+    if distance.is_empty() || distance.iter().any(|d| !d.is_finite()) {
+        return Err(LearnError::Backend(
+            "no finite similarity of a validation positive to calibrate the likelihood on".into(),
+        ));
+    }
+    distance.sort_by(f64::total_cmp);
+    let n = distance.len();
+    let median = if n % 2 == 1 {
+        distance[n / 2]
+    } else {
+        0.5 * (distance[n / 2 - 1] + distance[n / 2])
+    };
+    Ok(median.max(1e-3))
+}
+
+/// The one value of a loss tensor.
+fn scalar(loss: Tensor<1>) -> Result<f32, LearnError> {
+    Ok(loss
+        .into_data()
+        .try_to_vec::<f32>()
+        .map_err(|e| LearnError::Backend(format!("{e:?}")))?
+        .first()
+        .copied()
+        .unwrap_or(f32::NAN))
+}
+
 /// Progress of a training run, handed to the caller, who answers whether to go on: a
 /// `false` stops the run after writing a checkpoint ([`LearnError::Interrupted`]).
 #[derive(Debug, Clone)]
@@ -354,6 +499,16 @@ pub fn train(
     let generator = PairGenerator::new(spec.training_pairs())?;
     let validation = PairGenerator::new(spec.validation_spec())?;
     let (val_inputs, val_labels, _) = batch_of(&validation, 0..spec.validation_pairs as u64, side)?;
+    let val_truths = match spec.kind {
+        ModelKind::ChpfDoubt => InputBatch::default(),
+        ModelKind::Embedding => {
+            truth_batch_of(&validation, 0..spec.validation_pairs as u64, side, true)?
+        }
+    };
+    let evaluate_weights = |weights: &Weights| match spec.kind {
+        ModelKind::ChpfDoubt => evaluate(weights, &val_inputs, &val_labels),
+        ModelKind::Embedding => evaluate_embedding(weights, &val_inputs, &val_labels, &val_truths),
+    };
 
     let device = Device::default().autodiff();
     let ckpt = checkpoint_dir(out);
@@ -377,8 +532,12 @@ pub fn train(
                     }
                     start.tensors
                 }
-                None => DoubtNet::init(&spec.architecture, spec.seed, &device)
-                    .tensors(&spec.architecture)?,
+                None => match spec.kind {
+                    ModelKind::ChpfDoubt => DoubtNet::init(&spec.architecture, spec.seed, &device)
+                        .tensors(&spec.architecture)?,
+                    ModelKind::Embedding => EmbedNet::init(&spec.architecture, spec.seed, &device)
+                        .tensors(&spec.architecture)?,
+                },
             };
             let adam = Adam::zeros_like(&params);
             (params, adam, 0, Vec::new(), Vec::new())
@@ -389,6 +548,7 @@ pub fn train(
         mode: spec.mode,
         architecture: spec.architecture.clone(),
         tensors: tensors.to_vec(),
+        likelihood_sigma: None,
     };
     let checkpoint = |params: &[NamedTensor],
                       adam: &Adam,
@@ -410,10 +570,9 @@ pub fn train(
     };
     while step < spec.steps {
         let start = (step * spec.batch) as u64;
-        let (inputs, labels, _) = batch_of(&generator, start..start + spec.batch as u64, side)?;
-        let net = DoubtNet::from_weights(&weights_of(&params), &device)?;
-        let n = labels.len();
+        let range = start..start + spec.batch as u64;
         let tensor = |v: &[f32]| -> Tensor<4> {
+            let n = v.len() / image;
             Tensor::from_data(
                 TensorData::new(
                     v.to_vec(),
@@ -422,30 +581,32 @@ pub fn train(
                 &device,
             )
         };
-        debug_assert_eq!(inputs.observed.len(), n * image);
-        let logits = net.logits(tensor(&inputs.observed), tensor(&inputs.rendered));
-        let loss = bce(logits, &labels, &device);
-        let loss_value = loss
-            .clone()
-            .into_data()
-            .try_to_vec::<f32>()
-            .map_err(|e| LearnError::Backend(format!("{e:?}")))?
-            .first()
-            .copied()
-            .unwrap_or(f32::NAN);
-        if !loss_value.is_finite() {
-            return Err(LearnError::Backend(format!(
-                "the training loss is {loss_value} at step {step}"
-            )));
-        }
-        let grads = loss.backward();
-        let grad_values = net.gradients(&grads)?;
+        let (loss_value, grad_values) = match spec.kind {
+            ModelKind::ChpfDoubt => {
+                let (inputs, labels, _) = batch_of(&generator, range, side)?;
+                let net = DoubtNet::from_weights(&weights_of(&params), &device)?;
+                debug_assert_eq!(inputs.observed.len(), labels.len() * image);
+                let logits = net.logits(tensor(&inputs.observed), tensor(&inputs.rendered));
+                let loss = bce(logits, &labels, &device);
+                let value = scalar(loss.clone())?;
+                check_loss(value, step)?;
+                (value, net.gradients(&loss.backward())?)
+            }
+            ModelKind::Embedding => {
+                let inputs = truth_batch_of(&generator, range, side, false)?;
+                let net = EmbedNet::from_weights(&weights_of(&params), &device)?;
+                let reconstruction = net.decode(net.encode(tensor(&inputs.observed)));
+                let loss = mse(reconstruction, tensor(&inputs.rendered));
+                let value = scalar(loss.clone())?;
+                check_loss(value, step)?;
+                (value, net.gradients(&loss.backward())?)
+            }
+        };
         step += 1;
         adam.step(&mut params, &grad_values, step, spec.learning_rate);
         since.push(f64::from(loss_value));
         if step % spec.validate_every.max(1) == 0 || step == spec.steps {
-            let (validation_loss, validation_auroc) =
-                evaluate(&weights_of(&params), &val_inputs, &val_labels)?;
+            let (validation_loss, validation_auroc) = evaluate_weights(&weights_of(&params))?;
             let point = LogPoint {
                 step,
                 train_loss: since.iter().sum::<f64>() / since.len().max(1) as f64,
@@ -468,7 +629,10 @@ pub fn train(
             let _ = progress(Progress::Checkpoint(step, &ckpt));
         }
     }
-    let weights = weights_of(&params);
+    let mut weights = weights_of(&params);
+    if spec.kind == ModelKind::Embedding {
+        weights.likelihood_sigma = Some(likelihood_sigma(&weights, &val_inputs, &val_labels)?);
+    }
     weights.save(out)?;
     let last = log.last().cloned();
     let card = Card {
@@ -483,6 +647,7 @@ pub fn train(
         log,
         validation_auroc: last.as_ref().map_or(f64::NAN, |p| p.validation_auroc),
         validation_loss: last.as_ref().map_or(f64::NAN, |p| p.validation_loss),
+        likelihood_sigma: weights.likelihood_sigma,
         threads: rayon::current_num_threads(),
         elapsed_s: started.elapsed().as_secs_f64(),
     };
@@ -498,6 +663,17 @@ pub fn train(
     // The run is complete: its checkpoint is no longer needed.
     let _ = std::fs::remove_dir_all(&ckpt);
     Ok(card)
+}
+
+/// A training loss that is not a number stops the run.
+fn check_loss(value: f32, step: usize) -> Result<(), LearnError> {
+    if value.is_finite() {
+        Ok(())
+    } else {
+        Err(LearnError::Backend(format!(
+            "the training loss is {value} at step {step}"
+        )))
+    }
 }
 
 fn save_checkpoint(

@@ -39,8 +39,13 @@ pub struct Weights {
     pub mode: Mode,
     /// Its shape.
     pub architecture: Architecture,
-    /// Its parameters, in [`Architecture::parameter_shapes`] order.
+    /// Its parameters, in [`Architecture::parameter_shapes_of`] order.
     pub tensors: Vec<NamedTensor>,
+    /// An embedding's likelihood width: σ of `L = exp(−½ ((1 − cos) / σ)²)`, set at the
+    /// end of training to the median `1 − cos` of the validation positives, so that a
+    /// typical right hypothesis has `L = e^(−½)` whatever the modality's code scale
+    /// (`None` for the doubt classifier, and while training).
+    pub likelihood_sigma: Option<f64>,
 }
 
 #[derive(Serialize, Deserialize)]
@@ -51,6 +56,8 @@ struct Header {
     mode: Mode,
     architecture: Architecture,
     tensors: Vec<(String, Vec<usize>)>,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    likelihood_sigma: Option<f64>,
 }
 
 impl Weights {
@@ -61,13 +68,14 @@ impl Weights {
             mode: Mode::Rgbd,
             architecture,
             tensors: Vec::new(),
+            likelihood_sigma: None,
         }
     }
 
     /// `Ok` when the tensors are exactly those of the architecture, by name and shape.
     pub fn check_shapes(&self) -> Result<(), String> {
         self.architecture.validate()?;
-        let expected = self.architecture.parameter_shapes();
+        let expected = self.architecture.parameter_shapes_of(self.kind);
         if expected.len() != self.tensors.len() {
             return Err(format!(
                 "it holds {} tensors where its architecture has {}",
@@ -122,6 +130,7 @@ impl Weights {
                 .iter()
                 .map(|t| (t.name.clone(), t.shape.clone()))
                 .collect(),
+            likelihood_sigma: self.likelihood_sigma,
         };
         let json = serde_json::to_string(&header).map_err(|e| LearnError::Io {
             path: path.to_path_buf(),
@@ -242,7 +251,15 @@ impl Weights {
             mode: header.mode,
             architecture: header.architecture,
             tensors,
+            likelihood_sigma: header.likelihood_sigma,
         };
+        if let Some(sigma) = weights.likelihood_sigma
+            && !(sigma.is_finite() && sigma > 0.0)
+        {
+            return Err(bad(format!(
+                "its likelihood width {sigma} is not a positive number"
+            )));
+        }
         weights.check_shapes().map_err(bad)?;
         weights.check_finite().map_err(bad)?;
         Ok(weights)
