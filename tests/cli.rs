@@ -321,9 +321,10 @@ fn bench_prints_computed_figures_as_json() {
             .all(|f| f["bookkeeping_us"].as_f64().expect("number") > 0.0)
     );
     let track = json["track"].as_array().expect("tracking figures");
-    // CH-PF at N = 50 and 200, with the depth model and with the learned doubt.
-    assert_eq!(track.len(), 4);
-    for evidence in ["depth", "learned"] {
+    // CH-PF at N = 50 and 200, with the depth model, with the learned doubt, and with
+    // the learned doubt and the embedding likelihood.
+    assert_eq!(track.len(), 6);
+    for evidence in ["depth", "learned", "embedding"] {
         assert_eq!(
             track.iter().filter(|t| t["evidence"] == evidence).count(),
             2,

@@ -251,12 +251,18 @@ fn clocked(
     Ok(clock)
 }
 
-/// Frames per second of whole CH-PF steps (scoring included) with depth evidence on
-/// 128 × 128 crops, at N = 50 and N = 200: the median step of the run loop over the
-/// tracking sequence's frames after the first ten.
+/// Whole CH-PF steps (scoring included) at N = 50 and N = 200 with the depth evidence
+/// (128 × 128 crops), the learned doubt on the depth model's `L`, and the learned doubt
+/// with the embedding likelihood: frames per second (the median step of a bare run loop
+/// over the tracking sequence's frames after the first ten) and, from a second run of
+/// the same spec, the medians of the step's parts.
 fn track_figures() -> Result<Vec<TrackFigure>> {
     let mut out = Vec::new();
-    for evidence in [EvidenceChoice::Depth, EvidenceChoice::Learned(None)] {
+    for evidence in [
+        EvidenceChoice::Depth,
+        EvidenceChoice::Learned(None),
+        EvidenceChoice::Embedding(None),
+    ] {
         for n in [50usize, 200] {
             let mut spec = tracking_spec(TrackerSpec::from_names(
                 "chpf",
@@ -626,7 +632,7 @@ pub(crate) fn run(json: bool, seconds: f64, out: &mut impl Write) -> Result<()> 
     if let Some(first) = figures.track.first() {
         writeln!(
             out,
-            "tracking (whole steps; depth evidence on {0}×{0} crops, learned: its L and the classifier's C on {2}×{2}) on {1}",
+            "tracking (whole steps; depth evidence on {0}×{0} crops, learned: its L and the classifier's C on {2}×{2}, embedding: the autoencoder's L and the same C) on {1}",
             first.crop,
             first.frame,
             beliefscope::learn::Architecture::default().side_px

@@ -3,9 +3,27 @@
 //! likelihood: a network that compares the observed crop with the hypothesis' rendering
 //! and was trained only to tell hypotheses near the truth from hypotheses far from it.
 //!
-//! The likelihood `L` is the base model's (the depth free-space model in RGB-D, the
-//! colour model in RGB): the same `L` every tracker of a run uses, as ch. 3 gives every
-//! variant the same likelihood. The ambiguity `A`:
+//! The likelihood `L` is the same for every tracker of a run, as ch. 3 gives every
+//! variant the same likelihood. It is either
+//!
+//! - the base model's (the depth free-space model in RGB-D, the colour model in RGB):
+//!   `--evidence learned`; or
+//! - the **embedding likelihood** (`--evidence embedding`), PoseRBPF's in kind: the
+//!   cosine similarity `cos` of the augmented autoencoder's code ([`crate::learn::Embedding`])
+//!   of the observed crop with the code of the hypothesis' rendering in the same crop,
+//!   and `L = exp(−½ ((1 − cos) / σ)²)` with σ the model's own width
+//!   ([`Embedding::sigma`]: the median `1 − cos` of its validation positives). Where we
+//!   differ from PoseRBPF: its codebook holds the codes of renderings at the grid's
+//!   rotation bins, precomputed, and a particle reads its bin's; here each hypothesis'
+//!   own rendering (which the doubt classifier needs anyway) is encoded, at its exact
+//!   pose. PoseRBPF divides `cos` by the frame's best and takes a fixed σ of 0.035–0.05;
+//!   we do neither, so that `L` stays an absolute support that the reset rules (SRL's
+//!   β, Augmented MCL's averages) can read, and so that one form serves both modalities,
+//!   whose codes agree to very different degrees (a right hypothesis' median `cos` is
+//!   0.85 in RGB-D, 0.41 in RGB on held-out shapes). A hypothesis without a crop has
+//!   `cos = 0`.
+//!
+//! The ambiguity `A`:
 //!
 //! - RGB-D: the depth model's, the share of the hypothesis' pixels that neither support
 //!   nor refute it (occluded or unmeasured);
@@ -20,8 +38,8 @@ use std::sync::Arc;
 use super::{Evidence, EvidenceError, EvidenceModel};
 use crate::dataset::Frame;
 use crate::geometry::Pose;
-use crate::learn::DoubtClassifier;
 use crate::learn::input::CropInputs;
+use crate::learn::{DoubtClassifier, Embedding};
 use crate::mesh::TriangleMesh;
 use crate::session::Mode;
 
@@ -32,6 +50,14 @@ pub struct LearnedEvidence {
     inputs: CropInputs,
     classifier: Arc<DoubtClassifier>,
     mode: Mode,
+    embedding: Option<EmbeddingLikelihood>,
+}
+
+/// The embedding likelihood's model, and its own crops where its side is not the
+/// classifier's.
+struct EmbeddingLikelihood {
+    model: Arc<Embedding>,
+    inputs: Option<CropInputs>,
 }
 
 impl std::fmt::Debug for LearnedEvidence {
@@ -40,6 +66,7 @@ impl std::fmt::Debug for LearnedEvidence {
             .field("base", &self.base.name())
             .field("inputs", &self.inputs)
             .field("mode", &self.mode)
+            .field("embedding", &self.embedding.is_some())
             .finish()
     }
 }
@@ -61,7 +88,26 @@ impl LearnedEvidence {
             inputs: CropInputs::new(mesh, side, mode),
             classifier,
             mode,
+            embedding: None,
         }
+    }
+
+    /// The same model with `L` from `embedding` (the embedding likelihood) instead of
+    /// the base model's; the base model still gives `A` in RGB-D.
+    pub fn with_embedding(mut self, mesh: &TriangleMesh, embedding: Arc<Embedding>) -> Self {
+        let side = embedding.architecture().side_px;
+        let inputs = (side != self.inputs.side()).then(|| CropInputs::new(mesh, side, self.mode));
+        self.peak_likelihood = 1.0;
+        self.embedding = Some(EmbeddingLikelihood {
+            model: embedding,
+            inputs,
+        });
+        self
+    }
+
+    /// The embedding of the embedding likelihood, if `L` is it.
+    pub fn embedding(&self) -> Option<&Embedding> {
+        self.embedding.as_ref().map(|e| e.model.as_ref())
     }
 
     /// The classifier.
@@ -149,7 +195,11 @@ impl DoubtExplanation {
 
 impl EvidenceModel for LearnedEvidence {
     fn name(&self) -> &str {
-        "learned"
+        if self.embedding.is_some() {
+            "embedding"
+        } else {
+            "learned"
+        }
     }
 
     fn score(
@@ -168,6 +218,28 @@ impl EvidenceModel for LearnedEvidence {
                 frame: frame.index,
                 what: format!("the doubt classifier failed: {e}"),
             })?;
+        if let Some(embedding) = &self.embedding {
+            let own;
+            let crops = match &embedding.inputs {
+                Some(inputs) => {
+                    own = inputs.build(frame, hypotheses)?;
+                    &own
+                }
+                None => &batch,
+            };
+            let cos =
+                embedding
+                    .model
+                    .similarity(crops)
+                    .map_err(|e| EvidenceError::MissingInput {
+                        frame: frame.index,
+                        what: format!("the embedding failed: {e}"),
+                    })?;
+            for (e, &c) in out.iter_mut().zip(&cos) {
+                // A NaN passes on, for the filter to refuse.
+                e.likelihood = embedding.model.likelihood(c);
+            }
+        }
         for (e, &c) in out.iter_mut().zip(&doubt) {
             // A NaN from the network passes on, for the filter to refuse with its usual
             // error naming the frame and the hypothesis.
@@ -180,10 +252,13 @@ impl EvidenceModel for LearnedEvidence {
         Ok(())
     }
 
-    /// The base model's renderings and the classifier's.
+    /// The base model's renderings and the networks'.
     fn render_only(&self, frame: &Frame, hypotheses: &[Pose]) -> Result<bool, EvidenceError> {
         self.base.render_only(frame, hypotheses)?;
         self.inputs.render_only(frame, hypotheses)?;
+        if let Some(inputs) = self.embedding.as_ref().and_then(|e| e.inputs.as_ref()) {
+            inputs.render_only(frame, hypotheses)?;
+        }
         Ok(true)
     }
 }

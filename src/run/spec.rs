@@ -99,8 +99,10 @@ impl DetectorSource {
 }
 
 /// The evidence model scoring the 6D trackers' hypotheses. In TOML and on the command
-/// line: `depth`, `rgb`, `learned` (the shipped classifier of the run's mode) or
-/// `learned:FILE` (a weights file made by `beliefscope train`).
+/// line: `depth`, `rgb`, `learned` (the shipped classifier of the run's mode),
+/// `learned:FILE` (a weights file made by `beliefscope train`), `embedding` or
+/// `embedding:FILE` (the same doubt with the embedding likelihood: the shipped
+/// autoencoder of the mode, or this one).
 #[derive(Debug, Clone, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(try_from = "String", into = "String")]
 pub enum EvidenceChoice {
@@ -112,6 +114,10 @@ pub enum EvidenceChoice {
     /// The mode's model for `L`, the doubt from the counter-hypothetical classifier
     /// ([`crate::evidence::LearnedEvidence`]): the shipped weights of the mode, or these.
     Learned(Option<PathBuf>),
+    /// The shipped doubt classifier of the mode with `L` from the embedding likelihood
+    /// (PoseRBPF's kind: [`crate::evidence::LearnedEvidence::with_embedding`]): the
+    /// shipped autoencoder of the mode, or this one.
+    Embedding(Option<PathBuf>),
 }
 
 impl TryFrom<String> for EvidenceChoice {
@@ -128,18 +134,30 @@ impl From<EvidenceChoice> for String {
 }
 
 impl EvidenceChoice {
-    /// Parses `depth`, `rgb`, `learned` or `learned:FILE`.
+    /// Parses `depth`, `rgb`, `learned`, `learned:FILE`, `embedding` or
+    /// `embedding:FILE`.
     pub fn parse(s: &str) -> Result<Self, SpecError> {
+        let file = |prefix: &str| {
+            s.strip_prefix(prefix)
+                .filter(|f| !f.is_empty())
+                .map(PathBuf::from)
+        };
         match s {
             "depth" => Ok(Self::Depth),
             "rgb" => Ok(Self::Rgb),
             "learned" => Ok(Self::Learned(None)),
-            other => match other.strip_prefix("learned:") {
-                Some(file) if !file.is_empty() => Ok(Self::Learned(Some(PathBuf::from(file)))),
-                _ => Err(invalid(format!(
-                    "--evidence `{other}`: expected depth, rgb, learned or learned:FILE"
-                ))),
-            },
+            "embedding" => Ok(Self::Embedding(None)),
+            other => {
+                if let Some(f) = file("learned:") {
+                    Ok(Self::Learned(Some(f)))
+                } else if let Some(f) = file("embedding:") {
+                    Ok(Self::Embedding(Some(f)))
+                } else {
+                    Err(invalid(format!(
+                        "--evidence `{other}`: expected depth, rgb, learned, learned:FILE, embedding or embedding:FILE"
+                    )))
+                }
+            }
         }
     }
 
@@ -158,12 +176,14 @@ impl EvidenceChoice {
             Self::Rgb => "rgb".into(),
             Self::Learned(None) => "learned".into(),
             Self::Learned(Some(file)) => format!("learned:{}", file.display()),
+            Self::Embedding(None) => "embedding".into(),
+            Self::Embedding(Some(file)) => format!("embedding:{}", file.display()),
         }
     }
 
-    /// True for the learned evidence.
+    /// True for the learned evidence (with either likelihood).
     pub fn is_learned(&self) -> bool {
-        matches!(self, Self::Learned(_))
+        matches!(self, Self::Learned(_) | Self::Embedding(_))
     }
 }
 
@@ -662,6 +682,18 @@ impl RunSpec {
                     file.as_deref(),
                     self.mode,
                 )?;
+                let learned = Arc::new(learned);
+                (learned.clone() as Arc<dyn EvidenceModel>, Some(learned))
+            }
+            EvidenceChoice::Embedding(file) => {
+                let learned =
+                    learned_evidence(evidence, evidence_colours.is_some(), &mesh, None, self.mode)?;
+                let embedding = match file {
+                    Some(path) => crate::learn::Embedding::load(path, self.mode),
+                    None => crate::learn::shipped_embedding(self.mode),
+                }
+                .map_err(|e| invalid(e.to_string()))?;
+                let learned = Arc::new(learned.with_embedding(&mesh, Arc::new(embedding)));
                 (learned.clone() as Arc<dyn EvidenceModel>, Some(learned))
             }
             _ => (evidence, None),
@@ -980,7 +1012,7 @@ fn learned_evidence(
     mesh: &TriangleMesh,
     file: Option<&Path>,
     mode: Mode,
-) -> Result<Arc<crate::evidence::LearnedEvidence>, SpecError> {
+) -> Result<crate::evidence::LearnedEvidence, SpecError> {
     let classifier = match file {
         Some(path) => crate::learn::DoubtClassifier::load(path, mode),
         None => crate::learn::shipped_doubt_classifier(mode),
@@ -992,11 +1024,11 @@ fn learned_evidence(
         crate::evidence::DepthEvidenceParams::default().support_sigma
     };
     let peak = crate::evidence::unexplained_likelihood(0.0, sigma);
-    Ok(Arc::new(crate::evidence::LearnedEvidence::new(
+    Ok(crate::evidence::LearnedEvidence::new(
         base,
         peak,
         mesh,
         Arc::new(classifier),
         mode,
-    )))
+    ))
 }
