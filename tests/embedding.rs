@@ -95,6 +95,7 @@ fn a_short_embedding_training_run_lowers_the_reconstruction_error_the_same_way_t
         mode: Mode::Rgbd,
         architecture: spec.architecture.clone(),
         tensors: EmbedNet::init(&spec.architecture, spec.seed, &Device::default())
+            .unwrap()
             .tensors(&spec.architecture)
             .unwrap(),
         likelihood_sigma: None,
@@ -176,8 +177,10 @@ fn the_shipped_embeddings_reproduce_their_cards_validation_figures() {
         } else {
             0.5 * (d[d.len() / 2 - 1] + d[d.len() / 2])
         };
+        // (Trained at two threads; the backend's reductions may differ in the last bits
+        // at another count.)
         assert!(
-            (median - embedding.sigma()).abs() <= 1e-6,
+            (median - embedding.sigma()).abs() <= 1e-4 * median,
             "{}: σ {} where the positives' median 1 − cos is {median}",
             mode.name(),
             embedding.sigma()
@@ -389,8 +392,20 @@ fn the_embedding_evidence_gives_the_gaussian_of_the_codes_cosine_as_its_likeliho
             .zip(&depth)
             .any(|(e, d)| e.likelihood != d.likelihood)
     );
-    // The truth-near hypotheses (small i % 30 and i % 9) are the most alike.
     assert!(out.iter().all(|e| e.is_valid()));
+    // The same evidence, bit for bit, at any thread count.
+    for threads in [1, 3] {
+        let again = rayon::ThreadPoolBuilder::new()
+            .num_threads(threads)
+            .build()
+            .unwrap()
+            .install(|| {
+                let mut again = vec![Evidence::default(); hypotheses.len()];
+                model.score(&frame, &hypotheses, &mut again).unwrap();
+                again
+            });
+        assert_eq!(again, out, "{threads} threads");
+    }
 }
 
 #[test]
@@ -418,6 +433,7 @@ fn a_weights_file_that_is_not_an_embedding_is_a_clear_error() {
         mode: Mode::Rgbd,
         architecture: spec.architecture.clone(),
         tensors: EmbedNet::init(&spec.architecture, 3, &Device::default())
+            .unwrap()
             .tensors(&spec.architecture)
             .unwrap(),
         likelihood_sigma: None,

@@ -52,7 +52,8 @@ pub(crate) struct SweepFlags {
     /// `dataset` or `sim` (see `run --detector`).
     #[arg(long, default_value = "dataset")]
     detector: String,
-    /// `depth`, `rgb`, `learned` or `learned:FILE` (default: each mode's).
+    /// `depth`, `rgb`, `learned`, `learned:FILE`, `embedding` or `embedding:FILE` (see
+    /// `run --evidence`; default: each mode's).
     #[arg(long)]
     evidence: Option<String>,
     /// The side of the image evidence's crops, pixels (default 64).

@@ -102,7 +102,9 @@ pub(crate) struct SpecArgs {
     #[arg(long, default_value = "dataset")]
     detector: String,
     /// The evidence model: `depth`, `rgb`, `learned` (the shipped doubt classifier of the
-    /// mode) or `learned:FILE` (default: the mode's).
+    /// mode, on the mode's model's likelihood), `learned:FILE`, `embedding` (the same
+    /// doubt with the shipped autoencoder's embedding likelihood) or `embedding:FILE`
+    /// (default: the mode's).
     #[arg(long)]
     evidence: Option<String>,
     /// The side of the crops the image evidence renders and compares, pixels (default

@@ -20,8 +20,8 @@
 //!   we do neither, so that `L` stays an absolute support that the reset rules (SRL's
 //!   β, Augmented MCL's averages) can read, and so that one form serves both modalities,
 //!   whose codes agree to very different degrees (a right hypothesis' median `cos` is
-//!   0.85 in RGB-D, 0.41 in RGB on held-out shapes). A hypothesis without a crop has
-//!   `cos = 0`.
+//!   0.85 in RGB-D, 0.41 in RGB on held-out shapes). A hypothesis without a crop (off
+//!   the image) has the likelihood of `cos = −1`, the least alike codes.
 //!
 //! The ambiguity `A`:
 //!
@@ -235,9 +235,10 @@ impl EvidenceModel for LearnedEvidence {
                         frame: frame.index,
                         what: format!("the embedding failed: {e}"),
                     })?;
-            for (e, &c) in out.iter_mut().zip(&cos) {
-                // A NaN passes on, for the filter to refuse.
-                e.likelihood = embedding.model.likelihood(c);
+            for ((e, &c), &has) in out.iter_mut().zip(&cos).zip(&crops.has_crop) {
+                // A NaN passes on, for the filter to refuse. Nothing of a hypothesis
+                // without a crop is seen: it has the support of the least alike codes.
+                e.likelihood = embedding.model.likelihood(if has { c } else { -1.0 });
             }
         }
         for (e, &c) in out.iter_mut().zip(&doubt) {

@@ -86,8 +86,14 @@ pub struct EmbedNet {
 }
 
 impl EmbedNet {
-    /// A freshly initialised autoencoder (He-uniform weights, zero biases) from `seed`.
-    pub fn init(architecture: &Architecture, seed: u64, device: &Device) -> Self {
+    /// A freshly initialised autoencoder (He-uniform weights, zero biases) from `seed`;
+    /// an error if `architecture` cannot reconstruct its crops.
+    pub fn init(
+        architecture: &Architecture,
+        seed: u64,
+        device: &Device,
+    ) -> Result<Self, LearnError> {
+        validate(architecture).map_err(LearnError::Spec)?;
         let mut rng = Xoshiro256PlusPlus::seed_from_u64(seed ^ 0x6165_5F69_6E69_7421);
         let tensors = parameter_shapes(architecture)
             .into_iter()
@@ -121,7 +127,7 @@ impl EmbedNet {
             ..Weights::empty(architecture.clone())
         };
         // The tensors were made for this architecture: loading cannot fail.
-        Self::from_weights_unchecked(&weights, device)
+        Ok(Self::from_weights_unchecked(&weights, device))
     }
 
     /// The autoencoder holding `weights`, which must be an embedding's and match their
@@ -175,7 +181,7 @@ impl EmbedNet {
         net
     }
 
-    /// The parameters as named tensors, in [`parameter_shapes`] order.
+    /// The parameters as named tensors, in [`Architecture::parameter_shapes_of`] order.
     pub fn tensors(&self, architecture: &Architecture) -> Result<Vec<NamedTensor>, LearnError> {
         let read = |data: TensorData| -> Result<Vec<f32>, LearnError> {
             data.try_to_vec::<f32>()
@@ -205,8 +211,9 @@ impl EmbedNet {
             .collect())
     }
 
-    /// The gradient of every parameter in `grads`, in [`parameter_shapes`] order (zeros
-    /// for a parameter the loss does not reach).
+    /// The gradient of every parameter in `grads`, in
+    /// [`Architecture::parameter_shapes_of`] order (zeros for a parameter the loss does
+    /// not reach).
     pub fn gradients(&self, grads: &Gradients) -> Result<Vec<Vec<f32>>, LearnError> {
         fn read<const D: usize>(
             p: &Param<Tensor<D>>,

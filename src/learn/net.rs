@@ -36,13 +36,21 @@ pub struct Architecture {
     /// Widths of the head's two hidden fully connected layers (the third gives the logit).
     pub hidden: [usize; 2],
     /// Length of the augmented autoencoder's code (the embedding likelihood's); the doubt
-    /// classifier does not use it.
-    #[serde(default = "default_code_len")]
+    /// classifier does not use it. Left out of files where it is the default, so that
+    /// a doubt classifier's file reads as before.
+    #[serde(
+        default = "default_code_len",
+        skip_serializing_if = "is_default_code_len"
+    )]
     pub code_len: usize,
 }
 
 fn default_code_len() -> usize {
     128
+}
+
+fn is_default_code_len(n: &usize) -> bool {
+    *n == default_code_len()
 }
 
 impl Default for Architecture {
@@ -100,8 +108,15 @@ impl Architecture {
 
     /// A check that the shape makes sense.
     pub fn validate(&self) -> Result<(), String> {
-        if self.encoder_channels.is_empty() || self.input_channels == 0 {
-            return Err("the encoder needs at least one layer and one input channel".into());
+        if self.encoder_channels.is_empty() {
+            return Err("the encoder needs at least one layer".into());
+        }
+        if self.input_channels != super::INPUT_CHANNELS {
+            return Err(format!(
+                "{} input channels where the crops have {}",
+                self.input_channels,
+                super::INPUT_CHANNELS
+            ));
         }
         if self.side_px < 4 || self.side_px > 512 {
             return Err(format!("crop side {} px is outside 4..=512", self.side_px));

@@ -535,7 +535,7 @@ pub fn train(
                 None => match spec.kind {
                     ModelKind::ChpfDoubt => DoubtNet::init(&spec.architecture, spec.seed, &device)
                         .tensors(&spec.architecture)?,
-                    ModelKind::Embedding => EmbedNet::init(&spec.architecture, spec.seed, &device)
+                    ModelKind::Embedding => EmbedNet::init(&spec.architecture, spec.seed, &device)?
                         .tensors(&spec.architecture)?,
                 },
             };
@@ -631,7 +631,17 @@ pub fn train(
     }
     let mut weights = weights_of(&params);
     if spec.kind == ModelKind::Embedding {
-        weights.likelihood_sigma = Some(likelihood_sigma(&weights, &val_inputs, &val_labels)?);
+        match likelihood_sigma(&weights, &val_inputs, &val_labels) {
+            Ok(sigma) => weights.likelihood_sigma = Some(sigma),
+            Err(e) => {
+                // Keep the trained weights (without a width, which loading refuses).
+                weights.save(out)?;
+                return Err(LearnError::Spec(format!(
+                    "the trained weights are in {}, but their likelihood width could not be set: {e}",
+                    out.display()
+                )));
+            }
+        }
     }
     weights.save(out)?;
     let last = log.last().cloned();

@@ -253,6 +253,12 @@ impl Weights {
             tensors,
             likelihood_sigma: header.likelihood_sigma,
         };
+        if weights.likelihood_sigma.is_some() && weights.kind != ModelKind::Embedding {
+            return Err(bad(format!(
+                "a `{}` model carries a likelihood width, which only an embedding has",
+                weights.kind.name()
+            )));
+        }
         if let Some(sigma) = weights.likelihood_sigma
             && !(sigma.is_finite() && sigma > 0.0)
         {
