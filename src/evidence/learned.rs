@@ -21,7 +21,7 @@
 //!   β, Augmented MCL's averages) can read, and so that one form serves both modalities,
 //!   whose codes agree to very different degrees (a right hypothesis' median `cos` is
 //!   0.85 in RGB-D, 0.41 in RGB on held-out shapes). A hypothesis without a crop (off
-//!   the image) has the likelihood of `cos = −1`, the least alike codes.
+//!   the image) has `cos = −1`, the least alike codes.
 //!
 //! The ambiguity `A`:
 //!
@@ -235,10 +235,9 @@ impl EvidenceModel for LearnedEvidence {
                         frame: frame.index,
                         what: format!("the embedding failed: {e}"),
                     })?;
-            for ((e, &c), &has) in out.iter_mut().zip(&cos).zip(&crops.has_crop) {
-                // A NaN passes on, for the filter to refuse. Nothing of a hypothesis
-                // without a crop is seen: it has the support of the least alike codes.
-                e.likelihood = embedding.model.likelihood(if has { c } else { -1.0 });
+            for (e, &c) in out.iter_mut().zip(&cos) {
+                // A NaN passes on, for the filter to refuse.
+                e.likelihood = embedding.model.likelihood(c);
             }
         }
         for (e, &c) in out.iter_mut().zip(&doubt) {

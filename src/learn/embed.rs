@@ -23,6 +23,7 @@ use burn::tensor::{Device, Gradients, Tensor, TensorData};
 use rand::{Rng, SeedableRng};
 use rand_xoshiro::Xoshiro256PlusPlus;
 
+use super::net::{named, param_gradient, param_values};
 use super::weights::{NamedTensor, Weights};
 use super::{Architecture, LearnError, ModelKind};
 
@@ -183,63 +184,38 @@ impl EmbedNet {
 
     /// The parameters as named tensors, in [`Architecture::parameter_shapes_of`] order.
     pub fn tensors(&self, architecture: &Architecture) -> Result<Vec<NamedTensor>, LearnError> {
-        let read = |data: TensorData| -> Result<Vec<f32>, LearnError> {
-            data.try_to_vec::<f32>()
-                .map_err(|e| LearnError::Backend(format!("{e:?}")))
-        };
         let mut values: Vec<Vec<f32>> = Vec::new();
         for (w, b) in self.encoder_weights.iter().zip(&self.encoder_biases) {
-            values.push(read(w.val().into_data())?);
-            values.push(read(b.val().into_data())?);
+            values.push(param_values(w)?);
+            values.push(param_values(b)?);
         }
         for (w, b) in self.linear_weights.iter().zip(&self.linear_biases) {
-            values.push(read(w.val().into_data())?);
-            values.push(read(b.val().into_data())?);
+            values.push(param_values(w)?);
+            values.push(param_values(b)?);
         }
         for (w, b) in self.decoder_weights.iter().zip(&self.decoder_biases) {
-            values.push(read(w.val().into_data())?);
-            values.push(read(b.val().into_data())?);
+            values.push(param_values(w)?);
+            values.push(param_values(b)?);
         }
-        Ok(parameter_shapes(architecture)
-            .into_iter()
-            .zip(values)
-            .map(|((name, shape), values)| NamedTensor {
-                name,
-                shape,
-                values,
-            })
-            .collect())
+        Ok(named(parameter_shapes(architecture), values))
     }
 
     /// The gradient of every parameter in `grads`, in
     /// [`Architecture::parameter_shapes_of`] order (zeros for a parameter the loss does
     /// not reach).
     pub fn gradients(&self, grads: &Gradients) -> Result<Vec<Vec<f32>>, LearnError> {
-        fn read<const D: usize>(
-            p: &Param<Tensor<D>>,
-            grads: &Gradients,
-        ) -> Result<Vec<f32>, LearnError> {
-            let t = p.val();
-            match t.grad(grads) {
-                Some(g) => g
-                    .into_data()
-                    .try_to_vec::<f32>()
-                    .map_err(|e| LearnError::Backend(format!("{e:?}"))),
-                None => Ok(vec![0.0; t.shape().num_elements()]),
-            }
-        }
         let mut out = Vec::new();
         for (w, b) in self.encoder_weights.iter().zip(&self.encoder_biases) {
-            out.push(read(w, grads)?);
-            out.push(read(b, grads)?);
+            out.push(param_gradient(w, grads)?);
+            out.push(param_gradient(b, grads)?);
         }
         for (w, b) in self.linear_weights.iter().zip(&self.linear_biases) {
-            out.push(read(w, grads)?);
-            out.push(read(b, grads)?);
+            out.push(param_gradient(w, grads)?);
+            out.push(param_gradient(b, grads)?);
         }
         for (w, b) in self.decoder_weights.iter().zip(&self.decoder_biases) {
-            out.push(read(w, grads)?);
-            out.push(read(b, grads)?);
+            out.push(param_gradient(w, grads)?);
+            out.push(param_gradient(b, grads)?);
         }
         Ok(out)
     }

@@ -331,7 +331,8 @@ impl Embedding {
     }
 
     /// The cosine similarity of the observed crop's code with the rendered crop's, for
-    /// every pair of `batch`; 0 (nothing alike) for hypotheses without a crop.
+    /// every pair of `batch`; −1 (the least alike) for hypotheses without a crop, of
+    /// which nothing is seen.
     pub fn similarity(&self, batch: &InputBatch) -> Result<Vec<f32>, LearnError> {
         let n = batch.has_crop.len();
         let observed = self.codes(&batch.observed)?;
@@ -348,7 +349,7 @@ impl Embedding {
         Ok((0..n)
             .map(|i| {
                 if !batch.has_crop[i] {
-                    return 0.0;
+                    return -1.0;
                 }
                 let a = &observed[i * len..(i + 1) * len];
                 let b = &rendered[i * len..(i + 1) * len];
@@ -374,20 +375,31 @@ pub fn cosine(a: &[f32], b: &[f32]) -> f32 {
     (ab / (aa.sqrt() * bb.sqrt())) as f32
 }
 
+/// The weights compiled in as `name` from `bytes`, checked to be a `kind` model for
+/// `mode`.
+fn shipped_weights(
+    bytes: &[u8],
+    name: &str,
+    kind: ModelKind,
+    mode: crate::session::Mode,
+) -> Result<Weights, LearnError> {
+    let weights = Weights::from_bytes(bytes, std::path::Path::new(name))?;
+    if weights.kind != kind || weights.mode != mode {
+        return Err(LearnError::Weights {
+            path: name.into(),
+            message: format!("it is not the {} model of its mode", kind.name()),
+        });
+    }
+    Ok(weights)
+}
+
 /// The doubt classifier shipped for `mode` (`assets/chpf-doubt-MODE.bsw`, compiled in).
 pub fn shipped_doubt_classifier(mode: crate::session::Mode) -> Result<DoubtClassifier, LearnError> {
     let (bytes, name): (&[u8], &str) = match mode {
         crate::session::Mode::Rgbd => (SHIPPED_RGBD, "assets/chpf-doubt-rgbd.bsw"),
         crate::session::Mode::Rgb => (SHIPPED_RGB, "assets/chpf-doubt-rgb.bsw"),
     };
-    let weights = Weights::from_bytes(bytes, std::path::Path::new(name))?;
-    if weights.kind != ModelKind::ChpfDoubt || weights.mode != mode {
-        return Err(LearnError::Weights {
-            path: name.into(),
-            message: "it is not the doubt classifier of its mode".into(),
-        });
-    }
-    DoubtClassifier::new(weights)
+    DoubtClassifier::new(shipped_weights(bytes, name, ModelKind::ChpfDoubt, mode)?)
 }
 
 /// The embedding shipped for `mode` (`assets/embedding-MODE.bsw`, compiled in).
@@ -396,14 +408,7 @@ pub fn shipped_embedding(mode: crate::session::Mode) -> Result<Embedding, LearnE
         crate::session::Mode::Rgbd => (SHIPPED_EMBEDDING_RGBD, "assets/embedding-rgbd.bsw"),
         crate::session::Mode::Rgb => (SHIPPED_EMBEDDING_RGB, "assets/embedding-rgb.bsw"),
     };
-    let weights = Weights::from_bytes(bytes, std::path::Path::new(name))?;
-    if weights.kind != ModelKind::Embedding || weights.mode != mode {
-        return Err(LearnError::Weights {
-            path: name.into(),
-            message: "it is not the embedding of its mode".into(),
-        });
-    }
-    Embedding::new(weights)
+    Embedding::new(shipped_weights(bytes, name, ModelKind::Embedding, mode)?)
 }
 
 /// The shipped RGB-D embedding's file.

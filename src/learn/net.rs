@@ -213,58 +213,29 @@ impl DoubtNet {
 
     /// The parameters as named tensors, in [`Architecture::parameter_shapes`] order.
     pub fn tensors(&self, architecture: &Architecture) -> Result<Vec<NamedTensor>, LearnError> {
-        let mut values: Vec<(Vec<usize>, Vec<f32>)> = Vec::new();
-        let read = |data: TensorData| -> Result<(Vec<usize>, Vec<f32>), LearnError> {
-            let shape = data.shape().to_vec();
-            let v = data
-                .try_to_vec::<f32>()
-                .map_err(|e| LearnError::Backend(format!("{e:?}")))?;
-            Ok((shape, v))
-        };
+        let mut values: Vec<Vec<f32>> = Vec::new();
         for (w, b) in self.encoder_weights.iter().zip(&self.encoder_biases) {
-            values.push(read(w.val().into_data())?);
-            values.push(read(b.val().into_data())?);
+            values.push(param_values(w)?);
+            values.push(param_values(b)?);
         }
         for (w, b) in self.head_weights.iter().zip(&self.head_biases) {
-            values.push(read(w.val().into_data())?);
-            values.push(read(b.val().into_data())?);
+            values.push(param_values(w)?);
+            values.push(param_values(b)?);
         }
-        Ok(architecture
-            .parameter_shapes()
-            .into_iter()
-            .zip(values)
-            .map(|((name, _), (shape, values))| NamedTensor {
-                name,
-                shape,
-                values,
-            })
-            .collect())
+        Ok(named(architecture.parameter_shapes(), values))
     }
 
     /// The gradient of every parameter in `grads`, in [`Architecture::parameter_shapes`]
     /// order (zeros for a parameter the loss does not reach).
     pub fn gradients(&self, grads: &Gradients) -> Result<Vec<Vec<f32>>, LearnError> {
-        fn read<const D: usize>(
-            p: &Param<Tensor<D>>,
-            grads: &Gradients,
-        ) -> Result<Vec<f32>, LearnError> {
-            let t = p.val();
-            match t.grad(grads) {
-                Some(g) => g
-                    .into_data()
-                    .try_to_vec::<f32>()
-                    .map_err(|e| LearnError::Backend(format!("{e:?}"))),
-                None => Ok(vec![0.0; t.shape().num_elements()]),
-            }
-        }
         let mut out = Vec::new();
         for (w, b) in self.encoder_weights.iter().zip(&self.encoder_biases) {
-            out.push(read(w, grads)?);
-            out.push(read(b, grads)?);
+            out.push(param_gradient(w, grads)?);
+            out.push(param_gradient(b, grads)?);
         }
         for (w, b) in self.head_weights.iter().zip(&self.head_biases) {
-            out.push(read(w, grads)?);
-            out.push(read(b, grads)?);
+            out.push(param_gradient(w, grads)?);
+            out.push(param_gradient(b, grads)?);
         }
         Ok(out)
     }
@@ -299,4 +270,40 @@ impl DoubtNet {
         }
         h
     }
+}
+
+/// The values of a parameter, row-major.
+pub(crate) fn param_values<const D: usize>(p: &Param<Tensor<D>>) -> Result<Vec<f32>, LearnError> {
+    p.val()
+        .into_data()
+        .try_to_vec::<f32>()
+        .map_err(|e| LearnError::Backend(format!("{e:?}")))
+}
+
+/// The gradient of a parameter in `grads`: zeros where the loss does not reach it.
+pub(crate) fn param_gradient<const D: usize>(
+    p: &Param<Tensor<D>>,
+    grads: &Gradients,
+) -> Result<Vec<f32>, LearnError> {
+    let t = p.val();
+    match t.grad(grads) {
+        Some(g) => g
+            .into_data()
+            .try_to_vec::<f32>()
+            .map_err(|e| LearnError::Backend(format!("{e:?}"))),
+        None => Ok(vec![0.0; t.shape().num_elements()]),
+    }
+}
+
+/// `values` named and shaped by `shapes`, in order.
+pub(crate) fn named(shapes: Vec<(String, Vec<usize>)>, values: Vec<Vec<f32>>) -> Vec<NamedTensor> {
+    shapes
+        .into_iter()
+        .zip(values)
+        .map(|((name, shape), values)| NamedTensor {
+            name,
+            shape,
+            values,
+        })
+        .collect()
 }
