@@ -42,14 +42,6 @@ fn tiny() -> TrainSpec {
     }
 }
 
-fn one_thread<T: Send>(f: impl FnOnce() -> T + Send) -> T {
-    rayon::ThreadPoolBuilder::new()
-        .num_threads(1)
-        .build()
-        .expect("pool")
-        .install(f)
-}
-
 /// The mean squared error of `weights`' reconstructions of `batch`'s observed crops
 /// against its rendered crops, summed here element by element.
 fn reconstruction_error(weights: &Weights, batch: &InputBatch) -> f64 {
@@ -79,8 +71,8 @@ fn a_short_embedding_training_run_lowers_the_reconstruction_error_the_same_way_t
     let dir = common::scratch("embedding-train");
     let spec = tiny();
     let (a, b) = (dir.join("a.bsw"), dir.join("b.bsw"));
-    let card =
-        one_thread(|| beliefscope::learn::train(&spec, &a, "test", &mut |_| true)).expect("train");
+    let card = common::one_thread(|| beliefscope::learn::train(&spec, &a, "test", &mut |_| true))
+        .expect("train");
     let first = &card.log[0];
     let last = card.log.last().expect("log");
     assert!(
@@ -118,7 +110,8 @@ fn a_short_embedding_training_run_lowers_the_reconstruction_error_the_same_way_t
         "reconstruction error {before} → {after}"
     );
     // The same spec, the same weights, bit for bit.
-    one_thread(|| beliefscope::learn::train(&spec, &b, "test", &mut |_| true)).expect("again");
+    common::one_thread(|| beliefscope::learn::train(&spec, &b, "test", &mut |_| true))
+        .expect("again");
     assert_eq!(std::fs::read(&a).unwrap(), std::fs::read(&b).unwrap());
     let _ = std::fs::remove_dir_all(&dir);
 }
@@ -195,34 +188,6 @@ fn the_shipped_embeddings_reproduce_their_cards_validation_figures() {
     }
 }
 
-/// AUROC of `scores` for negatives in every decile of `likelihood` holding at least
-/// `min_each` of both kinds, with the decile's range.
-fn auroc_by_decile(
-    likelihood: &[f64],
-    scores: &[f64],
-    negative: &[bool],
-    min_each: usize,
-) -> Vec<(f64, f64, f64)> {
-    let mut order: Vec<usize> = (0..likelihood.len()).collect();
-    order.sort_by(|&a, &b| likelihood[a].total_cmp(&likelihood[b]));
-    let mut out = Vec::new();
-    for d in 0..10 {
-        let part = &order[d * order.len() / 10..(d + 1) * order.len() / 10];
-        let neg = part.iter().filter(|&&i| negative[i]).count();
-        if neg < min_each || part.len() - neg < min_each {
-            continue;
-        }
-        let s: Vec<f64> = part.iter().map(|&i| scores[i]).collect();
-        let n: Vec<bool> = part.iter().map(|&i| negative[i]).collect();
-        out.push((
-            likelihood[part[0]],
-            likelihood[part[part.len() - 1]],
-            auroc(&s, &n),
-        ));
-    }
-    out
-}
-
 /// Held-out pairs of `mode`: the embedding's `cos`, the learned doubt, the labels.
 fn held_out(mode: Mode, seed: u64, pairs: u64) -> (Vec<f64>, Vec<f64>, Vec<bool>) {
     let generator = PairGenerator::new(PairSpec {
@@ -267,7 +232,7 @@ fn the_embedding_likelihood_separates_held_out_pairs_and_the_doubt_adds_to_it() 
         let distance: Vec<f64> = cos.iter().map(|c| 1.0 - c).collect();
         let l_auroc = auroc(&distance, &negative);
         let c_auroc = auroc(&doubt, &negative);
-        let deciles = auroc_by_decile(&cos, &doubt, &negative, 25);
+        let deciles = common::auroc_by_decile(&cos, &doubt, &negative, 25);
         println!(
             "{}: held-out AUROC of 1 − cos {l_auroc:.3}, of learned C {c_auroc:.3}",
             mode.name()

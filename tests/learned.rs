@@ -38,14 +38,6 @@ fn tiny() -> TrainSpec {
     }
 }
 
-fn one_thread<T: Send>(f: impl FnOnce() -> T + Send) -> T {
-    rayon::ThreadPoolBuilder::new()
-        .num_threads(1)
-        .build()
-        .expect("pool")
-        .install(f)
-}
-
 fn train_to(spec: &TrainSpec, out: &Path, stop_at: Option<usize>) -> Result<Card, LearnError> {
     beliefscope::learn::train(spec, out, "test", &mut |p| match p {
         Progress::Logged(point) => Some(point.step) != stop_at,
@@ -58,7 +50,7 @@ fn a_short_training_run_lowers_the_loss_the_same_way_twice_and_resumes_exactly()
     let dir = common::scratch("learned-train");
     let spec = tiny();
     let (a, b, c) = (dir.join("a.bsw"), dir.join("b.bsw"), dir.join("c.bsw"));
-    let card = one_thread(|| train_to(&spec, &a, None)).expect("train");
+    let card = common::one_thread(|| train_to(&spec, &a, None)).expect("train");
     let first = &card.log[0];
     let last = card.log.last().expect("log");
     assert!(
@@ -68,16 +60,16 @@ fn a_short_training_run_lowers_the_loss_the_same_way_twice_and_resumes_exactly()
     );
     assert!(last.validation_auroc > 0.7, "{:?}", card.log);
     // The same spec, the same weights, bit for bit.
-    one_thread(|| train_to(&spec, &b, None)).expect("train again");
+    common::one_thread(|| train_to(&spec, &b, None)).expect("train again");
     assert_eq!(std::fs::read(&a).unwrap(), std::fs::read(&b).unwrap());
     // Stopped at step 100 and resumed: the same weights as without the stop.
-    let stopped = one_thread(|| train_to(&spec, &c, Some(100)));
+    let stopped = common::one_thread(|| train_to(&spec, &c, Some(100)));
     assert!(
         matches!(stopped, Err(LearnError::Interrupted { step: 100, .. })),
         "{stopped:?}"
     );
     assert!(!c.exists());
-    let resumed = one_thread(|| train_to(&spec, &c, None)).expect("resume");
+    let resumed = common::one_thread(|| train_to(&spec, &c, None)).expect("resume");
     assert_eq!(std::fs::read(&a).unwrap(), std::fs::read(&c).unwrap());
     assert_eq!(resumed.log, card.log);
     // The card says how the weights were made and what they score.
@@ -134,34 +126,6 @@ fn doubts(classifier: &DoubtClassifier, inputs: &beliefscope::learn::InputBatch)
         .collect()
 }
 
-/// AUROC of `scores` for negatives (label 1) in every decile of `likelihood` that holds
-/// at least `min_each` of both kinds, with the decile's likelihood range.
-fn auroc_by_likelihood_decile(
-    likelihood: &[f64],
-    scores: &[f64],
-    negative: &[bool],
-    min_each: usize,
-) -> Vec<(f64, f64, f64)> {
-    let mut order: Vec<usize> = (0..likelihood.len()).collect();
-    order.sort_by(|&a, &b| likelihood[a].total_cmp(&likelihood[b]));
-    let mut out = Vec::new();
-    for d in 0..10 {
-        let part = &order[d * order.len() / 10..(d + 1) * order.len() / 10];
-        let neg = part.iter().filter(|&&i| negative[i]).count();
-        if neg < min_each || part.len() - neg < min_each {
-            continue;
-        }
-        let s: Vec<f64> = part.iter().map(|&i| scores[i]).collect();
-        let n: Vec<bool> = part.iter().map(|&i| negative[i]).collect();
-        out.push((
-            likelihood[part[0]],
-            likelihood[part[part.len() - 1]],
-            auroc(&s, &n),
-        ));
-    }
-    out
-}
-
 #[test]
 fn the_learned_doubt_separates_held_out_pairs_even_among_equal_likelihoods() {
     // Shapes training never saw (tori, ellipsoids, capsules) and another seed.
@@ -186,8 +150,8 @@ fn the_learned_doubt_separates_held_out_pairs_even_among_equal_likelihoods() {
         depth_doubt.push(e[0].doubt);
     }
     let overall = auroc(&learned, &negative);
-    let learned_deciles = auroc_by_likelihood_decile(&likelihood, &learned, &negative, 25);
-    let depth_deciles = auroc_by_likelihood_decile(&likelihood, &depth_doubt, &negative, 25);
+    let learned_deciles = common::auroc_by_decile(&likelihood, &learned, &negative, 25);
+    let depth_deciles = common::auroc_by_decile(&likelihood, &depth_doubt, &negative, 25);
     println!(
         "held-out AUROC: learned C {overall:.3}, depth C {:.3}",
         auroc(&depth_doubt, &negative)
@@ -480,7 +444,7 @@ fn fine_tuning_starts_from_the_given_weights_and_fits_the_object_better() {
         ..tiny()
     };
     let start = dir.join("start.bsw");
-    one_thread(|| train_to(&base, &start, None)).expect("train the start");
+    common::one_thread(|| train_to(&base, &start, None)).expect("train the start");
     let start_weights = Weights::load(&start, ModelKind::ChpfDoubt, Mode::Rgbd).unwrap();
     // One object, a torus (never among the training shapes), as a mesh file.
     let object = dir.join("torus.obj");
@@ -511,7 +475,7 @@ fn fine_tuning_starts_from_the_given_weights_and_fits_the_object_better() {
             validate_every: steps,
             ..tiny()
         };
-        one_thread(|| train_to(&spec, out, None)).expect("fine-tune");
+        common::one_thread(|| train_to(&spec, out, None)).expect("fine-tune");
         Weights::load(out, ModelKind::ChpfDoubt, Mode::Rgbd).unwrap()
     };
     // A step of no size keeps the start's weights: training began from them.

@@ -208,3 +208,40 @@ pub fn edge_offsets(
         b.y2 - (tight.y2 + margin_px),
     ]
 }
+
+/// Runs `f` on a pool of one thread (training is deterministic per thread count).
+pub fn one_thread<T: Send>(f: impl FnOnce() -> T + Send) -> T {
+    rayon::ThreadPoolBuilder::new()
+        .num_threads(1)
+        .build()
+        .expect("pool")
+        .install(f)
+}
+
+/// AUROC of `scores` for negatives (label 1) in every decile of `likelihood` that holds
+/// at least `min_each` of both kinds, with the decile's likelihood range.
+pub fn auroc_by_decile(
+    likelihood: &[f64],
+    scores: &[f64],
+    negative: &[bool],
+    min_each: usize,
+) -> Vec<(f64, f64, f64)> {
+    let mut order: Vec<usize> = (0..likelihood.len()).collect();
+    order.sort_by(|&a, &b| likelihood[a].total_cmp(&likelihood[b]));
+    let mut out = Vec::new();
+    for d in 0..10 {
+        let part = &order[d * order.len() / 10..(d + 1) * order.len() / 10];
+        let neg = part.iter().filter(|&&i| negative[i]).count();
+        if neg < min_each || part.len() - neg < min_each {
+            continue;
+        }
+        let s: Vec<f64> = part.iter().map(|&i| scores[i]).collect();
+        let n: Vec<bool> = part.iter().map(|&i| negative[i]).collect();
+        out.push((
+            likelihood[part[0]],
+            likelihood[part[part.len() - 1]],
+            beliefscope::learn::auroc(&s, &n),
+        ));
+    }
+    out
+}
