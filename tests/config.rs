@@ -129,3 +129,28 @@ fn bad_toml_syntax_is_reported_with_its_line() {
     let msg = error_text("particles = 10\n[rule\nname = \"srl\"\n");
     assert!(msg.contains("line 2") || msg.contains("2 |"), "{msg}");
 }
+
+#[test]
+fn a_codebook_variant_is_its_rule_with_codebook_rotations_and_the_plain_rule_is_uniform() {
+    use beliefscope::filter::RotationSource;
+    use beliefscope::run::{TrackerOptions, TrackerSpec};
+    let options = TrackerOptions::particles(30);
+    let config_of = |name: &str| match TrackerSpec::named(name, &options).unwrap() {
+        TrackerSpec::Filter { name, config } => (name, config),
+        other => panic!("{other:?} is not a particle filter"),
+    };
+    let (name, plain) = config_of("srl");
+    assert_eq!(name, "srl");
+    assert_eq!(plain.candidate.rotations, RotationSource::Uniform);
+    let (name, variant) = config_of("srl+codebook");
+    assert_eq!(name, "srl+codebook");
+    assert_eq!(variant.candidate.rotations, RotationSource::Codebook);
+    assert_eq!(variant.rule, plain.rule);
+    assert_eq!(variant.particles, 30);
+    let e = TrackerSpec::named("nope+codebook", &options).unwrap_err();
+    assert!(
+        e.to_string().contains("unknown tracker `nope+codebook`"),
+        "{e}"
+    );
+    assert!(TrackerSpec::named("rbpf+codebook", &options).is_err());
+}

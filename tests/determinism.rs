@@ -81,7 +81,7 @@ fn spec(sequence: &str, mode: Mode, trackers: &str, particles: usize, frames: us
 #[test]
 fn image_evidence_and_pose_rbpf_are_bit_identical_at_any_thread_count() {
     for mode in [Mode::Rgbd, Mode::Rgb] {
-        let spec = spec("builtin:bench-05", mode, "chpf,srl,rbpf++", 40, 4);
+        let spec = spec("builtin:bench-05", mode, "chpf,srl+codebook,rbpf++", 40, 4);
         same_on_one_two_and_three_threads(&spec);
     }
 }

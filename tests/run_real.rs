@@ -178,8 +178,9 @@ fn a_frame_that_fails_midway_keeps_the_frames_done() {
     let _ = std::fs::remove_dir_all(&dir);
 }
 
-/// Chapter 3's pinned case: CH-PF on the real 0049 frames, started from the detection box
-/// (no ground truth), gets the sugar box under 2 cm ADD-S within the 20 frames, and its
+/// Chapter 3's pinned case: CH-PF with the codebook's candidate rotations on the real 0049
+/// frames, started from the detection box (no ground truth), gets the sugar box under 2 cm
+/// ADD-S within the 20 frames (with uniform rotations it stays near 3.5 cm), and its
 /// rate falls as it converges.
 #[test]
 fn chpf_gets_the_sugar_box_under_two_centimetres_within_twenty_frames() {
@@ -195,7 +196,7 @@ fn chpf_gets_the_sugar_box_under_two_centimetres_within_twenty_frames() {
             "--object",
             "004_sugar_box",
             "--tracker",
-            "chpf",
+            "chpf+codebook",
             "--particles",
             "200",
             "--metrics",

@@ -21,7 +21,8 @@ pub(crate) struct SweepFlags {
     /// `builtin:lumber-train` and `builtin:lumber-test` the articulated splits.
     #[arg(long, num_args = 1.., required_unless_present = "spec")]
     sequences: Vec<String>,
-    /// Comma-separated trackers (`dnbp` and `wager` run on the articulated sequences).
+    /// Comma-separated trackers (`RULE+codebook` for a rule with the codebook's candidate
+    /// rotations; `dnbp` and `wager` run on the articulated sequences).
     #[arg(
         long,
         default_value = "chpf,none,fixed,srl,augmcl,anneal,e2e,rbpf,rbpf++"

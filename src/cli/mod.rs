@@ -111,8 +111,10 @@ pub(crate) struct SpecArgs {
     /// 64).
     #[arg(long)]
     crop_px: Option<u32>,
-    /// Comma-separated trackers to run side by side: the rules of `beliefscope rules`, on
-    /// image sequences `rbpf` / `rbpf++` (the PoseRBPF-style baselines), and on
+    /// Comma-separated trackers to run side by side: the rules of `beliefscope rules`
+    /// (candidate rotations uniform, as ch. 3.5; `RULE+codebook`, e.g. `chpf+codebook`,
+    /// draws them from the template codebook on RGB-D image sequences), on image
+    /// sequences `rbpf` / `rbpf++` (the PoseRBPF-style baselines), and on
     /// articulated sequences (`builtin:lumber/<setup>/<motion>`, LUMBER folders) `dnbp`
     /// and `wager` [default: `run` every rule, `view` chpf,srl,augmcl; on articulated
     /// sequences dnbp,wager].

@@ -370,15 +370,22 @@ fn print_analytic(all: &[TrackerMetrics], out: &mut impl Write) -> Result<()> {
 }
 
 fn print_object(all: &[TrackerMetrics], out: &mut impl Write) -> Result<()> {
+    // The name column fits the longest name (`chpf+codebook`).
+    let w = all
+        .iter()
+        .map(|m| m.tracker.len())
+        .max()
+        .unwrap_or(0)
+        .max(8);
     writeln!(
         out,
-        "{:<8} {:>8} {:>10} {:>9} {:>8} {:>8}",
+        "{:<w$} {:>8} {:>10} {:>9} {:>8} {:>8}",
         "tracker", "auc_add", "auc_add_s", "mean_rate", "mean_ess", "step_ms"
     )?;
     for m in all {
         writeln!(
             out,
-            "{:<8} {:>8.3} {:>10.3} {:>9.3} {:>8.1} {:>8.1}",
+            "{:<w$} {:>8.3} {:>10.3} {:>9.3} {:>8.1} {:>8.1}",
             m.tracker,
             m.auc_add,
             m.auc_add_s,

@@ -50,11 +50,12 @@ pub struct BoxCandidateParams {
     pub surface_to_center_m: f64,
     /// Share of the box, around its centre, that candidate pixels are drawn from.
     pub box_scale: f64,
-    /// Where candidate rotations come from: `uniform` over SO(3), or `codebook`: in
-    /// proportion to how well rendered templates of the object match the observed depth at
-    /// the box ([`CodebookCandidate`](super::CodebookCandidate)). The codebook needs the
-    /// object's mesh and a depth image: `beliefscope run` and `eval` use it on RGB-D image
-    /// sequences and uniform rotations elsewhere (analytic sequences, RGB mode).
+    /// Where candidate rotations come from: `uniform` over SO(3) (ch. 3.5, the default),
+    /// or `codebook`: in proportion to how well rendered templates of the object match the
+    /// observed depth at the box ([`CodebookCandidate`](super::CodebookCandidate)). The
+    /// codebook needs the object's mesh and a depth image: `beliefscope run` and `eval`
+    /// use it on RGB-D image sequences and uniform rotations elsewhere (analytic
+    /// sequences, RGB mode). A tracker named `RULE+codebook` sets it.
     pub rotations: RotationSource,
 }
 
@@ -62,10 +63,10 @@ pub struct BoxCandidateParams {
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
 #[serde(rename_all = "lowercase")]
 pub enum RotationSource {
-    /// Uniform over SO(3).
+    /// Uniform over SO(3), as ch. 3.5 draws them.
+    #[default]
     Uniform,
     /// From the object's template codebook, matched against the observed depth.
-    #[default]
     Codebook,
 }
 
@@ -78,7 +79,7 @@ impl Default for BoxCandidateParams {
             depth_sigma_m: 0.03,
             surface_to_center_m: 0.02,
             box_scale: 0.5,
-            rotations: RotationSource::Codebook,
+            rotations: RotationSource::Uniform,
         }
     }
 }

@@ -52,8 +52,8 @@ pub use metrics::{
 };
 pub use observe::{FrameProgress, Observer, ObserverError, Reports};
 pub use spec::{
-    AnyRun, DetectorSource, EvidenceChoice, ObjectSubject, RunSpec, SpecError, TrackerOptions,
-    TrackerSpec, articulated_sequence, default_trackers,
+    AnyRun, CODEBOOK_SUFFIX, DetectorSource, EvidenceChoice, ObjectSubject, RunSpec, SpecError,
+    TrackerOptions, TrackerSpec, articulated_sequence, default_trackers,
 };
 pub use tracker::{Checkpoint, TrackError, Tracker};
 

@@ -243,12 +243,17 @@ impl TrackerOptions {
     }
 }
 
+/// The suffix of a rule's variant that draws candidate rotations from the template
+/// codebook (`chpf+codebook`) instead of uniformly as ch. 3.5 does.
+pub const CODEBOOK_SUFFIX: &str = "+codebook";
+
 /// The articulated trackers' names.
 const BP_NAMES: [&str; 2] = ["dnbp", "wager"];
 
 impl TrackerSpec {
-    /// The tracker called `name` — a rule of `beliefscope rules`, `rbpf`, `rbpf++`,
-    /// `dnbp` or `wager` — with `options` applied.
+    /// The tracker called `name` — a rule of `beliefscope rules` (drawing candidate
+    /// rotations uniformly, ch. 3.5's protocol, or as `RULE+codebook` from the template
+    /// codebook), `rbpf`, `rbpf++`, `dnbp` or `wager` — with `options` applied.
     pub fn named(name: &str, options: &TrackerOptions) -> Result<Self, SpecError> {
         let from_file = options.config.is_some();
         let base = options.config.clone().unwrap_or_default();
@@ -272,11 +277,18 @@ impl TrackerSpec {
                 },
             },
             _ => {
-                let mut config = base.for_rule(name, from_file).ok_or_else(|| {
+                let (rule, codebook) = match name.strip_suffix(CODEBOOK_SUFFIX) {
+                    Some(rule) => (rule, true),
+                    None => (name, false),
+                };
+                let mut config = base.for_rule(rule, from_file).ok_or_else(|| {
                     invalid(format!(
-                        "unknown tracker `{name}`; `beliefscope rules` lists the rules, and rbpf, rbpf++, dnbp and wager are the baselines and articulated trackers"
+                        "unknown tracker `{name}`; `beliefscope rules` lists the rules (each also as RULE{CODEBOOK_SUFFIX}, with the codebook's candidate rotations), and rbpf, rbpf++, dnbp and wager are the baselines and articulated trackers"
                     ))
                 })?;
+                if codebook {
+                    config.candidate.rotations = RotationSource::Codebook;
+                }
                 if let Some(n) = options.particles {
                     config.particles = n;
                 }
@@ -773,11 +785,22 @@ impl RunSpec {
             evidence: evidence.clone(),
         };
         // Missing boxes do not matter when the simulated detector makes them.
-        let notes = if self.detector == DetectorSource::Sim {
+        let mut notes = if self.detector == DetectorSource::Sim {
             Vec::new()
         } else {
             opened.warnings.clone()
         };
+        if self.mode == Mode::Rgb {
+            for spec in &self.trackers {
+                if let TrackerSpec::Filter { name, config } = spec
+                    && config.candidate.rotations == RotationSource::Codebook
+                {
+                    notes.push(format!(
+                        "{name}: the codebook matches depth templates, so in RGB mode its candidate rotations are uniform"
+                    ));
+                }
+            }
+        }
         Ok(Run::new(
             self.clone(),
             opened.sequence,
