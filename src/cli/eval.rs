@@ -50,7 +50,7 @@ pub(crate) struct SweepFlags {
     /// Tracker config file (TOML), as for `run`.
     #[arg(long)]
     config: Option<PathBuf>,
-    /// `dataset` or `sim` (see `run --detector`).
+    /// `dataset`, `sim` or `ideal` (see `run --detector`).
     #[arg(long, default_value = "dataset")]
     detector: String,
     /// `depth`, `rgb`, `learned`, `learned:FILE`, `embedding` or `embedding:FILE` (see

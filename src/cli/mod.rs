@@ -96,9 +96,11 @@ pub(crate) struct SpecArgs {
     /// `rgbd` (depth evidence, candidates at the measured depth) or `rgb`.
     #[arg(long, default_value = "rgbd")]
     mode: String,
-    /// Where boxes and per-frame pose estimates come from on recorded sequences: `dataset`
-    /// (its box files; no pose estimates) or `sim` (the simulated detector, seeded by
-    /// --seed; replaces the dataset's boxes).
+    /// Where boxes and per-frame pose estimates come from: `dataset` (its box files, no
+    /// pose estimates; the built-in sequences carry the PoseCNN-calibrated simulator's),
+    /// `sim` (the simulated detector calibrated to PoseCNN's published accuracy, seeded by
+    /// --seed; replaces the dataset's boxes) or `ideal` (the same with the near-perfect
+    /// estimates of earlier versions).
     #[arg(long, default_value = "dataset")]
     detector: String,
     /// The evidence model: `depth`, `rgb`, `learned` (the shipped doubt classifier of the

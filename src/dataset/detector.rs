@@ -8,10 +8,16 @@
 //! - **box**: the visible pixels' bounds, widened by `box_margin_px` and jittered by
 //!   `N(0, box_sigma_px²)` per edge; **missed** when fewer than `min_visible_px` pixels are
 //!   visible, or at random with `miss_probability`;
-//! - **pose**: the truth perturbed by `N(0, σ_t²)`, `N(0, σ_r²)` in the tangent space;
-//!   turned by 180° about the object's flip axis with `flip_probability` (the symmetry
-//!   flips a network makes); and, when less than `occluded_below` of the object is
-//!   visible, replaced by a random orientation with `occlusion_failure_probability`.
+//! - **pose**: the truth perturbed by `N(0, σ_t²)`, `N(0, σ_r²)` in the tangent space,
+//!   and by `N(0, σ_ray²)` along the viewing ray; turned by 180° about the object's flip
+//!   axis with `flip_probability` (the symmetry flips a network makes); and replaced by a
+//!   random orientation with `failure_probability`, or, when less than `occluded_below`
+//!   of the object is visible, with `occlusion_failure_probability`; a failed estimate's
+//!   translation is further off by `N(0, σ_fail²)` per axis.
+//!
+//! Two presets: [`DetectorParams::posecnn`] (the default), calibrated to PoseCNN's
+//! published accuracy, and [`DetectorParams::ideal`], the near-perfect detector of
+//! earlier versions.
 //!
 //! The random draws of frame `i` and object `k` come from a generator seeded by
 //! `(seed, i, k)`, so a frame's detections do not depend on which frames were read before.
@@ -22,7 +28,7 @@ use rand_xoshiro::Xoshiro256PlusPlus;
 use serde::{Deserialize, Serialize};
 
 use super::{Detection, Frame, ObjectPose};
-use crate::geometry::{BoxPx, Pose, standard_normal, uniform_rotation};
+use crate::geometry::{BoxPx, Pose, standard_normal, standard_normal6, uniform_rotation};
 use crate::mesh::TriangleMesh;
 use crate::render::{CpuRenderer, CropCameras, DepthCrops, Renderer};
 
@@ -38,8 +44,11 @@ pub struct DetectorParams {
     pub min_visible_px: usize,
     /// Probability of missing a visible object.
     pub miss_probability: f64,
-    /// Translation noise of the 6D estimate, metres.
+    /// Translation noise of the 6D estimate, metres, per axis.
     pub translation_sigma_m: f32,
+    /// Further translation noise along the viewing ray, metres: the depth an RGB network
+    /// regresses is its largest translation error. Drawn only when positive.
+    pub ray_sigma_m: f32,
     /// Rotation noise of the 6D estimate, radians.
     pub rotation_sigma_rad: f32,
     /// Probability of a 180° flip about the object's flip axis.
@@ -48,20 +57,58 @@ pub struct DetectorParams {
     pub occluded_below: f64,
     /// Probability of a random orientation when occluded.
     pub occlusion_failure_probability: f64,
+    /// Probability of a random orientation at any visibility (the failures on small and
+    /// thin objects that do not depend on occlusion).
+    pub failure_probability: f64,
+    /// Translation noise of a failed estimate (either kind), metres, per axis: a failed
+    /// estimate is off in place too. Drawn only when positive.
+    pub failure_translation_sigma_m: f32,
 }
 
 impl Default for DetectorParams {
+    /// [`DetectorParams::posecnn`].
     fn default() -> Self {
+        Self::posecnn()
+    }
+}
+
+impl DetectorParams {
+    /// A detector as good as PoseCNN from RGB on YCB-Video: its 6D estimates reach about
+    /// PoseCNN's published AUCs (ADD ≈ 0.54, ADD-S ≈ 0.76 up to 10 cm) over the
+    /// benchmark's frames (`tests/detector_calibration.rs` measures them), with the
+    /// failures concentrated on occluded objects. Boxes are as [`ideal`](Self::ideal)'s:
+    /// PoseCNN publishes no box statistics to calibrate them to.
+    pub fn posecnn() -> Self {
+        Self {
+            translation_sigma_m: 0.008,
+            ray_sigma_m: 0.02,
+            rotation_sigma_rad: 0.15,
+            flip_probability: 0.2,
+            occluded_below: 0.7,
+            occlusion_failure_probability: 0.5,
+            failure_probability: 0.1,
+            failure_translation_sigma_m: 0.055,
+            ..Self::ideal()
+        }
+    }
+
+    /// The simulated detector of earlier versions (`--detector ideal`): right to 1 cm and
+    /// 0.1 rad but for 20 % flips and half of the estimates of objects less than half
+    /// visible; far better than any published detector.
+    pub fn ideal() -> Self {
         Self {
             box_sigma_px: 2.0,
             box_margin_px: 2.0,
             min_visible_px: 50,
             miss_probability: 0.0,
             translation_sigma_m: 0.01,
+            ray_sigma_m: 0.0,
             rotation_sigma_rad: 0.1,
             flip_probability: 0.2,
             occluded_below: 0.5,
             occlusion_failure_probability: 0.5,
+            failure_probability: 0.0,
+            failure_translation_sigma_m: 0.0,
         }
     }
 }
@@ -184,11 +231,22 @@ impl SimulatedDetector {
             } else {
                 0.0
             };
-            let noisy = truth.perturb(p.translation_sigma_m, p.rotation_sigma_rad, &mut rng);
-            let estimate = if visible_share < p.occluded_below
-                && rng.random_bool(p.occlusion_failure_probability.clamp(0.0, 1.0))
-            {
-                Pose::new(uniform_rotation(&mut rng), noisy.translation)
+            let mut noisy = truth.perturb(p.translation_sigma_m, p.rotation_sigma_rad, &mut rng);
+            if p.ray_sigma_m > 0.0 {
+                let ray = truth.translation.normalize_or(Vec3::Z);
+                noisy.translation += ray * (p.ray_sigma_m * standard_normal(&mut rng));
+            }
+            let failed = (visible_share < p.occluded_below
+                && rng.random_bool(p.occlusion_failure_probability.clamp(0.0, 1.0)))
+                || (p.failure_probability > 0.0
+                    && rng.random_bool(p.failure_probability.clamp(0.0, 1.0)));
+            let estimate = if failed {
+                let rotation = uniform_rotation(&mut rng);
+                if p.failure_translation_sigma_m > 0.0 {
+                    let (v, _) = standard_normal6(&mut rng);
+                    noisy.translation += Vec3::from(v) * p.failure_translation_sigma_m;
+                }
+                Pose::new(rotation, noisy.translation)
             } else {
                 match object.flip_axis {
                     Some(axis) if rng.random_bool(p.flip_probability.clamp(0.0, 1.0)) => Pose::new(

@@ -72,19 +72,24 @@ pub enum DetectorSource {
     /// The dataset's own box files (no pose estimates).
     #[default]
     Dataset,
-    /// The simulated detector ([`SimulatedDetector`]), seeded by the run's seed; replaces
-    /// the dataset's boxes.
+    /// The simulated detector ([`SimulatedDetector`]) calibrated to PoseCNN
+    /// ([`DetectorParams::posecnn`]), seeded by the run's seed; replaces the dataset's
+    /// boxes and estimates.
     Sim,
+    /// The simulated detector with the near-perfect estimates of earlier versions
+    /// ([`DetectorParams::ideal`]), seeded by the run's seed.
+    Ideal,
 }
 
 impl DetectorSource {
-    /// Parses `dataset` or `sim`.
+    /// Parses `dataset`, `sim` or `ideal`.
     pub fn parse(s: &str) -> Result<Self, SpecError> {
         match s {
             "dataset" => Ok(Self::Dataset),
             "sim" => Ok(Self::Sim),
+            "ideal" => Ok(Self::Ideal),
             other => Err(invalid(format!(
-                "--detector `{other}`: expected dataset or sim"
+                "--detector `{other}`: expected dataset, sim or ideal"
             ))),
         }
     }
@@ -94,6 +99,16 @@ impl DetectorSource {
         match self {
             Self::Dataset => "dataset",
             Self::Sim => "sim",
+            Self::Ideal => "ideal",
+        }
+    }
+
+    /// The simulated detector's parameters, `None` for the dataset's own files.
+    pub fn params(self) -> Option<DetectorParams> {
+        match self {
+            Self::Dataset => None,
+            Self::Sim => Some(DetectorParams::posecnn()),
+            Self::Ideal => Some(DetectorParams::ideal()),
         }
     }
 }
@@ -646,9 +661,9 @@ impl RunSpec {
                 "--evidence depth needs depth images: it cannot be used with --mode rgb",
             ));
         }
-        let detector = (self.detector == DetectorSource::Sim).then(|| DetectorSetup {
+        let detector = self.detector.params().map(|params| DetectorSetup {
             detector: SimulatedDetector {
-                params: DetectorParams::default(),
+                params,
                 seed: self.seed,
             },
             object: opened.object.clone(),
@@ -785,7 +800,7 @@ impl RunSpec {
             evidence: evidence.clone(),
         };
         // Missing boxes do not matter when the simulated detector makes them.
-        let mut notes = if self.detector == DetectorSource::Sim {
+        let mut notes = if self.detector != DetectorSource::Dataset {
             Vec::new()
         } else {
             opened.warnings.clone()
@@ -826,7 +841,7 @@ impl RunSpec {
         }
         if self.detector != DetectorSource::Dataset {
             return Err(invalid(format!(
-                "{} has no images for the simulated detector; --detector sim runs on image sequences",
+                "{} has no images for the simulated detector; --detector sim and ideal run on image sequences",
                 self.sequence
             )));
         }
