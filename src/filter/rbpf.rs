@@ -432,10 +432,20 @@ impl Codebook {
 /// proportion to how well their templates match the observed depth at the box centre
 /// (the likelihood of [`RbpfTracker`]), each perturbed within its bin. Without a depth
 /// image or a detection it falls back to uniform rotations. Clones share one codebook.
+///
+/// Where the object's centre lies behind the visible surface depends on the view (behind
+/// it for a convex side, in front of it when the camera looks into a concavity such as a
+/// bowl's opening), so the templates are matched at [`DEPTH_SEARCH`] centres along the
+/// box centre's ray, the median depth plus `surface_to_center_m` plus multiples of the
+/// object's bounding radius, and the rotations are drawn from the depth whose best bin
+/// scores highest (the earliest on ties).
 #[derive(Clone)]
 pub struct CodebookCandidate {
     codebook: Arc<Codebook>,
     translations: BoxCandidate,
+    /// The centre depths searched, metres from the median depth plus
+    /// `surface_to_center_m`.
+    depth_offsets_m: Vec<f32>,
     sigma: f64,
     tolerance_m: f32,
     jitter_rad: f32,
@@ -460,6 +470,8 @@ impl CodebookCandidate {
         rbpf: &RbpfParams,
     ) -> Self {
         let codebook = Codebook::build(mesh, rbpf);
+        let radius_m = mesh.bounds().map_or(0.0, |b| 0.5 * b.extent().length());
+        let depth_offsets_m = DEPTH_SEARCH.iter().map(|f| f * radius_m).collect();
         // Half the typical spacing of the grid's viewing directions.
         let spacing = (4.0 * std::f32::consts::PI / rbpf.viewpoints.max(1) as f32).sqrt();
         Self {
@@ -471,9 +483,14 @@ impl CodebookCandidate {
             sigma: rbpf.sigma,
             tolerance_m: rbpf.tolerance_m as f32,
             jitter_rad: 0.5 * spacing,
+            depth_offsets_m,
         }
     }
 }
+
+/// The centre depths [`CodebookCandidate`] matches its templates at, in bounding radii
+/// from the median depth plus `surface_to_center_m`: the default guess first.
+pub const DEPTH_SEARCH: [f32; 5] = [0.0, -0.3, -0.6, 0.3, 0.6];
 
 impl CandidateDistribution for CodebookCandidate {
     fn sample(&self, frame: &Frame, n: usize, rng: &mut FilterRng, out: &mut Vec<Particle>) {
@@ -488,17 +505,23 @@ impl CandidateDistribution for CodebookCandidate {
         let Some(median) = depth.median_in_box(&detection.bbox) else {
             return;
         };
-        let centre = frame.camera.back_project(
-            detection.bbox.center(),
-            median + self.translations.params.surface_to_center_m as f32,
-        );
-        let (score, _) = self
-            .codebook
-            .scores(&frame.camera, depth, centre, self.tolerance_m);
-        let s_max = score.iter().copied().fold(0f32, f32::max);
-        if s_max <= 0.0 {
-            return;
+        let guess = median + self.translations.params.surface_to_center_m as f32;
+        let mut best: Option<(Vec<f32>, f32)> = None;
+        for offset in &self.depth_offsets_m {
+            let centre = frame
+                .camera
+                .back_project(detection.bbox.center(), (guess + offset).max(0.05));
+            let (score, _) = self
+                .codebook
+                .scores(&frame.camera, depth, centre, self.tolerance_m);
+            let s_max = score.iter().copied().fold(0f32, f32::max);
+            if best.as_ref().is_none_or(|(_, b)| s_max > *b) {
+                best = Some((score, s_max));
+            }
         }
+        let Some((score, s_max)) = best.filter(|(_, s_max)| *s_max > 0.0) else {
+            return;
+        };
         let sigma = self.sigma.max(1e-6);
         let mut cumulative = Vec::with_capacity(score.len());
         let mut total = 0.0;
