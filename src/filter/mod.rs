@@ -32,9 +32,7 @@ pub use candidate::{
 };
 pub use motion::{ConstantVelocity, MotionConfig, MotionModel, RandomWalk};
 pub use particle::{Origin, Particle};
-pub use rbpf::{
-    CodebookCandidate, DEPTH_SEARCH, RbpfCheckpoint, RbpfError, RbpfParams, RbpfTracker,
-};
+pub use rbpf::{CodebookCandidate, RbpfCheckpoint, RbpfError, RbpfParams, RbpfTracker};
 pub use report::{StepReport, StepTimings};
 pub use resample::{ResamplingScheme, multinomial, residual, stratified, systematic};
 pub use rules::{

@@ -435,8 +435,8 @@ impl Codebook {
 ///
 /// Where the object's centre lies behind the visible surface depends on the view (behind
 /// it for a convex side, in front of it when the camera looks into a concavity such as a
-/// bowl's opening), so the templates are matched at [`DEPTH_SEARCH`] centres along the
-/// box centre's ray, the median depth plus `surface_to_center_m` plus multiples of the
+/// bowl's opening), so the templates are matched at five centres along the box centre's
+/// ray, the median depth plus `surface_to_center_m` plus multiples of the
 /// object's bounding radius, and the rotations are drawn from the depth whose best bin
 /// scores highest (the earliest on ties).
 #[derive(Clone)]
@@ -490,7 +490,7 @@ impl CodebookCandidate {
 
 /// The centre depths [`CodebookCandidate`] matches its templates at, in bounding radii
 /// from the median depth plus `surface_to_center_m`: the default guess first.
-pub const DEPTH_SEARCH: [f32; 5] = [0.0, -0.3, -0.6, 0.3, 0.6];
+const DEPTH_SEARCH: [f32; 5] = [0.0, -0.3, -0.6, 0.3, 0.6];
 
 impl CandidateDistribution for CodebookCandidate {
     fn sample(&self, frame: &Frame, n: usize, rng: &mut FilterRng, out: &mut Vec<Particle>) {
