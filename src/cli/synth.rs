@@ -23,7 +23,9 @@ pub(crate) struct SynthArgs {
     /// (YCB-Video).
     #[arg(long)]
     out: Option<PathBuf>,
-    /// The layout to write: `bop` or `ycb`.
+    /// The layout to write: `bop` or `ycb`; for the humanoid's sequences `lumber` (labelled)
+    /// or `recorded` (as recorded before labelling: joints by name, a simulated drifting
+    /// EKF in `ekf.csv`, simulated clicks in `pairs.json` and the truth in `truth.csv`).
     #[arg(long, default_value = "bop")]
     format: String,
     /// Replace the first object's built-in mesh with this file (OBJ, PLY in mm, glTF).
@@ -32,6 +34,10 @@ pub(crate) struct SynthArgs {
     /// Write only the first N frames.
     #[arg(long)]
     frames: Option<usize>,
+    /// `--format recorded`: the seed of the depth noise and of the simulated EKF's drift
+    /// and clicks (default: the built-in sequence's noise seed and the EKF's default).
+    #[arg(long)]
+    seed: Option<u64>,
 }
 
 /// `beliefscope synth`.
@@ -44,6 +50,7 @@ pub(crate) fn synth(args: &SynthArgs, out: &mut impl Write) -> Result<()> {
             args.frames,
             &args.format,
             args.mesh.as_deref(),
+            args.seed,
             out,
         ),
         _ => bail!(
@@ -86,10 +93,12 @@ fn write_synth(
     frames: Option<usize>,
     format: &str,
     mesh: Option<&Path>,
+    seed: Option<u64>,
     out: &mut impl Write,
 ) -> Result<()> {
     if name.starts_with("lumber") {
-        return write_lumber(name, dir, frames, out);
+        let recorded = (format == "recorded").then_some(seed);
+        return write_lumber(name, dir, frames, recorded, out);
     }
     let mut scenario = SynthScenario::named(name).with_context(|| {
         format!("unknown built-in sequence `{name}`; `beliefscope synth --list` lists them")
@@ -151,7 +160,13 @@ fn write_synth(
 
 /// Writes built-in humanoid sequences in the LUMBER layout: one (`lumber/<setup>/<motion>`)
 /// or a split (`lumber-train`, `lumber-test`), as `DIR/<setup>/<motion>/`.
-fn write_lumber(name: &str, dir: &Path, frames: Option<usize>, out: &mut impl Write) -> Result<()> {
+fn write_lumber(
+    name: &str,
+    dir: &Path,
+    frames: Option<usize>,
+    recorded: Option<Option<u64>>,
+    out: &mut impl Write,
+) -> Result<()> {
     use beliefscope::dataset::lumber::{
         LumberScenario, LumberSynthSequence, write_lumber_sequence,
     };
@@ -161,13 +176,27 @@ fn write_lumber(name: &str, dir: &Path, frames: Option<usize>, out: &mut impl Wr
         let scenario = LumberScenario::named(n).with_context(|| {
             format!("unknown LUMBER sequence `{n}`: expected lumber/<setup>/<motion>, lumber-train or lumber-test")
         })?;
+        let mut scenario = scenario;
+        if let Some(Some(seed)) = recorded {
+            scenario.seed = seed;
+        }
         let target = dir.join(&scenario.setup).join(&scenario.motion);
         let seq = LumberSynthSequence::new(scenario, robot.clone());
         let count = frames.unwrap_or(seq.len()).min(seq.len());
-        let written = write_lumber_sequence(
-            &target,
-            (0..count).map(|k| Ok((seq.frame(k)?, seq.labels(k)?.1))),
-        )?;
+        let written = if let Some(seed) = recorded {
+            use beliefscope::dataset::recorded::{EkfDrift, write_recorded_sequence};
+            let default = EkfDrift::default();
+            let drift = EkfDrift {
+                seed: seed.unwrap_or(default.seed),
+                ..default
+            };
+            write_recorded_sequence(&target, &seq, count, &drift)?
+        } else {
+            write_lumber_sequence(
+                &target,
+                (0..count).map(|k| Ok((seq.frame(k)?, seq.labels(k)?.1))),
+            )?
+        };
         writeln!(
             out,
             "wrote {written} frames of builtin:{n} to {}",

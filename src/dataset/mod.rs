@@ -12,6 +12,7 @@ mod frame;
 mod image;
 pub mod lumber;
 pub mod mat;
+pub mod recorded;
 pub mod synth;
 pub mod ycb;
 
