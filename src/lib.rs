@@ -16,6 +16,7 @@ pub mod eval;
 pub mod evidence;
 pub mod filter;
 pub mod geometry;
+pub mod label;
 pub mod learn;
 pub mod mesh;
 pub mod palette;

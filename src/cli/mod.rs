@@ -4,6 +4,7 @@
 
 mod bench;
 mod eval;
+mod label;
 mod run;
 mod sweep;
 mod synth;
@@ -69,6 +70,10 @@ enum Command {
     /// Train a learned evidence model (the counter-hypothetical classifier) on pairs
     /// rendered from random synthetic scenes, and write its weights and card.
     Train(Box<train::TrainArgs>),
+    /// Label a recorded robot sequence (ch. 4.5): register the clicked frame, carry the
+    /// registration to every frame by ICP, the EKF or both, and write the labels in the
+    /// LUMBER layout.
+    Label(Box<label::LabelArgs>),
     /// Print the default tracker config as TOML (a starting point for --config).
     Config {
         /// Rule whose defaults to fill in.
@@ -262,6 +267,7 @@ pub fn main() -> ExitCode {
         Command::Bench { json, seconds } => bench::run(json, seconds, &mut out),
         Command::Synth(args) => synth::synth(&args, &mut out),
         Command::Train(args) => train::train(&args, &mut out),
+        Command::Label(args) => label::label(&args, &mut out),
         Command::Config { tracker } => RuleConfig::default_for(&tracker)
             .with_context(|| format!("unknown rule `{tracker}`; `beliefscope rules` lists them"))
             .and_then(|rule| {
