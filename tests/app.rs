@@ -723,3 +723,165 @@ fn a_particle_under_learned_evidence_shows_its_learned_doubt() {
             .is_some()
     );
 }
+
+/// The labelling view (ch. 4.5) through the harness: five pairs clicked on the frame where
+/// a labeller sees the links, the frame registered, the pipeline run, a keyframe rejected
+/// with its button, the labels written, and the session saved beside them replaying to
+/// the same labels; a snapshot.
+#[test]
+fn the_labelling_view_registers_labels_and_writes() {
+    use beliefscope::app::labelling::LabelApp;
+    use beliefscope::dataset::lumber::{LumberScenario, LumberSynthSequence};
+    use beliefscope::dataset::recorded::{
+        ClickFile, EkfDrift, RecordedSequence, write_recorded_sequence,
+    };
+    use beliefscope::label::{LabelParams, LabelSession, label_sequence, register_frame};
+    // The sequence's folder name is on the snapshot: the same in every run.
+    let scratch =
+        std::env::temp_dir().join(format!("beliefscope-app-label-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&scratch);
+    let dir = scratch.join("recording");
+    let robot = beliefscope::robot::humanoid().expect("the humanoid");
+    let mut scenario = LumberScenario::named("lumber/unoccluded/lateral-walk").expect("known");
+    scenario.frames = 21;
+    let seq = LumberSynthSequence::new(scenario, robot.clone());
+    write_recorded_sequence(&dir, &seq, 21, &EkfDrift::default()).expect("written");
+    let recorded = RecordedSequence::open(&dir).expect("opened");
+    let truth = recorded.truth().expect("truth").expect("truth.csv");
+    let camera = recorded.camera();
+    let (_, depth) = recorded.images(0).expect("frame 0");
+    let q = recorded.joints(0, &robot).expect("joints");
+    let seen = robot.forward_kinematics(&truth[0], &q).expect("poses");
+    let out = dir.join("labels");
+    let session = LabelSession {
+        clicks: ClickFile {
+            frame: 0,
+            pairs: Vec::new(),
+        },
+        params: LabelParams {
+            keyframe_interval: 10,
+            ..LabelParams::default()
+        },
+    };
+    let app = LabelApp::new(recorded, robot.clone(), session, Some(out.clone()));
+    let gpu = gpu_available();
+    let mut builder = egui_kittest::Harness::builder().with_size(egui::vec2(1000.0, 900.0));
+    if gpu {
+        builder = builder.renderer(beliefscope::app::snapshot_renderer().expect("an adapter"));
+    }
+    let mut h = builder.build_ui_state(|ui, app: &mut LabelApp| app.ui(ui), app);
+    h.run_steps(2);
+    // Where a labeller sees five links: their joint locations' pixels, where the measured
+    // depth is on the link (within 15 cm of the location).
+    let mut clicked = Vec::new();
+    for name in [
+        "torso",
+        "left_knee",
+        "right_knee",
+        "left_elbow",
+        "right_elbow",
+        "left_toe_roll",
+        "right_toe_roll",
+        "left_hip_pitch",
+        "right_hip_pitch",
+    ] {
+        let k = robot.link_index(name).expect("a link");
+        let origin = seen[k].translation;
+        let Some(px) = camera.project(origin) else {
+            continue;
+        };
+        let on_link = depth
+            .at(px.x.round() as u32, px.y.round() as u32)
+            .is_some_and(|d| (d - origin.z).abs() < 0.15);
+        if !on_link || clicked.len() == 5 {
+            continue;
+        }
+        assert!(h.state_mut().select_link(name));
+        let pos = h
+            .state()
+            .screen_of([px.x, px.y])
+            .expect("the image is drawn");
+        h.input_mut().events.push(egui::Event::PointerMoved(pos));
+        for pressed in [true, false] {
+            h.input_mut().events.push(egui::Event::PointerButton {
+                pos,
+                button: egui::PointerButton::Primary,
+                pressed,
+                modifiers: egui::Modifiers::NONE,
+            });
+        }
+        h.run_steps(2);
+        clicked.push(k);
+    }
+    assert_eq!(clicked.len(), 5, "five links in view");
+    let pairs = h.state().session().clicks.pairs.clone();
+    assert_eq!(pairs.len(), 5, "{:?}", h.state().message());
+    let model = robot
+        .forward_kinematics(&beliefscope::Pose::IDENTITY, &q)
+        .expect("poses");
+    for (pair, &k) in pairs.iter().zip(&clicked) {
+        assert_eq!(pair.model_m, model[k].translation.to_array());
+        let px = camera.project(seen[k].translation).expect("in view");
+        let got = pair.frame_px.expect("a pixel");
+        assert!(
+            (got[0] - px.x).abs() < 1.0 && (got[1] - px.y).abs() < 1.0,
+            "{got:?} vs {px}"
+        );
+    }
+    h.get_by_label("register").click();
+    h.run_steps(2);
+    let registered = h
+        .state()
+        .registration()
+        .expect("registered")
+        .camera_from_base();
+    let off = registered.translation_distance_to(&truth[0]);
+    assert!(off < 0.01, "the registration is {off} m off");
+    h.get_by_label("label").click();
+    h.run_steps(2);
+    let frames: Vec<usize> = h
+        .state()
+        .run()
+        .expect("labelled")
+        .keyframes
+        .iter()
+        .map(|k| k.frame)
+        .collect();
+    assert_eq!(frames, vec![0, 10, 20]);
+    assert!(h.state().run().expect("labelled").keyframes[1].kept);
+    h.get_by_label("reject keyframe 10").click();
+    h.run_steps(2);
+    let run = h.state().run().expect("labelled").clone();
+    assert!(!run.keyframes[1].kept);
+    assert_eq!(run.keyframes[1].why, "rejected by the labeller");
+    assert_eq!(h.state().session().params.rejected_keyframes, vec![10]);
+    assert!(h.query_by_label("keep keyframe 10").is_some());
+    if gpu {
+        // Before writing, whose message names the (per-run) output folder.
+        h.state_mut().go_to(10);
+        h.run_steps(2);
+        h.snapshot_options("labelling", &snapshot_options());
+    }
+    h.get_by_label("write labels").click();
+    h.run_steps(2);
+    assert!(
+        out.join("pose").join("020.json").is_file(),
+        "{:?}",
+        h.state().message()
+    );
+    // The saved session replays to the same labels.
+    let saved: LabelSession = serde_json::from_str(
+        &std::fs::read_to_string(out.join("session.json")).expect("session.json"),
+    )
+    .expect("a session");
+    assert_eq!(&saved, h.state().session());
+    let again = RecordedSequence::open(&dir).expect("opened");
+    let registration =
+        register_frame(&again, &robot, &saved.clicks, &saved.params).expect("registered");
+    let replayed = label_sequence(&again, &robot, &registration, &saved.params).expect("labelled");
+    assert_eq!(
+        format!("{:?}", replayed.camera_from_base),
+        format!("{:?}", run.camera_from_base)
+    );
+    let _ = std::fs::remove_dir_all(&scratch);
+}

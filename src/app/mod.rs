@@ -8,6 +8,7 @@
 
 pub mod articulated;
 pub mod engine;
+pub mod labelling;
 mod panels;
 pub mod view3d;
 

@@ -49,6 +49,10 @@ pub(crate) struct LabelArgs {
     /// The robot's URDF (default: the built-in humanoid).
     #[arg(long)]
     urdf: Option<PathBuf>,
+    /// Open the labelling view instead: click pairs on the frame, register, run the
+    /// pipeline, reject or keep keyframes on the overlay, write the labels into --out.
+    #[arg(long)]
+    view: bool,
     /// Write the labels here (LUMBER layout plus `boxes/`), with `session.json` (the
     /// session, for --session) and `report.json` (registration, keyframes, ICP residuals).
     #[arg(long)]
@@ -108,6 +112,9 @@ pub(crate) fn label(args: &LabelArgs, out: &mut impl Write) -> Result<()> {
     };
     if pipelines.len() > 1 && args.session.is_some() {
         bail!("--pipeline all compares the three pipelines; a session replays one");
+    }
+    if args.view {
+        return view(seq, robot, session, args.out.clone());
     }
     let registration = register_frame(&seq, &robot, &session.clicks, &session.params)?;
     writeln!(
@@ -196,4 +203,25 @@ fn report_keyframes(run: &LabelRun, out: &mut impl Write) -> Result<()> {
         )?;
     }
     Ok(())
+}
+
+#[cfg(feature = "app")]
+fn view(
+    seq: RecordedSequence,
+    robot: Robot,
+    session: LabelSession,
+    out: Option<PathBuf>,
+) -> Result<()> {
+    if !super::view::has_display() {
+        bail!("no display to open the labelling view on (DISPLAY is not set)");
+    }
+    let app = beliefscope::app::labelling::LabelApp::new(seq, robot, session, out);
+    beliefscope::app::labelling::run_labelling(app, Some(super::view::close_on_signal()))
+        .map_err(anyhow::Error::msg)
+        .context("beliefscope label --view")
+}
+
+#[cfg(not(feature = "app"))]
+fn view(_: RecordedSequence, _: Robot, _: LabelSession, _: Option<PathBuf>) -> Result<()> {
+    bail!("this build has no labelling view (built without the `app` feature)")
 }

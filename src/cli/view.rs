@@ -91,7 +91,7 @@ pub(crate) fn snapshot_png(args: &SnapshotArgs, _out: &mut impl Write) -> Result
 
 /// True where a window can open: a display to draw on.
 #[cfg(feature = "app")]
-fn has_display() -> bool {
+pub(crate) fn has_display() -> bool {
     if cfg!(target_os = "linux") {
         ["DISPLAY", "WAYLAND_DISPLAY"]
             .iter()
@@ -104,7 +104,7 @@ fn has_display() -> bool {
 /// The window's close condition: Ctrl-C or SIGTERM arrived. The first time it is asked
 /// the window is up, which it says on standard error.
 #[cfg(feature = "app")]
-fn close_on_signal() -> beliefscope::app::CloseWhen {
+pub(crate) fn close_on_signal() -> beliefscope::app::CloseWhen {
     let announced = std::sync::atomic::AtomicBool::new(false);
     std::sync::Arc::new(move || {
         if !announced.swap(true, std::sync::atomic::Ordering::SeqCst) {
