@@ -353,6 +353,17 @@ fn bench_prints_computed_figures_as_json() {
             "{t}"
         );
     }
+    // The labelling figures: the registration and the three pipelines over 60 frames.
+    let label = json["label"].as_array().expect("labelling figures");
+    let what: Vec<&str> = label
+        .iter()
+        .map(|l| l["what"].as_str().unwrap_or(""))
+        .collect();
+    assert_eq!(what, ["registration", "icp", "ekf", "icp+ekf"]);
+    for l in label {
+        assert!(l["ms"].as_f64().expect("number") > 0.0, "{l}");
+    }
+    assert_eq!(label[1]["frames"].as_u64(), Some(60));
     let app = &json["app"];
     if cfg!(not(feature = "app")) {
         assert!(app.is_null(), "no debugger in this build: {app}");

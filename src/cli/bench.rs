@@ -96,6 +96,17 @@ struct BpFigure {
 }
 
 #[derive(Serialize)]
+struct LabelFigure {
+    /// `registration` (the clicks aligned and ICP, the frame read from disk) or a
+    /// pipeline's name (labelling every frame from the registration).
+    what: String,
+    /// Frames it covers.
+    frames: usize,
+    /// Median wall time, milliseconds.
+    ms: f64,
+}
+
+#[derive(Serialize)]
 struct AppFigure {
     trackers: usize,
     particles: usize,
@@ -124,6 +135,8 @@ struct Figures {
     /// `None` in a build without the debugger (the `app` feature).
     app: Option<AppFigure>,
     articulated: Vec<BpFigure>,
+    /// Labelling a generated 60-frame recording (`lumber/pole/lateral-walk`, 640×360).
+    label: Vec<LabelFigure>,
 }
 
 /// The sequence the tracking figures run on, with `trackers` on 128 × 128 crops: the real
@@ -487,6 +500,58 @@ fn bp_figures() -> Result<Vec<BpFigure>> {
     Ok(out)
 }
 
+/// Labelling (ch. 4.5) on `builtin:lumber/pole/lateral-walk` written as a recording
+/// (640×360, 60 frames, the simulated EKF): the registration of frame 0 and each pipeline
+/// over the whole sequence.
+fn label_figures(seconds: f64) -> Result<Vec<LabelFigure>> {
+    use beliefscope::dataset::lumber::{LumberScenario, LumberSynthSequence};
+    use beliefscope::dataset::recorded::{
+        ClickFile, EkfDrift, RecordedSequence, write_recorded_sequence,
+    };
+    use beliefscope::label::{LabelParams, Pipeline, label_sequence, register_frame};
+    let dir = std::env::temp_dir().join(format!("beliefscope-bench-label-{}", std::process::id()));
+    let robot = beliefscope::robot::humanoid()?;
+    let scenario = LumberScenario::named("lumber/pole/lateral-walk")
+        .ok_or_else(|| anyhow::anyhow!("no built-in lumber/pole/lateral-walk"))?;
+    let seq = LumberSynthSequence::new(scenario, robot.clone());
+    let frames = write_recorded_sequence(&dir, &seq, 60, &EkfDrift::default())?;
+    let measure = || -> Result<Vec<LabelFigure>> {
+        let recorded = RecordedSequence::open(&dir)?;
+        let clicks: ClickFile =
+            serde_json::from_str(&std::fs::read_to_string(dir.join("pairs.json"))?)?;
+        let params = LabelParams::default();
+        let mut out = vec![LabelFigure {
+            what: "registration".into(),
+            frames: 1,
+            ms: 1e3
+                * median_time(seconds, || {
+                    register_frame(&recorded, &robot, &clicks, &params)?;
+                    Ok(())
+                })?,
+        }];
+        let registration = register_frame(&recorded, &robot, &clicks, &params)?;
+        for pipeline in Pipeline::ALL {
+            let params = LabelParams {
+                pipeline,
+                ..LabelParams::default()
+            };
+            out.push(LabelFigure {
+                what: pipeline.name().into(),
+                frames,
+                ms: 1e3
+                    * median_time(seconds, || {
+                        label_sequence(&recorded, &robot, &registration, &params)?;
+                        Ok(())
+                    })?,
+            });
+        }
+        Ok(out)
+    };
+    let result = measure();
+    let _ = std::fs::remove_dir_all(&dir);
+    result
+}
+
 #[cfg(not(feature = "app"))]
 fn app_figure(_seconds: f64) -> Result<Option<AppFigure>> {
     Ok(None)
@@ -579,6 +644,7 @@ pub(crate) fn run(json: bool, seconds: f64, out: &mut impl Write) -> Result<()> 
         record: record_figures()?,
         app: app_figure(seconds)?,
         articulated: bp_figures()?,
+        label: label_figures(seconds)?,
     };
     if json {
         writeln!(out, "{}", serde_json::to_string_pretty(&figures)?)?;
@@ -693,6 +759,16 @@ pub(crate) fn run(json: bool, seconds: f64, out: &mut impl Write) -> Result<()> 
             out,
             "articulated: {} on the {}-link graph, {} particles per node: {:.2} frames/s",
             b.tracker, b.nodes, b.particles, b.fps
+        )?;
+    }
+    for l in &figures.label {
+        writeln!(
+            out,
+            "labelling lumber/pole/lateral-walk (640×360): {} over {} frame{}: {:.1} ms",
+            l.what,
+            l.frames,
+            if l.frames == 1 { "" } else { "s" },
+            l.ms
         )?;
     }
     let Some(a) = &figures.app else {
