@@ -125,7 +125,7 @@ fn the_pipelines_have_the_shape_of_section_4_5_2() {
                     e.jitter_m * 1000.0
                 );
             }
-            let [(_, icp, _), (_, ekf, _), (_, both, _)] = results[..] else {
+            let [(_, icp, _), (_, ekf, _), (_, both, _)] = &results[..] else {
                 unreachable!()
             };
             assert!(

@@ -49,6 +49,9 @@ pub(crate) struct LabelArgs {
     /// The robot's URDF (default: the built-in humanoid).
     #[arg(long)]
     urdf: Option<PathBuf>,
+    /// Plot each pipeline's per-frame label error against `truth.csv` into this PNG.
+    #[arg(long)]
+    plot: Option<PathBuf>,
     /// Open the labelling view instead: click pairs on the frame, register, run the
     /// pipeline, reject or keep keyframes on the overlay, write the labels into --out.
     #[arg(long)]
@@ -143,6 +146,7 @@ pub(crate) fn label(args: &LabelArgs, out: &mut impl Write) -> Result<()> {
             "pipeline", "mean_cm", "p95_cm", "max_cm", "jitter_mm"
         )?;
     }
+    let mut curves: Vec<(String, Vec<f64>)> = Vec::new();
     for &pipeline in &pipelines {
         session.params.pipeline = pipeline;
         let run = label_sequence(&seq, &robot, &registration, &session.params)?;
@@ -158,6 +162,13 @@ pub(crate) fn label(args: &LabelArgs, out: &mut impl Write) -> Result<()> {
                 e.max_m * 100.0,
                 e.jitter_m * 1000.0
             )?;
+            curves.push((
+                pipeline.name().to_string(),
+                e.per_frame_m
+                    .iter()
+                    .map(|&m| f64::from(m) * 100.0)
+                    .collect(),
+            ));
         }
         if let Some(dir) = &args.out {
             let dir = if pipelines.len() > 1 {
@@ -175,6 +186,23 @@ pub(crate) fn label(args: &LabelArgs, out: &mut impl Write) -> Result<()> {
                 dir.display()
             )?;
         }
+    }
+    if let Some(path) = &args.plot {
+        if truth.is_none() {
+            bail!(
+                "--plot needs the truth: {} has no truth.csv",
+                seq.dir().display()
+            );
+        }
+        let (names, values): (Vec<String>, Vec<Vec<f64>>) = curves.into_iter().unzip();
+        beliefscope::sweep::plots::write_frame_lines(
+            path,
+            &format!("Label error per frame: {}", seq.name()),
+            &names,
+            &values,
+            "mean error at the joint locations (cm)",
+        )?;
+        writeln!(out, "wrote {}", path.display())?;
     }
     Ok(())
 }

@@ -137,7 +137,7 @@ pub fn write_labels(
 
 /// How far labels are from the truth, at the links' joint locations (each link frame's
 /// origin), over every link of every frame.
-#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
+#[derive(Debug, Clone, PartialEq, Serialize)]
 pub struct LabelErrors {
     /// Mean distance, metres.
     pub mean_m: f32,
@@ -149,6 +149,8 @@ pub struct LabelErrors {
     /// vector (label minus truth), `|e[k+1] − 2 e[k] + e[k−1]|`, metres. A constant offset
     /// and a steady drift have none; noise and jumps from frame to frame have much.
     pub jitter_m: f32,
+    /// Per frame, the mean over the links, metres.
+    pub per_frame_m: Vec<f32>,
 }
 
 /// The errors of the base poses `labelled` against `truth` (both `camera_from_base` per
@@ -168,6 +170,7 @@ pub fn label_errors(
         )));
     }
     let mut distances = Vec::new();
+    let mut per_frame_m = Vec::new();
     let mut jitter = Vec::new();
     let mut last: Option<Vec<glam::Vec3>> = None;
     let mut before_last: Option<Vec<glam::Vec3>> = None;
@@ -180,7 +183,9 @@ pub fn label_errors(
             .zip(&b)
             .map(|(a, b)| a.translation - b.translation)
             .collect();
-        distances.extend(errors.iter().map(|e| e.length()));
+        let lengths: Vec<f32> = errors.iter().map(|e| e.length()).collect();
+        per_frame_m.push(lengths.iter().sum::<f32>() / lengths.len().max(1) as f32);
+        distances.extend(lengths);
         if let (Some(previous), Some(earlier)) = (&last, &before_last) {
             jitter.extend(
                 errors
@@ -207,5 +212,6 @@ pub fn label_errors(
         p95_m: p95,
         max_m: sorted[sorted.len() - 1],
         jitter_m: mean(&jitter),
+        per_frame_m,
     })
 }

@@ -251,6 +251,7 @@ pub(crate) fn write_object_plots(
         &names,
         &accuracy,
         (0.0, 10.0, false),
+        1.0,
         ("ADD-S threshold (cm)", "share of frames below (0–1)"),
     )?;
     written.push(path);
@@ -278,6 +279,7 @@ pub(crate) fn write_object_plots(
         &names,
         &rates,
         (0.0, (frames - 1) as f64, true),
+        1.0,
         ("frame", "reinvigoration rate (0–1)"),
     )?;
     written.push(path);
@@ -285,7 +287,7 @@ pub(crate) fn write_object_plots(
 }
 
 /// A plot of one line per tracker (`lines[i]` in tracker `i`'s colour) over
-/// `x = (from, to, whole numbers only)` and y in [0, 1], titled, with the trackers'
+/// `x = (from, to, whole numbers only)` and y in [0, y_to], titled, with the trackers'
 /// legend under the title and the axes described by `(x, y)`.
 fn lines_plot(
     path: &Path,
@@ -293,6 +295,7 @@ fn lines_plot(
     names: &[String],
     lines: &[Vec<(f64, f64)>],
     (from, to, whole): (f64, f64, bool),
+    y_to: f64,
     (x_desc, y_desc): (&str, &str),
 ) -> Result<(), SweepError> {
     draw(path, |root| {
@@ -301,7 +304,7 @@ fn lines_plot(
             .margin(16)
             .x_label_area_size(48)
             .y_label_area_size(64)
-            .build_cartesian_2d(from..to, 0.0..1.0)
+            .build_cartesian_2d(from..to, 0.0..y_to)
             .map_err(text)?;
         let whole_numbers = |x: &f64| format!("{x:.0}");
         let mut mesh = chart.configure_mesh();
@@ -412,9 +415,42 @@ pub(crate) fn write_joint_curve(
         names,
         &lines,
         (0.0, thresholds_m.last().copied().unwrap_or(0.9), false),
+        1.0,
         (
             "threshold on the distance to the true link centre (m)",
             "share of link estimates below (0–1)",
         ),
+    )
+}
+
+/// Writes a plot of per-frame values to `path`: series `i` (named `names[i]`) has
+/// `values[i][k]` at frame `k`; y runs from 0 to the largest value (with 5 % headroom).
+/// `beliefscope label --plot` draws each pipeline's per-frame label error with it.
+pub fn write_frame_lines(
+    path: &Path,
+    title: &str,
+    names: &[String],
+    values: &[Vec<f64>],
+    y_desc: &str,
+) -> Result<(), SweepError> {
+    let frames = values.iter().map(Vec::len).max().unwrap_or(1).max(2);
+    let top = values
+        .iter()
+        .flatten()
+        .copied()
+        .filter(|v| v.is_finite())
+        .fold(0.0f64, f64::max);
+    let lines: Vec<Vec<(f64, f64)>> = values
+        .iter()
+        .map(|v| v.iter().enumerate().map(|(k, &y)| (k as f64, y)).collect())
+        .collect();
+    lines_plot(
+        path,
+        title,
+        names,
+        &lines,
+        (0.0, (frames - 1) as f64, true),
+        if top > 0.0 { 1.05 * top } else { 1.0 },
+        ("frame", y_desc),
     )
 }
