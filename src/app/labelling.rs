@@ -4,7 +4,9 @@
 //! something is in front), pairs clicked on the image (each a pixel paired with the chosen
 //! link's joint location) to register a frame, the pipeline run from it, its keyframes
 //! listed with their checks and a button to reject or keep each, the ICP residual and the
-//! drift correction plotted over the frames, and the labels written.
+//! drift correction plotted over the frames, beside the image a 3D view of the frame's
+//! point cloud (grey) with the robot's surface at the current labels (orange: the model
+//! cloud ICP registers, the side the frame can show) in it, and the labels written.
 //!
 //! Every action changes the [`LabelSession`] (the clicks and the parameters, the
 //! labeller's keyframe decisions included) and nothing else, so the session saved beside
@@ -17,12 +19,13 @@ use std::path::PathBuf;
 use egui::{Color32, Pos2, Stroke};
 use glam::Vec3;
 
+use super::view3d::{OrbitCamera, PointsCallback, ScenePoint};
 use crate::dataset::recorded::{ClickFile, ClickPair, RecordedSequence};
 use crate::geometry::Pose;
 use crate::label::{
     LabelRun, LabelSession, Pipeline, Registration, label_sequence, register_frame, write_labels,
 };
-use crate::register::render_robot_depth;
+use crate::register::{DepthCloud, render_robot_depth};
 use crate::robot::Robot;
 
 /// The labelling view's state.
@@ -39,6 +42,10 @@ pub struct LabelApp {
     generation: u64,
     shown: Option<Shown>,
     image_rect: Option<egui::Rect>,
+    /// The 3D view's camera (aimed at the robot at the shown labels).
+    orbit: OrbitCamera,
+    /// The 3D view's points for (frame, generation).
+    cloud: Option<(usize, u64, Vec<ScenePoint>)>,
     log: Vec<String>,
     message: Option<String>,
 }
@@ -60,6 +67,14 @@ impl LabelApp {
         out: Option<PathBuf>,
     ) -> Self {
         let frame = session.clicks.frame.min(seq.len().saturating_sub(1));
+        // From above and to the side, 2.5 m ahead of the camera until labels say where the
+        // robot is.
+        let orbit = OrbitCamera {
+            target_m: [0.0, 0.0, 2.5],
+            distance_m: 2.6,
+            yaw_rad: 0.9,
+            pitch_rad: 0.3,
+        };
         Self {
             seq,
             robot,
@@ -72,6 +87,8 @@ impl LabelApp {
             generation: 0,
             shown: None,
             image_rect: None,
+            orbit,
+            cloud: None,
             log: Vec::new(),
             message: None,
         }
@@ -426,7 +443,70 @@ impl LabelApp {
         self.keyframes(ui);
         self.residuals_plot(ui);
         self.texture(ui.ctx());
-        self.image(ui);
+        let width = ui.available_width();
+        ui.horizontal_top(|ui| {
+            ui.allocate_ui(egui::vec2(0.58 * width, ui.available_height()), |ui| {
+                self.image(ui);
+            });
+            self.view3d(ui);
+        });
+    }
+
+    /// The frame's cloud (grey, every 4th pixel) and the robot's visible surface at the
+    /// shown labels (orange), seen through the orbit camera (drag to turn, scroll to
+    /// zoom).
+    fn view3d(&mut self, ui: &mut egui::Ui) {
+        let key = (self.frame, self.generation);
+        if self.cloud.as_ref().map(|c| (c.0, c.1)) != Some(key) {
+            // The view follows the robot from frame to frame.
+            if let Some(pose) = self.pose_at(self.frame) {
+                self.orbit.target_m = pose.translation.to_array();
+            }
+            let mut points = Vec::new();
+            let camera = self.seq.camera();
+            let range = self.session.params.max_range_m;
+            if let Ok((_, depth)) = self.seq.images(self.frame)
+                && let Ok(cloud) = DepthCloud::from_depth(&camera, &depth, 4, range)
+            {
+                points.extend(cloud.points_in_camera.iter().map(|&p| ScenePoint {
+                    position_m: p,
+                    rgba: [170, 170, 180, 255],
+                    size_px: 3.0,
+                }));
+                if let Some(pose) = self.pose_at(self.frame)
+                    && let Ok(q) = self.seq.joints(self.frame, &self.robot)
+                    && let Ok(model) = render_robot_depth(&self.robot, &camera, &pose, &q)
+                    && let Ok(model) = DepthCloud::from_depth(&camera, &model, 3, f32::MAX)
+                {
+                    points.extend(model.points_in_camera.iter().map(|&p| ScenePoint {
+                        position_m: p,
+                        rgba: [255, 140, 40, 255],
+                        size_px: 2.0,
+                    }));
+                }
+            }
+            self.cloud = Some((key.0, key.1, points));
+        }
+        let size = ui.available_size().max(egui::vec2(80.0, 80.0));
+        let (rect, response) = ui.allocate_exact_size(size, egui::Sense::click_and_drag());
+        if response.dragged() {
+            let d = response.drag_delta();
+            self.orbit.drag(d.x, d.y, 0.0);
+        }
+        if response.hovered() {
+            let scroll = ui.input(|i| i.smooth_scroll_delta.y);
+            if scroll != 0.0 {
+                self.orbit.drag(0.0, 0.0, scroll);
+            }
+        }
+        ui.painter()
+            .rect_filled(rect, 0.0, Color32::from_rgb(18, 18, 24));
+        let points = self.cloud.as_ref().map(|c| c.2.clone()).unwrap_or_default();
+        let callback = PointsCallback::new(points, self.orbit, [rect.width(), rect.height()]);
+        ui.painter()
+            .add(eframe::egui_wgpu::Callback::new_paint_callback(
+                rect, callback,
+            ));
     }
 
     /// The keyframes with their checks, each with a button to reject or keep it.
@@ -591,7 +671,12 @@ pub fn run_labelling(app: LabelApp, close: Option<super::CloseWhen>) -> Result<(
     eframe::run_native(
         "beliefscope-labelling",
         native,
-        Box::new(move |_cc| Ok(Box::new(Window(app, close)))),
+        Box::new(move |cc| {
+            if let Some(render_state) = &cc.wgpu_render_state {
+                super::view3d::PointPipeline::install(render_state);
+            }
+            Ok(Box::new(Window(app, close)))
+        }),
     )
     .map_err(|e| format!("the window could not be opened: {e}"))
 }
