@@ -23,7 +23,8 @@ use super::view3d::{OrbitCamera, PointsCallback, ScenePoint};
 use crate::dataset::recorded::{ClickFile, ClickPair, RecordedSequence};
 use crate::geometry::Pose;
 use crate::label::{
-    LabelRun, LabelSession, Pipeline, Registration, label_sequence, register_frame, write_labels,
+    LabelRun, LabelSession, OverlayPixel, Pipeline, Registration, label_sequence, register_frame,
+    write_labels,
 };
 use crate::register::{DepthCloud, render_robot_depth};
 use crate::robot::Robot;
@@ -336,17 +337,12 @@ impl LabelApp {
                 .zip(rendered.depth_m())
                 .zip(depth.depth_m())
             {
-                if r <= 0.0 {
-                    continue;
-                }
-                let tint: [u8; 3] = if !(d.is_finite() && d > 0.0) {
-                    [160, 160, 160]
-                } else if d < r - tolerance {
-                    [255, 190, 40]
-                } else if (d - r).abs() <= tolerance {
-                    [60, 220, 90]
-                } else {
-                    [240, 60, 60]
+                let tint: [u8; 3] = match OverlayPixel::of(r, d, tolerance) {
+                    OverlayPixel::Off => continue,
+                    OverlayPixel::NoDepth => [160, 160, 160],
+                    OverlayPixel::Hidden => [255, 190, 40],
+                    OverlayPixel::Agrees => [60, 220, 90],
+                    OverlayPixel::SeenThrough => [240, 60, 60],
                 };
                 for (c, t) in px.iter_mut().zip(tint) {
                     *c = ((u16::from(*c) + u16::from(t)) / 2) as u8;

@@ -64,14 +64,16 @@ pub const MOTIONS: [&str; 5] = [
 /// The test split (the thesis trains on the other eight).
 pub const TEST_SETUPS: [&str; 2] = ["whiteboard-narrow", "whiteboard-wide"];
 
-fn io(path: &Path, e: impl std::fmt::Display) -> DatasetError {
+/// An I/O error on `path`.
+pub(super) fn io(path: &Path, e: impl std::fmt::Display) -> DatasetError {
     DatasetError::Io {
         path: path.to_path_buf(),
         message: e.to_string(),
     }
 }
 
-fn meta(path: &Path, message: impl Into<String>) -> DatasetError {
+/// A file whose content is wrong.
+pub(super) fn meta(path: &Path, message: impl Into<String>) -> DatasetError {
     DatasetError::Meta {
         path: path.to_path_buf(),
         message: message.into(),
@@ -660,21 +662,20 @@ impl LumberSynthSequence {
             .robot
             .forward_kinematics(&base, &q)
             .map_err(|e| meta(Path::new(&self.name), e.to_string()))?;
-        let (yaw, pitch, roll) = base.rotation.to_euler(glam::EulerRot::ZYX);
-        let mut q_all: Vec<f64> = [
-            base.translation.x,
-            base.translation.y,
-            base.translation.z,
-            yaw,
-            pitch,
-            roll,
-        ]
-        .iter()
-        .map(|&v| f64::from(v))
-        .collect();
-        q_all.extend(q.iter().map(|&v| f64::from(v)));
-        Ok((poses, q_all))
+        Ok((poses, q_all(&base, &q)))
     }
+}
+
+/// The `q_all` of `joints/NNN.json`: the base pose's x y z and yaw pitch roll (ZYX), then
+/// the joint values.
+pub fn q_all(camera_from_base: &Pose, joints: &[f32]) -> Vec<f64> {
+    let t = camera_from_base.translation;
+    let (yaw, pitch, roll) = camera_from_base.rotation.to_euler(glam::EulerRot::ZYX);
+    [t.x, t.y, t.z, yaw, pitch, roll]
+        .iter()
+        .chain(joints)
+        .map(|&v| f64::from(v))
+        .collect()
 }
 
 impl Sequence for LumberSynthSequence {

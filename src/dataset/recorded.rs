@@ -26,27 +26,13 @@ use rand::{Rng, SeedableRng};
 use rand_xoshiro::Xoshiro256PlusPlus;
 use serde::{Deserialize, Serialize};
 
-use super::lumber::LumberSynthSequence;
+use super::lumber::{LumberSynthSequence, io, meta};
 use super::{
     DatasetError, DepthImage, RgbImage, Sequence, load_depth_png, load_rgb_png, write_rgb_png,
     write_u16_png,
 };
 use crate::geometry::{PinholeCamera, Pose, standard_normal};
 use crate::robot::Robot;
-
-fn io(path: &Path, e: impl std::fmt::Display) -> DatasetError {
-    DatasetError::Io {
-        path: path.to_path_buf(),
-        message: e.to_string(),
-    }
-}
-
-fn meta(path: &Path, message: impl Into<String>) -> DatasetError {
-    DatasetError::Meta {
-        path: path.to_path_buf(),
-        message: message.into(),
-    }
-}
 
 /// `camera.json`.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
@@ -59,6 +45,31 @@ struct CameraFile {
     width: u32,
     height: u32,
     fps: f64,
+}
+
+impl CameraFile {
+    fn new(c: &PinholeCamera, fps: f64) -> Self {
+        Self {
+            fx: c.fx,
+            fy: c.fy,
+            cx: c.cx,
+            cy: c.cy,
+            width: c.width,
+            height: c.height,
+            fps,
+        }
+    }
+
+    fn camera(&self) -> PinholeCamera {
+        PinholeCamera {
+            fx: self.fx,
+            fy: self.fy,
+            cx: self.cx,
+            cy: self.cy,
+            width: self.width,
+            height: self.height,
+        }
+    }
 }
 
 /// `joints/NNN.json`.
@@ -177,14 +188,7 @@ impl RecordedSequence {
         let text = std::fs::read_to_string(&camera_path).map_err(|e| io(&camera_path, e))?;
         let c: CameraFile =
             serde_json::from_str(&text).map_err(|e| meta(&camera_path, e.to_string()))?;
-        let camera = PinholeCamera {
-            fx: c.fx,
-            fy: c.fy,
-            cx: c.cx,
-            cy: c.cy,
-            width: c.width,
-            height: c.height,
-        };
+        let camera = c.camera();
         if !camera.is_valid() {
             return Err(meta(&camera_path, "the intrinsics are not valid"));
         }
@@ -440,15 +444,7 @@ pub fn write_recorded_sequence(
     let robot = seq.robot();
     let frames = frames.min(seq.len());
     let c = scenario.camera;
-    let camera = CameraFile {
-        fx: c.fx,
-        fy: c.fy,
-        cx: c.cx,
-        cy: c.cy,
-        width: c.width,
-        height: c.height,
-        fps: scenario.fps,
-    };
+    let camera = CameraFile::new(&c, scenario.fps);
     let path = dir.join("camera.json");
     std::fs::write(
         &path,

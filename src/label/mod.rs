@@ -267,6 +267,42 @@ pub(crate) fn icp_at(
     icp(&model.points_in_camera, &input.target, start, &params.icp).map_err(register)
 }
 
+/// How a pixel of the robot's rendering compares with the frame's measured depth there:
+/// what the overlay shows, what the overlay check counts, what `visible_only` and the
+/// segmentation leave out.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum OverlayPixel {
+    /// No link is rendered there.
+    Off,
+    /// The frame has no depth there.
+    NoDepth,
+    /// Something in the frame is nearer than the rendering by more than the tolerance:
+    /// the robot is hidden there.
+    Hidden,
+    /// The measured depth is within the tolerance of the rendering.
+    Agrees,
+    /// The frame sees farther than the rendering: the robot is not where it is drawn.
+    SeenThrough,
+}
+
+impl OverlayPixel {
+    /// Classifies a pixel rendered at `rendered_m` (0: no link) and measured at
+    /// `measured_m` (0 or non-finite: no depth).
+    pub fn of(rendered_m: f32, measured_m: f32, tolerance_m: f32) -> Self {
+        if rendered_m <= 0.0 {
+            Self::Off
+        } else if !(measured_m.is_finite() && measured_m > 0.0) {
+            Self::NoDepth
+        } else if measured_m < rendered_m - tolerance_m {
+            Self::Hidden
+        } else if (measured_m - rendered_m).abs() <= tolerance_m {
+            Self::Agrees
+        } else {
+            Self::SeenThrough
+        }
+    }
+}
+
 /// The robot's surface rendered at `camera_from_base` as ICP's model cloud (base frame),
 /// without the pixels where the frame's depth is nearer than the rendering by more than
 /// `overlay_tolerance_m`: what an occluder hides of the robot is not in the frame's cloud
@@ -281,7 +317,7 @@ fn visible_surface_in_base(
 ) -> Result<DepthCloud, RegisterError> {
     let mut rendered = render_robot_depth(robot, camera, camera_from_base, joints)?;
     for (r, &d) in rendered.depth_m_mut().iter_mut().zip(frame_depth.depth_m()) {
-        if *r > 0.0 && d.is_finite() && d > 0.0 && d < *r - params.overlay_tolerance_m {
+        if OverlayPixel::of(*r, d, params.overlay_tolerance_m) == OverlayPixel::Hidden {
             *r = 0.0;
         }
     }
@@ -304,16 +340,10 @@ pub fn overlay_agreement(
     let rendered = render_robot_depth(robot, camera, camera_from_base, joints)?;
     let (mut agree, mut disagree) = (0usize, 0usize);
     for (&r, &d) in rendered.depth_m().iter().zip(depth.depth_m()) {
-        if r <= 0.0 || !(d.is_finite() && d > 0.0) {
-            continue;
-        }
-        if d < r - tolerance_m {
-            continue;
-        }
-        if (d - r).abs() <= tolerance_m {
-            agree += 1;
-        } else {
-            disagree += 1;
+        match OverlayPixel::of(r, d, tolerance_m) {
+            OverlayPixel::Agrees => agree += 1,
+            OverlayPixel::SeenThrough => disagree += 1,
+            OverlayPixel::Off | OverlayPixel::NoDepth | OverlayPixel::Hidden => {}
         }
     }
     Ok(if agree + disagree == 0 {

@@ -5,7 +5,7 @@ use std::path::Path;
 
 use serde::Serialize;
 
-use super::{LabelError, LabelRun};
+use super::{LabelError, LabelRun, OverlayPixel};
 use crate::dataset::lumber::write_lumber_sequence;
 use crate::dataset::recorded::RecordedSequence;
 use crate::dataset::{DatasetError, Frame, LabelImage, ObjectPose};
@@ -58,21 +58,14 @@ pub fn write_labels(
         let poses = robot
             .forward_kinematics(&base, &joints)
             .map_err(|e| bad(e.to_string()))?;
-        let (rendered_m, mut labels) = crate::dataset::synth::render_scene(
-            &camera,
-            f32::INFINITY,
-            robot
-                .links
-                .iter()
-                .zip(&poses)
-                .enumerate()
-                .map(|(i, (link, pose))| (&link.mesh, *pose, i as u16 + 1)),
-            &[],
-            &[],
-            0.0,
-        );
-        for ((label, &r), &d) in labels.iter_mut().zip(&rendered_m).zip(depth.depth_m()) {
-            if d.is_finite() && d > 0.0 && d < r - VISIBLE_TOLERANCE_M {
+        let (rendered, mut labels) = crate::register::render_robot(robot, &camera, &base, &joints)
+            .map_err(|e| bad(e.to_string()))?;
+        for ((label, &r), &d) in labels
+            .iter_mut()
+            .zip(rendered.depth_m())
+            .zip(depth.depth_m())
+        {
+            if OverlayPixel::of(r, d, VISIBLE_TOLERANCE_M) == OverlayPixel::Hidden {
                 *label = 0;
             }
         }
@@ -94,19 +87,7 @@ pub fn write_labels(
             path: path.clone(),
             message: e.to_string(),
         })?;
-        let (yaw, pitch, roll) = base.rotation.to_euler(glam::EulerRot::ZYX);
-        let mut q_all: Vec<f64> = [
-            base.translation.x,
-            base.translation.y,
-            base.translation.z,
-            yaw,
-            pitch,
-            roll,
-        ]
-        .iter()
-        .map(|&v| f64::from(v))
-        .collect();
-        q_all.extend(joints.iter().map(|&v| f64::from(v)));
+        let q_all = crate::dataset::lumber::q_all(&base, &joints);
         let frame = Frame {
             index: k,
             time_s: seq.time_s(k),

@@ -166,10 +166,21 @@ pub fn render_robot_depth(
     camera_from_base: &Pose,
     joints: &[f32],
 ) -> Result<DepthImage, RegisterError> {
+    Ok(render_robot(robot, camera, camera_from_base, joints)?.0)
+}
+
+/// [`render_robot_depth`] with the label image beside it: at each pixel the index of the
+/// link seen there plus one, 0 where none is.
+pub fn render_robot(
+    robot: &Robot,
+    camera: &PinholeCamera,
+    camera_from_base: &Pose,
+    joints: &[f32],
+) -> Result<(DepthImage, Vec<u16>), RegisterError> {
     let poses = robot
         .forward_kinematics(camera_from_base, joints)
         .map_err(|e| RegisterError::Robot(e.to_string()))?;
-    let (mut depth_m, _) = crate::dataset::synth::render_scene(
+    let (mut depth_m, labels) = crate::dataset::synth::render_scene(
         camera,
         f32::INFINITY,
         robot
@@ -187,8 +198,9 @@ pub fn render_robot_depth(
             *d = 0.0;
         }
     }
-    DepthImage::new(camera.width, camera.height, depth_m)
-        .map_err(|e| RegisterError::Robot(e.to_string()))
+    let depth = DepthImage::new(camera.width, camera.height, depth_m)
+        .map_err(|e| RegisterError::Robot(e.to_string()))?;
+    Ok((depth, labels))
 }
 
 /// The visible surface of `robot` at (`camera_from_base`, `joints`) as a cloud in the

@@ -15,7 +15,7 @@ mod icp;
 
 pub use align::align_pairs;
 pub use cloud::{
-    DepthCloud, NORMAL_HALF_WINDOW_STEPS, NORMAL_MIN_POINTS, render_robot_depth,
+    DepthCloud, NORMAL_HALF_WINDOW_STEPS, NORMAL_MIN_POINTS, render_robot, render_robot_depth,
     robot_surface_in_base,
 };
 pub use icp::{IcpMetric, IcpParams, IcpReport, IcpTarget, icp};
