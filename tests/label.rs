@@ -92,18 +92,32 @@ fn the_simulated_ekf_is_synced_to_the_nearest_sample_and_drifts() {
     assert!(middle > 0.01 && end > middle, "{middle} then {end}");
     // Samples come every 10 ms from 3 ms: frame 1 (t = 66.7 ms) takes the 63 ms sample,
     // which is the true pose there carried by the drift, not frame 1's own.
+    // The rows read here, independently of the reader: (time, x).
     let text = std::fs::read_to_string(dir.join("ekf.csv")).unwrap();
-    let times: Vec<f64> = text
+    let rows: Vec<(f64, f32)> = text
         .lines()
         .skip(1)
-        .map(|l| l.split(',').next().unwrap().parse().unwrap())
+        .map(|l| {
+            let v: Vec<&str> = l.split(',').collect();
+            (v[0].parse().unwrap(), v[1].parse().unwrap())
+        })
         .collect();
     let t1 = 1.0 / seq.fps();
-    let nearest = times
+    let nearest = rows
         .iter()
-        .min_by(|a, b| (*a - t1).abs().total_cmp(&(*b - t1).abs()))
+        .min_by(|a, b| (a.0 - t1).abs().total_cmp(&(b.0 - t1).abs()))
         .unwrap();
-    assert!((nearest - 0.063).abs() < 1e-9, "{nearest}");
+    assert!((nearest.0 - 0.063).abs() < 1e-9, "{nearest:?}");
+    // The reader gives frame 1 that row's pose, not its neighbours' (the robot walks
+    // sideways, so x differs from row to row).
+    let x1 = seq.ekf_from_base(1).unwrap().translation.x;
+    assert_eq!(x1, nearest.1);
+    for neighbour in rows
+        .iter()
+        .filter(|r| (r.0 - nearest.0).abs() > 1e-9 && (r.0 - t1).abs() < 0.02)
+    {
+        assert_ne!(x1, neighbour.1, "frame 1 took the row at {} s", neighbour.0);
+    }
 }
 
 #[test]
