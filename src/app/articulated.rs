@@ -384,6 +384,7 @@ impl BpApp {
                             .speed(0.05),
                     );
                     named(ui, "seed", egui::DragValue::new(&mut self.seed));
+                    ui.checkbox(&mut p.importance_correction, "importance_correction");
                 });
                 ui.horizontal(|ui| {
                     for (name, rule) in &mut self.trackers {

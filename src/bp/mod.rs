@@ -17,14 +17,20 @@
 //!    missing), with the link's learned shape cue ([`LinkShape`], module `shape`) read
 //!    around it: how the surface continues at a few distances, which tells a shin from
 //!    the torso it may sit on;
-//! 3. **messages**: `m_rs(x_s) = Σ_j ω_r^j ψ_rs(x_s − x_r^j)` with
-//!    `ω_r^j ∝ φ_r(x_r^j) Π_{u ∈ ρ(r)∖s} m_ur(x_r^j)`, times `(1 − A_r^j)` for WAGER
-//!    (eq. 5.7); two passes; the belief weight of a particle is
-//!    `φ_s(x_s) Π_r m_rs(x_s)` (computed in log space). The belief is thus evaluated on
-//!    the node's own particles, which are themselves the union of the belief, neighbour
-//!    (message) and uniform samples — particle BP in the sense of Ihler & McAllester,
-//!    where DNBP keeps separate message particle sets;
-//! 4. **estimate**: the weighted mean of the node's particles.
+//! 3. **messages and beliefs** ([`belief_weights`]): `m_rs(x_s) = Σ_j ω_r^j ψ_rs(x_s −
+//!    x_r^j)` with `ω_r^j ∝ φ_r(x_r^j) Π_{u ∈ ρ(r)∖s} m_ur(x_r^j) / q_r(x_r^j)`, times
+//!    `(1 − A_r^j)` for WAGER (eq. 5.7), in one sweep up the tree and one down; the
+//!    belief weight of a particle is `φ_s(x_s) Π_r m_rs(x_s) / q_s(x_s)` (in log space).
+//!    The belief is evaluated on the node's own particles, which are the union of the
+//!    belief, neighbour (message) and uniform samples: particle BP in the sense of Ihler
+//!    & McAllester, where DNBP keeps separate message particle sets. `q_s` is the density
+//!    of the mixture the node's particles were drawn from (its shares times the time
+//!    sampler's KDE about the previous belief, the pairwise samplers' KDEs about the
+//!    neighbours' beliefs, and the uniform sampler's density), so that a particle drawn
+//!    from a message does not count that message twice (the importance correction;
+//!    [`BpParams::importance_correction`], on by default). `tests/bp.rs` checks the
+//!    weights against the exact posterior of a two-node chain;
+//! 4. **estimate**: the weighted mean of the particles near the heaviest one.
 //!
 //! The pairwise densities `ψ` and samplers, and the time sampler, are kernel density
 //! estimates over displacements learned from labelled sequences ([`PairwiseModel`]); the
@@ -51,6 +57,44 @@ const KDE_CENTRES: usize = 96;
 
 /// Particles within this distance of a node's heaviest particle make its estimate.
 const ESTIMATE_RADIUS_M: f32 = 0.12;
+
+/// Pixels [`BpTracker`]'s uniform sampler tries for one with depth within the bounds.
+const UNIFORM_TRIES: usize = 24;
+
+/// The spread of a uniform sample's depth about the surface seen plus the link's radius,
+/// in radii (a standard deviation): it gives the proposal a density.
+pub const UNIFORM_DEPTH_SPREAD: f32 = 0.5;
+
+/// True when a pixel's depth `d` puts a link of radius `r` behind it within `[lo, hi]`.
+fn in_bounds(d: f32, r: f32, lo: f32, hi: f32) -> bool {
+    d.is_finite() && d > 0.0 && d >= lo && d + r <= hi
+}
+
+/// `Σ_j ω_j k(sign · (x − from_j))` with `ω` the normalised `weights` and `k` the
+/// sampler density of `kde`: the density of `from_j + kde.sample(sign)` with `j` drawn in
+/// proportion to `weights` (all on the last particle when none has weight, as `pick`
+/// draws).
+fn mixture_density(kde: &Kde, sign: f32, x: Vec3, from: &[Vec3], weights: &[f64]) -> f64 {
+    let total: f64 = weights.iter().sum();
+    if total.is_nan() || total <= 0.0 {
+        return from
+            .last()
+            .map_or(0.0, |&f| kde.sampler_density(sign * (x - f)));
+    }
+    let (middle, reach2) = kde.reach(true);
+    from.iter()
+        .zip(weights)
+        .filter(|(_, w)| **w > 1e-12 * total)
+        .map(|(&f, &w)| {
+            let d = sign * (x - f);
+            if (d - middle).length_squared() > reach2 {
+                0.0
+            } else {
+                w / total * kde.sampler_density(d)
+            }
+        })
+        .sum()
+}
 
 /// A failure of belief propagation.
 #[derive(Debug, thiserror::Error)]
@@ -137,6 +181,45 @@ impl Kde {
             }
         }
         s / self.centres.len().max(1) as f64
+    }
+
+    /// The normalised density at `d` of what [`Kde::sample`] draws (with `sign` 1): the
+    /// mean of the kernels as Gaussians that integrate to one, without the floor of
+    /// [`Kde::density`] and with the kernels cut beyond five bandwidths (where a kernel is
+    /// below 4·10⁻⁶ of its peak and a 3D Gaussian's mass below 2·10⁻⁵). A proposal's
+    /// density, for importance weights.
+    pub fn sampler_density(&self, d: Vec3) -> f64 {
+        let h2 = self.bandwidth_m * self.bandwidth_m;
+        let norm = (2.0 * std::f64::consts::PI * f64::from(h2)).powf(-1.5);
+        let inv = 1.0 / (2.0 * h2);
+        let cut = 25.0 * h2;
+        let mut s = 0.0f64;
+        for c in &self.centres {
+            let r2 = (d - Vec3::from(*c)).length_squared();
+            if r2 < cut {
+                s += f64::from((-r2 * inv).exp());
+            }
+        }
+        norm * s / self.centres.len().max(1) as f64
+    }
+
+    /// The middle of the centres' bounding box and the squared distance from it beyond
+    /// which every kernel of [`Kde::density`] (`sampler: false`) or
+    /// [`Kde::sampler_density`] (`sampler: true`) is cut: there the density is its floor
+    /// (or 0), without summing the kernels.
+    fn reach(&self, sampler: bool) -> (Vec3, f32) {
+        let (lo, hi) = self.centres.iter().fold(
+            (Vec3::splat(f32::INFINITY), Vec3::splat(f32::NEG_INFINITY)),
+            |(lo, hi), c| (lo.min(Vec3::from(*c)), hi.max(Vec3::from(*c))),
+        );
+        if self.centres.is_empty() {
+            return (Vec3::ZERO, f32::INFINITY);
+        }
+        let middle = 0.5 * (lo + hi);
+        let cut = if sampler { 5.0 } else { 18f32.sqrt() } * self.bandwidth_m;
+        // A margin for rounding: beyond it every kernel is surely cut.
+        let radius = 0.5 * (hi - lo).length() + cut * 1.001 + 1e-5;
+        (middle, radius * radius)
     }
 
     /// A displacement drawn from the estimate (`sign` −1 for the reverse direction).
@@ -567,6 +650,12 @@ pub struct BpParams {
     pub bounds_max_m: [f32; 3],
     /// The unary evidence.
     pub evidence: SphereEvidence,
+    /// Divide each particle's belief and message weight by the density of the proposal
+    /// it was drawn from (particle BP's importance weights, see [`belief_weights`]), so
+    /// that particles drawn from a neighbour's message or from the node's own previous
+    /// belief do not count that message or belief twice. Off, a particle weighs
+    /// `φ Π m` alone, as eq. 5.1 reads without a proposal.
+    pub importance_correction: bool,
 }
 
 impl Default for BpParams {
@@ -577,6 +666,7 @@ impl Default for BpParams {
             bounds_min_m: [-1.6, -1.2, 1.6],
             bounds_max_m: [1.6, 1.3, 4.0],
             evidence: SphereEvidence::default(),
+            importance_correction: true,
         }
     }
 }
@@ -655,6 +745,194 @@ pub fn split_counts(shares: [f64; 3], n: usize) -> [usize; 3] {
     counts
 }
 
+/// A tree over the nodes, with the order its messages are computed in.
+#[derive(Debug, Clone)]
+pub struct BpTree {
+    /// Per node: (neighbour, edge, sign of the edge's displacement from the neighbour).
+    neighbours: Vec<Vec<(usize, usize, f32)>>,
+    /// Directed messages `(from, to)` in the order they are computed: leaves to root,
+    /// then root to leaves.
+    schedule: Vec<(usize, usize)>,
+    /// Nodes breadth-first from the root.
+    bfs: Vec<usize>,
+    /// Each node's parent with the edge to it.
+    parent: Vec<Option<(usize, usize)>>,
+}
+
+impl BpTree {
+    /// The tree of `nodes` nodes with the directed `edges` `(parent, child)`; edge `e`'s
+    /// displacement is child − parent. An edge naming a missing node is an error.
+    pub fn new(nodes: usize, edges: &[(usize, usize)]) -> Result<Self, BpError> {
+        let mut neighbours = vec![Vec::new(); nodes];
+        for (e, &(p, c)) in edges.iter().enumerate() {
+            if p >= nodes || c >= nodes {
+                return Err(BpError::Model(format!("edge {e} names a missing link")));
+            }
+            // Child = parent + δ: from the parent's side the sign is +1.
+            neighbours[c].push((p, e, 1.0));
+            neighbours[p].push((c, e, -1.0));
+        }
+        // Breadth-first from the root (the node that is no edge's child).
+        let root = (0..nodes)
+            .find(|&v| edges.iter().all(|&(_, c)| c != v))
+            .unwrap_or(0);
+        let mut bfs = Vec::with_capacity(nodes);
+        let mut seen = vec![false; nodes];
+        if nodes > 0 {
+            bfs.push(root);
+            seen[root] = true;
+        }
+        let mut k = 0;
+        while k < bfs.len() {
+            let v = bfs[k];
+            for &(u, _, _) in &neighbours[v] {
+                if !seen[u] {
+                    seen[u] = true;
+                    bfs.push(u);
+                }
+            }
+            k += 1;
+        }
+        let parent: Vec<Option<(usize, usize)>> = (0..nodes)
+            .map(|v| {
+                edges
+                    .iter()
+                    .position(|&(_, c)| c == v)
+                    .map(|e| (edges[e].0, e))
+            })
+            .collect();
+        let mut schedule: Vec<(usize, usize)> = bfs
+            .iter()
+            .rev()
+            .filter_map(|&v| parent[v].map(|(p, _)| (v, p)))
+            .collect();
+        schedule.extend(bfs.iter().filter_map(|&v| parent[v].map(|(p, _)| (p, v))));
+        Ok(Self {
+            neighbours,
+            schedule,
+            bfs,
+            parent,
+        })
+    }
+
+    /// The number of nodes.
+    pub fn len(&self) -> usize {
+        self.neighbours.len()
+    }
+
+    /// True for a tree of no nodes.
+    pub fn is_empty(&self) -> bool {
+        self.neighbours.is_empty()
+    }
+}
+
+/// One frame's particles with their scores: what [`belief_weights`] weighs.
+#[derive(Debug, Clone, Copy)]
+pub struct BeliefInputs<'a> {
+    /// Per edge of the tree, the pairwise density `ψ` of the child's position minus the
+    /// parent's.
+    pub pairwise: &'a [&'a Kde],
+    /// Per node, its particles.
+    pub particles: &'a [Vec<Vec3>],
+    /// Per node and particle, `ln φ` (the unary's `L`).
+    pub log_unary: &'a [Vec<f64>],
+    /// Per node and particle, the log of the extra weight it carries as a message's
+    /// sender: `ln(1 − A)` for WAGER (eq. 5.7), 0 for DNBP.
+    pub log_sender: &'a [Vec<f64>],
+    /// Per node and particle, the log density of the proposal the particle was drawn
+    /// from, so that a particle weighs `target / proposal`; `None` weighs each particle
+    /// by the target alone, as though the particles had been drawn uniformly.
+    pub log_proposal: Option<&'a [Vec<f64>]>,
+    /// Pairs of sweeps (one is exact on a tree for the given particles).
+    pub passes: usize,
+}
+
+/// Particle BP on a tree: the belief weights (summing to one per node) of eq. 5.1,
+/// `bel(x_s) ∝ φ_s(x_s) Π_r m_rs(x_s)`, with the messages of eq. 5.2 (5.7 with the
+/// sender weights) `m_rs(x_s) = Σ_j ω_r^j ψ_rs(x_s − x_r^j)`,
+/// `ω_r^j ∝ φ_r(x_r^j) Π_{u ∈ ρ(r)∖s} m_ur(x_r^j) / q_r(x_r^j)`, where `q` is the density
+/// of each node's proposal (Ihler & McAllester's particle BP). Dividing by `q` is what
+/// keeps a particle drawn from a neighbour's message from counting that message twice,
+/// once in where it was drawn and once in its weight; the belief weight is divided by `q`
+/// likewise. Computed in log space.
+pub fn belief_weights(tree: &BpTree, inputs: &BeliefInputs<'_>) -> Vec<Vec<f64>> {
+    let n_nodes = tree.len();
+    let len = |s: usize| inputs.particles[s].len();
+    let log_q = |s: usize, i: usize| inputs.log_proposal.map_or(0.0, |q| q[s][i]);
+    let mut log_messages: Vec<Vec<Vec<f64>>> = (0..n_nodes)
+        .map(|s| vec![vec![0.0; len(s)]; tree.neighbours[s].len()])
+        .collect();
+    for _ in 0..inputs.passes.max(1) {
+        for &(r, s) in &tree.schedule {
+            let Some(k) = tree.neighbours[s].iter().position(|&(u, _, _)| u == r) else {
+                continue;
+            };
+            let (_, e, sign) = tree.neighbours[s][k];
+            // Sender weights: unary × messages from r's other neighbours (× 1 − A) ÷ q.
+            let mut log_w: Vec<f64> = (0..len(r))
+                .map(|j| {
+                    let mut v = inputs.log_unary[r][j] + inputs.log_sender[r][j] - log_q(r, j);
+                    for (kk, &(u, _, _)) in tree.neighbours[r].iter().enumerate() {
+                        if u != s {
+                            v += log_messages[r][kk][j];
+                        }
+                    }
+                    v
+                })
+                .collect();
+            let max = log_w.iter().copied().fold(f64::NEG_INFINITY, f64::max);
+            let mut total = 0.0;
+            for v in &mut log_w {
+                *v = if max.is_finite() {
+                    (*v - max).exp()
+                } else {
+                    1.0
+                };
+                total += *v;
+            }
+            let kde = inputs.pairwise[e];
+            let (middle, reach2) = kde.reach(false);
+            let senders = &inputs.particles[r];
+            for (i, &xs) in inputs.particles[s].iter().enumerate() {
+                let mut m = 0.0;
+                for (&w, &xr) in log_w.iter().zip(senders) {
+                    if w > 1e-12 * total {
+                        // δ from r to s: child − parent = sign · (x_s − x_r).
+                        let d = sign * (xs - xr);
+                        m += w * if (d - middle).length_squared() > reach2 {
+                            Kde::FLOOR
+                        } else {
+                            kde.density(d)
+                        };
+                    }
+                }
+                log_messages[s][k][i] = (m / total.max(1e-300)).max(1e-300).ln();
+            }
+        }
+    }
+    (0..n_nodes)
+        .map(|s| {
+            let mut log_b: Vec<f64> = (0..len(s))
+                .map(|i| {
+                    inputs.log_unary[s][i] - log_q(s, i)
+                        + log_messages[s].iter().map(|m| m[i]).sum::<f64>()
+                })
+                .collect();
+            let max = log_b.iter().copied().fold(f64::NEG_INFINITY, f64::max);
+            let mut total = 0.0;
+            for v in &mut log_b {
+                *v = if max.is_finite() {
+                    (*v - max).exp()
+                } else {
+                    1.0
+                };
+                total += *v;
+            }
+            log_b.iter().map(|v| v / total.max(1e-300)).collect()
+        })
+        .collect()
+}
+
 /// One node's outcome of a frame.
 #[derive(Debug, Clone, PartialEq, Serialize)]
 pub struct NodeReport {
@@ -689,6 +967,24 @@ pub struct BpReport {
     pub nodes: Vec<NodeReport>,
 }
 
+/// A component of a node's proposal.
+#[derive(Debug, Clone, Copy)]
+enum Component {
+    /// The node's previous belief moved by its time sampler.
+    Own,
+    /// A neighbour's particles moved by the edge's pairwise sampler: the neighbour's
+    /// current particles in proportion to their `L` (`current`, the first frame) or its
+    /// previous belief.
+    Pair {
+        node: usize,
+        edge: usize,
+        sign: f32,
+        current: bool,
+    },
+    /// [`BpTracker::uniform`].
+    Uniform,
+}
+
 #[derive(Debug, Clone, Default)]
 struct NodeSet {
     particles: Vec<Vec3>,
@@ -713,14 +1009,7 @@ pub struct BpTracker {
     params: BpParams,
     model: PairwiseModel,
     radii_m: Vec<f32>,
-    /// Per node: (neighbour, edge, sign of the edge's displacement from the neighbour).
-    neighbours: Vec<Vec<(usize, usize, f32)>>,
-    /// Directed messages `(from, to)` in the order they are computed: leaves to root,
-    /// then root to leaves.
-    schedule: Vec<(usize, usize)>,
-    /// Nodes breadth-first from the root, and each node's parent with the edge to it.
-    bfs: Vec<usize>,
-    parent: Vec<Option<(usize, usize)>>,
+    tree: BpTree,
     nodes: Vec<NodeSet>,
     seed: u64,
     rng: FilterRng,
@@ -744,48 +1033,8 @@ impl BpTracker {
                 "it was learned for another robot (its links differ)".into(),
             ));
         }
-        let mut neighbours = vec![Vec::new(); names.len()];
-        for (e, (p, c, _)) in model.edges.iter().enumerate() {
-            if *p >= names.len() || *c >= names.len() {
-                return Err(BpError::Model(format!("edge {e} names a missing link")));
-            }
-            // Child = parent + δ: from the parent's side the sign is +1.
-            neighbours[*c].push((*p, e, 1.0));
-            neighbours[*p].push((*c, e, -1.0));
-        }
-        // Breadth-first from the root (the node that is no edge's child).
-        let root = (0..names.len())
-            .find(|&v| model.edges.iter().all(|(_, c, _)| *c != v))
-            .unwrap_or(0);
-        let mut bfs = vec![root];
-        let mut seen = vec![false; names.len()];
-        seen[root] = true;
-        let mut k = 0;
-        while k < bfs.len() {
-            let v = bfs[k];
-            for &(u, _, _) in &neighbours[v] {
-                if !seen[u] {
-                    seen[u] = true;
-                    bfs.push(u);
-                }
-            }
-            k += 1;
-        }
-        let parent: Vec<Option<(usize, usize)>> = (0..names.len())
-            .map(|v| {
-                model
-                    .edges
-                    .iter()
-                    .position(|(_, c, _)| *c == v)
-                    .map(|e| (model.edges[e].0, e))
-            })
-            .collect();
-        let mut schedule: Vec<(usize, usize)> = bfs
-            .iter()
-            .rev()
-            .filter_map(|&v| parent[v].map(|(p, _)| (v, p)))
-            .collect();
-        schedule.extend(bfs.iter().filter_map(|&v| parent[v].map(|(p, _)| (p, v))));
+        let edges: Vec<(usize, usize)> = model.edges.iter().map(|(p, c, _)| (*p, *c)).collect();
+        let tree = BpTree::new(names.len(), &edges)?;
         let radii_m = link_radii(robot);
         if !model.shapes.is_empty() && !model.shapes_fit() {
             return Err(BpError::Model(
@@ -798,10 +1047,7 @@ impl BpTracker {
             params,
             model,
             radii_m,
-            neighbours,
-            schedule,
-            parent,
-            bfs,
+            tree,
             nodes: vec![NodeSet::default(); names.len()],
             seed,
             rng: FilterRng::seed_from_u64(seed),
@@ -860,33 +1106,103 @@ impl BpTracker {
         }
     }
 
-    /// A "random" sample of node `s`: a pixel uniformly over the image, at the sensor's
-    /// depth there plus the link's radius (the link's centre behind the surface seen);
-    /// where there is no depth within the bounds, a depth uniformly within them. The
-    /// analogue of DNBP's uniform samples over the image, for a 3D state.
+    /// A "random" sample of node `s`: a pixel uniformly over the image (a point
+    /// uniformly within it), at the sensor's depth there plus the link's radius (the
+    /// link's centre behind the surface seen) with a spread of
+    /// [`UNIFORM_DEPTH_SPREAD`] radii; where no pixel of a few tries has depth within the
+    /// bounds, the last pixel at a depth uniformly within them. The analogue of DNBP's
+    /// uniform samples over the image, for a 3D state; [`BpTracker::uniform_density`] is
+    /// its density.
     fn uniform(&mut self, s: usize, camera: &PinholeCamera, depth_m: &[f32]) -> Vec3 {
         let lo = Vec3::from(self.params.bounds_min_m);
         let hi = Vec3::from(self.params.bounds_max_m);
         let r = self.radii_m.get(s).copied().unwrap_or(0.05);
         // Pixels whose surface lies inside the bounds, by rejection (a few tries).
         let (mut x, mut y, mut d) = (0, 0, 0.0f32);
-        for _ in 0..24 {
+        for _ in 0..UNIFORM_TRIES {
             x = self.rng.random_range(0..camera.width.max(1));
             y = self.rng.random_range(0..camera.height.max(1));
             d = depth_m
                 .get((y * camera.width + x) as usize)
                 .copied()
                 .unwrap_or(0.0);
-            if d.is_finite() && d > 0.0 && d + r <= hi.z && d >= lo.z {
+            if in_bounds(d, r, lo.z, hi.z) {
                 break;
             }
         }
-        let z = if d.is_finite() && d >= lo.z && d + r <= hi.z {
-            d + r
+        let z = if in_bounds(d, r, lo.z, hi.z) {
+            d + r + UNIFORM_DEPTH_SPREAD * r * self.normals.one(&mut self.rng)
         } else {
             lo.z + (hi.z - lo.z) * self.rng.random::<f32>()
         };
-        camera.back_project(glam::Vec2::new(x as f32, y as f32), z)
+        let jitter = glam::Vec2::new(
+            self.rng.random::<f32>() - 0.5,
+            self.rng.random::<f32>() - 0.5,
+        );
+        camera.back_project(glam::Vec2::new(x as f32, y as f32) + jitter, z)
+    }
+
+    /// The density (per cubic metre) at `x` of [`BpTracker::uniform`]'s samples of node
+    /// `s`, given the number of pixels `valid` whose depth lies within the bounds for the
+    /// node's radius ([`BpTracker::valid_pixels`]).
+    fn uniform_density(
+        &self,
+        s: usize,
+        x: Vec3,
+        camera: &PinholeCamera,
+        depth_m: &[f32],
+        valid: usize,
+    ) -> f64 {
+        let lo = self.params.bounds_min_m[2];
+        let hi = self.params.bounds_max_m[2];
+        let r = self.radii_m.get(s).copied().unwrap_or(0.05);
+        let Some(px) = camera.project(x) else {
+            return 0.0;
+        };
+        let (u, v) = ((px.x + 0.5).floor(), (px.y + 0.5).floor());
+        if u < 0.0 || v < 0.0 || u >= camera.width as f32 || v >= camera.height as f32 {
+            return 0.0;
+        }
+        let pixels = (camera.width as usize * camera.height as usize).max(1);
+        let d = depth_m
+            .get(v as usize * camera.width as usize + u as usize)
+            .copied()
+            .unwrap_or(0.0);
+        // Every try misses the bounds with this probability; the last pixel is then one
+        // uniformly of those that miss.
+        let miss = (1.0 - valid as f64 / pixels as f64).powi(UNIFORM_TRIES as i32);
+        // Pixel coordinates and depth to metres: |∂(u, v, z)/∂(x, y, z)| = fx fy / z².
+        let z = f64::from(x.z);
+        let jacobian = f64::from(camera.fx) * f64::from(camera.fy) / (z * z);
+        if in_bounds(d, r, lo, hi) {
+            let sigma = f64::from(UNIFORM_DEPTH_SPREAD * r);
+            let t = (z - f64::from(d + r)) / sigma;
+            let normal = (-0.5 * t * t).exp() / (sigma * (2.0 * std::f64::consts::PI).sqrt());
+            (1.0 - miss) / valid.max(1) as f64 * jacobian * normal
+        } else if (f64::from(lo)..=f64::from(hi)).contains(&z) && valid < pixels {
+            miss / (pixels - valid) as f64 * jacobian / f64::from(hi - lo)
+        } else {
+            0.0
+        }
+    }
+
+    /// Per node, the pixels of `depth_m` whose depth lies within the bounds for its radius
+    /// (what [`BpTracker::uniform`] accepts).
+    fn valid_pixels(&self, depth_m: &[f32]) -> Vec<usize> {
+        let lo = self.params.bounds_min_m[2];
+        let hi = self.params.bounds_max_m[2];
+        let mut known: Vec<(u32, usize)> = Vec::new();
+        self.radii_m
+            .iter()
+            .map(|&r| {
+                if let Some(&(_, n)) = known.iter().find(|(bits, _)| *bits == r.to_bits()) {
+                    return n;
+                }
+                let n = depth_m.iter().filter(|&&d| in_bounds(d, r, lo, hi)).count();
+                known.push((r.to_bits(), n));
+                n
+            })
+            .collect()
     }
 
     /// The unary evidence of node `s`'s particles `xs`.
@@ -908,6 +1224,43 @@ impl BpTracker {
                 )
             })
             .collect()
+    }
+
+    /// The density at `x` of component `c` of node `s`'s proposal this frame.
+    #[allow(clippy::too_many_arguments)]
+    fn component_density(
+        &self,
+        s: usize,
+        c: Component,
+        x: Vec3,
+        proposed: &[Vec<Vec3>],
+        evidence: &[Vec<Evidence>],
+        camera: &PinholeCamera,
+        depth_m: &[f32],
+        valid: usize,
+    ) -> f64 {
+        match c {
+            Component::Own => {
+                let set = &self.nodes[s];
+                mixture_density(&self.model.time[s], 1.0, x, &set.particles, &set.weights)
+            }
+            Component::Pair {
+                node,
+                edge,
+                sign,
+                current,
+            } => {
+                let kde = &self.model.edges[edge].2;
+                if current {
+                    let l: Vec<f64> = evidence[node].iter().map(|e| e.likelihood).collect();
+                    mixture_density(kde, sign, x, &proposed[node], &l)
+                } else {
+                    let set = &self.nodes[node];
+                    mixture_density(kde, sign, x, &set.particles, &set.weights)
+                }
+            }
+            Component::Uniform => self.uniform_density(s, x, camera, depth_m, valid),
+        }
     }
 
     fn draw_from(&mut self, s: usize) -> Vec3 {
@@ -962,7 +1315,7 @@ impl BpTracker {
                     (keep, 0.0, 1.0 - keep)
                 }
                 (false, BpRule::Wager) => {
-                    let na: Vec<f64> = self.neighbours[s]
+                    let na: Vec<f64> = self.tree.neighbours[s]
                         .iter()
                         .map(|&(r, _, _)| alphas_prev[r])
                         .collect();
@@ -971,6 +1324,8 @@ impl BpTracker {
             })
             .collect();
         let mut proposed: Vec<Vec<Vec3>> = vec![Vec::new(); n_nodes];
+        // What each node's particles were drawn from: (share, component).
+        let mut mixtures: Vec<Vec<(f64, Component)>> = vec![Vec::new(); n_nodes];
         // The first frame scores its particles as it draws them; later frames score after.
         let mut first_evidence: Option<Vec<Vec<Evidence>>> = None;
         if first {
@@ -979,10 +1334,10 @@ impl BpTracker {
             // likelihood) moved by the learned pairwise sampler, so that the first beliefs
             // are chains hanging from a located root rather than scattered parts.
             let mut scored: Vec<Vec<Evidence>> = vec![Vec::new(); n_nodes];
-            for k in 0..self.bfs.len() {
-                let s = self.bfs[k];
+            for k in 0..self.tree.bfs.len() {
+                let s = self.tree.bfs[k];
                 let mut next = Vec::with_capacity(n);
-                if let Some((p, e)) = self.parent[s] {
+                if let Some((p, e)) = self.tree.parent[s] {
                     let total: f64 = scored[p].iter().map(|x| x.likelihood).sum();
                     for _ in 0..n / 2 {
                         let u = self.rng.random::<f64>() * total;
@@ -993,11 +1348,22 @@ impl BpTracker {
                             .sample(&mut self.rng, &mut self.normals, 1.0);
                         next.push(from + d);
                     }
+                    mixtures[s].push((
+                        (n / 2) as f64 / n as f64,
+                        Component::Pair {
+                            node: p,
+                            edge: e,
+                            sign: 1.0,
+                            current: true,
+                        },
+                    ));
                 }
+                let uniform = n - next.len();
                 while next.len() < n {
                     let x = self.uniform(s, &camera, depth.depth_m());
                     next.push(x);
                 }
+                mixtures[s].push((uniform as f64 / n as f64, Component::Uniform));
                 scored[s] = self.score_node(s, &next, &camera, depth.depth_m());
                 proposed[s] = next;
             }
@@ -1015,12 +1381,13 @@ impl BpTracker {
                 let d = self.model.time[s].sample(&mut self.rng, &mut self.normals, 1.0);
                 next.push(x + d);
             }
+            mixtures[s].push((n_prop as f64 / n as f64, Component::Own));
             // Neighbours are chosen in proportion to their α (uniformly when all are 0).
-            let total: f64 = self.neighbours[s]
+            let total: f64 = self.tree.neighbours[s]
                 .iter()
                 .map(|&(r, _, _)| alphas_prev[r])
                 .sum();
-            let weights: Vec<f64> = self.neighbours[s]
+            let weights: Vec<f64> = self.tree.neighbours[s]
                 .iter()
                 .map(|&(r, _, _)| if total > 0.0 { alphas_prev[r] } else { 1.0 })
                 .collect();
@@ -1034,7 +1401,7 @@ impl BpTracker {
                 let x = if weights.is_empty() {
                     self.uniform(s, &camera, depth.depth_m())
                 } else {
-                    let (r, e, sign) = self.neighbours[s][pick(weights.iter().copied(), u)];
+                    let (r, e, sign) = self.tree.neighbours[s][pick(weights.iter().copied(), u)];
                     let from = self.draw_from(r);
                     from + self.model.edges[e]
                         .2
@@ -1042,6 +1409,23 @@ impl BpTracker {
                 };
                 next.push(x);
             }
+            let mut uniform = n - next.len();
+            if weights.is_empty() {
+                uniform += n_pair;
+            } else {
+                for (&(r, e, sign), w) in self.tree.neighbours[s].iter().zip(&weights) {
+                    mixtures[s].push((
+                        n_pair as f64 / n as f64 * w / span,
+                        Component::Pair {
+                            node: r,
+                            edge: e,
+                            sign,
+                            current: false,
+                        },
+                    ));
+                }
+            }
+            mixtures[s].push((uniform as f64 / n as f64, Component::Uniform));
             while next.len() < n {
                 let x = self.uniform(s, &camera, depth.depth_m());
                 next.push(x);
@@ -1056,75 +1440,72 @@ impl BpTracker {
                 .map(|(s, ps)| self.score_node(s, ps, &camera, depth.depth_m()))
                 .collect()
         });
-        // 3. Messages, in log space: log m[s][k][i] for the k-th neighbour of s.
+        // 3. The proposal's density at each particle, for the importance weights.
+        let log_proposal: Option<Vec<Vec<f64>>> = self.params.importance_correction.then(|| {
+            let valid = self.valid_pixels(depth.depth_m());
+            (0..n_nodes)
+                .map(|s| {
+                    proposed[s]
+                        .iter()
+                        .map(|&x| {
+                            let q: f64 = mixtures[s]
+                                .iter()
+                                .filter(|(share, _)| *share > 0.0)
+                                .map(|&(share, c)| {
+                                    share
+                                        * self.component_density(
+                                            s,
+                                            c,
+                                            x,
+                                            &proposed,
+                                            &evidence,
+                                            &camera,
+                                            depth.depth_m(),
+                                            valid[s],
+                                        )
+                                })
+                                .sum();
+                            q.max(1e-300).ln()
+                        })
+                        .collect()
+                })
+                .collect()
+        });
+        // 4. Messages and beliefs.
         let wager = self.rule == BpRule::Wager;
         let log_unary: Vec<Vec<f64>> = evidence
             .iter()
             .map(|es| es.iter().map(|e| e.likelihood.max(1e-300).ln()).collect())
             .collect();
-        let mut log_messages: Vec<Vec<Vec<f64>>> = (0..n_nodes)
-            .map(|s| vec![vec![0.0; n]; self.neighbours[s].len()])
-            .collect();
-        // On a tree, one sweep from the leaves to the root and one back computes every
-        // message exactly (given the particles); `passes` repeats the pair of sweeps.
-        for _ in 0..self.params.passes.max(1) {
-            for &(r, s) in self.schedule.iter() {
-                let Some(k) = self.neighbours[s].iter().position(|&(u, _, _)| u == r) else {
-                    continue;
-                };
-                let (_, e, sign) = self.neighbours[s][k];
-                // Sender weights: unary × messages from r's other neighbours (× 1 − A).
-                let mut log_w: Vec<f64> = (0..n)
-                    .map(|j| {
-                        let mut v = log_unary[r][j];
-                        for (kk, &(u, _, _)) in self.neighbours[r].iter().enumerate() {
-                            if u != s {
-                                v += log_messages[r][kk][j];
-                            }
-                        }
+        let log_sender: Vec<Vec<f64>> = evidence
+            .iter()
+            .map(|es| {
+                es.iter()
+                    .map(|e| {
                         if wager {
-                            v += (1.0 - evidence[r][j].ambiguity).max(1e-6).ln();
+                            (1.0 - e.ambiguity).max(1e-6).ln()
+                        } else {
+                            0.0
                         }
-                        v
                     })
-                    .collect();
-                let max = log_w.iter().copied().fold(f64::NEG_INFINITY, f64::max);
-                let mut total = 0.0;
-                for v in &mut log_w {
-                    *v = (*v - max).exp();
-                    total += *v;
-                }
-                let kde = &self.model.edges[e].2;
-                for i in 0..n {
-                    let xs = proposed[s][i];
-                    let mut m = 0.0;
-                    for j in 0..n {
-                        if log_w[j] > 1e-12 * total {
-                            // δ from r to s: child − parent = sign · (x_s − x_r).
-                            m += log_w[j] * kde.density(sign * (xs - proposed[r][j]));
-                        }
-                    }
-                    log_messages[s][k][i] = (m / total.max(1e-300)).max(1e-300).ln();
-                }
-            }
-        }
-        // 4. Beliefs and estimates.
+                    .collect()
+            })
+            .collect();
+        let pairwise: Vec<&Kde> = self.model.edges.iter().map(|(_, _, k)| k).collect();
+        let beliefs = belief_weights(
+            &self.tree,
+            &BeliefInputs {
+                pairwise: &pairwise,
+                particles: &proposed,
+                log_unary: &log_unary,
+                log_sender: &log_sender,
+                log_proposal: log_proposal.as_deref(),
+                passes: self.params.passes,
+            },
+        );
+        // 5. Estimates.
         let mut reports = Vec::with_capacity(n_nodes);
-        for s in 0..n_nodes {
-            let mut log_b: Vec<f64> = (0..n)
-                .map(|i| log_unary[s][i] + log_messages[s].iter().map(|m| m[i]).sum::<f64>())
-                .collect();
-            let max = log_b.iter().copied().fold(f64::NEG_INFINITY, f64::max);
-            let mut total = 0.0;
-            for v in &mut log_b {
-                *v = if max.is_finite() {
-                    (*v - max).exp()
-                } else {
-                    1.0
-                };
-                total += *v;
-            }
-            let weights: Vec<f64> = log_b.iter().map(|v| v / total.max(1e-300)).collect();
+        for (s, weights) in beliefs.into_iter().enumerate() {
             // The estimate: the weighted mean of the particles near the heaviest one (a
             // mode, not the mean of several).
             let best = weights
@@ -1171,5 +1552,139 @@ impl BpTracker {
             time_s: frame.time_s,
             nodes: reports,
         })
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    #![allow(clippy::unwrap_used, clippy::expect_used)] // test code
+
+    use super::*;
+
+    /// The share of `samples` in the box `[lo, hi]`, and the integral of `density` over
+    /// it by Monte Carlo with `m` uniform points (its own generator).
+    fn share_and_integral(
+        samples: &[Vec3],
+        lo: Vec3,
+        hi: Vec3,
+        m: usize,
+        density: impl Fn(Vec3) -> f64,
+    ) -> (f64, f64) {
+        let inside = |x: &Vec3| x.cmpge(lo).all() && x.cmplt(hi).all();
+        let share = samples.iter().filter(|x| inside(x)).count() as f64 / samples.len() as f64;
+        let mut rng = FilterRng::seed_from_u64(99);
+        let volume = f64::from((hi - lo).x * (hi - lo).y * (hi - lo).z);
+        let sum: f64 = (0..m)
+            .map(|_| {
+                let u = Vec3::new(rng.random(), rng.random(), rng.random());
+                density(lo + (hi - lo) * u)
+            })
+            .sum();
+        (share, volume * sum / m as f64)
+    }
+
+    /// The uniform sampler's density is its samples' density: over boxes around the
+    /// surface it lands on and far behind it (where the fallback depths go), the share of
+    /// samples in the box matches the density's integral over it.
+    #[test]
+    fn the_uniform_density_is_the_samplers() {
+        let robot = crate::robot::humanoid().unwrap();
+        let names: Vec<String> = robot.links.iter().map(|l| l.name.clone()).collect();
+        let kde = Kde {
+            centres: vec![[0.0, 0.1, 0.0]],
+            bandwidth_m: 0.03,
+        };
+        let model = PairwiseModel {
+            links: names.clone(),
+            edges: robot
+                .edges()
+                .into_iter()
+                .map(|(p, c)| (p, c, kde.clone()))
+                .collect(),
+            time: vec![kde.clone(); names.len()],
+            frames: 0,
+            shapes: Vec::new(),
+        };
+        let mut tracker =
+            BpTracker::new("t", &robot, model, BpRule::Wager, BpParams::default(), 3).unwrap();
+        let camera = PinholeCamera {
+            fx: 60.0,
+            fy: 60.0,
+            cx: 32.0,
+            cy: 24.0,
+            width: 64,
+            height: 48,
+        };
+        // A 10 × 6 pixel block at 2 m (2 % of the image), the rest beyond the bounds or
+        // missing: most tries miss, so both branches are drawn.
+        let depth: Vec<f32> = (0..64 * 48)
+            .map(|i| {
+                let (x, y) = (i % 64, i / 64);
+                if (40..50).contains(&x) && (10..16).contains(&y) {
+                    2.0
+                } else if x < 8 {
+                    f32::NAN
+                } else {
+                    5.0
+                }
+            })
+            .collect();
+        let s = 0;
+        let valid = tracker.valid_pixels(&depth)[s];
+        assert_eq!(valid, 60);
+        let samples: Vec<Vec3> = (0..200_000)
+            .map(|_| tracker.uniform(s, &camera, &depth))
+            .collect();
+        let density = |x: Vec3| tracker.uniform_density(s, x, &camera, &depth, valid);
+        let boxes = [
+            // The block's surface, pushed back by the radius.
+            (Vec3::new(0.2, -0.55, 1.9), Vec3::new(0.7, -0.2, 2.35)),
+            // Its front half only.
+            (
+                Vec3::new(0.2, -0.55, 1.9),
+                Vec3::new(0.7, -0.2, 2.0 + tracker.radii_m[s]),
+            ),
+            // Far behind, all over the image.
+            (Vec3::new(-2.4, -1.8, 2.5), Vec3::new(2.4, 1.8, 4.1)),
+            // The left quarter, every depth.
+            (Vec3::new(-2.4, -1.8, 1.5), Vec3::new(-0.5, 1.8, 4.1)),
+        ];
+        for (lo, hi) in boxes {
+            let (share, integral) = share_and_integral(&samples, lo, hi, 400_000, density);
+            assert!(share > 0.05, "{lo} {hi}: {share}");
+            assert!(
+                (share - integral).abs() < 0.01 + 0.03 * share,
+                "{lo}–{hi}: samples {share:.4}, density {integral:.4}"
+            );
+        }
+    }
+
+    /// A KDE's sampler density is what its sampler draws, in either direction.
+    #[test]
+    fn the_kde_sampler_density_is_the_samplers() {
+        let kde = Kde {
+            centres: vec![[0.2, 0.0, 0.0], [0.0, -0.1, 0.05]],
+            bandwidth_m: 0.04,
+        };
+        let mut rng = FilterRng::seed_from_u64(5);
+        let normals = NormalSampler::new();
+        let mut normals = normals;
+        for sign in [1.0f32, -1.0] {
+            let samples: Vec<Vec3> = (0..100_000)
+                .map(|_| kde.sample(&mut rng, &mut normals, sign))
+                .collect();
+            let density = |x: Vec3| kde.sampler_density(sign * x);
+            for (lo, hi) in [
+                (Vec3::splat(-0.5), Vec3::splat(0.5)),
+                (Vec3::new(0.1, -0.1, -0.1), Vec3::new(0.3, 0.1, 0.1)),
+                (Vec3::new(-0.3, -0.1, -0.1), Vec3::new(-0.1, 0.1, 0.1)),
+            ] {
+                let (share, integral) = share_and_integral(&samples, lo, hi, 400_000, density);
+                assert!(
+                    (share - integral).abs() < 0.01 + 0.03 * share,
+                    "sign {sign}, {lo}–{hi}: samples {share:.4}, density {integral:.4}"
+                );
+            }
+        }
     }
 }
