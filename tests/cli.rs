@@ -690,6 +690,9 @@ fn articulated_run_and_eval_write_per_link_errors_and_the_joint_curve() {
     // the share of all its link errors (every link, frame, seed and sequence) strictly
     // below 5 cm · k.
     let mut errors: std::collections::BTreeMap<String, Vec<f64>> = Default::default();
+    // The same split by (setup or "all", tracker, seed), for the spread over seeds.
+    let mut per_seed: std::collections::BTreeMap<(String, String, u64), Vec<f64>> =
+        Default::default();
     for entry in std::fs::read_dir(eval_dir.join("jobs")).unwrap() {
         let path = entry.unwrap().path();
         if path.extension().is_none_or(|x| x != "json") {
@@ -698,13 +701,28 @@ fn articulated_run_and_eval_write_per_link_errors_and_the_joint_curve() {
         let job: serde_json::Value =
             serde_json::from_str(&std::fs::read_to_string(&path).unwrap()).unwrap();
         let robot = &job["robot"];
-        let e = errors
-            .entry(robot["tracker"].as_str().unwrap().to_string())
-            .or_default();
+        let tracker = robot["tracker"].as_str().unwrap().to_string();
+        let seed = robot["seed"].as_u64().unwrap();
+        let setup = robot["sequence"]
+            .as_str()
+            .unwrap()
+            .split('/')
+            .nth(1)
+            .unwrap()
+            .to_string();
+        let e = errors.entry(tracker.clone()).or_default();
+        let mut mine = Vec::new();
         for f in robot["frames"].as_array().unwrap() {
             let links = f["link_errors_m"].as_array().unwrap();
             assert_eq!(links.len(), 29);
-            e.extend(links.iter().map(|l| l[1].as_f64().unwrap()));
+            mine.extend(links.iter().map(|l| l[1].as_f64().unwrap()));
+        }
+        e.extend_from_slice(&mine);
+        for key in [setup, "all".to_string()] {
+            per_seed
+                .entry((key, tracker.clone(), seed))
+                .or_default()
+                .extend_from_slice(&mine);
         }
     }
     for (tracker, e) in &errors {
@@ -756,11 +774,56 @@ fn articulated_run_and_eval_write_per_link_errors_and_the_joint_curve() {
     for setup in ["whiteboard-wide", "whiteboard-narrow"] {
         assert!(eval_dir.join(format!("joint_curve_{setup}.png")).exists());
     }
+    // The spread over seeds, recomputed: each seed's share below each threshold, then
+    // their mean and sample standard deviation over the two seeds (|a − b| / √2).
+    let seeds_csv = std::fs::read_to_string(eval_dir.join("joint_curve_seeds.csv")).unwrap();
+    let mut lines = seeds_csv.lines();
+    assert_eq!(
+        lines.next(),
+        Some("setup,tracker,seeds,threshold_m,mean,std,min,max")
+    );
+    let seed_rows: Vec<Vec<String>> = lines
+        .map(|l| l.split(',').map(String::from).collect())
+        .collect();
+    assert_eq!(
+        seed_rows.len(),
+        3 * 2 * 19,
+        "two setups and all, two trackers"
+    );
+    let mut spread_seen = false;
+    for row in &seed_rows {
+        assert_eq!(row[2], "2", "{row:?}");
+        let threshold_m: f64 = row[3].parse().unwrap();
+        let shares: Vec<f64> = (0..2)
+            .map(|seed| {
+                let e = &per_seed[&(row[0].clone(), row[1].clone(), seed)];
+                e.iter().filter(|&&x| x < threshold_m).count() as f64 / e.len() as f64
+            })
+            .collect();
+        let mean = 0.5 * (shares[0] + shares[1]);
+        let std = (shares[0] - shares[1]).abs() / 2f64.sqrt();
+        let cells: Vec<f64> = row[4..8].iter().map(|c| c.parse().unwrap()).collect();
+        let expected = [
+            mean,
+            std,
+            shares[0].min(shares[1]),
+            shares[0].max(shares[1]),
+        ];
+        for (written, want) in cells.iter().zip(expected) {
+            assert!(
+                (written - want).abs() < 1e-6,
+                "{row:?}: expected {expected:?}"
+            );
+        }
+        spread_seen |= std > 0.0;
+    }
+    assert!(spread_seen, "two seeds that agree everywhere: {seeds_csv}");
     let table = std::fs::read_to_string(eval_dir.join("table.md")).unwrap();
     for row in [
         "| whiteboard-narrow | dnbp |",
         "| whiteboard-wide | wager |",
         "| all | wager |",
+        "| all | wager | 2 |",
     ] {
         assert!(table.contains(row), "{table}");
     }

@@ -31,7 +31,8 @@ pub struct MergeSummary {
 /// tracker and seed, the AUCs pooled over all that object's frames), `worst.csv` (per
 /// tracker the runs with the lowest ADD-S AUC and each one's worst frame), `table.md`
 /// and the plots; for the articulated trackers the joint curves (`joint_curve.csv`,
-/// `joint_curve_by_setup.csv` and their plots), their results and worst runs. Missing and
+/// `joint_curve_by_setup.csv` and their plots), the curves' spread over seeds
+/// (`joint_curve_seeds.csv`), their results and worst runs. Missing and
 /// failed jobs are listed (in the summary and `table.md`), not counted.
 pub fn merge(dir: &Path) -> Result<MergeSummary, SweepError> {
     let plan = read_plan(dir)?;
@@ -522,6 +523,86 @@ pub(crate) fn curve_thresholds_m() -> Vec<f64> {
 /// The points of the curve the table shows: 10, 20, 30, 50 and 90 cm.
 const TABLE_POINTS: [usize; 5] = [2, 4, 6, 10, 18];
 
+/// The name of the row over all setups in the articulated tables.
+const ALL_SETUPS: &str = "all";
+
+/// The spread of the joint curve over seeds: for each setup (then all of them) and
+/// tracker, the curve of each seed's link estimates alone, and over the seeds its mean,
+/// sample standard deviation, minimum and maximum at each threshold. Writes
+/// `joint_curve_seeds.csv` and returns `table.md`'s section (mean ± standard deviation at
+/// the table's points).
+fn seed_spread(
+    dir: &Path,
+    names: &[String],
+    thresholds: &[f64],
+    mut setups: Vec<String>,
+    by_seed: &BTreeMap<(String, usize, u64), Vec<f64>>,
+    written: &mut Vec<PathBuf>,
+) -> Result<String, SweepError> {
+    let mut csv_rows = Vec::new();
+    let mut md = String::from(
+        "\n## Articulated tracking: spread over seeds\n\nEach seed's share of link estimates below a threshold (pooled over the sequences), then over the seeds their mean ± sample standard deviation.\n\n| setup | tracker | seeds |",
+    );
+    for k in TABLE_POINTS {
+        md.push_str(&format!(" < {:.0} cm |", thresholds[k] * 100.0));
+    }
+    md.push_str("\n|---|---|---|");
+    md.push_str(&"---|".repeat(TABLE_POINTS.len()));
+    md.push('\n');
+    setups.push(ALL_SETUPS.to_string());
+    for setup in &setups {
+        for (k, name) in names.iter().enumerate() {
+            let curves: Vec<Vec<f64>> = by_seed
+                .range((setup.clone(), k, 0)..=(setup.clone(), k, u64::MAX))
+                .map(|(_, e)| fraction_below(e, thresholds))
+                .collect();
+            if curves.is_empty() {
+                continue;
+            }
+            let at = |i: usize| -> Vec<f64> { curves.iter().map(|c| c[i]).collect() };
+            for (i, t) in thresholds.iter().enumerate() {
+                let values = at(i);
+                let (mean, std) = mean_std(&values);
+                let min = values.iter().copied().fold(f64::INFINITY, f64::min);
+                let max = values.iter().copied().fold(f64::NEG_INFINITY, f64::max);
+                csv_rows.push(vec![
+                    setup.clone(),
+                    name.clone(),
+                    curves.len().to_string(),
+                    format!("{t:.2}"),
+                    format!("{mean:.6}"),
+                    format!("{std:.6}"),
+                    format!("{min:.6}"),
+                    format!("{max:.6}"),
+                ]);
+            }
+            md.push_str(&format!("| {setup} | {name} | {} |", curves.len()));
+            for i in TABLE_POINTS {
+                let (mean, std) = mean_std(&at(i));
+                md.push_str(&format!(" {mean:.3} ± {std:.3} |"));
+            }
+            md.push('\n');
+        }
+    }
+    let path = dir.join("joint_curve_seeds.csv");
+    write_rows(
+        &path,
+        &[
+            "setup",
+            "tracker",
+            "seeds",
+            "threshold_m",
+            "mean",
+            "std",
+            "min",
+            "max",
+        ],
+        &csv_rows,
+    )?;
+    written.push(path);
+    Ok(md)
+}
+
 fn robot_outputs(
     dir: &Path,
     rows: &[(usize, BpMetrics)],
@@ -532,11 +613,20 @@ fn robot_outputs(
     let thresholds = curve_thresholds_m();
     let mut errors: Vec<Vec<f64>> = vec![Vec::new(); names.len()];
     let mut by_setup: BTreeMap<String, Vec<Vec<f64>>> = BTreeMap::new();
+    // The same errors split by seed, for the spread over seeds: (setup, tracker, seed).
+    let mut by_seed: BTreeMap<(String, usize, u64), Vec<f64>> = BTreeMap::new();
     for (_, m) in rows {
         if let Some(k) = names.iter().position(|n| *n == m.tracker) {
             let e = m.errors_m();
+            let setup = setup_of(&m.sequence);
+            for key in [setup.clone(), ALL_SETUPS.to_string()] {
+                by_seed
+                    .entry((key, k, m.seed))
+                    .or_default()
+                    .extend_from_slice(&e);
+            }
             by_setup
-                .entry(setup_of(&m.sequence))
+                .entry(setup)
                 .or_insert_with(|| vec![Vec::new(); names.len()])[k]
                 .extend_from_slice(&e);
             errors[k].extend(e);
@@ -638,7 +728,7 @@ fn robot_outputs(
     md.push_str("\n|---|---|---|");
     md.push_str(&"---|".repeat(TABLE_POINTS.len()));
     md.push('\n');
-    let all = ("all".to_string(), errors.clone());
+    let all = (ALL_SETUPS.to_string(), errors.clone());
     for (setup, per_tracker) in by_setup.iter().chain(std::iter::once((&all.0, &all.1))) {
         for (name, e) in names.iter().zip(per_tracker) {
             md.push_str(&format!("| {setup} | {name} | {} |", e.len()));
@@ -649,6 +739,15 @@ fn robot_outputs(
             md.push('\n');
         }
     }
+
+    md.push_str(&seed_spread(
+        dir,
+        &names,
+        &thresholds,
+        by_setup.keys().cloned().collect(),
+        &by_seed,
+        written,
+    )?);
 
     // worst.csv: per tracker the five runs with the largest mean link error.
     let path = dir.join(if csv_name == "results.csv" {
