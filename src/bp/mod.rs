@@ -847,6 +847,27 @@ pub struct BeliefInputs<'a> {
     pub passes: usize,
 }
 
+/// Replaces each log weight by `exp(v − max)` (all by 1 when no weight is finite) and
+/// returns their sum: unnormalised weights that neither overflow nor all underflow.
+/// Unlike [`crate::filter::normalize_log_weights`] it leaves the division to the caller,
+/// which the messages need (they sum `w ψ` first and divide once).
+fn exp_from_max(log_weights: &mut [f64]) -> f64 {
+    let max = log_weights
+        .iter()
+        .copied()
+        .fold(f64::NEG_INFINITY, f64::max);
+    let mut total = 0.0;
+    for v in log_weights {
+        *v = if max.is_finite() {
+            (*v - max).exp()
+        } else {
+            1.0
+        };
+        total += *v;
+    }
+    total
+}
+
 /// Particle BP on a tree: the belief weights (summing to one per node) of eq. 5.1,
 /// `bel(x_s) ∝ φ_s(x_s) Π_r m_rs(x_s)`, with the messages of eq. 5.2 (5.7 with the
 /// sender weights) `m_rs(x_s) = Σ_j ω_r^j ψ_rs(x_s − x_r^j)`,
@@ -880,16 +901,7 @@ pub fn belief_weights(tree: &BpTree, inputs: &BeliefInputs<'_>) -> Vec<Vec<f64>>
                     v
                 })
                 .collect();
-            let max = log_w.iter().copied().fold(f64::NEG_INFINITY, f64::max);
-            let mut total = 0.0;
-            for v in &mut log_w {
-                *v = if max.is_finite() {
-                    (*v - max).exp()
-                } else {
-                    1.0
-                };
-                total += *v;
-            }
+            let total = exp_from_max(&mut log_w);
             let kde = inputs.pairwise[e];
             let (middle, reach2) = kde.reach(false);
             let senders = &inputs.particles[r];
@@ -918,16 +930,7 @@ pub fn belief_weights(tree: &BpTree, inputs: &BeliefInputs<'_>) -> Vec<Vec<f64>>
                         + log_messages[s].iter().map(|m| m[i]).sum::<f64>()
                 })
                 .collect();
-            let max = log_b.iter().copied().fold(f64::NEG_INFINITY, f64::max);
-            let mut total = 0.0;
-            for v in &mut log_b {
-                *v = if max.is_finite() {
-                    (*v - max).exp()
-                } else {
-                    1.0
-                };
-                total += *v;
-            }
+            let total = exp_from_max(&mut log_b);
             log_b.iter().map(|v| v / total.max(1e-300)).collect()
         })
         .collect()
