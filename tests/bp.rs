@@ -127,6 +127,22 @@ fn npy_and_lumber_layout_round_trip_exactly() {
             mm(b.depth.as_ref().unwrap().depth_m())
         );
         assert_eq!(a.labels, b.labels);
+        // The reader keeps the image files as they are, for the recordings: depth in
+        // millimetres.
+        let file = |sub: &str| {
+            let mut names: Vec<_> = std::fs::read_dir(out.join(sub))
+                .unwrap()
+                .map(|e| e.unwrap().path())
+                .collect();
+            names.sort();
+            std::fs::read(&names[k]).unwrap()
+        };
+        let source = &b.source;
+        assert_eq!(&source.rgb.as_ref().unwrap().bytes[..], file("rgb"));
+        let depth = source.depth.as_ref().unwrap();
+        assert_eq!(&depth.png.bytes[..], file("depth"));
+        assert_eq!(depth.units_per_m, 1000.0);
+        assert!(a.source.rgb.is_none() && a.source.depth.is_none());
         assert_eq!(a.ground_truth.len(), 29);
         for g in &a.ground_truth {
             let h = b.ground_truth(&g.object).unwrap();

@@ -43,6 +43,7 @@ fn synthetic_frame(truth: &Pose) -> Frame {
         depth: Some(DepthImage::new(160, 120, depth_m).unwrap()),
         rgb: None,
         labels: None,
+        source: Default::default(),
         detections: Vec::new(),
         pose_estimates: Vec::new(),
         ground_truth: Vec::new(),

@@ -13,6 +13,7 @@ use std::sync::Arc;
 
 use beliefscope::dataset::Sequence;
 use beliefscope::dataset::synth::{SynthScenario, SynthSequence};
+use beliefscope::dataset::ycb::{YcbVideoScene, write_ycb_scene};
 use beliefscope::evidence::{DepthEvidence, DepthEvidenceParams};
 use beliefscope::filter::RuleConfig;
 use beliefscope::record::{RecordTarget, Recorder};
@@ -251,6 +252,93 @@ fn a_recording_reads_back_with_the_reports_it_came_from() {
             vec![report.ess]
         );
     }
+    let _ = std::fs::remove_dir_all(dir);
+}
+
+/// The bytes of a blob column at one frame.
+fn blob(summary: &Value, entity: &str, name: &str, frame: usize) -> Vec<u8> {
+    let v = &summary["values"][entity][name][frame.to_string()];
+    let flat: Vec<&Value> = match v {
+        Value::Array(rows) if rows.len() == 1 && rows[0].is_array() => {
+            rows[0].as_array().unwrap().iter().collect()
+        }
+        Value::Array(bytes) => bytes.iter().collect(),
+        other => panic!("{entity} {name} at frame {frame}: not a blob: {other}"),
+    };
+    flat.iter()
+        .map(|b| u8::try_from(b.as_u64().unwrap()).unwrap())
+        .collect()
+}
+
+#[test]
+fn a_datasets_own_image_files_are_recorded_as_they_are() {
+    let Some(python) = python_with_rerun() else {
+        return;
+    };
+    let dir = scratch("encoded");
+    let generated = SynthSequence::new(SynthScenario::named("occluded-mug").unwrap()).unwrap();
+    let objects: Vec<_> = generated
+        .objects()
+        .iter()
+        .map(|o| (o.name.clone(), generated.mesh(&o.name).unwrap().clone()))
+        .collect();
+    let scene_dir = dir.join("data/0000");
+    let frames = 3;
+    write_ycb_scene(
+        &scene_dir,
+        &dir.join("models"),
+        &objects,
+        (0..frames).map(|i| generated.frame(i)),
+    )
+    .unwrap();
+    let scene = YcbVideoScene::open(&scene_dir, None).unwrap();
+    let file = dir.join("frames.rrd");
+    {
+        let recorder = Recorder::open(&RecordTarget::Save(file.clone()), "frames").unwrap();
+        for i in 0..frames {
+            recorder.log_frame(&scene.frame(i).unwrap()).unwrap();
+        }
+        // A generated frame has no file: its pixels are logged.
+        let mut own = generated.frame(frames).unwrap();
+        own.index = frames;
+        recorder.log_frame(&own).unwrap();
+        recorder.flush().unwrap();
+    }
+    verify(&python, &file);
+    let (rgb, depth) = ("/world/camera/rgb", "/world/camera/depth");
+    let summary = read(&python, &file, &[rgb, depth]);
+    for i in 0..frames {
+        let stem = scene_dir.join(format!("{:06}", i + 1));
+        let read_file =
+            |suffix: &str| std::fs::read(format!("{}-{suffix}", stem.display())).unwrap();
+        assert_eq!(
+            blob(&summary, rgb, "EncodedImage:blob", i),
+            read_file("color.png")
+        );
+        assert_eq!(
+            blob(&summary, depth, "EncodedDepthImage:blob", i),
+            read_file("depth.png")
+        );
+        // The writer stores depth in units of 0.1 mm (YCB-Video's factor_depth).
+        assert_eq!(
+            column(&summary, depth, "EncodedDepthImage:meter", i),
+            [10000.0]
+        );
+        for (entity, name) in [
+            (rgb, "EncodedImage:media_type"),
+            (depth, "EncodedDepthImage:media_type"),
+        ] {
+            assert_eq!(
+                summary["values"][entity][name][i.to_string()],
+                serde_json::json!(["image/png"]),
+                "{entity} frame {i}"
+            );
+        }
+    }
+    let pixels = &summary["values"][rgb];
+    assert!(pixels["Image:buffer"][frames.to_string()].is_array());
+    assert!(pixels["EncodedImage:blob"][frames.to_string()].is_null());
+    assert!(summary["values"][depth]["DepthImage:buffer"][frames.to_string()].is_array());
     let _ = std::fs::remove_dir_all(dir);
 }
 

@@ -57,6 +57,7 @@ fn painted_frame(truth: &Pose) -> Frame {
             rgb,
         }),
         labels: None,
+        source: Default::default(),
         detections: Vec::new(),
         pose_estimates: Vec::new(),
         ground_truth: Vec::new(),

@@ -158,6 +158,7 @@ impl AnalyticScenario {
                 )),
                 rgb: None,
                 labels: None,
+                source: Default::default(),
                 detections: sphere_box(&camera, camera_from_object.translation, radius_m)
                     .map(|bbox| Detection {
                         object: params.object.clone(),

@@ -21,8 +21,8 @@ use glam::{Mat3, Vec3};
 use serde::{Deserialize, Serialize};
 
 use super::image::{
-    depth_to_units, load_depth_png, load_label_png, load_rgb_png, write_rgb_png, write_u8_png,
-    write_u16_png,
+    SourceImages, depth_to_units, load_depth_png_with_source, load_label_png,
+    load_rgb_png_with_source, write_rgb_png, write_u8_png, write_u16_png,
 };
 use super::{DatasetError, Detection, Frame, LabelImage, ObjectInfo, ObjectPose, Sequence};
 use crate::geometry::{BoxPx, PinholeCamera, Pose};
@@ -285,7 +285,8 @@ impl Sequence for BopScene {
             });
         };
         let cam = &self.cameras[&id];
-        let rgb = load_rgb_png(&self.dir.join("rgb").join(format!("{id:06}.png")), None)?;
+        let (rgb, rgb_png) =
+            load_rgb_png_with_source(&self.dir.join("rgb").join(format!("{id:06}.png")), None)?;
         let size = Some((rgb.width, rgb.height));
         let k = cam.cam_k;
         let camera = PinholeCamera {
@@ -312,16 +313,17 @@ impl Sequence for BopScene {
                 ),
             });
         }
-        let depth = if self.has_depth {
+        let (depth, depth_png) = if self.has_depth {
             // Metres = value · depth_scale / 1000.
             let factor = (1000.0 / cam.depth_scale) as f32;
-            Some(load_depth_png(
+            let (depth, png) = load_depth_png_with_source(
                 &self.dir.join("depth").join(format!("{id:06}.png")),
                 factor,
                 size,
-            )?)
+            )?;
+            (Some(depth), Some(png))
         } else {
-            None
+            (None, None)
         };
         let gts = self.gt.get(&id).map(Vec::as_slice).unwrap_or(&[]);
         let infos = self.gt_info.get(&id).map(Vec::as_slice).unwrap_or(&[]);
@@ -399,6 +401,10 @@ impl Sequence for BopScene {
                 labels,
             }),
             rgb: Some(rgb),
+            source: SourceImages {
+                rgb: rgb_png,
+                depth: depth_png,
+            },
             detections,
             pose_estimates: Vec::new(),
             ground_truth,

@@ -2,7 +2,7 @@
 
 use serde::{Deserialize, Serialize};
 
-use super::{LabelImage, RgbImage};
+use super::{LabelImage, RgbImage, SourceImages};
 use crate::geometry::{BoxPx, PinholeCamera, Pose};
 
 /// A problem with a frame's contents.
@@ -136,6 +136,9 @@ pub struct Frame {
     pub rgb: Option<RgbImage>,
     /// A per-pixel label image, when the dataset provides one.
     pub labels: Option<LabelImage>,
+    /// The files `rgb` and `depth` were decoded from, where the reader kept them, so that
+    /// a recording logs them as they are. Empty for generated frames.
+    pub source: SourceImages,
     /// The detector's 2D boxes.
     pub detections: Vec<Detection>,
     /// A per-frame 6D pose estimator's output (for MCL+E2E).
@@ -178,6 +181,10 @@ impl Frame {
             depth: None,
             rgb: self.rgb.clone(),
             labels: self.labels.clone(),
+            source: SourceImages {
+                rgb: self.source.rgb.clone(),
+                depth: None,
+            },
             detections: self.detections.clone(),
             pose_estimates: self.pose_estimates.clone(),
             ground_truth: self.ground_truth.clone(),

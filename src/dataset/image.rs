@@ -1,6 +1,7 @@
 //! Images of a frame (colour, labels) and PNG decoding for the dataset readers.
 
 use std::path::{Path, PathBuf};
+use std::sync::Arc;
 
 use super::DepthImage;
 
@@ -64,16 +65,64 @@ impl LabelImage {
     }
 }
 
+/// An image as its file stores it: the PNG's bytes, kept beside the decoded pixels so that
+/// a recording can log the file as it is instead of compressing the pixels again.
+#[derive(Debug, Clone, PartialEq)]
+pub struct EncodedPng {
+    /// The file's bytes.
+    pub bytes: Arc<[u8]>,
+    /// Width, pixels (the header's).
+    pub width: u32,
+    /// Height, pixels (the header's).
+    pub height: u32,
+}
+
+/// A 16-bit depth PNG as its file stores it, with the units its values are in.
+#[derive(Debug, Clone, PartialEq)]
+pub struct EncodedDepth {
+    /// The file.
+    pub png: EncodedPng,
+    /// Stored units per metre: metres are `value / units_per_m` (YCB-Video's
+    /// `factor_depth`, 1000 for millimetres).
+    pub units_per_m: f32,
+}
+
+/// The files a frame's images were decoded from, where the reader kept them (YCB-Video,
+/// BOP and the LUMBER layout). They hold exactly the frame's `rgb` and `depth`:
+/// whatever changes those images must clear the matching entry.
+#[derive(Debug, Clone, Default, PartialEq)]
+pub struct SourceImages {
+    /// The colour image's PNG (kept only for 8-bit RGB files: an alpha channel, which the
+    /// decoded image drops, would show in a viewer).
+    pub rgb: Option<EncodedPng>,
+    /// The depth image's PNG.
+    pub depth: Option<EncodedDepth>,
+}
+
 struct Decoded {
     width: u32,
     height: u32,
     channels: usize,
     bit_depth: u8,
     bytes: Vec<u8>,
+    /// The file as read.
+    file: Vec<u8>,
+}
+
+impl Decoded {
+    /// The file as an [`EncodedPng`] (moved into shared storage: only the readers that
+    /// keep it pay for that).
+    fn encoded(file: Vec<u8>, width: u32, height: u32) -> EncodedPng {
+        EncodedPng {
+            bytes: Arc::from(file),
+            width,
+            height,
+        }
+    }
 }
 
 fn decode_png(path: &Path) -> Result<Decoded, ImageError> {
-    let file = std::fs::File::open(path).map_err(|source| ImageError::Open {
+    let file = std::fs::read(path).map_err(|source| ImageError::Open {
         path: path.to_path_buf(),
         source,
     })?;
@@ -81,8 +130,8 @@ fn decode_png(path: &Path) -> Result<Decoded, ImageError> {
         path: path.to_path_buf(),
         message: e.to_string(),
     };
-    let file_len = file.metadata().map(|m| m.len()).unwrap_or(u64::MAX);
-    let mut decoder = png::Decoder::new(std::io::BufReader::new(file));
+    let file_len = file.len() as u64;
+    let mut decoder = png::Decoder::new(std::io::Cursor::new(file.as_slice()));
     decoder.set_transformations(png::Transformations::EXPAND);
     let mut reader = decoder.read_info().map_err(decode_error)?;
     // Deflate expands at most 1032:1, so a header that claims more image data than the
@@ -117,6 +166,7 @@ fn decode_png(path: &Path) -> Result<Decoded, ImageError> {
         channels: info.color_type.samples(),
         bit_depth: info.bit_depth as u8,
         bytes,
+        file,
     })
 }
 
@@ -132,6 +182,24 @@ fn check_size(path: &Path, d: &Decoded, expected: Option<(u32, u32)>) -> Result<
 
 /// Reads an 8-bit RGB (or RGBA, alpha dropped) PNG.
 pub fn load_rgb_png(path: &Path, expected: Option<(u32, u32)>) -> Result<RgbImage, ImageError> {
+    load_rgb(path, expected).map(|(image, _)| image)
+}
+
+/// [`load_rgb_png`], keeping the file too when it is plain RGB (see [`SourceImages`]).
+pub fn load_rgb_png_with_source(
+    path: &Path,
+    expected: Option<(u32, u32)>,
+) -> Result<(RgbImage, Option<EncodedPng>), ImageError> {
+    let (image, file) = load_rgb(path, expected)?;
+    let encoded = file.map(|f| Decoded::encoded(f, image.width, image.height));
+    Ok((image, encoded))
+}
+
+/// The image, and its file when it is plain RGB.
+fn load_rgb(
+    path: &Path,
+    expected: Option<(u32, u32)>,
+) -> Result<(RgbImage, Option<Vec<u8>>), ImageError> {
     let d = decode_png(path)?;
     check_size(path, &d, expected)?;
     if d.bit_depth != 8 || !(d.channels == 3 || d.channels == 4) {
@@ -143,6 +211,7 @@ pub fn load_rgb_png(path: &Path, expected: Option<(u32, u32)>) -> Result<RgbImag
             ),
         });
     }
+    let file = (d.channels == 3).then_some(d.file);
     let rgb = if d.channels == 3 {
         d.bytes
     } else {
@@ -151,11 +220,12 @@ pub fn load_rgb_png(path: &Path, expected: Option<(u32, u32)>) -> Result<RgbImag
             .flat_map(|p| [p[0], p[1], p[2]])
             .collect()
     };
-    Ok(RgbImage {
+    let image = RgbImage {
         width: d.width,
         height: d.height,
         rgb,
-    })
+    };
+    Ok((image, file))
 }
 
 /// Reads a 16-bit single-channel depth PNG; metres are `value / factor` (0 = missing).
@@ -164,6 +234,30 @@ pub fn load_depth_png(
     factor: f32,
     expected: Option<(u32, u32)>,
 ) -> Result<DepthImage, ImageError> {
+    load_depth(path, factor, expected).map(|(image, _)| image)
+}
+
+/// [`load_depth_png`], keeping the file too (see [`SourceImages`]).
+pub fn load_depth_png_with_source(
+    path: &Path,
+    factor: f32,
+    expected: Option<(u32, u32)>,
+) -> Result<(DepthImage, EncodedDepth), ImageError> {
+    let (image, file) = load_depth(path, factor, expected)?;
+    let png = Decoded::encoded(file, image.width(), image.height());
+    let encoded = EncodedDepth {
+        png,
+        units_per_m: factor,
+    };
+    Ok((image, encoded))
+}
+
+/// The image and its file.
+fn load_depth(
+    path: &Path,
+    factor: f32,
+    expected: Option<(u32, u32)>,
+) -> Result<(DepthImage, Vec<u8>), ImageError> {
     let d = decode_png(path)?;
     check_size(path, &d, expected)?;
     if d.bit_depth != 16 || d.channels != 1 {
@@ -187,10 +281,11 @@ pub fn load_depth_png(
         .chunks_exact(2)
         .map(|b| f32::from(u16::from_be_bytes([b[0], b[1]])) * inv)
         .collect();
-    DepthImage::new(d.width, d.height, depth_m).map_err(|e| ImageError::Format {
+    let image = DepthImage::new(d.width, d.height, depth_m).map_err(|e| ImageError::Format {
         path: path.to_path_buf(),
         message: e.to_string(),
-    })
+    })?;
+    Ok((image, d.file))
 }
 
 /// Reads an 8- or 16-bit single-channel label PNG.

@@ -21,8 +21,8 @@ use super::synth::{
     render_scene, sensed_frame,
 };
 use super::{
-    DatasetError, Frame, LabelImage, ObjectInfo, ObjectPose, Sequence, load_depth_png,
-    load_rgb_png, write_rgb_png, write_u16_png,
+    DatasetError, Frame, LabelImage, ObjectInfo, ObjectPose, Sequence, SourceImages,
+    load_depth_png_with_source, load_rgb_png_with_source, write_rgb_png, write_u16_png,
 };
 use crate::geometry::{PinholeCamera, Pose};
 use crate::mesh::TriangleMesh;
@@ -302,8 +302,9 @@ impl Sequence for LumberSequence {
     fn frame(&self, index: usize) -> Result<Frame, DatasetError> {
         let stem = self.stem(index)?.to_string();
         let size = Some((self.camera.width, self.camera.height));
-        let rgb = load_rgb_png(&self.dir.join("rgb").join(format!("{stem}.png")), size)?;
-        let depth = load_depth_png(
+        let (rgb, rgb_png) =
+            load_rgb_png_with_source(&self.dir.join("rgb").join(format!("{stem}.png")), size)?;
+        let (depth, depth_png) = load_depth_png_with_source(
             &self.dir.join("depth").join(format!("{stem}.png")),
             1000.0,
             size,
@@ -330,6 +331,10 @@ impl Sequence for LumberSequence {
                 height: h,
                 labels: seg.into_iter().map(u16::from).collect(),
             }),
+            source: SourceImages {
+                rgb: rgb_png,
+                depth: Some(depth_png),
+            },
             detections: Vec::new(),
             pose_estimates: Vec::new(),
             ground_truth: self.link_poses(index)?,

@@ -624,6 +624,7 @@ pub(crate) fn sensed_frame(
             height: camera.height,
             labels,
         }),
+        source: Default::default(),
         detections: Vec::new(),
         pose_estimates: Vec::new(),
         ground_truth,

@@ -10,7 +10,9 @@ use std::path::{Path, PathBuf};
 
 use glam::{Mat3, Vec3};
 
-use super::image::{load_depth_png, load_label_png, load_rgb_png};
+use super::image::{
+    SourceImages, load_depth_png_with_source, load_label_png, load_rgb_png_with_source,
+};
 use super::{DatasetError, Detection, Frame, ObjectInfo, ObjectPose, Sequence};
 use crate::geometry::{BoxPx, PinholeCamera, Pose};
 
@@ -338,9 +340,10 @@ impl Sequence for YcbVideoScene {
             });
         }
         let meta = self.meta(index)?;
-        let rgb = load_rgb_png(&self.path(index, "color.png"), None)?;
+        let (rgb, rgb_png) = load_rgb_png_with_source(&self.path(index, "color.png"), None)?;
         let size = Some((rgb.width, rgb.height));
-        let depth = load_depth_png(&self.path(index, "depth.png"), meta.factor_depth, size)?;
+        let (depth, depth_png) =
+            load_depth_png_with_source(&self.path(index, "depth.png"), meta.factor_depth, size)?;
         let labels = load_label_png(&self.path(index, "label.png"), size)?;
         let detections = read_boxes(&self.path(index, "box.txt"))?;
         let [fx, fy, cx, cy] = meta.intrinsics;
@@ -369,6 +372,10 @@ impl Sequence for YcbVideoScene {
             depth: Some(depth),
             rgb: Some(rgb),
             labels: Some(labels),
+            source: SourceImages {
+                rgb: rgb_png,
+                depth: Some(depth_png),
+            },
             detections,
             pose_estimates: Vec::new(),
             ground_truth,

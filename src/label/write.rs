@@ -99,6 +99,7 @@ pub fn write_labels(
                 height: camera.height,
                 labels,
             }),
+            source: Default::default(),
             detections: Vec::new(),
             pose_estimates: Vec::new(),
             ground_truth: robot

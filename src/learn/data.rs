@@ -423,6 +423,7 @@ impl PairGenerator {
                 height: side,
                 labels,
             }),
+            source: Default::default(),
             detections: Vec::new(),
             pose_estimates: Vec::new(),
             ground_truth: vec![ObjectPose {

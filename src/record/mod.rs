@@ -8,7 +8,7 @@
 //! |---|---|---|
 //! | `/` | view coordinates (camera frame: x right, y down, z forward) | static |
 //! | `world/camera` | pinhole (intrinsics, resolution); the camera is the world origin | static |
-//! | `world/camera/rgb`, `world/camera/depth` | the frame's images (depth as 16-bit millimetres, `meter` = 1000) | per frame |
+//! | `world/camera/rgb`, `world/camera/depth` | the frame's images: the dataset's own PNG files as they are where the reader kept them ([`crate::dataset::SourceImages`]; `EncodedImage`, `EncodedDepthImage` with the file's units per metre), else the pixels (depth as 16-bit millimetres, `meter` = 1000) | per frame |
 //! | `world/gt/<object>` | the object's mesh (static) at its ground-truth pose | per frame |
 //! | `trackers/<t>/particles` | particle positions coloured by weight, with `likelihood`, `doubt`, `ambiguity`, `weight` and `origin` per point | per frame |
 //! | `trackers/<t>/estimate` | the object's mesh (static) at the tracker's estimate | per frame |
@@ -278,32 +278,8 @@ impl Recorder {
     pub fn log_frame(&self, frame: &Frame) -> Result<(), RecordError> {
         self.stream.set_time_sequence("frame", frame.index as i64);
         self.stream.set_duration_secs("sensor_time", frame.time_s);
-        if let Some(rgb) = frame.rgb.as_ref().filter(|_| self.images) {
-            self.log(
-                "world/camera/rgb",
-                &rerun::Image::from_rgb24(rgb.rgb.clone(), [rgb.width, rgb.height]),
-            )?;
-        }
-        if let Some(depth) = frame.depth.as_ref().filter(|_| self.images) {
-            // Millimetres in 16 bits (the sensors' own resolution, half the size of
-            // floats); the viewer shows metres through `meter`.
-            let bytes: Vec<u8> = depth
-                .depth_m()
-                .iter()
-                .flat_map(|&d| {
-                    let mm = if d.is_finite() && d > 0.0 {
-                        (f64::from(d) * 1000.0).round().min(f64::from(u16::MAX)) as u16
-                    } else {
-                        0
-                    };
-                    mm.to_le_bytes()
-                })
-                .collect();
-            self.log(
-                "world/camera/depth",
-                &rerun::DepthImage::from_gray16(bytes, [depth.width(), depth.height()])
-                    .with_meter(1000.0),
-            )?;
+        if self.images {
+            self.log_frame_images(frame)?;
         }
         for truth in &frame.ground_truth {
             if truth.camera_from_object.is_finite() {
@@ -311,6 +287,63 @@ impl Recorder {
                     &format!("world/gt/{}", truth.object),
                     &transform(&truth.camera_from_object),
                 )?;
+            }
+        }
+        Ok(())
+    }
+
+    /// The frame's RGB and depth images. A file the reader kept is logged as it is (no
+    /// decoding, no compression: what the recording costs is then the copy), provided its
+    /// size is the decoded image's; otherwise the pixels are.
+    fn log_frame_images(&self, frame: &Frame) -> Result<(), RecordError> {
+        let same_size = |png: &crate::dataset::EncodedPng, width: u32, height: u32| {
+            (png.width, png.height) == (width, height)
+        };
+        if let Some(rgb) = &frame.rgb {
+            match &frame.source.rgb {
+                Some(png) if same_size(png, rgb.width, rgb.height) => self.log(
+                    "world/camera/rgb",
+                    &rerun::EncodedImage::new(&png.bytes[..])
+                        .with_media_type(rerun::MediaType::PNG),
+                )?,
+                _ => self.log(
+                    "world/camera/rgb",
+                    &rerun::Image::from_rgb24(rgb.rgb.clone(), [rgb.width, rgb.height]),
+                )?,
+            }
+        }
+        if let Some(depth) = &frame.depth {
+            match &frame.source.depth {
+                Some(file) if same_size(&file.png, depth.width(), depth.height()) => self.log(
+                    "world/camera/depth",
+                    &rerun::EncodedDepthImage::new(&file.png.bytes[..])
+                        .with_media_type(rerun::MediaType::PNG)
+                        // Units per metre: the `DepthMeter` component's definition, as
+                        // for `DepthImage` (1000 for millimetres), whatever this
+                        // builder's own doc comment says (0.001).
+                        .with_meter(file.units_per_m),
+                )?,
+                _ => {
+                    // Millimetres in 16 bits (the sensors' own resolution, half the size
+                    // of floats); the viewer shows metres through `meter`.
+                    let bytes: Vec<u8> = depth
+                        .depth_m()
+                        .iter()
+                        .flat_map(|&d| {
+                            let mm = if d.is_finite() && d > 0.0 {
+                                (f64::from(d) * 1000.0).round().min(f64::from(u16::MAX)) as u16
+                            } else {
+                                0
+                            };
+                            mm.to_le_bytes()
+                        })
+                        .collect();
+                    self.log(
+                        "world/camera/depth",
+                        &rerun::DepthImage::from_gray16(bytes, [depth.width(), depth.height()])
+                            .with_meter(1000.0),
+                    )?;
+                }
             }
         }
         Ok(())
