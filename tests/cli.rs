@@ -364,6 +364,37 @@ fn bench_prints_computed_figures_as_json() {
         assert!(l["ms"].as_f64().expect("number") > 0.0, "{l}");
     }
     assert_eq!(label[1]["frames"].as_u64(), Some(60));
+    // The recording figures: with and without the frame images, each share recomputed.
+    let record = json["record"].as_array().expect("recording figures");
+    if cfg!(feature = "record") {
+        let images: Vec<bool> = record
+            .iter()
+            .map(|r| r["images"].as_bool().expect("bool"))
+            .collect();
+        assert_eq!(images, [true, false]);
+        let f = |r: &serde_json::Value, k: &str| r[k].as_f64().expect("number");
+        for r in record {
+            let (step, recorded, recorder) = (
+                f(r, "step_ms"),
+                f(r, "recorded_step_ms"),
+                f(r, "recorder_ms"),
+            );
+            assert!(step > 0.0 && recorder > 0.0 && recorder < recorded, "{r}");
+            let share = ((recorded - step) / recorded).max(0.0);
+            assert!((f(r, "record_share") - share).abs() < 1e-12, "{r}");
+            assert!(
+                (f(r, "recorder_share") - recorder / recorded).abs() < 1e-12,
+                "{r}"
+            );
+        }
+        // The frame images are most of the file.
+        assert!(
+            f(&record[0], "bytes_per_frame") > 5.0 * f(&record[1], "bytes_per_frame"),
+            "{record:?}"
+        );
+    } else {
+        assert!(record.is_empty(), "no recordings in this build");
+    }
     let app = &json["app"];
     if cfg!(not(feature = "app")) {
         assert!(app.is_null(), "no debugger in this build: {app}");

@@ -81,8 +81,16 @@ struct RecordFigure {
     /// One step and its recording (frame images, particles, scalars, best-particle
     /// images) to an `.rrd` file, milliseconds (median).
     recorded_step_ms: f64,
-    /// The share of a recorded frame's time spent recording.
+    /// The share of a recorded frame's time spent recording (`recorded_step_ms` against
+    /// `step_ms`, which includes the recorder's background threads competing for cores).
     record_share: f64,
+    /// The time spent in the recorder's own calls per frame, on the tracking thread,
+    /// milliseconds (median).
+    recorder_ms: f64,
+    /// `recorder_ms` over `recorded_step_ms`.
+    recorder_share: f64,
+    /// The recording file's size over the frames it holds, bytes.
+    bytes_per_frame: f64,
 }
 
 #[derive(Serialize)]
@@ -332,7 +340,9 @@ fn record_figures() -> Result<Vec<RecordFigure>> {
 
 /// The cost of recording: CH-PF at N = 200 on the tracking sequence, each frame (read,
 /// stepped) without and with writing it to a Rerun file (in the system's temporary
-/// folder) with and without the images; medians after the first ten frames.
+/// folder) with and without the images, the three interleaved and repeated
+/// [`RECORD_REPEATS`] times; medians over every repetition's frames after the first ten,
+/// and of the time spent in the recorder's own calls.
 #[cfg(feature = "record")]
 fn record_figures() -> Result<Vec<RecordFigure>> {
     let n = 200;
@@ -341,23 +351,42 @@ fn record_figures() -> Result<Vec<RecordFigure>> {
         &TrackerOptions::particles(n),
     )?);
     let after_warm_up =
-        |clock: &Clock| median(clock.frame_ms.iter().skip(WARM_UP).copied().collect());
-    let step = after_warm_up(&clocked(&mut spec.open_object()?, None)?);
+        |clock: &Clock| -> Vec<f64> { clock.frame_ms.iter().skip(WARM_UP).copied().collect() };
+    // Per configuration (none, images, no images): frame times, recorder times, bytes.
+    let mut frames: [Vec<f64>; 3] = Default::default();
+    let mut logging: [Vec<f64>; 3] = Default::default();
+    let mut bytes_per_frame = [0.0f64; 3];
+    for _ in 0..RECORD_REPEATS {
+        frames[0].extend(after_warm_up(&clocked(&mut spec.open_object()?, None)?));
+        for (k, images) in [(1, true), (2, false)] {
+            let path = std::env::temp_dir().join(format!(
+                "beliefscope-bench-{}-{images}.rrd",
+                std::process::id()
+            ));
+            let mut run = spec.open_object()?;
+            let recorder =
+                Recorder::open(&RecordTarget::Save(path.clone()), "bench")?.with_images(images);
+            let mut recording = Timed {
+                inner: beliefscope::record::RunRecorder::for_object(recorder, &run, true),
+                ms: Vec::new(),
+            };
+            let clock = clocked(&mut run, Some(&mut recording));
+            recording.inner.recorder().flush()?;
+            let Timed { inner, ms } = recording;
+            drop(inner);
+            let file_bytes = std::fs::metadata(&path).map(|m| m.len());
+            let _ = std::fs::remove_file(&path);
+            let clock = clock?;
+            bytes_per_frame[k] = file_bytes? as f64 / clock.step_ms.len().max(1) as f64;
+            frames[k].extend(after_warm_up(&clock));
+            logging[k].extend(ms.into_iter().skip(WARM_UP));
+        }
+    }
+    let step = median(frames[0].clone());
     let mut out = Vec::new();
-    for images in [true, false] {
-        let path = std::env::temp_dir().join(format!(
-            "beliefscope-bench-{}-{images}.rrd",
-            std::process::id()
-        ));
-        let mut run = spec.open_object()?;
-        let recorder =
-            Recorder::open(&RecordTarget::Save(path.clone()), "bench")?.with_images(images);
-        let mut recording = beliefscope::record::RunRecorder::for_object(recorder, &run, true);
-        let clock = clocked(&mut run, Some(&mut recording));
-        recording.recorder().flush()?;
-        drop(recording);
-        let _ = std::fs::remove_file(&path);
-        let recorded = after_warm_up(&clock?);
+    for (k, images) in [(1, true), (2, false)] {
+        let recorded = median(frames[k].clone());
+        let recorder_ms = median(logging[k].clone());
         out.push(RecordFigure {
             tracker: "chpf".into(),
             particles: n,
@@ -365,9 +394,51 @@ fn record_figures() -> Result<Vec<RecordFigure>> {
             step_ms: step,
             recorded_step_ms: recorded,
             record_share: ((recorded - step) / recorded).max(0.0),
+            recorder_ms,
+            recorder_share: recorder_ms / recorded.max(1e-9),
+            bytes_per_frame: bytes_per_frame[k],
         });
     }
     Ok(out)
+}
+
+/// Runs of each recording configuration in [`record_figures`].
+#[cfg(feature = "record")]
+const RECORD_REPEATS: usize = 3;
+
+/// An observer and the time spent in its calls, per frame (milliseconds).
+#[cfg(feature = "record")]
+struct Timed<O> {
+    inner: O,
+    ms: Vec<f64>,
+}
+
+#[cfg(feature = "record")]
+impl<O: Observer<StepReport>> Observer<StepReport> for Timed<O> {
+    fn frame(&mut self, frame: &Frame) -> Result<(), ObserverError> {
+        let t = Instant::now();
+        let r = self.inner.frame(frame);
+        self.ms.push(t.elapsed().as_secs_f64() * 1e3);
+        r
+    }
+
+    fn step(
+        &mut self,
+        tracker: usize,
+        frame: &Frame,
+        record: &Arc<StepRecord<StepReport>>,
+    ) -> Result<(), ObserverError> {
+        let t = Instant::now();
+        let r = self.inner.step(tracker, frame, record);
+        if let Some(last) = self.ms.last_mut() {
+            *last += t.elapsed().as_secs_f64() * 1e3;
+        }
+        r
+    }
+
+    fn failed(&mut self, tracker: usize, frame: usize, error: &str) {
+        self.inner.failed(tracker, frame, error);
+    }
 }
 
 /// Repeats `f` for about `seconds` (at least three times) and returns the median duration
@@ -739,19 +810,30 @@ pub(crate) fn run(json: bool, seconds: f64, out: &mut impl Write) -> Result<()> 
     writeln!(out, "recording to an .rrd file (same frame, 128×128 crops)")?;
     writeln!(
         out,
-        "{:<8} {:>9} {:>7} {:>10} {:>14} {:>14}",
-        "tracker", "particles", "images", "step_ms", "recorded_ms", "record_share"
+        "{:<8} {:>9} {:>7} {:>10} {:>12} {:>13} {:>12} {:>15} {:>12}",
+        "tracker",
+        "particles",
+        "images",
+        "step_ms",
+        "recorded_ms",
+        "record_share",
+        "recorder_ms",
+        "recorder_share",
+        "kB_per_frame"
     )?;
     for r in &figures.record {
         writeln!(
             out,
-            "{:<8} {:>9} {:>7} {:>10.2} {:>14.2} {:>13.1}%",
+            "{:<8} {:>9} {:>7} {:>10.2} {:>12.2} {:>12.1}% {:>12.2} {:>14.1}% {:>12.1}",
             r.tracker,
             r.particles,
             if r.images { "yes" } else { "no" },
             r.step_ms,
             r.recorded_step_ms,
-            100.0 * r.record_share
+            100.0 * r.record_share,
+            r.recorder_ms,
+            100.0 * r.recorder_share,
+            r.bytes_per_frame / 1e3
         )?;
     }
     for b in &figures.articulated {
