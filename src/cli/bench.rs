@@ -352,20 +352,23 @@ fn record_figures() -> Result<Vec<RecordFigure>> {
     )?);
     let after_warm_up =
         |clock: &Clock| -> Vec<f64> { clock.frame_ms.iter().skip(WARM_UP).copied().collect() };
-    // Per configuration (none, images, no images): frame times, recorder times, bytes.
-    let mut frames: [Vec<f64>; 3] = Default::default();
-    let mut logging: [Vec<f64>; 3] = Default::default();
-    let mut bytes_per_frame = [0.0f64; 3];
+    // Unrecorded frame times, and per recorded configuration (with and without the
+    // images) its frame times, its recorder's times and its file's bytes per frame.
+    let mut unrecorded = Vec::new();
+    let mut recorded: [(bool, Vec<f64>, Vec<f64>, f64); 2] = [
+        (true, Vec::new(), Vec::new(), 0.0),
+        (false, Vec::new(), Vec::new(), 0.0),
+    ];
     for _ in 0..RECORD_REPEATS {
-        frames[0].extend(after_warm_up(&clocked(&mut spec.open_object()?, None)?));
-        for (k, images) in [(1, true), (2, false)] {
+        unrecorded.extend(after_warm_up(&clocked(&mut spec.open_object()?, None)?));
+        for (images, frame_ms, recorder_ms, bytes_per_frame) in &mut recorded {
             let path = std::env::temp_dir().join(format!(
                 "beliefscope-bench-{}-{images}.rrd",
                 std::process::id()
             ));
             let mut run = spec.open_object()?;
             let recorder =
-                Recorder::open(&RecordTarget::Save(path.clone()), "bench")?.with_images(images);
+                Recorder::open(&RecordTarget::Save(path.clone()), "bench")?.with_images(*images);
             let mut recording = Timed {
                 inner: beliefscope::record::RunRecorder::for_object(recorder, &run, true),
                 ms: Vec::new(),
@@ -377,26 +380,26 @@ fn record_figures() -> Result<Vec<RecordFigure>> {
             let file_bytes = std::fs::metadata(&path).map(|m| m.len());
             let _ = std::fs::remove_file(&path);
             let clock = clock?;
-            bytes_per_frame[k] = file_bytes? as f64 / clock.step_ms.len().max(1) as f64;
-            frames[k].extend(after_warm_up(&clock));
-            logging[k].extend(ms.into_iter().skip(WARM_UP));
+            *bytes_per_frame = file_bytes? as f64 / clock.step_ms.len().max(1) as f64;
+            frame_ms.extend(after_warm_up(&clock));
+            recorder_ms.extend(ms.into_iter().skip(WARM_UP));
         }
     }
-    let step = median(frames[0].clone());
+    let step = median(unrecorded);
     let mut out = Vec::new();
-    for (k, images) in [(1, true), (2, false)] {
-        let recorded = median(frames[k].clone());
-        let recorder_ms = median(logging[k].clone());
+    for (images, frame_ms, recorder_ms, bytes_per_frame) in recorded {
+        let frame_ms = median(frame_ms);
+        let recorder_ms = median(recorder_ms);
         out.push(RecordFigure {
             tracker: "chpf".into(),
             particles: n,
             images,
             step_ms: step,
-            recorded_step_ms: recorded,
-            record_share: ((recorded - step) / recorded).max(0.0),
+            recorded_step_ms: frame_ms,
+            record_share: ((frame_ms - step) / frame_ms).max(0.0),
             recorder_ms,
-            recorder_share: recorder_ms / recorded.max(1e-9),
-            bytes_per_frame: bytes_per_frame[k],
+            recorder_share: recorder_ms / frame_ms.max(1e-9),
+            bytes_per_frame,
         });
     }
     Ok(out)

@@ -109,11 +109,11 @@ struct Decoded {
     file: Vec<u8>,
 }
 
-impl Decoded {
-    /// The file as an [`EncodedPng`] (moved into shared storage: only the readers that
-    /// keep it pay for that).
-    fn encoded(file: Vec<u8>, width: u32, height: u32) -> EncodedPng {
-        EncodedPng {
+impl EncodedPng {
+    /// A file's bytes, moved into shared storage (only the readers that keep the file pay
+    /// for that), with the image's size.
+    fn from_file(file: Vec<u8>, width: u32, height: u32) -> Self {
+        Self {
             bytes: Arc::from(file),
             width,
             height,
@@ -191,7 +191,7 @@ pub fn load_rgb_png_with_source(
     expected: Option<(u32, u32)>,
 ) -> Result<(RgbImage, Option<EncodedPng>), ImageError> {
     let (image, file) = load_rgb(path, expected)?;
-    let encoded = file.map(|f| Decoded::encoded(f, image.width, image.height));
+    let encoded = file.map(|f| EncodedPng::from_file(f, image.width, image.height));
     Ok((image, encoded))
 }
 
@@ -244,7 +244,7 @@ pub fn load_depth_png_with_source(
     expected: Option<(u32, u32)>,
 ) -> Result<(DepthImage, EncodedDepth), ImageError> {
     let (image, file) = load_depth(path, factor, expected)?;
-    let png = Decoded::encoded(file, image.width(), image.height());
+    let png = EncodedPng::from_file(file, image.width(), image.height());
     let encoded = EncodedDepth {
         png,
         units_per_m: factor,
