@@ -27,9 +27,12 @@ fn main() {
         .get(2)
         .map_or(4, |s| s.parse().expect("SEEDS is a number"));
     let robot = humanoid().unwrap();
-    let (model, _) =
-        PairwiseModel::cached(std::path::Path::new("potentials/lumber-train.json"), &robot)
-            .unwrap();
+    let (model, _) = PairwiseModel::cached(
+        std::path::Path::new("potentials/lumber-train.json"),
+        &robot,
+        beliefscope::robot::LinkPoint::Centre,
+    )
+    .unwrap();
     let arm: Vec<usize> = beliefscope::robot::LEFT_ARM_LINKS
         .iter()
         .map(|l| robot.link_index(l).unwrap())

@@ -563,8 +563,11 @@ fn lumber_model() -> beliefscope::bp::PairwiseModel {
     static MODEL: std::sync::OnceLock<PairwiseModel> = std::sync::OnceLock::new();
     MODEL
         .get_or_init(|| {
-            PairwiseModel::learn_lumber_train(&beliefscope::robot::humanoid().expect("humanoid"))
-                .expect("model")
+            PairwiseModel::learn_lumber_train(
+                &beliefscope::robot::humanoid().expect("humanoid"),
+                beliefscope::robot::LinkPoint::Centre,
+            )
+            .expect("model")
         })
         .clone()
 }

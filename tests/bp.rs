@@ -12,7 +12,7 @@ use beliefscope::dataset::lumber::{
     LumberScenario, LumberSequence, LumberSynthSequence, read_npy_u8, write_lumber_sequence,
     write_npy_u8,
 };
-use beliefscope::robot::humanoid;
+use beliefscope::robot::{LinkPoint, humanoid};
 use glam::Vec3;
 
 fn sequence(name: &str, frames: usize) -> LumberSynthSequence {
@@ -35,7 +35,9 @@ fn centre(f: &beliefscope::dataset::Frame, robot: &beliefscope::robot::Robot, li
 fn model() -> PairwiseModel {
     static MODEL: std::sync::OnceLock<PairwiseModel> = std::sync::OnceLock::new();
     MODEL
-        .get_or_init(|| PairwiseModel::learn_lumber_train(&humanoid().unwrap()).unwrap())
+        .get_or_init(|| {
+            PairwiseModel::learn_lumber_train(&humanoid().unwrap(), LinkPoint::Centre).unwrap()
+        })
         .clone()
 }
 
@@ -195,6 +197,87 @@ fn generated_frames_show_every_visible_link_where_its_label_says() {
     assert!(
         as_torso.likelihood > 2.0 * as_shin.likelihood && as_shin.doubt > as_torso.doubt + 0.3,
         "torso's cue {as_torso:?}, shin's {as_shin:?}"
+    );
+}
+
+/// Joint locations (the link frames' origins, where ch. 5 measures the error): the model
+/// learnt for them holds each fixed joint's offset exactly, in every displacement sample
+/// of its edge (the centres' model does not: a cap's centre is not the torso's plus the
+/// offset); and a WAGER-DNBP run with it reports joints, measures its error there (checked
+/// against the distance to each label pose's origin computed here), and, once it has
+/// settled (frames 20–59 of the unoccluded lateral walk), puts the estimates of the links
+/// whose joint is more than 10 cm from their centre nearer the joint than the centre
+/// (0.087 m from the joints against 0.145 m from the centres, on average; the centres'
+/// tracker is the other way round, 0.152 m against 0.100 m).
+#[test]
+fn trackers_of_joint_locations_track_and_are_measured_at_the_joints() {
+    use beliefscope::run::RunReport;
+    let robot = humanoid().unwrap();
+    let model = PairwiseModel::learn_lumber_train(&robot, LinkPoint::Joint).unwrap();
+    assert_eq!(model.point, LinkPoint::Joint);
+    let mut fixed = 0;
+    for j in robot
+        .joints
+        .iter()
+        .filter(|j| matches!(j.kind, beliefscope::robot::JointKind::Fixed))
+    {
+        let (_, _, kde) = model
+            .edges
+            .iter()
+            .find(|(p, c, _)| (*p, *c) == (j.parent, j.child))
+            .unwrap();
+        let length_m = j.parent_from_joint.translation.length();
+        for c in &kde.centres {
+            let d = Vec3::from(*c).length();
+            assert!((d - length_m).abs() < 1e-4, "{}: {d} vs {length_m}", j.name);
+        }
+        fixed += 1;
+    }
+    assert_eq!(fixed, 4, "the four caps");
+
+    let seq = sequence("lumber/unoccluded/lateral-walk", 60);
+    let first = seq.frame(0).unwrap();
+    let far: Vec<usize> = (0..robot.links.len())
+        .filter(|&s| {
+            let name = &robot.links[s].name;
+            let joint = first.ground_truth(name).unwrap().translation;
+            (joint - centre(&first, &robot, name)).length() > 0.1
+        })
+        .collect();
+    assert!(far.len() >= 8, "{far:?}");
+    let params = BpParams {
+        particles: 100,
+        ..BpParams::default()
+    };
+    let mut t = BpTracker::new("wager", &robot, model, BpRule::Wager, params, 0).unwrap();
+    let (mut to_joint_m, mut to_centre_m) = (0.0f64, 0.0f64);
+    for k in 0..seq.len() {
+        let f = seq.frame(k).unwrap();
+        let r = t.step(&f).unwrap();
+        assert_eq!(r.point, LinkPoint::Joint);
+        let errors_m = r.accuracy(&robot, &f).errors_m.unwrap();
+        for (s, node) in r.nodes.iter().enumerate() {
+            let estimate = Vec3::from(node.estimate);
+            let joint = f.ground_truth(&node.link).unwrap().translation;
+            let e = f64::from((estimate - joint).length());
+            assert!(
+                (errors_m[s] - e).abs() < 1e-6,
+                "{}: {}",
+                node.link,
+                errors_m[s]
+            );
+            if k >= 20 && far.contains(&s) {
+                to_joint_m += e;
+                to_centre_m += f64::from((estimate - centre(&f, &robot, &node.link)).length());
+            }
+        }
+    }
+    eprintln!(
+        "far links: {to_joint_m:.2} m summed from their joints, {to_centre_m:.2} m from their centres"
+    );
+    assert!(
+        to_joint_m < 0.75 * to_centre_m,
+        "{to_joint_m} m from the joints, {to_centre_m} m from the centres"
     );
 }
 

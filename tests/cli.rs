@@ -701,16 +701,20 @@ fn articulated_run_and_eval_write_per_link_errors_and_the_joint_curve() {
     assert!(out.contains("joint_curve.png"), "{out}");
     let csv = std::fs::read_to_string(eval_dir.join("joint_curve.csv")).unwrap();
     let mut lines = csv.lines();
-    assert_eq!(lines.next(), Some("tracker,threshold_m,fraction_below"));
+    assert_eq!(
+        lines.next(),
+        Some("tracker,point,threshold_m,fraction_below")
+    );
     let rows: Vec<Vec<String>> = lines
         .map(|l| l.split(',').map(String::from).collect())
         .collect();
     assert_eq!(rows.len(), 2 * 19);
+    assert!(rows.iter().all(|r| r[1] == "centre"), "{csv}");
     for tracker in ["dnbp", "wager"] {
         let fractions: Vec<f64> = rows
             .iter()
             .filter(|r| r[0] == tracker)
-            .map(|r| r[2].parse().unwrap())
+            .map(|r| r[3].parse().unwrap())
             .collect();
         assert_eq!(fractions.len(), 19);
         assert_eq!(fractions[0], 0.0);
@@ -761,9 +765,9 @@ fn articulated_run_and_eval_write_per_link_errors_and_the_joint_curve() {
         let ours: Vec<&Vec<String>> = rows.iter().filter(|r| &r[0] == tracker).collect();
         for (k, row) in ours.iter().enumerate() {
             let threshold_m = 0.05 * k as f64;
-            assert_eq!(row[1], format!("{threshold_m:.2}"));
+            assert_eq!(row[2], format!("{threshold_m:.2}"));
             let below = e.iter().filter(|&&x| x < threshold_m).count() as f64 / e.len() as f64;
-            let written: f64 = row[2].parse().unwrap();
+            let written: f64 = row[3].parse().unwrap();
             assert!(
                 (written - below).abs() < 1e-6,
                 "{tracker} at {threshold_m} m: {written} written, {below} recomputed"
@@ -783,7 +787,7 @@ fn articulated_run_and_eval_write_per_link_errors_and_the_joint_curve() {
     let mut lines = by_setup.lines();
     assert_eq!(
         lines.next(),
-        Some("setup,tracker,threshold_m,fraction_below")
+        Some("setup,tracker,point,threshold_m,fraction_below")
     );
     let setup_rows: Vec<Vec<String>> = lines
         .map(|l| l.split(',').map(String::from).collect())
@@ -793,13 +797,13 @@ fn articulated_run_and_eval_write_per_link_errors_and_the_joint_curve() {
         let of = |setup: &str| -> f64 {
             setup_rows
                 .iter()
-                .find(|r| r[0] == setup && r[1] == row[0] && r[2] == row[1])
-                .unwrap()[3]
+                .find(|r| r[0] == setup && r[1] == row[0] && r[3] == row[2])
+                .unwrap()[4]
                 .parse()
                 .unwrap()
         };
         let mean = 0.5 * (of("whiteboard-wide") + of("whiteboard-narrow"));
-        let all: f64 = row[2].parse().unwrap();
+        let all: f64 = row[3].parse().unwrap();
         assert!((mean - all).abs() < 1e-5, "row {i}: {mean} vs {all}");
     }
     for setup in ["whiteboard-wide", "whiteboard-narrow"] {
@@ -851,6 +855,7 @@ fn articulated_run_and_eval_write_per_link_errors_and_the_joint_curve() {
     assert!(spread_seen, "two seeds that agree everywhere: {seeds_csv}");
     let table = std::fs::read_to_string(eval_dir.join("table.md")).unwrap();
     for row in [
+        "below a threshold (the error at each link's centre)",
         "| whiteboard-narrow | dnbp |",
         "| whiteboard-wide | wager |",
         "| all | wager |",
@@ -867,6 +872,46 @@ fn articulated_run_and_eval_write_per_link_errors_and_the_joint_curve() {
     ]);
     assert!(!ok);
     assert!(err.contains("lumber/nowhere"), "{err}");
+    // Joint locations: a cache of the centres is learnt again for them, and the metrics
+    // say which point they measure.
+    let (ok, out, err) = beliefscope(&[
+        "run",
+        "--sequence",
+        "builtin:lumber/pole/lateral-walk",
+        "--frames",
+        "1",
+        "--particles",
+        "10",
+        "--tracker",
+        "wager",
+        "--point",
+        "joint",
+        "--potentials",
+        &pot,
+        "--metrics",
+        &m,
+    ]);
+    assert!(ok, "{err}");
+    assert!(
+        out.contains("learnt the pairwise potentials of the links' joint locations"),
+        "{out}"
+    );
+    let cache: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(&potentials).unwrap()).unwrap();
+    assert_eq!(cache["point"], "joint");
+    // One tracker: its metrics are the file asked for.
+    let json: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(&metrics).unwrap()).unwrap();
+    assert_eq!(json["point"], "joint");
+    let (ok, _, err) = beliefscope(&[
+        "run",
+        "--sequence",
+        "builtin:lumber/pole/lateral-walk",
+        "--point",
+        "knee",
+    ]);
+    assert!(!ok);
+    assert!(err.contains("`knee` is not a link point"), "{err}");
     let _ = std::fs::remove_dir_all(&dir);
 }
 

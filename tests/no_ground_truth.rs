@@ -14,7 +14,7 @@ use beliefscope::dataset::synth::{SynthScenario, SynthSequence};
 use beliefscope::dataset::{Frame, Sequence};
 use beliefscope::evidence::{DepthEvidence, DepthEvidenceParams};
 use beliefscope::filter::{RbpfParams, RbpfTracker, RuleConfig};
-use beliefscope::robot::humanoid;
+use beliefscope::robot::{LinkPoint, humanoid};
 use beliefscope::{EvidenceModel, ParticleFilter, Pose, StepReport, TrackerConfig};
 use glam::{Quat, Vec3};
 
@@ -131,9 +131,10 @@ fn small_model(robot: &beliefscope::robot::Robot) -> PairwiseModel {
     let centres: Vec<Vec<Vec3>> = (0..seq.len())
         .map(|k| robot.link_centres(&seq.labels(k).unwrap().0))
         .collect();
-    let mut model = PairwiseModel::learn(robot, &[centres]);
+    let mut model = PairwiseModel::learn(robot, &[centres], LinkPoint::Centre);
     model.shapes = PairwiseModel::learn_shapes(
         robot,
+        LinkPoint::Centre,
         (0..seq.len())
             .step_by(PairwiseModel::SHAPE_STRIDE)
             .map(|k| seq.frame(k).unwrap()),

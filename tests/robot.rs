@@ -152,6 +152,54 @@ fn the_built_in_humanoid_has_digits_links_and_joint_tree() {
     assert_eq!(ours, theirs);
 }
 
+/// A link's joint location is where its joint sits on its parent: the parent's pose
+/// applied to the joint's origin in the parent frame, whatever the joint's angle (a
+/// revolute joint turns about its own origin). Composed here from the joint table for a
+/// bent pose of the humanoid (and of Digit where its file is at hand); the centres are
+/// elsewhere for the long links. The point's names parse and print as the flags spell
+/// them.
+#[test]
+fn joint_locations_are_where_each_joint_sits_on_its_parent() {
+    use beliefscope::robot::LinkPoint;
+    let h = humanoid().unwrap();
+    let mut robots = vec![h];
+    robots.extend(digit());
+    for robot in &robots {
+        let q: Vec<f32> = (0..robot.dof())
+            .map(|k| 0.3 * ((k % 5) as f32 - 2.0))
+            .collect();
+        let camera_from_root = Pose::from_translation(Vec3::new(0.1, -0.2, 2.5));
+        let poses = robot.forward_kinematics(&camera_from_root, &q).unwrap();
+        let joints = robot.link_points(&poses, LinkPoint::Joint);
+        let centres = robot.link_points(&poses, LinkPoint::Centre);
+        assert_eq!(centres, robot.link_centres(&poses));
+        let root = (0..robot.links.len())
+            .find(|&l| robot.joints.iter().all(|j| j.child != l))
+            .unwrap();
+        assert!((joints[root] - camera_from_root.translation).length() < 1e-5);
+        let mut apart = 0;
+        for j in &robot.joints {
+            let expected = poses[j.parent].transform_point(j.parent_from_joint.translation);
+            let got = joints[j.child];
+            assert!(
+                (got - expected).length() < 1e-4,
+                "{}: {got} vs {expected}",
+                j.name
+            );
+            apart += usize::from((centres[j.child] - got).length() > 0.05);
+        }
+        assert!(
+            apart >= 8,
+            "{}: {apart} links with a centre apart",
+            robot.name
+        );
+    }
+    for p in LinkPoint::ALL {
+        assert_eq!(p.name().parse::<LinkPoint>(), Ok(p));
+    }
+    assert!("middle".parse::<LinkPoint>().is_err());
+}
+
 /// A URDF's mesh visuals load by their extension: binary STL (written here), ASCII STL and
 /// OBJ, each with the file's triangles and the visual's scale; an unknown format is an
 /// error naming the link and the file.

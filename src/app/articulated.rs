@@ -46,7 +46,7 @@ pub struct BpApp {
     message: Option<String>,
 }
 
-/// A frame read for showing: its links' true centres and its image.
+/// A frame read for showing: its links' true points (those the trackers track) and its image.
 struct Shown {
     index: usize,
     frame: Arc<Frame>,
@@ -275,7 +275,7 @@ impl BpApp {
         }
     }
 
-    /// Keeps a loaded frame for showing, with its links' true centres.
+    /// Keeps a loaded frame for showing, with its links' true points.
     fn show(&mut self, frame: Arc<Frame>) {
         let poses: Option<Vec<crate::Pose>> = self
             .robot
@@ -284,7 +284,7 @@ impl BpApp {
             .map(|l| frame.ground_truth(&l.name).copied())
             .collect();
         let truth_m = poses
-            .map(|p| self.robot.link_centres(&p))
+            .map(|p| self.robot.link_points(&p, self.model.point))
             .unwrap_or_default();
         self.shown = Some(Shown {
             index: frame.index,

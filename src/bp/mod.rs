@@ -1,8 +1,10 @@
 //! Nonparametric belief propagation over a robot's kinematic tree, after DNBP and
 //! WAGER-DNBP (dissertation ch. 5).
 //!
-//! Each node is a link; its state is the link's centre (the middle of its geometry,
-//! [`Robot::link_centres`]) in the camera frame, represented by `N` weighted particles. Per frame:
+//! Each node is a link; its state is a point of the link in the camera frame, the one
+//! the model was learned for ([`PairwiseModel::point`]): the link's centre (the middle of
+//! its geometry, [`Robot::link_centres`]) or its joint location (the link frame's origin,
+//! where chapter 5 measures), represented by `N` weighted particles. Per frame:
 //!
 //! 1. **proposal**: the node's new particles come from its previous belief moved by the
 //!    learned time sampler, from its neighbours' beliefs moved by the learned pairwise
@@ -47,7 +49,7 @@ use crate::dataset::Frame;
 use crate::evidence::{Evidence, unexplained_likelihood};
 use crate::filter::FilterRng;
 use crate::geometry::{NormalSampler, PinholeCamera};
-use crate::robot::Robot;
+use crate::robot::{LinkPoint, Robot};
 
 mod shape;
 pub use shape::{LinkShape, SHAPE_CELLS, SHAPE_SCALES_M, ShapeCounts, shape_cells};
@@ -250,6 +252,10 @@ pub struct PairwiseModel {
     /// when the model was learned from labels alone.
     #[serde(default)]
     pub shapes: Vec<LinkShape>,
+    /// The point of each link the positions are of: what the trackers using the model
+    /// track (a file without it is of the centres, as all were before joints).
+    #[serde(default)]
+    pub point: LinkPoint,
 }
 
 impl PairwiseModel {
@@ -262,8 +268,9 @@ impl PairwiseModel {
     }
 
     /// Learns the model from sequences of link positions (each a list of frames, each a
-    /// position per link in node order) on the graph of `robot`.
-    pub fn learn(robot: &Robot, sequences: &[Vec<Vec<Vec3>>]) -> Self {
+    /// position per link in node order, all of the links' `point`) on the graph of
+    /// `robot`.
+    pub fn learn(robot: &Robot, sequences: &[Vec<Vec<Vec3>>], point: LinkPoint) -> Self {
         let edges: Vec<(usize, usize)> = robot.edges();
         let n = robot.links.len();
         let mut pair_samples = vec![Vec::new(); edges.len()];
@@ -295,19 +302,44 @@ impl PairwiseModel {
                 .collect(),
             frames,
             shapes: Vec::new(),
+            point,
         }
     }
 
     /// Learns each link's shape cue from rendered, labelled frames of `robot`: positives
-    /// where a link is seen at its true centre, negatives on the other links' pixels and
-    /// on random surface points (see [`LinkShape`]). Deterministic in the frames.
-    pub fn learn_shapes(robot: &Robot, frames: impl IntoIterator<Item = Frame>) -> Vec<LinkShape> {
+    /// where a link is seen at its true `point` (the pixel there shows the link, or for a
+    /// joint location the link or its parent), negatives on the other links' pixels and
+    /// on random surface points (see
+    /// [`LinkShape`]). Deterministic in the frames.
+    pub fn learn_shapes(
+        robot: &Robot,
+        point: LinkPoint,
+        frames: impl IntoIterator<Item = Frame>,
+    ) -> Vec<LinkShape> {
         let radii = link_radii(robot);
         let n = robot.links.len();
         let mut positive = vec![ShapeCounts::default(); n];
         let mut negative = vec![ShapeCounts::default(); n];
         let mut rng = FilterRng::seed_from_u64(0x5_4A9E);
         let bounds = BpParams::default();
+        // The labels of the pixels that show link s at its point: its own, and for a joint
+        // location (on the boundary with the parent, often inside the parent's geometry)
+        // its parent's too.
+        let own: Vec<Vec<u16>> = (0..n)
+            .map(|s| {
+                let mut ids = vec![s as u16 + 1];
+                if point == LinkPoint::Joint {
+                    ids.extend(
+                        robot
+                            .joints
+                            .iter()
+                            .filter(|j| j.child == s)
+                            .map(|j| j.parent as u16 + 1),
+                    );
+                }
+                ids
+            })
+            .collect();
         for frame in frames {
             let (Some(depth), Some(labels)) = (frame.depth.as_ref(), frame.labels.as_ref()) else {
                 continue;
@@ -324,7 +356,7 @@ impl PairwiseModel {
                 .map(|l| frame.ground_truth(&l.name).copied())
                 .collect();
             let Some(poses) = poses else { continue };
-            let truth = robot.link_centres(&poses);
+            let truth = robot.link_points(&poses, point);
             // A surface point at pixel (x, y), as a centre of link s: behind the surface by
             // the link's radius, as the trackers' particles sit.
             let at = |x: usize, y: usize, s: usize| -> Option<Vec3> {
@@ -354,7 +386,7 @@ impl PairwiseModel {
                 let (x, y) = (c_px.x.round(), c_px.y.round());
                 if x >= 0.0 && y >= 0.0 && (x as usize) < w && (y as usize) < h {
                     let (x, y) = (x as usize, y as usize);
-                    let seen = labels.labels[y * w + x] == s as u16 + 1;
+                    let seen = own[s].contains(&labels.labels[y * w + x]);
                     if let Some(cells) = at(x, y, s)
                         .filter(|_| seen)
                         .and_then(|c| shape_cells(&camera, depth_m, c, radii[s]))
@@ -363,7 +395,7 @@ impl PairwiseModel {
                     }
                 }
                 for &i in on_robot.iter().chain(&random) {
-                    if labels.labels[i] == s as u16 + 1 {
+                    if own[s].contains(&labels.labels[i]) {
                         continue;
                     }
                     if let Some(cells) =
@@ -381,11 +413,11 @@ impl PairwiseModel {
             .collect()
     }
 
-    /// Learns the model from the built-in training split (`builtin:lumber-train`: the eight
-    /// training setups, every motion) of `robot`: the potentials and time samplers from
-    /// every frame's labels, the shape cues from every [`Self::SHAPE_STRIDE`]-th frame
-    /// rendered.
-    pub fn learn_lumber_train(robot: &Robot) -> Result<Self, BpError> {
+    /// Learns the model of the links' `point` from the built-in training split
+    /// (`builtin:lumber-train`: the eight training setups, every motion) of `robot`: the
+    /// potentials and time samplers from every frame's labels, the shape cues from every
+    /// [`Self::SHAPE_STRIDE`]-th frame rendered.
+    pub fn learn_lumber_train(robot: &Robot, point: LinkPoint) -> Result<Self, BpError> {
         use crate::dataset::Sequence;
         use crate::dataset::lumber::{LumberScenario, LumberSynthSequence};
         let mut sequences = Vec::new();
@@ -400,12 +432,12 @@ impl PairwiseModel {
                 let (poses, _) = seq
                     .labels(k)
                     .map_err(|e| BpError::Model(format!("{name}: {e}")))?;
-                frames.push(robot.link_centres(&poses));
+                frames.push(robot.link_points(&poses, point));
             }
             sequences.push(frames);
             rendered.push(seq);
         }
-        let mut model = Self::learn(robot, &sequences);
+        let mut model = Self::learn(robot, &sequences, point);
         // The shape cues need depth: every `SHAPE_STRIDE`-th frame of each sequence,
         // rendered one at a time as the learning takes them (not all held at once).
         let mut failure = None;
@@ -423,24 +455,25 @@ impl PairwiseModel {
                     None
                 }
             });
-        model.shapes = Self::learn_shapes(robot, frames);
+        model.shapes = Self::learn_shapes(robot, point, frames);
         match failure {
             Some(e) => Err(e),
             None => Ok(model),
         }
     }
 
-    /// The model cached at `path`, or learnt from `builtin:lumber-train` and written
-    /// there when the file is absent, is for another robot, or lacks well-formed shape
-    /// cues (so that runs and evals do not retrain); `true` when it was learnt.
-    pub fn cached(path: &Path, robot: &Robot) -> Result<(Self, bool), BpError> {
+    /// The model of the links' `point` cached at `path`, or learnt from
+    /// `builtin:lumber-train` and written there when the file is absent, is for another
+    /// robot or point, or lacks well-formed shape cues (so that runs and evals do not
+    /// retrain); `true` when it was learnt.
+    pub fn cached(path: &Path, robot: &Robot, point: LinkPoint) -> Result<(Self, bool), BpError> {
         if path.exists() {
             let model = Self::load(path)?;
-            if model.links == robot.link_names() && model.shapes_fit() {
+            if model.links == robot.link_names() && model.point == point && model.shapes_fit() {
                 return Ok((model, false));
             }
         }
-        let model = Self::learn_lumber_train(robot)?;
+        let model = Self::learn_lumber_train(robot, point)?;
         model.save(path)?;
         Ok((model, true))
     }
@@ -966,6 +999,8 @@ pub struct BpReport {
     pub frame: usize,
     /// Its time, seconds.
     pub time_s: f64,
+    /// The point of each link the nodes' particles and estimates are of.
+    pub point: LinkPoint,
     /// Per node.
     pub nodes: Vec<NodeReport>,
 }
@@ -1553,6 +1588,7 @@ impl BpTracker {
             tracker: self.name.clone(),
             frame: frame.index,
             time_s: frame.time_s,
+            point: self.model.point,
             nodes: reports,
         })
     }
@@ -1607,6 +1643,7 @@ mod tests {
             time: vec![kde.clone(); names.len()],
             frames: 0,
             shapes: Vec::new(),
+            point: LinkPoint::Centre,
         };
         let mut tracker =
             BpTracker::new("t", &robot, model, BpRule::Wager, BpParams::default(), 3).unwrap();

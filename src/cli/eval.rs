@@ -63,6 +63,10 @@ pub(crate) struct SweepFlags {
     /// The articulated trackers' pairwise potentials (as for `run --potentials`).
     #[arg(long)]
     potentials: Option<PathBuf>,
+    /// The point of each link the articulated trackers track and are measured at,
+    /// `centre` or `joint` (as for `run --point`).
+    #[arg(long, default_value = "centre")]
+    point: beliefscope::robot::LinkPoint,
     /// Read the sweep from a TOML spec (the same names as these flags, `modes` a list)
     /// instead of the flags.
     #[arg(long, value_name = "FILE.toml", conflicts_with_all = ["sequences", "object", "models", "config", "evidence", "crop_px", "frames", "potentials"])]
@@ -124,6 +128,7 @@ impl SweepFlags {
             resampling: None,
             models: self.models.clone(),
             potentials: self.potentials.clone(),
+            point: self.point,
         })
     }
 }

@@ -18,6 +18,7 @@ use std::process::ExitCode;
 use anyhow::{Context, Result};
 use beliefscope::TrackerConfig;
 use beliefscope::filter::{ResamplingScheme, RuleConfig};
+use beliefscope::robot::LinkPoint;
 use beliefscope::run::{
     DetectorSource, EvidenceChoice, RunSpec, TrackerOptions, TrackerSpec, default_trackers,
 };
@@ -144,9 +145,15 @@ pub(crate) struct SpecArgs {
     frames: Option<usize>,
     /// The learned pairwise potentials of the articulated trackers (`dnbp`, `wager`):
     /// read from this JSON file, or learnt from `builtin:lumber-train` and written there
-    /// when it is absent (default `potentials/lumber-train.json`).
+    /// when it is absent or of another --point (default `potentials/lumber-train.json`,
+    /// for joints `potentials/lumber-train-joint.json`).
     #[arg(long)]
     potentials: Option<PathBuf>,
+    /// The point of each link the articulated trackers track and are measured at:
+    /// `centre` (the middle of its geometry) or `joint` (its joint location, the link
+    /// frame's origin, where chapter 5 measures).
+    #[arg(long, default_value = "centre")]
+    point: LinkPoint,
     /// Read the whole run from a TOML spec (as `run --write-spec` writes it, and a sweep's
     /// jobs hold it) instead of the flags above.
     #[arg(long, value_name = "FILE.toml", conflicts_with_all = [
@@ -234,6 +241,7 @@ impl SpecArgs {
             seed: self.seed,
             frames: self.frames,
             potentials: self.potentials.clone(),
+            point: self.point,
         })
     }
 }

@@ -16,6 +16,57 @@ pub use humanoid::{LEFT_ARM_LINKS, humanoid};
 use crate::geometry::Pose;
 use crate::mesh::{TriangleMesh, builtin, load_mesh};
 
+/// Which point of each link the articulated trackers track, and their error is measured
+/// at.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, serde::Serialize, serde::Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum LinkPoint {
+    /// The middle of the link's geometry (its visual mesh's bounding box).
+    #[default]
+    Centre,
+    /// The link frame's origin: the joint location, where the joint to its parent turns
+    /// (URDF's convention, and where chapter 5 measures the error).
+    Joint,
+}
+
+impl LinkPoint {
+    /// Both, in the order the command line lists them.
+    pub const ALL: [LinkPoint; 2] = [LinkPoint::Centre, LinkPoint::Joint];
+
+    /// What it is, in words (`centre`, `joint location`).
+    pub fn noun(self) -> &'static str {
+        match self {
+            LinkPoint::Centre => "centre",
+            LinkPoint::Joint => "joint location",
+        }
+    }
+
+    /// Its name (`centre`, `joint`), as the command line and TOML spell it.
+    pub fn name(self) -> &'static str {
+        match self {
+            LinkPoint::Centre => "centre",
+            LinkPoint::Joint => "joint",
+        }
+    }
+}
+
+impl std::fmt::Display for LinkPoint {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(self.name())
+    }
+}
+
+impl std::str::FromStr for LinkPoint {
+    type Err = String;
+
+    fn from_str(s: &str) -> Result<Self, String> {
+        Self::ALL
+            .into_iter()
+            .find(|p| p.name() == s)
+            .ok_or_else(|| format!("`{s}` is not a link point (centre or joint)"))
+    }
+}
+
 /// Why a robot model could not be read.
 #[derive(Debug, thiserror::Error)]
 #[non_exhaustive]
@@ -324,9 +375,19 @@ impl Robot {
         self.links.iter().map(|l| l.name.as_str()).collect()
     }
 
+    /// Each link's `point` in the frame of `poses` (from [`Robot::forward_kinematics`]):
+    /// its centre ([`Robot::link_centres`]) or its joint location (the link frame's
+    /// origin: where the joint to its parent is, for the root its base frame).
+    pub fn link_points(&self, poses: &[Pose], point: LinkPoint) -> Vec<Vec3> {
+        match point {
+            LinkPoint::Centre => self.link_centres(poses),
+            LinkPoint::Joint => poses.iter().map(|p| p.translation).collect(),
+        }
+    }
+
     /// Each link's centre: the middle of its visual mesh's bounding box (the link origin
     /// for a link without visuals), in the frame of `poses` (from
-    /// [`Robot::forward_kinematics`]). The state belief propagation tracks per link.
+    /// [`Robot::forward_kinematics`]).
     pub fn link_centres(&self, poses: &[Pose]) -> Vec<Vec3> {
         self.links
             .iter()

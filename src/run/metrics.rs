@@ -217,6 +217,9 @@ pub struct BpMetrics {
     pub seed: u64,
     /// Particles per node.
     pub particles: usize,
+    /// The point of each link tracked and measured (a file without it is of the centres).
+    #[serde(default)]
+    pub point: crate::robot::LinkPoint,
     /// The mean of every per-link error of every frame, metres.
     pub mean_error_m: f64,
     /// Per frame.
@@ -282,6 +285,7 @@ impl LinkMetrics {
                 tracker: t.name().to_string(),
                 seed: info.spec.seed,
                 particles: t.particles(),
+                point: info.spec.point,
                 mean_error_m: 0.0,
                 frames: Vec::new(),
             })

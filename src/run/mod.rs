@@ -161,7 +161,8 @@ impl RunReport for StepReport {
 #[derive(Debug, Clone, PartialEq, Default, serde::Serialize)]
 pub struct LinkAccuracy {
     /// Per link (the robot's order), the distance of the estimate from the link's true
-    /// centre, metres; `None` without ground truth for every link.
+    /// point (the report's [`BpReport::point`]), metres; `None` without ground truth for
+    /// every link.
     pub errors_m: Option<Vec<f64>>,
 }
 
@@ -184,7 +185,7 @@ impl RunReport for BpReport {
             .map(|l| frame.ground_truth(&l.name).copied())
             .collect();
         let errors_m = poses.map(|poses| {
-            let truth = robot.link_centres(&poses);
+            let truth = robot.link_points(&poses, self.point);
             self.nodes
                 .iter()
                 .zip(&truth)

@@ -21,7 +21,7 @@ use crate::filter::{
     RbpfTracker, ResamplingScheme, RotationSource, StepReport,
 };
 use crate::mesh::TriangleMesh;
-use crate::robot::{Robot, humanoid};
+use crate::robot::{LinkPoint, Robot, humanoid};
 use crate::session::{Mode, SessionError, evidence_model, learn_colours, open_sequence};
 
 /// Why a spec could not be resolved into a run.
@@ -447,8 +447,12 @@ pub struct RunSpec {
     pub frames: Option<usize>,
     /// The articulated trackers' learned potentials: read from this file, or learnt
     /// from `builtin:lumber-train` and written there when absent (default
-    /// [`RunSpec::DEFAULT_POTENTIALS`]).
+    /// [`RunSpec::DEFAULT_POTENTIALS`], or [`RunSpec::DEFAULT_JOINT_POTENTIALS`] for the
+    /// joint locations).
     pub potentials: Option<PathBuf>,
+    /// The point of each link the articulated trackers track and are measured at: its
+    /// centre or its joint location.
+    pub point: LinkPoint,
 }
 
 impl Default for RunSpec {
@@ -470,6 +474,7 @@ impl Default for RunSpec {
             seed: 0,
             frames: None,
             potentials: None,
+            point: LinkPoint::default(),
         }
     }
 }
@@ -552,8 +557,23 @@ impl Sequence for Frames {
 }
 
 impl RunSpec {
-    /// Where the articulated trackers' potentials are cached by default.
+    /// Where the articulated trackers' potentials of the links' centres are cached by
+    /// default.
     pub const DEFAULT_POTENTIALS: &'static str = "potentials/lumber-train.json";
+
+    /// The same for the links' joint locations.
+    pub const DEFAULT_JOINT_POTENTIALS: &'static str = "potentials/lumber-train-joint.json";
+
+    /// Where this run's potentials are read or cached: [`RunSpec::potentials`], else the
+    /// default of its [`RunSpec::point`].
+    pub fn potentials_path(&self) -> PathBuf {
+        self.potentials.clone().unwrap_or_else(|| {
+            PathBuf::from(match self.point {
+                LinkPoint::Centre => Self::DEFAULT_POTENTIALS,
+                LinkPoint::Joint => Self::DEFAULT_JOINT_POTENTIALS,
+            })
+        })
+    }
 
     /// The debugger's built-in default: CH-PF, SRL and AugMCL (N = 200) on the occluded
     /// mug.
@@ -919,21 +939,20 @@ impl RunSpec {
     }
 
     /// The articulated trackers' potentials for `robot`: read from
-    /// [`RunSpec::potentials`] (default [`RunSpec::DEFAULT_POTENTIALS`]), or learnt from
-    /// `builtin:lumber-train` and cached there when absent — then with a note saying so.
+    /// [`RunSpec::potentials_path`], or learnt from `builtin:lumber-train` for the run's
+    /// [`RunSpec::point`] and cached there when absent or of another point — then with a
+    /// note saying so.
     pub fn potentials_model(
         &self,
         robot: &Robot,
     ) -> Result<(PairwiseModel, Option<String>), SpecError> {
-        let path = self
-            .potentials
-            .clone()
-            .unwrap_or_else(|| PathBuf::from(Self::DEFAULT_POTENTIALS));
-        let (model, learnt) = PairwiseModel::cached(&path, robot)
+        let path = self.potentials_path();
+        let (model, learnt) = PairwiseModel::cached(&path, robot, self.point)
             .map_err(|e| SpecError::Potentials(e.to_string()))?;
         let note = learnt.then(|| {
             format!(
-                "learnt the pairwise potentials from builtin:lumber-train ({} frames; the links' shape cues from every {}th, rendered) and cached them in {}",
+                "learnt the pairwise potentials of the links' {}s from builtin:lumber-train ({} frames; the links' shape cues from every {}th, rendered) and cached them in {}",
+                self.point.noun(),
                 model.frames,
                 PairwiseModel::SHAPE_STRIDE,
                 path.display()
@@ -970,6 +989,13 @@ impl RunSpec {
         let robot = humanoid().map_err(|e| invalid(format!("the built-in humanoid: {e}")))?;
         let mut notes = Vec::new();
         let model = match model {
+            Some(m) if m.point != self.point => {
+                return Err(SpecError::Potentials(format!(
+                    "the potentials given are of the links' {}s, the run tracks their {}s",
+                    m.point.noun(),
+                    self.point.noun()
+                )));
+            }
             Some(m) => m,
             None => {
                 let (model, note) = self.potentials_model(&robot)?;

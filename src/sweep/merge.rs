@@ -632,12 +632,28 @@ fn robot_outputs(
             errors[k].extend(e);
         }
     }
+    // The point each tracker's errors are measured at (`centre+joint` if its jobs mix).
+    let points: Vec<String> = names
+        .iter()
+        .map(|n| {
+            let of = rows
+                .iter()
+                .filter(|(_, m)| m.tracker == *n)
+                .map(|(_, m)| m.point.name());
+            first_seen(of).join("+")
+        })
+        .collect();
     let curve_rows = |prefix: Option<&str>, per_tracker: &[Vec<f64>]| -> Vec<Vec<String>> {
         let mut out = Vec::new();
-        for (name, e) in names.iter().zip(per_tracker) {
+        for ((name, point), e) in names.iter().zip(&points).zip(per_tracker) {
             for (t, f) in thresholds.iter().zip(fraction_below(e, &thresholds)) {
                 let mut row: Vec<String> = prefix.iter().map(|p| p.to_string()).collect();
-                row.extend([name.clone(), format!("{t:.2}"), format!("{f:.6}")]);
+                row.extend([
+                    name.clone(),
+                    point.clone(),
+                    format!("{t:.2}"),
+                    format!("{f:.6}"),
+                ]);
                 out.push(row);
             }
         }
@@ -659,14 +675,14 @@ fn robot_outputs(
     let path = dir.join("joint_curve_by_setup.csv");
     write_rows(
         &path,
-        &["setup", "tracker", "threshold_m", "fraction_below"],
+        &["setup", "tracker", "point", "threshold_m", "fraction_below"],
         &by_setup_rows,
     )?;
     written.push(path);
     let path = dir.join("joint_curve.csv");
     write_rows(
         &path,
-        &["tracker", "threshold_m", "fraction_below"],
+        &["tracker", "point", "threshold_m", "fraction_below"],
         &curve_rows(None, &errors),
     )?;
     written.push(path);
@@ -691,6 +707,7 @@ fn robot_outputs(
                 m.sequence.clone(),
                 setup_of(&m.sequence),
                 m.tracker.clone(),
+                m.point.name().to_string(),
                 m.seed.to_string(),
                 e.len().to_string(),
                 format!("{:.6}", m.mean_error_m),
@@ -707,6 +724,7 @@ fn robot_outputs(
             "sequence",
             "setup",
             "tracker",
+            "point",
             "seed",
             "link_estimates",
             "mean_error_m",
@@ -719,8 +737,9 @@ fn robot_outputs(
     )?;
     written.push(path);
 
-    let mut md = String::from(
-        "\n## Articulated tracking: share of link estimates below a threshold\n\n| setup | tracker | link estimates |",
+    let mut md = format!(
+        "\n## Articulated tracking: share of link estimates below a threshold (the error at each link's {})\n\n| setup | tracker | link estimates |",
+        first_seen(rows.iter().map(|(_, m)| m.point.noun())).join(" and ")
     );
     for k in TABLE_POINTS {
         md.push_str(&format!(" < {:.0} cm |", thresholds[k] * 100.0));

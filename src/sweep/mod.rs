@@ -47,6 +47,7 @@ use crate::config::TrackerConfig;
 use crate::dataset::lumber::LumberScenario;
 use crate::dataset::synth::SynthScenario;
 use crate::filter::ResamplingScheme;
+use crate::robot::LinkPoint;
 use crate::run::{
     AnyRun, BpMetrics, DetectorSource, EvidenceChoice, LinkMetrics, ObjectMetrics, Observer,
     RunSpec, SpecError, TrackerMetrics, TrackerOptions, TrackerSpec, articulated_sequence,
@@ -134,6 +135,8 @@ pub struct SweepSpec {
     pub models: Option<PathBuf>,
     /// The articulated trackers' potentials (as for `run --potentials`).
     pub potentials: Option<PathBuf>,
+    /// The point of each link the articulated trackers track (as for `run --point`).
+    pub point: LinkPoint,
 }
 
 impl Default for SweepSpec {
@@ -156,6 +159,7 @@ impl Default for SweepSpec {
             resampling: None,
             models: None,
             potentials: None,
+            point: LinkPoint::default(),
         }
     }
 }
@@ -274,6 +278,7 @@ impl SweepSpec {
                 crop_px: self.crop_px,
                 frames: self.frames,
                 potentials: self.potentials.clone(),
+                point: self.point,
                 ..RunSpec::default()
             };
             if articulated_sequence(sequence) {
@@ -618,25 +623,17 @@ pub fn prepare_shared(plan: &Plan, ids: &[usize]) -> Result<Vec<String>, SweepEr
         if !job.run.is_articulated() {
             continue;
         }
-        let path = job
-            .run
-            .potentials
-            .clone()
-            .unwrap_or_else(|| PathBuf::from(RunSpec::DEFAULT_POTENTIALS));
+        let path = job.run.potentials_path();
         if seen.contains(&path) {
             continue;
         }
         let robot = crate::robot::humanoid()
             .map_err(|e| SweepError::Spec(format!("the built-in humanoid: {e}")))?;
-        let (model, learnt) = crate::bp::PairwiseModel::cached(&path, &robot)
-            .map_err(|e| SweepError::Spec(format!("the pairwise potentials: {e}")))?;
-        if learnt {
-            notes.push(format!(
-                "learnt the pairwise potentials from builtin:lumber-train ({} frames) and cached them in {}",
-                model.frames,
-                path.display()
-            ));
-        }
+        let (_, note) = job
+            .run
+            .potentials_model(&robot)
+            .map_err(|e| SweepError::Spec(e.to_string()))?;
+        notes.extend(note);
         seen.push(path);
     }
     Ok(notes)
