@@ -643,6 +643,8 @@ fn robot_outputs(
             first_seen(of).join("+")
         })
         .collect();
+    // The same in words, for the table's heading and the plots' axes.
+    let point = first_seen(rows.iter().map(|(_, m)| m.point.noun())).join(" and ");
     let curve_rows = |prefix: Option<&str>, per_tracker: &[Vec<f64>]| -> Vec<Vec<String>> {
         let mut out = Vec::new();
         for ((name, point), e) in names.iter().zip(&points).zip(per_tracker) {
@@ -666,6 +668,7 @@ fn robot_outputs(
         plots::write_joint_curve(
             &png,
             &format!("Link estimates below a threshold, setup {setup}"),
+            &point,
             &names,
             &thresholds,
             per_tracker,
@@ -690,6 +693,7 @@ fn robot_outputs(
     plots::write_joint_curve(
         &png,
         "Link estimates below a threshold, all sequences",
+        &point,
         &names,
         &thresholds,
         &errors,
@@ -739,7 +743,7 @@ fn robot_outputs(
 
     let mut md = format!(
         "\n## Articulated tracking: share of link estimates below a threshold (the error at each link's {})\n\n| setup | tracker | link estimates |",
-        first_seen(rows.iter().map(|(_, m)| m.point.noun())).join(" and ")
+        point
     );
     for k in TABLE_POINTS {
         md.push_str(&format!(" < {:.0} cm |", thresholds[k] * 100.0));

@@ -391,10 +391,12 @@ fn condition_panel(
 }
 
 /// Writes a joint curve: per tracker, the share of link estimates below each threshold
-/// (fig. 5.4), one line each in the trackers' colours.
+/// (fig. 5.4), one line each in the trackers' colours; `point` names where the error is
+/// measured (`centre`, `joint location`).
 pub(crate) fn write_joint_curve(
     path: &Path,
     title: &str,
+    point: &str,
     names: &[String],
     thresholds_m: &[f64],
     errors_m: &[Vec<f64>],
@@ -417,7 +419,7 @@ pub(crate) fn write_joint_curve(
         (0.0, thresholds_m.last().copied().unwrap_or(0.9), false),
         1.0,
         (
-            "threshold on the distance to the true link centre (m)",
+            &format!("threshold on the distance to the link's true {point} (m)"),
             "share of link estimates below (0–1)",
         ),
     )
