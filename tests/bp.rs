@@ -207,8 +207,9 @@ fn generated_frames_show_every_visible_link_where_its_label_says() {
 /// against the distance to each label pose's origin computed here), and, once it has
 /// settled (frames 20–59 of the unoccluded lateral walk), puts the estimates of the links
 /// whose joint is more than 10 cm from their centre nearer the joint than the centre
-/// (0.087 m from the joints against 0.145 m from the centres, on average; the centres'
-/// tracker is the other way round, 0.152 m against 0.100 m).
+/// (37 m from the joints against 103 m from the centres, summed over those links and
+/// frames). A spec of joints refuses a model of centres, and finds its cache at the
+/// joints' default path.
 #[test]
 fn trackers_of_joint_locations_track_and_are_measured_at_the_joints() {
     use beliefscope::run::RunReport;
@@ -278,6 +279,32 @@ fn trackers_of_joint_locations_track_and_are_measured_at_the_joints() {
     assert!(
         to_joint_m < 0.75 * to_centre_m,
         "{to_joint_m} m from the joints, {to_centre_m} m from the centres"
+    );
+
+    use beliefscope::run::{RunSpec, TrackerOptions, TrackerSpec};
+    let spec = RunSpec {
+        sequence: "builtin:lumber/unoccluded/lateral-walk".into(),
+        trackers: TrackerSpec::from_names("wager", &TrackerOptions::particles(10)).unwrap(),
+        point: LinkPoint::Joint,
+        ..RunSpec::default()
+    };
+    assert_eq!(
+        spec.potentials_path(),
+        std::path::PathBuf::from(RunSpec::DEFAULT_JOINT_POTENTIALS)
+    );
+    let (poses, _) = seq.labels(0).unwrap();
+    let centres = PairwiseModel::learn(
+        &robot,
+        &[vec![robot.link_centres(&poses)]],
+        LinkPoint::Centre,
+    );
+    let err = spec
+        .open_articulated(Some(centres))
+        .unwrap_err()
+        .to_string();
+    assert!(
+        err.contains("of the links' centres, the run tracks their joint locations"),
+        "{err}"
     );
 }
 

@@ -649,7 +649,13 @@ fn articulated_run_and_eval_write_per_link_errors_and_the_joint_curve() {
             assert!((abc - 1.0).abs() < 1e-9, "{s}");
         }
     }
-    // A second run reads the cache instead of learning again.
+    // A second run reads the cache instead of learning again, also one written before
+    // caches said their point (they were all of the centres).
+    let mut cache: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(&potentials).unwrap()).unwrap();
+    assert_eq!(cache["point"], "centre");
+    cache.as_object_mut().unwrap().remove("point");
+    std::fs::write(&potentials, cache.to_string()).unwrap();
     let one_frame = || {
         beliefscope(&[
             "run",
@@ -903,6 +909,38 @@ fn articulated_run_and_eval_write_per_link_errors_and_the_joint_curve() {
     let json: serde_json::Value =
         serde_json::from_str(&std::fs::read_to_string(&metrics).unwrap()).unwrap();
     assert_eq!(json["point"], "joint");
+    let joint_dir = dir.join("eval-joint");
+    let (ok, out, err) = beliefscope(&[
+        "eval",
+        "--sequences",
+        "builtin:lumber/whiteboard-wide/turning",
+        "--trackers",
+        "wager",
+        "--seeds",
+        "1",
+        "--frames",
+        "1",
+        "--particles",
+        "10",
+        "--point",
+        "joint",
+        "--potentials",
+        &pot,
+        "--out",
+        &joint_dir.to_string_lossy(),
+    ]);
+    assert!(ok, "{err}");
+    assert!(!out.contains("learnt"), "{out}");
+    let csv = std::fs::read_to_string(joint_dir.join("joint_curve.csv")).unwrap();
+    assert!(
+        csv.lines().skip(1).all(|l| l.starts_with("wager,joint,")),
+        "{csv}"
+    );
+    let table = std::fs::read_to_string(joint_dir.join("table.md")).unwrap();
+    assert!(
+        table.contains("(the error at each link's joint location)"),
+        "{table}"
+    );
     let (ok, _, err) = beliefscope(&[
         "run",
         "--sequence",

@@ -14,7 +14,7 @@
 //!    `α` (eq. 5.5) and `γ_s = 1 − α_s − β_s` uniform (eq. 5.6), as integer counts
 //!    summing to `N`;
 //! 2. **unary**: each particle's evidence triple from the depth image ([`SphereEvidence`]:
-//!    the link's geometry as a sphere of its size, classified pixel by pixel as the depth
+//!    the link as a sphere of its size at the tracked point, classified pixel by pixel as the depth
 //!    model does: support, doubt where the sensor sees behind it, ambiguity in front or
 //!    missing), with the link's learned shape cue ([`LinkShape`], module `shape`) read
 //!    around it: how the surface continues at a few distances, which tells a shin from
@@ -309,8 +309,7 @@ impl PairwiseModel {
     /// Learns each link's shape cue from rendered, labelled frames of `robot`: positives
     /// where a link is seen at its true `point` (the pixel there shows the link, or for a
     /// joint location the link or its parent), negatives on the other links' pixels and
-    /// on random surface points (see
-    /// [`LinkShape`]). Deterministic in the frames.
+    /// on random surface points (see [`LinkShape`]). Deterministic in the frames.
     pub fn learn_shapes(
         robot: &Robot,
         point: LinkPoint,
@@ -357,7 +356,7 @@ impl PairwiseModel {
                 .collect();
             let Some(poses) = poses else { continue };
             let truth = robot.link_points(&poses, point);
-            // A surface point at pixel (x, y), as a centre of link s: behind the surface by
+            // A surface point at pixel (x, y), as the point of link s: behind the surface by
             // the link's radius, as the trackers' particles sit.
             let at = |x: usize, y: usize, s: usize| -> Option<Vec3> {
                 let d = depth_m[y * w + x];
@@ -1146,7 +1145,8 @@ impl BpTracker {
 
     /// A "random" sample of node `s`: a pixel uniformly over the image (a point
     /// uniformly within it), at the sensor's depth there plus the link's radius (the
-    /// link's centre behind the surface seen) with a spread of
+    /// tracked point one radius behind the surface seen: a link's centre, or roughly
+    /// where a joint inside the body sits) with a spread of
     /// [`UNIFORM_DEPTH_SPREAD`] radii; where no pixel of a few tries has depth within the
     /// bounds, the last pixel at a depth uniformly within them. The analogue of DNBP's
     /// uniform samples over the image, for a 3D state; [`BpTracker::uniform_density`] is

@@ -8,8 +8,9 @@
 //! ([`SHAPE_SCALES_M`]) the depth is read in eight directions, and each distance gives one
 //! rotation-invariant cell: how many directions see the same surface, and how many
 //! opposite pairs both do (a line rather than a corner). Per link, the frequencies of the
-//! cells at the true centres of the training split's visible links, against those at the
-//! other links' centres and at random surface points, give a log likelihood ratio per
+//! cells at the true points (centres or joint locations, the point tracked) of the training
+//! split's visible links, against those on the other links' pixels and at random surface
+//! points, give a log likelihood ratio per
 //! distance and cell (naive Bayes, Laplace-smoothed) — a small discriminative unary
 //! learned per link from labelled sequences, as DNBP's are, from depth alone.
 

@@ -69,7 +69,7 @@ pub(crate) struct SweepFlags {
     point: beliefscope::robot::LinkPoint,
     /// Read the sweep from a TOML spec (the same names as these flags, `modes` a list)
     /// instead of the flags.
-    #[arg(long, value_name = "FILE.toml", conflicts_with_all = ["sequences", "object", "models", "config", "evidence", "crop_px", "frames", "potentials"])]
+    #[arg(long, value_name = "FILE.toml", conflicts_with_all = ["sequences", "object", "models", "config", "evidence", "crop_px", "frames", "potentials", "point"])]
     spec: Option<PathBuf>,
 }
 

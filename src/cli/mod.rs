@@ -158,7 +158,7 @@ pub(crate) struct SpecArgs {
     /// jobs hold it) instead of the flags above.
     #[arg(long, value_name = "FILE.toml", conflicts_with_all = [
         "sequence", "object", "models", "evidence", "crop_px", "tracker", "config",
-        "particles", "resampling", "frames", "potentials",
+        "particles", "resampling", "frames", "potentials", "point",
     ])]
     spec: Option<PathBuf>,
 }

@@ -377,7 +377,8 @@ impl Robot {
 
     /// Each link's `point` in the frame of `poses` (from [`Robot::forward_kinematics`]):
     /// its centre ([`Robot::link_centres`]) or its joint location (the link frame's
-    /// origin: where the joint to its parent is, for the root its base frame).
+    /// origin: for a revolute or fixed joint where it sits on the parent, for a prismatic
+    /// one that point moved along the axis; for the root its base frame).
     pub fn link_points(&self, poses: &[Pose], point: LinkPoint) -> Vec<Vec3> {
         match point {
             LinkPoint::Centre => self.link_centres(poses),

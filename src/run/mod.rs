@@ -108,7 +108,7 @@ pub enum RunError {
 }
 
 /// What one report is scored against and with what: the tracked object (its model points)
-/// for 6D pose reports, the robot (its link centres) for articulated ones.
+/// for 6D pose reports, the robot (its links' tracked points) for articulated ones.
 pub trait RunReport: Clone + Send + Sync + 'static {
     /// What the ground truth is compared through.
     type Subject: Send + Sync;

@@ -962,8 +962,9 @@ impl RunSpec {
     }
 
     /// Resolves a run of an articulated robot's links, with `model` as the learned
-    /// potentials (else read from [`RunSpec::potentials`], learnt and cached there when
-    /// absent).
+    /// potentials (it must be of the run's [`RunSpec::point`]; else read from
+    /// [`RunSpec::potentials_path`], learnt and cached there when absent or of another
+    /// point).
     pub fn open_articulated(
         &self,
         model: Option<PairwiseModel>,

@@ -679,6 +679,26 @@ mod tests {
     }
 
     #[test]
+    fn a_plan_carries_the_articulated_point_to_every_job() {
+        let spec = SweepSpec {
+            sequences: vec!["builtin:lumber/pole/turning".into()],
+            trackers: vec!["dnbp".into(), "wager".into()],
+            seeds: 2,
+            point: LinkPoint::Joint,
+            ..SweepSpec::default()
+        };
+        let plan = spec.plan().expect("plans");
+        assert_eq!(plan.jobs.len(), 4);
+        for job in &plan.jobs {
+            assert_eq!(job.run.point, LinkPoint::Joint);
+            assert_eq!(
+                job.run.potentials_path(),
+                PathBuf::from(RunSpec::DEFAULT_JOINT_POTENTIALS)
+            );
+        }
+    }
+
+    #[test]
     fn a_plan_numbers_every_combination_once() {
         let spec = SweepSpec {
             sequences: vec!["builtin:bench-00".into(), "builtin:bench-05".into()],
