@@ -6,7 +6,9 @@
 //!
 //! [`LumberScenario`] generates LUMBER-like sequences of the built-in humanoid: five
 //! motion types behind the ten setups of Table 4.1, with Azure Kinect intrinsics and the
-//! depth noise model, labelled for all 29 links (`builtin:lumber/<setup>/<motion>`).
+//! depth noise model, labelled for all 29 links (`builtin:lumber/<setup>/<motion>`). The
+//! same scenarios generate sequences of any URDF robot, its joints moving within their
+//! limits.
 
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
@@ -237,6 +239,26 @@ impl LumberSequence {
             })
             .collect();
         stems.sort();
+        // A sequence of another robot labels none of this one's links: say so now, not
+        // as a missing truth at every frame.
+        if let Some(first) = stems.first() {
+            let path = dir.join("pose").join(format!("{first}.json"));
+            let text = std::fs::read_to_string(&path).map_err(|e| io(&path, e))?;
+            let p: PoseFile =
+                serde_json::from_str(&text).map_err(|e| meta(&path, e.to_string()))?;
+            if !p.links.is_empty() && robot.links.iter().all(|l| !p.links.contains_key(&l.name)) {
+                let theirs: Vec<&str> = p.links.keys().map(String::as_str).take(4).collect();
+                return Err(meta(
+                    &path,
+                    format!(
+                        "labels the links {}… and none of robot `{}`'s ({} links): a sequence of another robot (give its URDF with --robot)",
+                        theirs.join(", "),
+                        robot.name,
+                        robot.links.len()
+                    ),
+                ));
+            }
+        }
         let links = link_objects(robot);
         Ok(Self {
             name: dir
@@ -454,7 +476,12 @@ impl LumberScenario {
         )
     }
 
-    /// The humanoid's base pose (camera from torso) and joint vector at time `t_s`.
+    /// The robot's base pose (camera from its root link: the humanoid's torso) and joint
+    /// vector at time `t_s`. The humanoid (any robot with its [`CHOREOGRAPHED_JOINTS`])
+    /// walks, turns, moves its arms or lies down as the motion says; another robot's
+    /// base moves the same way (still for `torso-arms`), with its middle where the
+    /// humanoid's torso is, and every joint swings within its limits (widest for
+    /// `torso-arms`).
     pub fn state_at(&self, robot: &Robot, t_s: f32) -> (Pose, Vec<f32>) {
         let duration = (self.frames as f32 / self.fps as f32).max(1e-3);
         let u = (t_s / duration).clamp(0.0, 1.0);
@@ -476,6 +503,9 @@ impl LumberScenario {
                 q[k] = v;
             }
         };
+        // The built-in humanoid (and Digit, whose joints it names) follows the
+        // choreography below; any other robot moves every joint within its limits.
+        let choreographed = CHOREOGRAPHED_JOINTS.iter().all(|j| names.contains(j));
         let mut walk = |amp: f32| {
             set("left-hip-pitch", -amp * gait);
             set("right-hip-pitch", amp * gait);
@@ -520,7 +550,21 @@ impl LumberScenario {
             }
         }
         let turn = Quat::from_rotation_z(yaw) * Quat::from_rotation_y(pitch);
-        (Pose::new((facing * turn).normalize(), position), q)
+        let rotation = (facing * turn).normalize();
+        if choreographed {
+            return (Pose::new(rotation, position), q);
+        }
+        let amplitude = match self.motion.as_str() {
+            "torso-arms" => 1.0,
+            "lying-down" => 0.3,
+            _ => 0.5,
+        };
+        let q = within_limits(robot, u, amplitude);
+        // The robot's middle (of its links' centres at zero motion) where the humanoid's
+        // torso is, so that a robot of another shape stands in the same place among the
+        // occluders.
+        let middle = zero_pose_middle(robot);
+        (Pose::new(rotation, position - rotation * middle), q)
     }
 
     /// The occluders of the setup, in the camera frame.
@@ -599,6 +643,77 @@ impl LumberScenario {
             )],
             _ => Vec::new(),
         }
+    }
+}
+
+/// The joints the humanoid's choreography moves ([`LumberScenario::state_at`]): a robot
+/// with all of them is moved as the humanoid is.
+pub const CHOREOGRAPHED_JOINTS: [&str; 12] = [
+    "left-hip-pitch",
+    "right-hip-pitch",
+    "left-knee",
+    "right-knee",
+    "left-shoulder-pitch",
+    "right-shoulder-pitch",
+    "left-shoulder-roll",
+    "right-shoulder-roll",
+    "left-elbow",
+    "right-elbow",
+    "left-hip-yaw",
+    "right-hip-yaw",
+];
+
+/// The largest swing of a joint about the middle of its range in a generated motion:
+/// radians for a revolute joint, metres for a prismatic one (so that a link moves about as
+/// far per frame as the humanoid's arms do).
+const MAX_SWING: (f32, f32) = (0.6, 0.1);
+
+/// The joint vector of a robot without the humanoid's joints at `u` (0 to 1, over the
+/// sequence): each movable joint swings about the middle of its range by `amplitude` of
+/// its half-range, at most [`MAX_SWING`], so always within its limits. The swings differ
+/// per joint (one or two cycles per sequence, phases spread by the golden angle) so that
+/// the links do not move in lockstep. A joint without limits (continuous, or lower ≥
+/// upper) swings about zero.
+fn within_limits(robot: &Robot, u: f32, amplitude: f32) -> Vec<f32> {
+    let tau = std::f32::consts::TAU;
+    robot
+        .movable_joints()
+        .iter()
+        .enumerate()
+        .map(|(k, j)| {
+            let cap = match j.kind {
+                crate::robot::JointKind::Prismatic { .. } => MAX_SWING.1,
+                _ => MAX_SWING.0,
+            };
+            let (middle, half) = if j.upper > j.lower {
+                (0.5 * (j.lower + j.upper), 0.5 * (j.upper - j.lower))
+            } else {
+                (0.0, f32::INFINITY)
+            };
+            let swing = (amplitude * half).min(cap);
+            let cycles = 1.0 + (k % 2) as f32;
+            let phase = 2.399_963 * k as f32;
+            middle + swing * (tau * cycles * u + phase).sin()
+        })
+        .collect()
+}
+
+/// The middle of a robot's links' centres at zero motion, in its root frame.
+fn zero_pose_middle(robot: &Robot) -> Vec3 {
+    let zero = vec![0.0; robot.dof()];
+    let Ok(poses) = robot.forward_kinematics(&Pose::IDENTITY, &zero) else {
+        return Vec3::ZERO;
+    };
+    let centres = robot.link_centres(&poses);
+    let (lo, hi) = centres
+        .iter()
+        .fold((Vec3::INFINITY, Vec3::NEG_INFINITY), |(lo, hi), &c| {
+            (lo.min(c), hi.max(c))
+        });
+    if lo.is_finite() && hi.is_finite() {
+        0.5 * (lo + hi)
+    } else {
+        Vec3::ZERO
     }
 }
 

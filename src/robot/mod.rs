@@ -360,6 +360,11 @@ impl Robot {
             .collect()
     }
 
+    /// The movable joints, in the order of a joint vector (their limits bound a motion).
+    pub fn movable_joints(&self) -> Vec<&Joint> {
+        self.movable.iter().map(|&k| &self.joints[k]).collect()
+    }
+
     /// The number of movable joints.
     pub fn dof(&self) -> usize {
         self.movable.len()
