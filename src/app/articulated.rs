@@ -80,7 +80,7 @@ impl BpApp {
         let model = match model {
             Some(m) => m,
             None => {
-                let robot = crate::robot::humanoid().map_err(|e| e.to_string())?;
+                let robot = spec.load_robot().map_err(open)?;
                 spec.potentials_model(&robot).map_err(open)?.0
             }
         };

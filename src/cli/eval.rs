@@ -67,9 +67,13 @@ pub(crate) struct SweepFlags {
     /// `centre` or `joint` (as for `run --point`).
     #[arg(long, default_value = "centre")]
     point: beliefscope::robot::LinkPoint,
+    /// The articulated robot, a URDF file (as for `run --robot`; default the built-in
+    /// humanoid).
+    #[arg(long, value_name = "FILE.urdf")]
+    robot: Option<PathBuf>,
     /// Read the sweep from a TOML spec (the same names as these flags, `modes` a list)
     /// instead of the flags.
-    #[arg(long, value_name = "FILE.toml", conflicts_with_all = ["sequences", "object", "models", "config", "evidence", "crop_px", "frames", "potentials", "point"])]
+    #[arg(long, value_name = "FILE.toml", conflicts_with_all = ["sequences", "object", "models", "config", "evidence", "crop_px", "frames", "potentials", "point", "robot"])]
     spec: Option<PathBuf>,
 }
 
@@ -129,6 +133,7 @@ impl SweepFlags {
             models: self.models.clone(),
             potentials: self.potentials.clone(),
             point: self.point,
+            robot: self.robot.clone(),
         })
     }
 }

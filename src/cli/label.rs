@@ -46,8 +46,8 @@ pub(crate) struct LabelArgs {
     /// Keyframes to keep although an automatic check failed.
     #[arg(long, value_delimiter = ',')]
     accept: Vec<usize>,
-    /// The robot's URDF (default: the built-in humanoid).
-    #[arg(long)]
+    /// The robot's URDF (default: the built-in humanoid), as for `run --robot`.
+    #[arg(long = "robot", visible_alias = "urdf", value_name = "FILE.urdf")]
     urdf: Option<PathBuf>,
     /// Plot each pipeline's per-frame label error against `truth.csv` into this PNG.
     #[arg(long)]

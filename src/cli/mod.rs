@@ -154,11 +154,17 @@ pub(crate) struct SpecArgs {
     /// frame's origin, where chapter 5 measures).
     #[arg(long, default_value = "centre")]
     point: LinkPoint,
+    /// The articulated robot, a URDF file (meshes found beside it; default the built-in
+    /// humanoid): the built-in `builtin:lumber/…` sequences are generated with it, its
+    /// potentials learnt from `builtin:lumber-train` generated with it (cached by default
+    /// in `potentials/<FILE>-lumber-train.json`), and its links tracked.
+    #[arg(long, value_name = "FILE.urdf")]
+    robot: Option<PathBuf>,
     /// Read the whole run from a TOML spec (as `run --write-spec` writes it, and a sweep's
     /// jobs hold it) instead of the flags above.
     #[arg(long, value_name = "FILE.toml", conflicts_with_all = [
         "sequence", "object", "models", "evidence", "crop_px", "tracker", "config",
-        "particles", "resampling", "frames", "potentials", "point",
+        "particles", "resampling", "frames", "potentials", "point", "robot",
     ])]
     spec: Option<PathBuf>,
 }
@@ -242,6 +248,7 @@ impl SpecArgs {
             frames: self.frames,
             potentials: self.potentials.clone(),
             point: self.point,
+            robot: self.robot.clone(),
         })
     }
 }

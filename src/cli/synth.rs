@@ -17,13 +17,14 @@ pub(crate) struct SynthArgs {
     #[arg(long)]
     list: bool,
     /// The sequence to write (a name from --list; or `lumber/<setup>/<motion>`,
-    /// `lumber-train`, `lumber-test` for humanoid sequences in the LUMBER layout).
+    /// `lumber-train`, `lumber-test` for sequences of the humanoid, or of --robot, in the
+    /// LUMBER layout).
     name: Option<String>,
     /// Write it here: `OUT/models/` and `OUT/test/000000/` (BOP) or `OUT/data/0000/`
     /// (YCB-Video).
     #[arg(long)]
     out: Option<PathBuf>,
-    /// The layout to write: `bop` or `ycb`; for the humanoid's sequences `lumber` (labelled)
+    /// The layout to write: `bop` or `ycb`; for the robot's sequences `lumber` (labelled)
     /// or `recorded` (as recorded before labelling: joints by name, a simulated drifting
     /// EKF in `ekf.csv`, simulated clicks in `pairs.json` and the truth in `truth.csv`).
     #[arg(long, default_value = "bop")]
@@ -38,21 +39,17 @@ pub(crate) struct SynthArgs {
     /// and clicks (default: the built-in sequence's noise seed and the EKF's default).
     #[arg(long)]
     seed: Option<u64>,
+    /// The robot of the LUMBER-like sequences, a URDF file (default: the built-in
+    /// humanoid); its joints move within their limits.
+    #[arg(long, value_name = "FILE.urdf")]
+    robot: Option<PathBuf>,
 }
 
 /// `beliefscope synth`.
 pub(crate) fn synth(args: &SynthArgs, out: &mut impl Write) -> Result<()> {
     match (args.list, &args.name, &args.out) {
         (true, _, _) => list_synth(out),
-        (false, Some(name), Some(dir)) => write_synth(
-            name,
-            dir,
-            args.frames,
-            &args.format,
-            args.mesh.as_deref(),
-            args.seed,
-            out,
-        ),
+        (false, Some(name), Some(dir)) => write_synth(name, dir, args, out),
         _ => bail!(
             "nothing to do: `beliefscope synth --list` lists the built-in sequences, `beliefscope synth NAME --out DIR` writes one in the BOP layout, and `beliefscope run --sequence builtin:NAME` runs one"
         ),
@@ -87,18 +84,27 @@ fn list_synth(out: &mut impl Write) -> Result<()> {
 }
 
 /// Writes a built-in sequence in the BOP or the YCB-Video layout.
-fn write_synth(
-    name: &str,
-    dir: &Path,
-    frames: Option<usize>,
-    format: &str,
-    mesh: Option<&Path>,
-    seed: Option<u64>,
-    out: &mut impl Write,
-) -> Result<()> {
+fn write_synth(name: &str, dir: &Path, args: &SynthArgs, out: &mut impl Write) -> Result<()> {
+    let (frames, format, mesh, seed) = (
+        args.frames,
+        args.format.as_str(),
+        args.mesh.as_deref(),
+        args.seed,
+    );
+    let robot = args.robot.as_deref();
     if name.starts_with("lumber") {
         let recorded = (format == "recorded").then_some(seed);
-        return write_lumber(name, dir, frames, recorded, out);
+        let robot = match robot {
+            Some(path) => beliefscope::robot::Robot::from_urdf_file(path)?,
+            None => beliefscope::robot::humanoid()?,
+        };
+        return write_lumber(name, dir, frames, recorded, &robot, out);
+    }
+    if let Some(path) = robot {
+        bail!(
+            "--robot {} applies to the LUMBER-like sequences (lumber/<setup>/<motion>, lumber-train, lumber-test), not `{name}`",
+            path.display()
+        );
     }
     let mut scenario = SynthScenario::named(name).with_context(|| {
         format!("unknown built-in sequence `{name}`; `beliefscope synth --list` lists them")
@@ -158,20 +164,21 @@ fn write_synth(
     Ok(())
 }
 
-/// Writes built-in humanoid sequences in the LUMBER layout: one (`lumber/<setup>/<motion>`)
-/// or a split (`lumber-train`, `lumber-test`), as `DIR/<setup>/<motion>/`.
+/// Writes built-in sequences of `robot` in the LUMBER layout: one
+/// (`lumber/<setup>/<motion>`) or a split (`lumber-train`, `lumber-test`), as
+/// `DIR/<setup>/<motion>/`.
 fn write_lumber(
     name: &str,
     dir: &Path,
     frames: Option<usize>,
     recorded: Option<Option<u64>>,
+    robot: &beliefscope::robot::Robot,
     out: &mut impl Write,
 ) -> Result<()> {
     use beliefscope::dataset::lumber::{
         LumberScenario, LumberSynthSequence, write_lumber_sequence,
     };
     let names = LumberScenario::split(name).unwrap_or_else(|| vec![name.to_string()]);
-    let robot = beliefscope::robot::humanoid()?;
     for n in &names {
         let scenario = LumberScenario::named(n).with_context(|| {
             format!("unknown LUMBER sequence `{n}`: expected lumber/<setup>/<motion>, lumber-train or lumber-test")

@@ -453,6 +453,10 @@ pub struct RunSpec {
     /// The point of each link the articulated trackers track and are measured at: its
     /// centre or its joint location.
     pub point: LinkPoint,
+    /// The articulated robot, a URDF file (default: the built-in humanoid). The built-in
+    /// LUMBER-like sequences are generated with it, its potentials learnt from
+    /// `builtin:lumber-train` generated with it, and its links tracked.
+    pub robot: Option<PathBuf>,
 }
 
 impl Default for RunSpec {
@@ -475,6 +479,7 @@ impl Default for RunSpec {
             frames: None,
             potentials: None,
             point: LinkPoint::default(),
+            robot: None,
         }
     }
 }
@@ -565,14 +570,36 @@ impl RunSpec {
     pub const DEFAULT_JOINT_POTENTIALS: &'static str = "potentials/lumber-train-joint.json";
 
     /// Where this run's potentials are read or cached: [`RunSpec::potentials`], else the
-    /// default of its [`RunSpec::point`].
+    /// default of its [`RunSpec::point`]; for a [`RunSpec::robot`] file `R.urdf`, the
+    /// same file names prefixed `R-` (`potentials/R-lumber-train.json`), so that robots
+    /// do not overwrite each other's caches.
     pub fn potentials_path(&self) -> PathBuf {
         self.potentials.clone().unwrap_or_else(|| {
-            PathBuf::from(match self.point {
+            let default = Path::new(match self.point {
                 LinkPoint::Centre => Self::DEFAULT_POTENTIALS,
                 LinkPoint::Joint => Self::DEFAULT_JOINT_POTENTIALS,
-            })
+            });
+            match self.robot.as_deref().and_then(Path::file_stem) {
+                Some(stem) => {
+                    let name = default.file_name().unwrap_or_default();
+                    let mut prefixed = stem.to_os_string();
+                    prefixed.push("-");
+                    prefixed.push(name);
+                    default.with_file_name(prefixed)
+                }
+                None => default.to_path_buf(),
+            }
         })
+    }
+
+    /// The articulated robot: [`RunSpec::robot`]'s URDF, or the built-in humanoid.
+    pub fn load_robot(&self) -> Result<Robot, SpecError> {
+        match &self.robot {
+            Some(path) => {
+                Robot::from_urdf_file(path).map_err(|e| invalid(format!("the robot: {e}")))
+            }
+            None => humanoid().map_err(|e| invalid(format!("the built-in humanoid: {e}"))),
+        }
     }
 
     /// The debugger's built-in default: CH-PF, SRL and AugMCL (N = 200) on the occluded
@@ -662,6 +689,13 @@ impl RunSpec {
             return Err(invalid(format!(
                 "`{}` tracks articulated robots (builtin:lumber/…, LUMBER folders), not {}",
                 t.name(),
+                self.sequence
+            )));
+        }
+        if let Some(path) = &self.robot {
+            return Err(invalid(format!(
+                "--robot {} applies to articulated sequences (builtin:lumber/…, LUMBER folders), not {}",
+                path.display(),
                 self.sequence
             )));
         }
@@ -951,8 +985,12 @@ impl RunSpec {
             .map_err(|e| SpecError::Potentials(e.to_string()))?;
         let note = learnt.then(|| {
             format!(
-                "learnt the pairwise potentials of the links' {}s from builtin:lumber-train ({} frames; the links' shape cues from every {}th, rendered) and cached them in {}",
+                "learnt the pairwise potentials of the links' {}s from builtin:lumber-train{} ({} frames; the links' shape cues from every {}th, rendered) and cached them in {}",
                 self.point.noun(),
+                match &self.robot {
+                    Some(_) => format!(" generated with {} ({} links)", robot.name, robot.links.len()),
+                    None => String::new(),
+                },
                 model.frames,
                 PairwiseModel::SHAPE_STRIDE,
                 path.display()
@@ -987,7 +1025,7 @@ impl RunSpec {
                 "the articulated trackers track every link: --detector and --object do not apply",
             ));
         }
-        let robot = humanoid().map_err(|e| invalid(format!("the built-in humanoid: {e}")))?;
+        let robot = self.load_robot()?;
         let mut notes = Vec::new();
         let model = match model {
             Some(m) if m.point != self.point => {
@@ -1038,7 +1076,7 @@ impl RunSpec {
 }
 
 /// Opens an articulated sequence: a built-in one, or a folder in the LUMBER layout (Azure
-/// Kinect intrinsics scaled to its images, 15 Hz, the built-in humanoid's links).
+/// Kinect intrinsics scaled to its images, 15 Hz, the links of `robot`).
 fn open_lumber(spec: &str, robot: &Robot) -> Result<Box<dyn Sequence>, SpecError> {
     if let Some(name) = spec.strip_prefix("builtin:") {
         let scenario = LumberScenario::named(name).ok_or_else(|| {

@@ -137,6 +137,9 @@ pub struct SweepSpec {
     pub potentials: Option<PathBuf>,
     /// The point of each link the articulated trackers track (as for `run --point`).
     pub point: LinkPoint,
+    /// The articulated robot's URDF (as for `run --robot`; default the built-in
+    /// humanoid); its articulated jobs only.
+    pub robot: Option<PathBuf>,
 }
 
 impl Default for SweepSpec {
@@ -160,6 +163,7 @@ impl Default for SweepSpec {
             models: None,
             potentials: None,
             point: LinkPoint::default(),
+            robot: None,
         }
     }
 }
@@ -279,6 +283,10 @@ impl SweepSpec {
                 frames: self.frames,
                 potentials: self.potentials.clone(),
                 point: self.point,
+                robot: self
+                    .robot
+                    .clone()
+                    .filter(|_| articulated_sequence(sequence)),
                 ..RunSpec::default()
             };
             if articulated_sequence(sequence) {
@@ -627,8 +635,10 @@ pub fn prepare_shared(plan: &Plan, ids: &[usize]) -> Result<Vec<String>, SweepEr
         if seen.contains(&path) {
             continue;
         }
-        let robot = crate::robot::humanoid()
-            .map_err(|e| SweepError::Spec(format!("the built-in humanoid: {e}")))?;
+        let robot = job
+            .run
+            .load_robot()
+            .map_err(|e| SweepError::Spec(e.to_string()))?;
         let (_, note) = job
             .run
             .potentials_model(&robot)
