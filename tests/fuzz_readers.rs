@@ -1774,8 +1774,10 @@ fn lumber_odd_poses() -> impl Strategy<Value = (Bytes, bool)> {
             .iter()
             .enumerate()
             .map(|(k, (r, t, _))| {
+                // The first is the humanoid's torso, so that the folder is of its robot.
+                let name = if k == 0 { "torso".to_string() } else { format!("link{k}") };
                 format!(
-                    r#""link{k}": [[{:?}, {:?}, {:?}, {:?}], [{:?}, {:?}, {:?}, {:?}], [{:?}, {:?}, {:?}, {:?}], [0, 0, 0, 1]]"#,
+                    r#""{name}": [[{:?}, {:?}, {:?}, {:?}], [{:?}, {:?}, {:?}, {:?}], [{:?}, {:?}, {:?}, {:?}], [0, 0, 0, 1]]"#,
                     r[0], r[1], r[2], t[0], r[3], r[4], r[5], t[1], r[6], r[7], r[8], t[2]
                 )
             })

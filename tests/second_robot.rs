@@ -97,6 +97,71 @@ fn generated_motions_keep_every_joint_within_its_limits_and_move_it() {
 }
 
 #[test]
+fn the_humanoid_keeps_its_choreography() {
+    // The lateral walk of the built-in humanoid, computed here from the motion's
+    // definition: the torso crosses from x = −0.9 to 0.9 m at 2.8 m, the hips swing ±0.3
+    // rad at 1.2 Hz, every joint the walk does not name stays at zero.
+    let robot = beliefscope::robot::humanoid().unwrap();
+    let scenario = LumberScenario::named("lumber/unoccluded/lateral-walk").unwrap();
+    let names = robot.joint_names();
+    let at = |name: &str| names.iter().position(|n| *n == name).unwrap();
+    for t in [0.0f32, 0.7, 1.9, 3.3] {
+        let (base, q) = scenario.state_at(&robot, t);
+        let gait = (std::f32::consts::TAU * 1.2 * t).sin();
+        let u = t / 4.0;
+        assert!((base.translation - Vec3::new(-0.9 + 1.8 * u, 0.05, 2.8)).length() < 1e-5);
+        assert!((q[at("left-hip-pitch")] + 0.3 * gait).abs() < 1e-6);
+        assert!((q[at("right-knee")] - 0.3 * (0.5 - 0.5 * gait).max(0.0)).abs() < 1e-6);
+        assert_eq!(q[at("left-hip-roll")], 0.0);
+        assert_eq!(q[at("left-elbow")], 0.0);
+    }
+}
+
+#[test]
+fn a_robot_has_its_own_potentials_cache_and_fingerprint() {
+    use beliefscope::robot::LinkPoint;
+    use beliefscope::run::RunSpec;
+    let spec = RunSpec {
+        robot: Some(ARM.into()),
+        point: LinkPoint::Joint,
+        ..RunSpec::default()
+    };
+    assert_eq!(
+        spec.potentials_path(),
+        Path::new("potentials/arm7-lumber-train-joint.json")
+    );
+    let centres = RunSpec {
+        point: LinkPoint::Centre,
+        ..spec.clone()
+    };
+    assert_eq!(
+        centres.potentials_path(),
+        Path::new("potentials/arm7-lumber-train.json")
+    );
+    assert_eq!(
+        RunSpec::default().potentials_path(),
+        Path::new(RunSpec::DEFAULT_POTENTIALS)
+    );
+    // The same file, the same fingerprint; an edited limit, another.
+    assert_eq!(arm().fingerprint(), arm().fingerprint());
+    let text = std::fs::read_to_string(ARM).unwrap();
+    let edited = text.replace(r#"lower="0.2" upper="2.2""#, r#"lower="0.3" upper="2.2""#);
+    assert_ne!(edited, text);
+    let other =
+        Robot::from_urdf_str(&edited, Path::new("tests/robots"), Path::new("e.urdf")).unwrap();
+    assert_eq!(other.link_names(), arm().link_names());
+    assert_ne!(other.fingerprint(), arm().fingerprint());
+    // Continuous joints have no limits.
+    let wrist = arm()
+        .movable_joints()
+        .into_iter()
+        .find(|j| j.name == "wrist_roll")
+        .cloned();
+    let wrist = wrist.unwrap();
+    assert!(wrist.lower == f32::NEG_INFINITY && wrist.upper == f32::INFINITY);
+}
+
+#[test]
 fn the_generated_arm_stands_in_view_among_the_occluders() {
     let robot = arm();
     let n = robot.links.len() as u16;
@@ -239,6 +304,32 @@ fn the_arm_is_generated_learnt_tracked_and_evaluated() {
             );
         }
     }
+
+    // A cache of the same link names for an edited robot is learnt again.
+    let mut cache: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(&potentials).unwrap()).unwrap();
+    assert_eq!(cache["robot"], arm().fingerprint().as_str());
+    cache["robot"] = "arm7:0000000000000000".into();
+    std::fs::write(&potentials, cache.to_string()).unwrap();
+    let one_frame = [
+        "run",
+        "--sequence",
+        seq_dir.to_str().unwrap(),
+        "--robot",
+        ARM,
+        "--frames",
+        "1",
+        "--particles",
+        "10",
+        "--potentials",
+        pot,
+    ];
+    let (ok, out, err) = beliefscope(&one_frame);
+    assert!(ok, "{err}");
+    assert!(out.contains("learnt the pairwise potentials"), "{out}");
+    let (ok, out, err) = beliefscope(&one_frame);
+    assert!(ok, "{err}");
+    assert!(!out.contains("learnt"), "{out}");
 
     // Without --robot the folder is another robot's, and says so.
     let (ok, _, err) = beliefscope(&[

@@ -256,6 +256,11 @@ pub struct PairwiseModel {
     /// track (a file without it is of the centres, as all were before joints).
     #[serde(default)]
     pub point: LinkPoint,
+    /// The robot it was learnt for ([`Robot::fingerprint`]): a cache of an edited or
+    /// another robot with the same link names is learnt again. A file without it (all
+    /// written before robots other than the humanoid) is taken on its link names alone.
+    #[serde(default)]
+    pub robot: Option<String>,
 }
 
 impl PairwiseModel {
@@ -303,6 +308,7 @@ impl PairwiseModel {
             frames,
             shapes: Vec::new(),
             point,
+            robot: Some(robot.fingerprint()),
         }
     }
 
@@ -463,12 +469,21 @@ impl PairwiseModel {
 
     /// The model of the links' `point` cached at `path`, or learnt from
     /// `builtin:lumber-train` and written there when the file is absent, is for another
-    /// robot or point, or lacks well-formed shape cues (so that runs and evals do not
+    /// robot (other link names or [`Robot::fingerprint`]) or point, or lacks well-formed
+    /// shape cues (so that runs and evals do not
     /// retrain); `true` when it was learnt.
     pub fn cached(path: &Path, robot: &Robot, point: LinkPoint) -> Result<(Self, bool), BpError> {
         if path.exists() {
             let model = Self::load(path)?;
-            if model.links == robot.link_names() && model.point == point && model.shapes_fit() {
+            let same_robot = model
+                .robot
+                .as_deref()
+                .is_none_or(|f| f == robot.fingerprint());
+            if model.links == robot.link_names()
+                && same_robot
+                && model.point == point
+                && model.shapes_fit()
+            {
                 return Ok((model, false));
             }
         }
@@ -1644,6 +1659,7 @@ mod tests {
             frames: 0,
             shapes: Vec::new(),
             point: LinkPoint::Centre,
+            robot: None,
         };
         let mut tracker =
             BpTracker::new("t", &robot, model, BpRule::Wager, BpParams::default(), 3).unwrap();

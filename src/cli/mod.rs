@@ -145,8 +145,10 @@ pub(crate) struct SpecArgs {
     frames: Option<usize>,
     /// The learned pairwise potentials of the articulated trackers (`dnbp`, `wager`):
     /// read from this JSON file, or learnt from `builtin:lumber-train` and written there
-    /// when it is absent or of another --point (default `potentials/lumber-train.json`,
-    /// for joints `potentials/lumber-train-joint.json`).
+    /// when it is absent or of another --point or robot (default
+    /// `potentials/lumber-train.json`, for joints `potentials/lumber-train-joint.json`;
+    /// with --robot R.urdf `potentials/R-lumber-train.json` and
+    /// `potentials/R-lumber-train-joint.json`).
     #[arg(long)]
     potentials: Option<PathBuf>,
     /// The point of each link the articulated trackers track and are measured at:
@@ -157,7 +159,7 @@ pub(crate) struct SpecArgs {
     /// The articulated robot, a URDF file (meshes found beside it; default the built-in
     /// humanoid): the built-in `builtin:lumber/…` sequences are generated with it, its
     /// potentials learnt from `builtin:lumber-train` generated with it (cached by default
-    /// in `potentials/<FILE>-lumber-train.json`), and its links tracked.
+    /// in `potentials/R-lumber-train.json` for `R.urdf`), and its links tracked.
     #[arg(long, value_name = "FILE.urdf")]
     robot: Option<PathBuf>,
     /// Read the whole run from a TOML spec (as `run --write-spec` writes it, and a sweep's

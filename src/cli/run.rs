@@ -417,7 +417,12 @@ fn run_robot(args: &RunArgs, mut run: Run<BpReport>, out: &mut impl Write) -> Re
         observers.push(&mut reports);
     }
     #[cfg(feature = "record")]
-    let mut recorder = open_recorder(args, &recording_name(&spec, "humanoid"), out)?
+    let robot_name = match spec.robot {
+        Some(_) => run.subject().name.clone(),
+        None => "humanoid".to_string(),
+    };
+    #[cfg(feature = "record")]
+    let mut recorder = open_recorder(args, &recording_name(&spec, &robot_name), out)?
         .map(|r| beliefscope::record::RunRecorder::for_robot(r, &run));
     #[cfg(feature = "record")]
     if let Some(r) = recorder.as_mut() {

@@ -76,7 +76,7 @@ fn list_synth(out: &mut impl Write) -> Result<()> {
     }
     writeln!(
         out,
-        "builtin:lumber/<setup>/<motion>  the built-in humanoid (29 links), 60 frames at 15 Hz, 640×360 (Azure Kinect intrinsics halved); setups: {}; motions: {}; splits builtin:lumber-train, builtin:lumber-test",
+        "builtin:lumber/<setup>/<motion>  the built-in humanoid (29 links; --robot FILE.urdf for another), 60 frames at 15 Hz, 640×360 (Azure Kinect intrinsics halved); setups: {}; motions: {}; splits builtin:lumber-train, builtin:lumber-test",
         beliefscope::dataset::lumber::SETUPS.join(", "),
         beliefscope::dataset::lumber::MOTIONS.join(", ")
     )?;

@@ -60,7 +60,8 @@ pub(crate) struct SnapshotArgs {
     /// articulated sequence, the whole articulated view).
     #[arg(long, default_value = "main")]
     panel: String,
-    /// On an articulated sequence: the link selected (default `left_elbow`).
+    /// On an articulated sequence: the link selected (default `left_elbow`, or the first
+    /// link of a robot without one).
     #[arg(long)]
     link: Option<String>,
     /// Width, points.

@@ -1,8 +1,8 @@
-//! Sequences of a humanoid in the LUMBER layout (dissertation ch. 4; METHODS.md):
+//! Sequences of a robot in the LUMBER layout (dissertation ch. 4; METHODS.md):
 //! `rgb/NNN.png`, `depth/NNN.png` (uint16 millimetres), `joints/NNN.json`
-//! (`{"q_all": [30 numbers]}`: base x y z, yaw pitch roll, then 12 joints per side),
-//! `pose/NNN.json` (`{"links": {name: 4×4 row-major}}`) and `seg/NNN.npy` (link instance
-//! ids 1–29, uint8). [`LumberSequence`] reads one; [`write_lumber_sequence`] writes one.
+//! (`{"q_all": [6 + joints numbers]}`: base x y z, yaw pitch roll, then the movable joints;
+//! 30 for the humanoid, 12 joints per side), `pose/NNN.json` (`{"links": {name: 4×4
+//! row-major}}`) and `seg/NNN.npy` (link instance ids 1–N, uint8; 1–29 for the humanoid). [`LumberSequence`] reads one; [`write_lumber_sequence`] writes one.
 //!
 //! [`LumberScenario`] generates LUMBER-like sequences of the built-in humanoid: five
 //! motion types behind the ten setups of Table 4.1, with Azure Kinect intrinsics and the
@@ -240,13 +240,17 @@ impl LumberSequence {
             .collect();
         stems.sort();
         // A sequence of another robot labels none of this one's links: say so now, not
-        // as a missing truth at every frame.
+        // as a missing truth at every frame (a file that cannot be read or parsed is left
+        // to that frame's error).
         if let Some(first) = stems.first() {
             let path = dir.join("pose").join(format!("{first}.json"));
-            let text = std::fs::read_to_string(&path).map_err(|e| io(&path, e))?;
-            let p: PoseFile =
-                serde_json::from_str(&text).map_err(|e| meta(&path, e.to_string()))?;
-            if !p.links.is_empty() && robot.links.iter().all(|l| !p.links.contains_key(&l.name)) {
+            let parsed = std::fs::read_to_string(&path)
+                .ok()
+                .and_then(|text| serde_json::from_str::<PoseFile>(&text).ok());
+            if let Some(p) = parsed
+                && !p.links.is_empty()
+                && robot.links.iter().all(|l| !p.links.contains_key(&l.name))
+            {
                 let theirs: Vec<&str> = p.links.keys().map(String::as_str).take(4).collect();
                 return Err(meta(
                     &path,
@@ -273,7 +277,7 @@ impl LumberSequence {
         })
     }
 
-    /// The joint vector of frame `index` (`q_all`, 30 numbers).
+    /// The joint vector of frame `index` (`q_all`: 6 base numbers, then the joints).
     pub fn joints(&self, index: usize) -> Result<Vec<f64>, DatasetError> {
         let stem = self.stem(index)?;
         let path = self.dir.join("joints").join(format!("{stem}.json"));
@@ -386,12 +390,22 @@ pub fn write_lumber_sequence(
             let mm = super::image::depth_to_units(depth.depth_m(), 1000.0);
             write_u16_png(&dir.join("depth").join(format!("{stem}.png")), w, h, &mm)?;
         }
-        let seg: Vec<u8> = frame
-            .labels
-            .as_ref()
-            .map(|l| l.labels.iter().map(|&v| v.min(255) as u8).collect())
-            .unwrap_or_else(|| vec![0; (w * h) as usize]);
-        write_npy_u8(&dir.join("seg").join(format!("{stem}.npy")), w, h, &seg)?;
+        let seg_path = dir.join("seg").join(format!("{stem}.npy"));
+        let seg: Vec<u8> = match &frame.labels {
+            Some(l) => l
+                .labels
+                .iter()
+                .map(|&v| u8::try_from(v))
+                .collect::<Result<_, _>>()
+                .map_err(|_| {
+                    meta(
+                        &seg_path,
+                        "a link id above 255: the layout's uint8 segmentation holds at most 255 links",
+                    )
+                })?,
+            None => vec![0; (w * h) as usize],
+        };
+        write_npy_u8(&seg_path, w, h, &seg)?;
         let joints = JointsFile { q_all: q };
         let path = dir.join("joints").join(format!("{stem}.json"));
         std::fs::write(
@@ -560,10 +574,10 @@ impl LumberScenario {
             _ => 0.5,
         };
         let q = within_limits(robot, u, amplitude);
-        // The robot's middle (of its links' centres at zero motion) where the humanoid's
+        // The robot's middle (of its links' centres mid-range) where the humanoid's
         // torso is, so that a robot of another shape stands in the same place among the
         // occluders.
-        let middle = zero_pose_middle(robot);
+        let middle = middle_pose_middle(robot);
         (Pose::new(rotation, position - rotation * middle), q)
     }
 
@@ -672,8 +686,8 @@ const MAX_SWING: (f32, f32) = (0.6, 0.1);
 /// sequence): each movable joint swings about the middle of its range by `amplitude` of
 /// its half-range, at most [`MAX_SWING`], so always within its limits. The swings differ
 /// per joint (one or two cycles per sequence, phases spread by the golden angle) so that
-/// the links do not move in lockstep. A joint without limits (continuous, or lower ≥
-/// upper) swings about zero.
+/// the links do not move in lockstep. A joint without limits (continuous) swings about
+/// zero; a locked one (lower = upper) stays at its value.
 fn within_limits(robot: &Robot, u: f32, amplitude: f32) -> Vec<f32> {
     let tau = std::f32::consts::TAU;
     robot
@@ -685,11 +699,7 @@ fn within_limits(robot: &Robot, u: f32, amplitude: f32) -> Vec<f32> {
                 crate::robot::JointKind::Prismatic { .. } => MAX_SWING.1,
                 _ => MAX_SWING.0,
             };
-            let (middle, half) = if j.upper > j.lower {
-                (0.5 * (j.lower + j.upper), 0.5 * (j.upper - j.lower))
-            } else {
-                (0.0, f32::INFINITY)
-            };
+            let (middle, half) = joint_range(j);
             let swing = (amplitude * half).min(cap);
             let cycles = 1.0 + (k % 2) as f32;
             let phase = 2.399_963 * k as f32;
@@ -698,9 +708,25 @@ fn within_limits(robot: &Robot, u: f32, amplitude: f32) -> Vec<f32> {
         .collect()
 }
 
-/// The middle of a robot's links' centres at zero motion, in its root frame.
-fn zero_pose_middle(robot: &Robot) -> Vec3 {
-    let zero = vec![0.0; robot.dof()];
+/// The middle of a joint's range and half its width: a joint without limits
+/// (continuous) about zero with no bound, a locked one (lower = upper) still at its value.
+fn joint_range(j: &crate::robot::Joint) -> (f32, f32) {
+    if j.lower.is_finite() && j.upper.is_finite() {
+        let half = 0.5 * (j.upper - j.lower).max(0.0);
+        (j.lower + half, half)
+    } else {
+        (0.0, f32::INFINITY)
+    }
+}
+
+/// The middle of a robot's links' centres with every joint in the middle of its range
+/// (the pose its motions swing about), in its root frame.
+fn middle_pose_middle(robot: &Robot) -> Vec3 {
+    let zero: Vec<f32> = robot
+        .movable_joints()
+        .iter()
+        .map(|j| joint_range(j).0)
+        .collect();
     let Ok(poses) = robot.forward_kinematics(&Pose::IDENTITY, &zero) else {
         return Vec3::ZERO;
     };

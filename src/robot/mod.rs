@@ -130,9 +130,9 @@ pub struct Joint {
     pub child: usize,
     /// The joint frame in the parent link's frame at zero motion.
     pub parent_from_joint: Pose,
-    /// Lower limit (radians or metres).
+    /// Lower limit (radians or metres; −∞ for a continuous joint).
     pub lower: f32,
-    /// Upper limit.
+    /// Upper limit (+∞ for a continuous joint).
     pub upper: f32,
 }
 
@@ -266,6 +266,7 @@ impl Robot {
                 j.axis.xyz[2] as f32,
             );
             let axis = axis.try_normalize().unwrap_or(Vec3::X);
+            let continuous = matches!(j.joint_type, urdf_rs::JointType::Continuous);
             let kind = match j.joint_type {
                 urdf_rs::JointType::Revolute | urdf_rs::JointType::Continuous => {
                     JointKind::Revolute { axis }
@@ -285,8 +286,15 @@ impl Robot {
                 parent,
                 child,
                 parent_from_joint: urdf_pose(&j.origin),
-                lower: j.limit.lower as f32,
-                upper: j.limit.upper as f32,
+                // A continuous joint has no limits (URDF gives it none).
+                lower: match kind {
+                    JointKind::Revolute { .. } if continuous => f32::NEG_INFINITY,
+                    _ => j.limit.lower as f32,
+                },
+                upper: match kind {
+                    JointKind::Revolute { .. } if continuous => f32::INFINITY,
+                    _ => j.limit.upper as f32,
+                },
             });
         }
         Self::assemble(urdf.name, links, joints).map_err(tree)
@@ -358,6 +366,50 @@ impl Robot {
             .iter()
             .map(|&k| self.joints[k].name.as_str())
             .collect()
+    }
+
+    /// What the robot is, as a short string (`name:hash`): a 64-bit FNV-1a hash of its
+    /// links (names, vertex counts, mesh bounds) and joints (names, kinds, axes, links,
+    /// origins, limits), bit for bit. Two robots with the same fingerprint move and look
+    /// alike to the trackers; an edited URDF gets another one.
+    pub fn fingerprint(&self) -> String {
+        let mut hash: u64 = 0xcbf2_9ce4_8422_2325;
+        let mut eat = |bytes: &[u8]| {
+            for &b in bytes {
+                hash ^= u64::from(b);
+                hash = hash.wrapping_mul(0x0000_0100_0000_01b3);
+            }
+        };
+        let floats = |eat: &mut dyn FnMut(&[u8]), v: &[f32]| {
+            for x in v {
+                eat(&x.to_bits().to_le_bytes());
+            }
+        };
+        for l in &self.links {
+            eat(l.name.as_bytes());
+            eat(&(l.mesh.positions.len() as u64).to_le_bytes());
+            if let Some(b) = l.mesh.bounds() {
+                floats(&mut eat, &b.min.to_array());
+                floats(&mut eat, &b.max.to_array());
+            }
+        }
+        for j in &self.joints {
+            eat(j.name.as_bytes());
+            let (tag, axis) = match j.kind {
+                JointKind::Fixed => (0u8, Vec3::ZERO),
+                JointKind::Revolute { axis } => (1, axis),
+                JointKind::Prismatic { axis } => (2, axis),
+            };
+            eat(&[tag]);
+            floats(&mut eat, &axis.to_array());
+            eat(&(j.parent as u64).to_le_bytes());
+            eat(&(j.child as u64).to_le_bytes());
+            let o = &j.parent_from_joint;
+            floats(&mut eat, &o.rotation.to_array());
+            floats(&mut eat, &o.translation.to_array());
+            floats(&mut eat, &[j.lower, j.upper]);
+        }
+        format!("{}:{hash:016x}", self.name)
     }
 
     /// The movable joints, in the order of a joint vector (their limits bound a motion).

@@ -448,7 +448,8 @@ pub struct RunSpec {
     /// The articulated trackers' learned potentials: read from this file, or learnt
     /// from `builtin:lumber-train` and written there when absent (default
     /// [`RunSpec::DEFAULT_POTENTIALS`], or [`RunSpec::DEFAULT_JOINT_POTENTIALS`] for the
-    /// joint locations).
+    /// joint locations; prefixed by the robot's file stem for a [`RunSpec::robot`]: see
+    /// [`RunSpec::potentials_path`]).
     pub potentials: Option<PathBuf>,
     /// The point of each link the articulated trackers track and are measured at: its
     /// centre or its joint location.
