@@ -100,10 +100,7 @@ fn write_json(path: &Path, value: &impl serde::Serialize) -> Result<()> {
 
 /// `beliefscope label`.
 pub(crate) fn label(args: &LabelArgs, out: &mut impl Write) -> Result<()> {
-    let robot = match &args.urdf {
-        Some(path) => Robot::from_urdf_file(path)?,
-        None => beliefscope::robot::humanoid()?,
-    };
+    let robot = Robot::from_urdf_or_humanoid(args.urdf.as_deref())?;
     let seq = RecordedSequence::open(&args.sequence)?;
     let mut session = read_session(args)?;
     let pipelines = match args.pipeline.as_deref() {

@@ -91,16 +91,12 @@ fn write_synth(name: &str, dir: &Path, args: &SynthArgs, out: &mut impl Write) -
         args.mesh.as_deref(),
         args.seed,
     );
-    let robot = args.robot.as_deref();
     if name.starts_with("lumber") {
         let recorded = (format == "recorded").then_some(seed);
-        let robot = match robot {
-            Some(path) => beliefscope::robot::Robot::from_urdf_file(path)?,
-            None => beliefscope::robot::humanoid()?,
-        };
+        let robot = beliefscope::robot::Robot::from_urdf_or_humanoid(args.robot.as_deref())?;
         return write_lumber(name, dir, frames, recorded, &robot, out);
     }
-    if let Some(path) = robot {
+    if let Some(path) = &args.robot {
         bail!(
             "--robot {} applies to the LUMBER-like sequences (lumber/<setup>/<motion>, lumber-train, lumber-test), not `{name}`",
             path.display()

@@ -577,7 +577,7 @@ impl LumberScenario {
         // The robot's middle (of its links' centres mid-range) where the humanoid's
         // torso is, so that a robot of another shape stands in the same place among the
         // occluders.
-        let middle = middle_pose_middle(robot);
+        let middle = mid_range_middle(robot);
         (Pose::new(rotation, position - rotation * middle), q)
     }
 
@@ -721,13 +721,13 @@ fn joint_range(j: &crate::robot::Joint) -> (f32, f32) {
 
 /// The middle of a robot's links' centres with every joint in the middle of its range
 /// (the pose its motions swing about), in its root frame.
-fn middle_pose_middle(robot: &Robot) -> Vec3 {
-    let zero: Vec<f32> = robot
+fn mid_range_middle(robot: &Robot) -> Vec3 {
+    let mid_range: Vec<f32> = robot
         .movable_joints()
         .iter()
         .map(|j| joint_range(j).0)
         .collect();
-    let Ok(poses) = robot.forward_kinematics(&Pose::IDENTITY, &zero) else {
+    let Ok(poses) = robot.forward_kinematics(&Pose::IDENTITY, &mid_range) else {
         return Vec3::ZERO;
     };
     let centres = robot.link_centres(&poses);

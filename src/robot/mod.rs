@@ -197,6 +197,15 @@ impl Robot {
         Self::from_urdf_str(&text, base, path)
     }
 
+    /// The robot of `urdf` (as [`Robot::from_urdf_file`]), or the built-in [`humanoid`]
+    /// without one: what `--robot` selects.
+    pub fn from_urdf_or_humanoid(urdf: Option<&Path>) -> Result<Self, RobotError> {
+        match urdf {
+            Some(path) => Self::from_urdf_file(path),
+            None => humanoid(),
+        }
+    }
+
     /// Parses URDF text (`source` names it in errors); meshes relative to `mesh_dir`.
     pub fn from_urdf_str(text: &str, mesh_dir: &Path, source: &Path) -> Result<Self, RobotError> {
         let urdf = urdf_rs::read_from_string(text).map_err(|e| RobotError::Urdf {
@@ -266,7 +275,6 @@ impl Robot {
                 j.axis.xyz[2] as f32,
             );
             let axis = axis.try_normalize().unwrap_or(Vec3::X);
-            let continuous = matches!(j.joint_type, urdf_rs::JointType::Continuous);
             let kind = match j.joint_type {
                 urdf_rs::JointType::Revolute | urdf_rs::JointType::Continuous => {
                     JointKind::Revolute { axis }
@@ -280,21 +288,19 @@ impl Robot {
                     )));
                 }
             };
+            // A continuous joint has no limits (URDF gives it none).
+            let (lower, upper) = match j.joint_type {
+                urdf_rs::JointType::Continuous => (f32::NEG_INFINITY, f32::INFINITY),
+                _ => (j.limit.lower as f32, j.limit.upper as f32),
+            };
             joints.push(Joint {
                 name: j.name.clone(),
                 kind,
                 parent,
                 child,
                 parent_from_joint: urdf_pose(&j.origin),
-                // A continuous joint has no limits (URDF gives it none).
-                lower: match kind {
-                    JointKind::Revolute { .. } if continuous => f32::NEG_INFINITY,
-                    _ => j.limit.lower as f32,
-                },
-                upper: match kind {
-                    JointKind::Revolute { .. } if continuous => f32::INFINITY,
-                    _ => j.limit.upper as f32,
-                },
+                lower,
+                upper,
             });
         }
         Self::assemble(urdf.name, links, joints).map_err(tree)

@@ -21,7 +21,7 @@ use crate::filter::{
     RbpfTracker, ResamplingScheme, RotationSource, StepReport,
 };
 use crate::mesh::TriangleMesh;
-use crate::robot::{LinkPoint, Robot, humanoid};
+use crate::robot::{LinkPoint, Robot};
 use crate::session::{Mode, SessionError, evidence_model, learn_colours, open_sequence};
 
 /// Why a spec could not be resolved into a run.
@@ -595,12 +595,8 @@ impl RunSpec {
 
     /// The articulated robot: [`RunSpec::robot`]'s URDF, or the built-in humanoid.
     pub fn load_robot(&self) -> Result<Robot, SpecError> {
-        match &self.robot {
-            Some(path) => {
-                Robot::from_urdf_file(path).map_err(|e| invalid(format!("the robot: {e}")))
-            }
-            None => humanoid().map_err(|e| invalid(format!("the built-in humanoid: {e}"))),
-        }
+        Robot::from_urdf_or_humanoid(self.robot.as_deref())
+            .map_err(|e| invalid(format!("the robot: {e}")))
     }
 
     /// The debugger's built-in default: CH-PF, SRL and AugMCL (N = 200) on the occluded
