@@ -193,7 +193,8 @@ fn every_name_builds_and_the_benchmark_set_has_twenty_sequences() {
     assert!(names.iter().filter(|n| n.starts_with("bench-")).count() >= 20);
     for name in &names {
         let s = sequence(name);
-        assert_eq!(s.len(), 60);
+        let frames = if name == "long-pole" { 2000 } else { 60 };
+        assert_eq!(s.len(), frames, "{name}");
         assert!(!s.objects().is_empty());
     }
     assert!(SynthScenario::named("bench-20").is_none());
@@ -251,4 +252,31 @@ fn an_object_can_come_from_a_mesh_file() {
     let e = SynthSequence::new(broken).unwrap_err().to_string();
     assert!(e.contains("missing.obj"), "{e}");
     let _ = std::fs::remove_dir_all(&dir);
+}
+
+#[test]
+fn long_pole_is_can_pole_for_two_thousand_frames_with_the_can_in_view() {
+    let (short, long) = (sequence("can-pole"), sequence("long-pole"));
+    assert_eq!(long.len(), 2000);
+    // The same scene: its first frames are can-pole's.
+    let (a, b) = (short.frame(30).unwrap(), long.frame(30).unwrap());
+    assert_eq!(a.depth, b.depth);
+    assert_eq!(a.ground_truth("can"), b.ground_truth("can"));
+    // Every motion in it is periodic: the can is still in view, and seen, at the end.
+    let first = long.frame(0).unwrap();
+    for index in [1000, 1999] {
+        let f = long.frame(index).unwrap();
+        let labels = &f.labels.as_ref().unwrap().labels;
+        let seen = labels.iter().filter(|&&l| l == 1).count();
+        assert!(seen > 500, "frame {index}: {seen} can pixels");
+        let (t0, t) = (
+            first.ground_truth("can").unwrap().translation,
+            f.ground_truth("can").unwrap().translation,
+        );
+        assert!(
+            t0.distance(t) < 0.05,
+            "frame {index}: the can drifted to {t}"
+        );
+    }
+    assert!(long.frame(2000).is_err());
 }

@@ -10,6 +10,8 @@
 //!   as plausible as the truth), the post sliding off to the side over the first second;
 //! - `box-shelf`, `can-pole`, `bowl-open`: a box behind a shelf, a can with a pole
 //!   passing in front, an unoccluded bowl;
+//! - `long-pole`: `can-pole` for 2,000 frames (67 s; every motion in it is periodic, so
+//!   the can stays in view): the debugger's long-sequence case;
 //! - `cloth-bowl`: a bowl behind a waving cloth-like sheet; `thrown-bag`: a mug with a bag
 //!   thrown across in front of it; `mug-and-can`: two tracked objects, the can passing in
 //!   front of the mug;
@@ -171,6 +173,9 @@ pub struct SynthScenario {
     pub seed: u64,
 }
 
+/// The length of `builtin:long-pole`, frames.
+pub const LONG_FRAMES: usize = 2000;
+
 /// The camera of the synthetic scenarios: YCB-Video's intrinsics at 640×480.
 pub const SYNTH_CAMERA: PinholeCamera = PinholeCamera::YCB_VIDEO;
 
@@ -191,11 +196,12 @@ fn object(name: &str, trajectory: Trajectory, color: [u8; 3]) -> SynthObject {
 
 impl SynthScenario {
     /// The named scenarios.
-    pub const NAMES: [&'static str; 8] = [
+    pub const NAMES: [&'static str; 9] = [
         "occluded-mug",
         "banana-flip",
         "box-shelf",
         "can-pole",
+        "long-pole",
         "bowl-open",
         "cloth-bowl",
         "thrown-bag",
@@ -311,6 +317,11 @@ impl SynthScenario {
                     },
                 }],
             )),
+            "long-pole" => Self::named("can-pole").map(|s| SynthScenario {
+                name: name.into(),
+                frames: LONG_FRAMES,
+                ..s
+            }),
             "cloth-bowl" => Some(base(
                 name,
                 vec![turning("bowl", 0.8, 0.2, [90, 170, 90])],
