@@ -311,6 +311,12 @@ impl App {
         self.request_current();
     }
 
+    /// True when the current frame's image is in hand: the next UI frame draws it (until
+    /// then the image panel says it is loading).
+    pub fn frame_loaded(&self) -> bool {
+        self.frames.contains_key(&self.current)
+    }
+
     /// One frame forward.
     pub fn step_forward(&mut self) {
         self.go_to(self.current + 1);

@@ -673,6 +673,186 @@ fn app_figure(seconds: f64) -> Result<Option<AppFigure>> {
     }))
 }
 
+/// The debugger on a long sequence: memory once every frame is tracked, and scrubs.
+#[derive(Serialize)]
+struct LongFigure {
+    sequence: String,
+    frames: usize,
+    trackers: Vec<String>,
+    particles: usize,
+    /// Wall time to track every frame with every tracker, seconds.
+    tracking_s: f64,
+    /// Resident memory of the process before the debugger opened, MB.
+    rss_before_mb: f64,
+    /// Resident memory once every frame is tracked, MB.
+    rss_mb: f64,
+    /// The process's peak resident memory (the kernel's high-water mark), MB.
+    peak_rss_mb: f64,
+    /// Scrubs measured: jumps to frames spread over the tracked range.
+    scrubs: usize,
+    /// From the jump to the end of the first UI frame that draws the frame's image:
+    /// median, 99th percentile and slowest, milliseconds.
+    scrub_ms_median: f64,
+    scrub_ms_p99: f64,
+    scrub_ms_max: f64,
+    /// The same jumps again with the UI drawn at 60 Hz, as a window draws: UI frames after
+    /// the one the jump is made in until the image is drawn (0: in that frame; 1: the
+    /// next), the most over the jumps.
+    scrub_ui_frames_late_max: usize,
+    /// One UI frame's time while scrubbing (median), milliseconds.
+    ui_frame_ms_median: f64,
+}
+
+/// A line of `/proc/self/status` in kB (`VmRSS`, `VmHWM`) as MB; `None` off Linux.
+#[cfg(feature = "app")]
+fn proc_status_mb(key: &str) -> Option<f64> {
+    let status = std::fs::read_to_string("/proc/self/status").ok()?;
+    let line = status.lines().find(|l| l.starts_with(key))?;
+    let kb: f64 = line
+        .trim_start_matches(key)
+        .trim_start_matches(':')
+        .trim()
+        .trim_end_matches("kB")
+        .trim()
+        .parse()
+        .ok()?;
+    Some(kb / 1e3)
+}
+
+#[cfg(not(feature = "app"))]
+fn long_figure(_frames: Option<usize>) -> Result<LongFigure> {
+    anyhow::bail!("--long-sequence measures the debugger: this build has no `app` feature")
+}
+
+/// CH-PF, SRL and AugMCL at N = 200 (the debugger's default trackers) over
+/// `builtin:long-pole`, in the debugger itself (egui_kittest's harness, no GPU): every
+/// frame tracked on its worker, then 40 jumps to frames spread over the sequence, each
+/// timed until a UI frame has drawn the frame's image.
+#[cfg(feature = "app")]
+fn long_figure(frames: Option<usize>) -> Result<LongFigure> {
+    use beliefscope::app::{App, Panel};
+    let rss_before_mb = proc_status_mb("VmRSS").unwrap_or(0.0);
+    let spec = RunSpec {
+        sequence: "builtin:long-pole".into(),
+        frames,
+        ..RunSpec::debugger_default()
+    };
+    let mut app = App::new(&spec, || {})?;
+    let len = app.len();
+    anyhow::ensure!(len > 0, "{} has no frames", spec.sequence);
+    let trackers = app.tracker_names().to_vec();
+    let started = Instant::now();
+    app.go_to(len - 1);
+    app.wait_idle();
+    let tracking_s = started.elapsed().as_secs_f64();
+    if let Some(e) = app.messages().first() {
+        anyhow::bail!("tracking {}: {e}", spec.sequence);
+    }
+    let mut harness = egui_kittest::Harness::builder()
+        .with_size(egui::vec2(1400.0, 900.0))
+        .build_ui_state(|ui, app: &mut App| Panel::Main.show(app, ui), app);
+    for _ in 0..5 {
+        harness.step();
+    }
+    let rss_mb = proc_status_mb("VmRSS").unwrap_or(0.0);
+    // Jumps spread over the sequence in a scrambled order (a stride coprime to 40), so
+    // that no jump lands next to the one before: first with UI frames drawn back to back
+    // (the latency), then paced at 60 Hz (how many UI frames it is late by).
+    let scrubs = 40usize;
+    let target = |i: usize| ((i * 17) % scrubs) * (len - 1) / (scrubs - 1).max(1);
+    let ui_frame = std::time::Duration::from_secs_f64(1.0 / 60.0);
+    let mut scrub_ms = Vec::new();
+    let mut ui_ms = Vec::new();
+    let mut most_late = 0;
+    for paced in [false, true] {
+        for i in 0..scrubs {
+            let t = Instant::now();
+            // The jump is made in UI frame 0 (as a click would be), which is drawn.
+            harness.state_mut().go_to(target(i));
+            let mut late = 0;
+            loop {
+                let f = Instant::now();
+                harness.step();
+                ui_ms.push(f.elapsed().as_secs_f64() * 1e3);
+                if harness.state().frame_loaded() || t.elapsed().as_secs_f64() > 10.0 {
+                    break;
+                }
+                late += 1;
+                if paced {
+                    std::thread::sleep(ui_frame.saturating_sub(f.elapsed()));
+                }
+            }
+            anyhow::ensure!(
+                harness.state().frame_loaded(),
+                "frame {} was not shown within 10 s",
+                target(i)
+            );
+            if paced {
+                most_late = most_late.max(late);
+            } else {
+                scrub_ms.push(t.elapsed().as_secs_f64() * 1e3);
+            }
+        }
+    }
+    scrub_ms.sort_by(f64::total_cmp);
+    Ok(LongFigure {
+        sequence: spec.sequence.clone(),
+        frames: len,
+        trackers,
+        particles: spec.trackers.first().map_or(0, |t| t.particles()),
+        tracking_s,
+        rss_before_mb,
+        rss_mb,
+        peak_rss_mb: proc_status_mb("VmHWM").unwrap_or(0.0),
+        scrubs,
+        scrub_ms_median: scrub_ms[scrub_ms.len() / 2],
+        scrub_ms_p99: scrub_ms[(scrub_ms.len() * 99 / 100).min(scrub_ms.len() - 1)],
+        scrub_ms_max: scrub_ms[scrub_ms.len() - 1],
+        scrub_ui_frames_late_max: most_late,
+        ui_frame_ms_median: median(ui_ms),
+    })
+}
+
+/// `beliefscope bench --long-sequence`: the debugger's memory and scrubs on a long
+/// sequence, alone in its process so that the peak is its own.
+pub(crate) fn long_sequence(json: bool, frames: Option<usize>, out: &mut impl Write) -> Result<()> {
+    let f = long_figure(frames)?;
+    if json {
+        writeln!(out, "{}", serde_json::to_string_pretty(&f)?)?;
+        return Ok(());
+    }
+    writeln!(
+        out,
+        "debugger on {}: {} frames, {} at N = {}, tracked in {:.1} s",
+        f.sequence,
+        f.frames,
+        f.trackers.join(", "),
+        f.particles,
+        f.tracking_s
+    )?;
+    writeln!(
+        out,
+        "resident memory: {:.0} MB before opening, {:.0} MB with every frame tracked, peak {:.0} MB",
+        f.rss_before_mb, f.rss_mb, f.peak_rss_mb
+    )?;
+    writeln!(
+        out,
+        "{} jumps to tracked frames, until the image is drawn: median {:.1} ms, p99 {:.1} ms, slowest {:.1} ms; with the UI at 60 Hz, at most {} UI frame{} late (one UI frame takes {:.1} ms to draw)",
+        f.scrubs,
+        f.scrub_ms_median,
+        f.scrub_ms_p99,
+        f.scrub_ms_max,
+        f.scrub_ui_frames_late_max,
+        if f.scrub_ui_frames_late_max == 1 {
+            ""
+        } else {
+            "s"
+        },
+        f.ui_frame_ms_median
+    )?;
+    Ok(())
+}
+
 pub(crate) fn run(json: bool, seconds: f64, out: &mut impl Write) -> Result<()> {
     let seconds = seconds.clamp(0.01, 60.0);
     let mut render = Vec::new();

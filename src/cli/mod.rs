@@ -65,6 +65,15 @@ enum Command {
         /// Seconds spent measuring each configuration.
         #[arg(long, default_value_t = 0.5)]
         seconds: f64,
+        /// Measure only the debugger on a long sequence, in this process alone: three
+        /// trackers at N = 200 over `builtin:long-pole` (2,000 frames; minutes), then the
+        /// resident memory, its peak, and how long a scrub to a tracked frame takes to
+        /// show its image.
+        #[arg(long)]
+        long_sequence: bool,
+        /// With `--long-sequence`: track only the first N frames.
+        #[arg(long, requires = "long_sequence")]
+        frames: Option<usize>,
     },
     /// The built-in synthetic sequences (`builtin:NAME` wherever a sequence is taken).
     Synth(Box<synth::SynthArgs>),
@@ -281,7 +290,18 @@ pub fn main() -> ExitCode {
         Command::View(args) => view::view(&args),
         Command::Snapshot(args) => view::snapshot_png(&args, &mut out),
         Command::Rules => write!(out, "{}", rules_text()).map_err(Into::into),
-        Command::Bench { json, seconds } => bench::run(json, seconds, &mut out),
+        Command::Bench {
+            json,
+            seconds,
+            long_sequence: false,
+            ..
+        } => bench::run(json, seconds, &mut out),
+        Command::Bench {
+            json,
+            long_sequence: true,
+            frames,
+            ..
+        } => bench::long_sequence(json, frames, &mut out),
         Command::Synth(args) => synth::synth(&args, &mut out),
         Command::Train(args) => train::train(&args, &mut out),
         Command::Label(args) => label::label(&args, &mut out),
