@@ -30,7 +30,9 @@ fn restoring_a_checkpoint_reproduces_the_run_for_every_rule() {
         assert_eq!(checkpoint.len(), 120);
         // A fresh filter restored to frame 6 continues exactly as the original did.
         let mut restored = common::filter_for(&scenario, name, 120, 12345);
-        restored.restore(&checkpoint);
+        restored
+            .restore(&checkpoint)
+            .expect("a checkpoint with its set");
         let again: Vec<StepReport> = scenario.frames[7..]
             .iter()
             .map(|f| restored.step(f).expect("step"))
@@ -96,4 +98,45 @@ fn rule_state_round_trips_and_survives_a_parameter_change() {
             .to_string()
             .contains("alpha_slow")
     );
+}
+
+#[test]
+fn a_checkpoint_beside_its_report_leaves_the_set_out_and_restores_with_it() {
+    let scenario = common::scenario("flip", 14, 3);
+    let mut filter = common::filter_for(&scenario, "chpf", 120, 9);
+    let mut reports = Vec::new();
+    let mut checkpoint = None;
+    for (k, frame) in scenario.frames.iter().enumerate() {
+        reports.push(filter.step(frame).expect("step"));
+        if k == 6 {
+            checkpoint = Some(filter.checkpoint_beside(&reports[6]));
+        }
+    }
+    let checkpoint = checkpoint.expect("taken");
+    assert!(!checkpoint.holds_the_set(), "the report holds the set");
+    assert_eq!(checkpoint.len(), 120);
+    let mut restored = common::filter_for(&scenario, "chpf", 120, 12345);
+    // Without its report, or with another frame's, it cannot be restored.
+    let err = restored.restore(&checkpoint).expect_err("needs the report");
+    assert!(err.to_string().contains("frame 6"), "{err}");
+    let err = restored
+        .restore_beside(&checkpoint, &reports[5])
+        .expect_err("another frame's report");
+    assert!(
+        err.to_string().contains("the report given is of frame 5"),
+        "{err}"
+    );
+    // With it, the filter goes on exactly as the original did.
+    restored
+        .restore_beside(&checkpoint, &reports[6])
+        .expect("restores");
+    let again: Vec<StepReport> = scenario.frames[7..]
+        .iter()
+        .map(|f| restored.step(f).expect("step"))
+        .collect();
+    assert_eq!(strip(again), strip(reports[7..].to_vec()));
+    // Beside a report that does not hold the filter's set, the set is kept in it.
+    let full = filter.checkpoint_beside(&reports[0]);
+    assert!(full.holds_the_set());
+    assert_eq!(full, filter.checkpoint());
 }

@@ -92,6 +92,18 @@ pub enum FilterError {
         /// Frame index.
         frame: usize,
     },
+    /// A checkpoint taken beside its step's report ([`ParticleFilter::checkpoint_beside`])
+    /// was restored without that report, or with another one.
+    #[error(
+        "the checkpoint of frame {frame} keeps its particle set in that frame's report, which was not given{}",
+        .given.map(|g| format!(" (the report given is of frame {g})")).unwrap_or_default()
+    )]
+    CheckpointReport {
+        /// The frame the checkpoint was taken after.
+        frame: usize,
+        /// The frame of the report given, if any.
+        given: Option<usize>,
+    },
 }
 
 struct Pending {
@@ -106,27 +118,86 @@ struct Pending {
 /// with their evidence and weights, the RNG, the previous frame's time and the rule's
 /// state. Restoring one ([`ParticleFilter::restore`]) and stepping on gives, bit for bit,
 /// what the filter gave after the step it was taken at.
+///
+/// One taken beside the step's report ([`ParticleFilter::checkpoint_beside`]) leaves the
+/// set out, since the report holds the same set: it is a few hundred bytes instead of
+/// the N particles with their evidence and weights, and is restored with that report ([`ParticleFilter::restore_beside`]). The
+/// debugger keeps one per tracker and frame, beside the reports it keeps anyway.
 #[derive(Debug, Clone, PartialEq)]
 pub struct FilterCheckpoint {
     rng: FilterRng,
-    particles: Vec<Particle>,
-    evidence: Vec<Evidence>,
-    weights: Vec<f64>,
+    /// The set, or `None` when it is the report's of frame `frame`.
+    set: Option<ParticleSet>,
+    len: usize,
+    frame: Option<usize>,
     previous_time_s: Option<f64>,
     rule: &'static str,
     rule_state: Vec<f64>,
 }
 
+/// A particle set with its evidence and (normalised) weights.
+#[derive(Debug, Clone, PartialEq)]
+struct ParticleSet {
+    particles: Vec<Particle>,
+    evidence: Vec<Evidence>,
+    weights: Vec<f64>,
+}
+
 impl FilterCheckpoint {
     /// The number of particles in the set.
     pub fn len(&self) -> usize {
-        self.particles.len()
+        self.len
     }
 
     /// True before the first frame.
     pub fn is_empty(&self) -> bool {
-        self.particles.is_empty()
+        self.len == 0
     }
+
+    /// True when the set is in the checkpoint itself (restored without a report).
+    pub fn holds_the_set(&self) -> bool {
+        self.set.is_some()
+    }
+}
+
+/// True when `report` holds exactly the set `particles`, `evidence`, `weights`, bit for
+/// bit (so that restoring from it is restoring from a copy).
+fn report_holds(
+    report: &StepReport,
+    particles: &[Particle],
+    evidence: &[Evidence],
+    weights: &[f64],
+) -> bool {
+    let pose_bits = |p: &Particle| {
+        let (q, t) = (
+            p.camera_from_object.rotation,
+            p.camera_from_object.translation,
+        );
+        let (v, w) = (p.linear_velocity_m_s, p.angular_velocity_rad_s);
+        [
+            q.x, q.y, q.z, q.w, t.x, t.y, t.z, v.x, v.y, v.z, w.x, w.y, w.z,
+        ]
+        .map(f32::to_bits)
+    };
+    let evidence_bits = |e: &Evidence| [e.likelihood, e.doubt, e.ambiguity].map(f64::to_bits);
+    report.particles.len() == particles.len()
+        && report.evidence.len() == evidence.len()
+        && report.weights.len() == weights.len()
+        && report
+            .particles
+            .iter()
+            .zip(particles)
+            .all(|(a, b)| pose_bits(a) == pose_bits(b))
+        && report
+            .evidence
+            .iter()
+            .zip(evidence)
+            .all(|(a, b)| evidence_bits(a) == evidence_bits(b))
+        && report
+            .weights
+            .iter()
+            .zip(weights)
+            .all(|(a, b)| a.to_bits() == b.to_bits())
 }
 
 /// A particle filter for the 6D pose of one object.
@@ -253,9 +324,32 @@ impl ParticleFilter {
     pub fn checkpoint(&self) -> FilterCheckpoint {
         FilterCheckpoint {
             rng: self.rng.clone(),
-            particles: self.particles.clone(),
-            evidence: self.evidence.clone(),
-            weights: self.weights.clone(),
+            set: Some(ParticleSet {
+                particles: self.particles.clone(),
+                evidence: self.evidence.clone(),
+                weights: self.weights.clone(),
+            }),
+            len: self.particles.len(),
+            frame: None,
+            previous_time_s: self.previous_time_s,
+            rule: self.rule.name(),
+            rule_state: self.rule.state(),
+        }
+    }
+
+    /// The state after the last step, whose report is `report`, without the particle set
+    /// when the report holds it bit for bit (it does, when it is that step's report): see
+    /// [`FilterCheckpoint`]. Restored by [`ParticleFilter::restore_beside`] with the same
+    /// report.
+    pub fn checkpoint_beside(&self, report: &StepReport) -> FilterCheckpoint {
+        if !report_holds(report, &self.particles, &self.evidence, &self.weights) {
+            return self.checkpoint();
+        }
+        FilterCheckpoint {
+            rng: self.rng.clone(),
+            set: None,
+            len: self.particles.len(),
+            frame: Some(report.frame),
             previous_time_s: self.previous_time_s,
             rule: self.rule.name(),
             rule_state: self.rule.state(),
@@ -264,17 +358,56 @@ impl ParticleFilter {
 
     /// Puts the filter back in the state of `checkpoint`; a pending prediction is dropped.
     /// The rule's state is restored when the checkpoint was taken with the same rule.
-    pub fn restore(&mut self, checkpoint: &FilterCheckpoint) {
+    /// A checkpoint taken beside a report ([`ParticleFilter::checkpoint_beside`]) needs
+    /// that report: [`ParticleFilter::restore_beside`]; given here, it is an error.
+    pub fn restore(&mut self, checkpoint: &FilterCheckpoint) -> Result<(), FilterError> {
+        self.restore_from(checkpoint, None)
+    }
+
+    /// [`ParticleFilter::restore`] for a checkpoint taken beside `report`, the report of
+    /// the step it was taken after (any checkpoint of the filter is accepted: one that
+    /// holds its set ignores the report).
+    pub fn restore_beside(
+        &mut self,
+        checkpoint: &FilterCheckpoint,
+        report: &StepReport,
+    ) -> Result<(), FilterError> {
+        self.restore_from(checkpoint, Some(report))
+    }
+
+    fn restore_from(
+        &mut self,
+        checkpoint: &FilterCheckpoint,
+        report: Option<&StepReport>,
+    ) -> Result<(), FilterError> {
+        let (particles, evidence, weights) = match (&checkpoint.set, report) {
+            (Some(set), _) => (&set.particles, &set.evidence, &set.weights),
+            (None, Some(r))
+                if Some(r.frame) == checkpoint.frame
+                    && r.particles.len() == checkpoint.len
+                    && r.evidence.len() == checkpoint.len
+                    && r.weights.len() == checkpoint.len =>
+            {
+                (&r.particles, &r.evidence, &r.weights)
+            }
+            (None, _) => {
+                return Err(FilterError::CheckpointReport {
+                    frame: checkpoint.frame.unwrap_or(0),
+                    given: report.map(|r| r.frame),
+                });
+            }
+        };
         self.rng = checkpoint.rng.clone();
-        self.particles.clone_from(&checkpoint.particles);
-        self.evidence.clone_from(&checkpoint.evidence);
-        self.weights.clone_from(&checkpoint.weights);
+        self.particles.clone_from(particles);
+        self.evidence.clone_from(evidence);
+        self.weights.clone_from(weights);
         self.previous_time_s = checkpoint.previous_time_s;
         self.pending = None;
         self.rule.start();
         if checkpoint.rule == self.rule.name() {
             self.rule.set_state(&checkpoint.rule_state);
         }
+        Ok(())
     }
 
     /// Replaces the reinvigoration rule (e.g. new parameters) from the next step on. A rule

@@ -232,12 +232,13 @@ pub struct RunInfo {
     pub trackers: Vec<String>,
 }
 
-struct Slot<R> {
+struct Slot<R: RunReport> {
     tracker: Box<dyn Tracker<Report = R>>,
     /// Frames `0..done` are stepped.
     done: usize,
-    /// `checkpoints[k]`: the state after frame `k`, when kept.
-    checkpoints: Vec<Checkpoint>,
+    /// `checkpoints[k]`: the state after frame `k`, when kept, with the record of that
+    /// step (shared with the observers that keep it), which the checkpoint may need.
+    checkpoints: Vec<(Checkpoint, Arc<StepRecord<R>>)>,
     failed: bool,
 }
 
@@ -464,7 +465,8 @@ impl<R: RunReport> Run<R> {
                         });
                         slot.done += 1;
                         if self.keep_checkpoints {
-                            slot.checkpoints.push(slot.tracker.checkpoint());
+                            let checkpoint = slot.tracker.checkpoint(&record.report);
+                            slot.checkpoints.push((checkpoint, record.clone()));
                         }
                         for o in observers.iter_mut() {
                             o.step(t, &frame, &record).map_err(RunError::Observer)?;
@@ -530,16 +532,16 @@ impl<R: RunReport> Run<R> {
         if from == 0 {
             slot.tracker.reset();
         } else {
-            let checkpoint = slot
-                .checkpoints
-                .get(from - 1)
-                .filter(|_| keep)
-                .ok_or_else(|| RunError::NoCheckpoint {
-                    tracker: slot.tracker.name().to_string(),
-                    frame: from - 1,
-                })?;
+            let (checkpoint, record) =
+                slot.checkpoints
+                    .get(from - 1)
+                    .filter(|_| keep)
+                    .ok_or_else(|| RunError::NoCheckpoint {
+                        tracker: slot.tracker.name().to_string(),
+                        frame: from - 1,
+                    })?;
             slot.tracker
-                .restore(checkpoint)
+                .restore(checkpoint, &record.report)
                 .map_err(|source| RunError::Tracker {
                     tracker: slot.tracker.name().to_string(),
                     frame: from,

@@ -57,11 +57,14 @@ pub trait Tracker: Send {
     fn step(&mut self, frame: &Frame) -> Result<Self::Report, TrackError>;
     /// Forgets every frame: the next step is a first frame, with the seed's RNG.
     fn reset(&mut self);
-    /// The state after the last step.
-    fn checkpoint(&self) -> Checkpoint;
+    /// The state after the last step, whose report is `report`. What the report already
+    /// holds may be left out (a particle filter's set): the checkpoint is then restored
+    /// with that report.
+    fn checkpoint(&self, report: &Self::Report) -> Checkpoint;
     /// Puts the tracker back in the state of `checkpoint` (taken from a tracker of the
-    /// same kind).
-    fn restore(&mut self, checkpoint: &Checkpoint) -> Result<(), TrackError>;
+    /// same kind), `report` being the report it was taken beside.
+    fn restore(&mut self, checkpoint: &Checkpoint, report: &Self::Report)
+    -> Result<(), TrackError>;
     /// The particle filter's config, for trackers that are one.
     fn config(&self) -> Option<&TrackerConfig> {
         None
@@ -98,16 +101,13 @@ impl Tracker for ParticleFilter {
         ParticleFilter::reset(self);
     }
 
-    fn checkpoint(&self) -> Checkpoint {
-        Checkpoint::Filter(ParticleFilter::checkpoint(self))
+    fn checkpoint(&self, report: &StepReport) -> Checkpoint {
+        Checkpoint::Filter(ParticleFilter::checkpoint_beside(self, report))
     }
 
-    fn restore(&mut self, checkpoint: &Checkpoint) -> Result<(), TrackError> {
+    fn restore(&mut self, checkpoint: &Checkpoint, report: &StepReport) -> Result<(), TrackError> {
         match checkpoint {
-            Checkpoint::Filter(c) => {
-                ParticleFilter::restore(self, c);
-                Ok(())
-            }
+            Checkpoint::Filter(c) => Ok(ParticleFilter::restore_beside(self, c, report)?),
             _ => Err(mismatch(ParticleFilter::name(self))),
         }
     }
@@ -136,11 +136,11 @@ impl Tracker for RbpfTracker {
         RbpfTracker::reset(self);
     }
 
-    fn checkpoint(&self) -> Checkpoint {
+    fn checkpoint(&self, _report: &StepReport) -> Checkpoint {
         Checkpoint::Rbpf(RbpfTracker::checkpoint(self))
     }
 
-    fn restore(&mut self, checkpoint: &Checkpoint) -> Result<(), TrackError> {
+    fn restore(&mut self, checkpoint: &Checkpoint, _report: &StepReport) -> Result<(), TrackError> {
         match checkpoint {
             Checkpoint::Rbpf(c) => {
                 RbpfTracker::restore(self, c);
@@ -166,11 +166,11 @@ impl Tracker for BpTracker {
         BpTracker::reset(self);
     }
 
-    fn checkpoint(&self) -> Checkpoint {
+    fn checkpoint(&self, _report: &BpReport) -> Checkpoint {
         Checkpoint::Bp(BpTracker::checkpoint(self))
     }
 
-    fn restore(&mut self, checkpoint: &Checkpoint) -> Result<(), TrackError> {
+    fn restore(&mut self, checkpoint: &Checkpoint, _report: &BpReport) -> Result<(), TrackError> {
         match checkpoint {
             Checkpoint::Bp(c) => {
                 BpTracker::restore(self, c);
