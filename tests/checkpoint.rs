@@ -122,10 +122,22 @@ fn a_checkpoint_beside_its_report_leaves_the_set_out_and_restores_with_it() {
     let err = restored
         .restore_beside(&checkpoint, &reports[5])
         .expect_err("another frame's report");
-    assert!(
-        err.to_string().contains("the report given is of frame 5"),
-        "{err}"
-    );
+    assert!(err.to_string().contains("of frame 5"), "{err}");
+    // Nor with a report of the same frame holding another set: one weight one ulp off,
+    // or another tracker's.
+    let mut nudged = reports[6].clone();
+    nudged.weights[3] = f64::from_bits(nudged.weights[3].to_bits() + 1);
+    let err = restored
+        .restore_beside(&checkpoint, &nudged)
+        .expect_err("another set");
+    assert!(err.to_string().contains("holds another set"), "{err}");
+    let mut other = common::filter_for(&scenario, "srl", 120, 9);
+    let other_report = scenario.frames[..7]
+        .iter()
+        .map(|f| other.step(f).expect("step"))
+        .last()
+        .expect("seven steps");
+    assert!(restored.restore_beside(&checkpoint, &other_report).is_err());
     // With it, the filter goes on exactly as the original did.
     restored
         .restore_beside(&checkpoint, &reports[6])
@@ -135,8 +147,18 @@ fn a_checkpoint_beside_its_report_leaves_the_set_out_and_restores_with_it() {
         .map(|f| restored.step(f).expect("step"))
         .collect();
     assert_eq!(strip(again), strip(reports[7..].to_vec()));
-    // Beside a report that does not hold the filter's set, the set is kept in it.
+    // Beside a report that does not hold the filter's set, the set is kept in it: another
+    // frame's, or the last frame's with one bit changed in an evidence value or a weight.
     let full = filter.checkpoint_beside(&reports[0]);
     assert!(full.holds_the_set());
     assert_eq!(full, filter.checkpoint());
+    let last = reports.last().expect("reports").clone();
+    assert!(!filter.checkpoint_beside(&last).holds_the_set());
+    let mut nudged = last.clone();
+    nudged.evidence[0].doubt = f64::from_bits(nudged.evidence[0].doubt.to_bits() ^ 1);
+    assert!(filter.checkpoint_beside(&nudged).holds_the_set());
+    let mut nudged = last;
+    let w = nudged.weights.len() - 1;
+    nudged.weights[w] = f64::from_bits(nudged.weights[w].to_bits() ^ 1);
+    assert!(filter.checkpoint_beside(&nudged).holds_the_set());
 }

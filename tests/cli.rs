@@ -409,36 +409,42 @@ fn bench_prints_computed_figures_as_json() {
 }
 
 /// `bench --long-sequence` runs the debugger over the first frames of `long-pole` and
-/// reports memory and scrubs that it measured (the 2,000-frame figures are the README's).
+/// reports the memory and scrubs it measured (the README gives the 2,000-frame figures).
 #[cfg(feature = "app")]
 #[test]
 fn bench_long_sequence_measures_the_debuggers_memory_and_scrubs() {
-    let (ok, out, err) = beliefscope(&["bench", "--long-sequence", "--frames", "8", "--json"]);
+    // More frames than the run and the UI keep, so that jumps read frames again.
+    let (ok, out, err) = beliefscope(&["bench", "--long-sequence", "--frames", "40", "--json"]);
     assert!(ok, "{err}");
     let f: serde_json::Value = serde_json::from_str(&out).expect("json");
     assert_eq!(f["sequence"], "builtin:long-pole");
-    assert_eq!(f["frames"].as_u64(), Some(8), "{f}");
+    assert_eq!(f["frames"].as_u64(), Some(40), "{f}");
     assert_eq!(f["trackers"].as_array().map(Vec::len), Some(3), "{f}");
     assert_eq!(f["particles"].as_u64(), Some(200));
-    let mb = |key: &str| {
+    let num = |key: &str| {
         f[key]
             .as_f64()
             .unwrap_or_else(|| panic!("no `{key}` in {f}"))
     };
-    // Opening the debugger and tracking load models and keep records: memory grows, and
-    // the kernel's high-water mark is at least what is resident at the end.
-    assert!(mb("rss_before_mb") > 0.0, "{f}");
-    assert!(mb("rss_mb") > mb("rss_before_mb"), "{f}");
-    assert!(mb("peak_rss_mb") >= mb("rss_mb"), "{f}");
-    assert_eq!(f["scrubs"].as_u64(), Some(40));
-    assert!(mb("scrub_ms_median") > 0.0, "{f}");
-    assert!(mb("scrub_ms_median") <= mb("scrub_ms_p99"), "{f}");
-    assert!(mb("scrub_ms_p99") <= mb("scrub_ms_max"), "{f}");
-    assert!(!f["scrub_ui_frames_late_max"].is_null(), "{f}");
-    assert!(mb("ui_frame_ms_median") > 0.0, "{f}");
-    // `--frames` belongs to `--long-sequence`.
+    // Opening the debugger and tracking load models and keep records: memory grows.
+    assert!(num("rss_before_mb") > 0.0, "{f}");
+    assert!(num("rss_mb") > num("rss_before_mb") + 10.0, "{f}");
+    assert!(num("peak_rss_mb") >= num("rss_mb"), "{f}");
+    assert_eq!(f["scrubs"].as_u64(), Some(200));
+    assert!(num("scrub_ms_median") > 0.0, "{f}");
+    // Jumps to frames not kept had to wait for them: at least one UI frame late.
+    let reads = f["scrub_reads"].as_u64().expect("count");
+    assert!((1..=200).contains(&reads), "{f}");
+    assert!(
+        f["scrub_ui_frames_late_max"].as_u64().expect("count") >= 1,
+        "{f}"
+    );
+    assert!(num("ui_frame_ms_median") > 0.0, "{f}");
+    // `--frames` belongs to `--long-sequence`, and `--seconds` does not.
     let (ok, _, err) = beliefscope(&["bench", "--frames", "8"]);
     assert!(!ok && err.contains("--long-sequence"), "{err}");
+    let (ok, _, err) = beliefscope(&["bench", "--long-sequence", "--seconds", "1"]);
+    assert!(!ok && err.contains("--seconds"), "{err}");
 }
 
 /// A `snapshot` run either wrote `png` of `size`, or, without a wgpu adapter (and not

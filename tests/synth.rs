@@ -8,7 +8,7 @@ mod common;
 
 use beliefscope::dataset::Sequence;
 use beliefscope::dataset::detector::DetectorParams;
-use beliefscope::dataset::synth::{SynthScenario, SynthSequence};
+use beliefscope::dataset::synth::{LONG_FRAMES, SynthScenario, SynthSequence};
 use beliefscope::render::{CpuRenderer, CropCameras, DepthCrops, Renderer};
 
 fn sequence(name: &str) -> SynthSequence {
@@ -193,7 +193,7 @@ fn every_name_builds_and_the_benchmark_set_has_twenty_sequences() {
     assert!(names.iter().filter(|n| n.starts_with("bench-")).count() >= 20);
     for name in &names {
         let s = sequence(name);
-        let frames = if name == "long-pole" { 2000 } else { 60 };
+        let frames = if name == "long-pole" { LONG_FRAMES } else { 60 };
         assert_eq!(s.len(), frames, "{name}");
         assert!(!s.objects().is_empty());
     }
@@ -257,7 +257,7 @@ fn an_object_can_come_from_a_mesh_file() {
 #[test]
 fn long_pole_is_can_pole_for_two_thousand_frames_with_the_can_in_view() {
     let (short, long) = (sequence("can-pole"), sequence("long-pole"));
-    assert_eq!(long.len(), 2000);
+    assert_eq!(long.len(), LONG_FRAMES);
     // The same scene: its first frames are can-pole's.
     let (a, b) = (short.frame(30).unwrap(), long.frame(30).unwrap());
     assert_eq!(a.depth, b.depth);
@@ -278,5 +278,25 @@ fn long_pole_is_can_pole_for_two_thousand_frames_with_the_can_in_view() {
             "frame {index}: the can drifted to {t}"
         );
     }
-    assert!(long.frame(2000).is_err());
+    assert!(long.frame(LONG_FRAMES).is_err());
+    // The pole still swings across the can in the last seconds: the can's seen pixels
+    // (its silhouette turns about its axis, so only the pole changes them) dip.
+    let seen: Vec<usize> = (LONG_FRAMES - 90..LONG_FRAMES)
+        .step_by(3)
+        .map(|i| {
+            let f = long.frame(i).unwrap();
+            f.labels
+                .as_ref()
+                .unwrap()
+                .labels
+                .iter()
+                .filter(|&&l| l == 1)
+                .count()
+        })
+        .collect();
+    let (least, most) = (seen.iter().min().unwrap(), seen.iter().max().unwrap());
+    assert!(
+        (*least as f64) < 0.9 * *most as f64,
+        "the pole hides too little of the can: {seen:?}"
+    );
 }

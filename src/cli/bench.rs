@@ -680,18 +680,21 @@ struct LongFigure {
     frames: usize,
     trackers: Vec<String>,
     particles: usize,
-    /// Wall time to track every frame with every tracker, seconds.
+    /// Wall time from opening the debugger until every tracker has every frame, seconds.
     tracking_s: f64,
-    /// Resident memory of the process before the debugger opened, MB.
-    rss_before_mb: f64,
+    /// Resident memory of the process before the debugger opened, MB (`None` where
+    /// `/proc/self/status` cannot be read: not Linux).
+    rss_before_mb: Option<f64>,
     /// Resident memory once every frame is tracked, MB.
-    rss_mb: f64,
+    rss_mb: Option<f64>,
     /// The process's peak resident memory (the kernel's high-water mark), MB.
-    peak_rss_mb: f64,
-    /// Scrubs measured: jumps to frames spread over the tracked range.
+    peak_rss_mb: Option<f64>,
+    /// Scrubs measured: jumps to frames spread evenly over the tracked range.
     scrubs: usize,
-    /// From the jump to the end of the first UI frame that draws the frame's image:
-    /// median, 99th percentile and slowest, milliseconds.
+    /// From the jump to the end of the first UI frame that lays out the frame's image
+    /// (egui's pass in the harness: the texture is registered, nothing is painted on a
+    /// GPU, so these are lower bounds for a window): median, 99th percentile and slowest,
+    /// milliseconds.
     scrub_ms_median: f64,
     scrub_ms_p99: f64,
     scrub_ms_max: f64,
@@ -699,6 +702,10 @@ struct LongFigure {
     /// the one the jump is made in until the image is drawn (0: in that frame; 1: the
     /// next), the most over the jumps.
     scrub_ui_frames_late_max: usize,
+    /// Of those paced jumps, how many found the image not yet in hand in their own UI
+    /// frame (it had to be read or generated again: the run keeps 12 frames, the UI the
+    /// 3 on either side of the current one).
+    scrub_reads: usize,
     /// One UI frame's time while scrubbing (median), milliseconds.
     ui_frame_ms_median: f64,
 }
@@ -731,7 +738,8 @@ fn long_figure(_frames: Option<usize>) -> Result<LongFigure> {
 #[cfg(feature = "app")]
 fn long_figure(frames: Option<usize>) -> Result<LongFigure> {
     use beliefscope::app::{App, Panel};
-    let rss_before_mb = proc_status_mb("VmRSS").unwrap_or(0.0);
+    let rss_before_mb = proc_status_mb("VmRSS");
+    let started = Instant::now();
     let spec = RunSpec {
         sequence: "builtin:long-pole".into(),
         frames,
@@ -741,7 +749,6 @@ fn long_figure(frames: Option<usize>) -> Result<LongFigure> {
     let len = app.len();
     anyhow::ensure!(len > 0, "{} has no frames", spec.sequence);
     let trackers = app.tracker_names().to_vec();
-    let started = Instant::now();
     app.go_to(len - 1);
     app.wait_idle();
     let tracking_s = started.elapsed().as_secs_f64();
@@ -754,16 +761,18 @@ fn long_figure(frames: Option<usize>) -> Result<LongFigure> {
     for _ in 0..5 {
         harness.step();
     }
-    let rss_mb = proc_status_mb("VmRSS").unwrap_or(0.0);
-    // Jumps spread over the sequence in a scrambled order (a stride coprime to 40), so
-    // that no jump lands next to the one before: first with UI frames drawn back to back
-    // (the latency), then paced at 60 Hz (how many UI frames it is late by).
-    let scrubs = 40usize;
-    let target = |i: usize| ((i * 17) % scrubs) * (len - 1) / (scrubs - 1).max(1);
+    let rss_mb = proc_status_mb("VmRSS");
+    // Jumps to evenly spaced frames in a scrambled order (a stride coprime to their
+    // number, so each is visited once and, on a long sequence, far from the one before):
+    // first with UI frames drawn back to back (the latency), then paced at 60 Hz (how
+    // many UI frames late the image is).
+    let scrubs = 200usize;
+    let target = |i: usize| ((i * 17) % scrubs) * (len - 1) / (scrubs - 1);
     let ui_frame = std::time::Duration::from_secs_f64(1.0 / 60.0);
     let mut scrub_ms = Vec::new();
     let mut ui_ms = Vec::new();
     let mut most_late = 0;
+    let mut reads = 0;
     for paced in [false, true] {
         for i in 0..scrubs {
             let t = Instant::now();
@@ -789,6 +798,7 @@ fn long_figure(frames: Option<usize>) -> Result<LongFigure> {
             );
             if paced {
                 most_late = most_late.max(late);
+                reads += usize::from(late > 0);
             } else {
                 scrub_ms.push(t.elapsed().as_secs_f64() * 1e3);
             }
@@ -803,12 +813,13 @@ fn long_figure(frames: Option<usize>) -> Result<LongFigure> {
         tracking_s,
         rss_before_mb,
         rss_mb,
-        peak_rss_mb: proc_status_mb("VmHWM").unwrap_or(0.0),
+        peak_rss_mb: proc_status_mb("VmHWM"),
         scrubs,
         scrub_ms_median: scrub_ms[scrub_ms.len() / 2],
         scrub_ms_p99: scrub_ms[(scrub_ms.len() * 99 / 100).min(scrub_ms.len() - 1)],
         scrub_ms_max: scrub_ms[scrub_ms.len() - 1],
         scrub_ui_frames_late_max: most_late,
+        scrub_reads: reads,
         ui_frame_ms_median: median(ui_ms),
     })
 }
@@ -830,24 +841,30 @@ pub(crate) fn long_sequence(json: bool, frames: Option<usize>, out: &mut impl Wr
         f.particles,
         f.tracking_s
     )?;
+    let mb = |v: Option<f64>| v.map_or("unavailable".to_string(), |v| format!("{v:.0} MB"));
     writeln!(
         out,
-        "resident memory: {:.0} MB before opening, {:.0} MB with every frame tracked, peak {:.0} MB",
-        f.rss_before_mb, f.rss_mb, f.peak_rss_mb
+        "resident memory: {} before opening, {} with every frame tracked, peak {}",
+        mb(f.rss_before_mb),
+        mb(f.rss_mb),
+        mb(f.peak_rss_mb)
     )?;
     writeln!(
         out,
-        "{} jumps to tracked frames, until the image is drawn: median {:.1} ms, p99 {:.1} ms, slowest {:.1} ms; with the UI at 60 Hz, at most {} UI frame{} late (one UI frame takes {:.1} ms to draw)",
-        f.scrubs,
-        f.scrub_ms_median,
-        f.scrub_ms_p99,
-        f.scrub_ms_max,
+        "{} jumps to tracked frames, until the image is laid out: median {:.1} ms, p99 {:.1} ms, slowest {:.1} ms",
+        f.scrubs, f.scrub_ms_median, f.scrub_ms_p99, f.scrub_ms_max,
+    )?;
+    writeln!(
+        out,
+        "with the UI at 60 Hz: at most {} UI frame{} late; {} of the {} jumps read their frame again (one UI frame's layout: {:.1} ms, no GPU)",
         f.scrub_ui_frames_late_max,
         if f.scrub_ui_frames_late_max == 1 {
             ""
         } else {
             "s"
         },
+        f.scrub_reads,
+        f.scrubs,
         f.ui_frame_ms_median
     )?;
     Ok(())

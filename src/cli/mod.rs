@@ -69,7 +69,7 @@ enum Command {
         /// trackers at N = 200 over `builtin:long-pole` (2,000 frames; minutes), then the
         /// resident memory, its peak, and how long a scrub to a tracked frame takes to
         /// show its image.
-        #[arg(long)]
+        #[arg(long, conflicts_with = "seconds")]
         long_sequence: bool,
         /// With `--long-sequence`: track only the first N frames.
         #[arg(long, requires = "long_sequence")]

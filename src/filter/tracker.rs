@@ -95,14 +95,16 @@ pub enum FilterError {
     /// A checkpoint taken beside its step's report ([`ParticleFilter::checkpoint_beside`])
     /// was restored without that report, or with another one.
     #[error(
-        "the checkpoint of frame {frame} keeps its particle set in that frame's report, which was not given{}",
-        .given.map(|g| format!(" (the report given is of frame {g})")).unwrap_or_default()
+        "the checkpoint of frame {frame} keeps its particle set in that step's report, which was not given{}",
+        .given.as_ref().map(|(t, g)| format!(
+            " (the report given, `{t}`'s of frame {g}, holds another set)"
+        )).unwrap_or_default()
     )]
     CheckpointReport {
         /// The frame the checkpoint was taken after.
         frame: usize,
-        /// The frame of the report given, if any.
-        given: Option<usize>,
+        /// The tracker and frame of the report given, if any.
+        given: Option<(String, usize)>,
     },
 }
 
@@ -115,21 +117,23 @@ struct Pending {
 }
 
 /// Everything a [`ParticleFilter`] carries from one frame to the next: its particle set
-/// with their evidence and weights, the RNG, the previous frame's time and the rule's
-/// state. Restoring one ([`ParticleFilter::restore`]) and stepping on gives, bit for bit,
+/// with their evidence and weights (or where to find them), the RNG, the previous
+/// frame's time and the rule's state. Restoring one ([`ParticleFilter::restore`]) and stepping on gives, bit for bit,
 /// what the filter gave after the step it was taken at.
 ///
 /// One taken beside the step's report ([`ParticleFilter::checkpoint_beside`]) leaves the
 /// set out, since the report holds the same set: it is a few hundred bytes instead of
-/// the N particles with their evidence and weights, and is restored with that report ([`ParticleFilter::restore_beside`]). The
-/// debugger keeps one per tracker and frame, beside the reports it keeps anyway.
+/// the N particles with their evidence and weights, and is restored with that report ([`ParticleFilter::restore_beside`]), which is checked to
+/// hold the same set (its frame, and a hash of the set's bits). The debugger keeps one per tracker and frame, beside the reports it keeps anyway.
 #[derive(Debug, Clone, PartialEq)]
 pub struct FilterCheckpoint {
     rng: FilterRng,
-    /// The set, or `None` when it is the report's of frame `frame`.
+    /// The set, or `None` when it is the report's of frame `frame`, whose set has the
+    /// hash `fingerprint` ([`set_fingerprint`]).
     set: Option<ParticleSet>,
     len: usize,
     frame: Option<usize>,
+    fingerprint: u64,
     previous_time_s: Option<f64>,
     rule: &'static str,
     rule_state: Vec<f64>,
@@ -158,6 +162,41 @@ impl FilterCheckpoint {
     pub fn holds_the_set(&self) -> bool {
         self.set.is_some()
     }
+}
+
+/// A 64-bit FNV-1a hash of the bits of a particle set with its evidence and weights: a
+/// report holds the set a compact checkpoint was taken with when the hashes agree.
+fn set_fingerprint(particles: &[Particle], evidence: &[Evidence], weights: &[f64]) -> u64 {
+    let mut hash = 0xcbf2_9ce4_8422_2325_u64;
+    let mut add = |bits: u64| {
+        for byte in bits.to_le_bytes() {
+            hash = (hash ^ u64::from(byte)).wrapping_mul(0x0100_0000_01b3);
+        }
+    };
+    add(particles.len() as u64);
+    for p in particles {
+        let (q, t) = (
+            p.camera_from_object.rotation,
+            p.camera_from_object.translation,
+        );
+        let (v, w) = (p.linear_velocity_m_s, p.angular_velocity_rad_s);
+        for x in [
+            q.x, q.y, q.z, q.w, t.x, t.y, t.z, v.x, v.y, v.z, w.x, w.y, w.z,
+        ] {
+            add(u64::from(x.to_bits()));
+        }
+    }
+    add(evidence.len() as u64);
+    for e in evidence {
+        for x in [e.likelihood, e.doubt, e.ambiguity] {
+            add(x.to_bits());
+        }
+    }
+    add(weights.len() as u64);
+    for w in weights {
+        add(w.to_bits());
+    }
+    hash
 }
 
 /// True when `report` holds exactly the set `particles`, `evidence`, `weights`, bit for
@@ -331,6 +370,7 @@ impl ParticleFilter {
             }),
             len: self.particles.len(),
             frame: None,
+            fingerprint: 0,
             previous_time_s: self.previous_time_s,
             rule: self.rule.name(),
             rule_state: self.rule.state(),
@@ -350,6 +390,7 @@ impl ParticleFilter {
             set: None,
             len: self.particles.len(),
             frame: Some(report.frame),
+            fingerprint: set_fingerprint(&self.particles, &self.evidence, &self.weights),
             previous_time_s: self.previous_time_s,
             rule: self.rule.name(),
             rule_state: self.rule.state(),
@@ -384,16 +425,15 @@ impl ParticleFilter {
             (Some(set), _) => (&set.particles, &set.evidence, &set.weights),
             (None, Some(r))
                 if Some(r.frame) == checkpoint.frame
-                    && r.particles.len() == checkpoint.len
-                    && r.evidence.len() == checkpoint.len
-                    && r.weights.len() == checkpoint.len =>
+                    && set_fingerprint(&r.particles, &r.evidence, &r.weights)
+                        == checkpoint.fingerprint =>
             {
                 (&r.particles, &r.evidence, &r.weights)
             }
             (None, _) => {
                 return Err(FilterError::CheckpointReport {
                     frame: checkpoint.frame.unwrap_or(0),
-                    given: report.map(|r| r.frame),
+                    given: report.map(|r| (r.tracker.clone(), r.frame)),
                 });
             }
         };
