@@ -441,6 +441,67 @@ fn an_edit_during_a_long_run_gives_the_same_result_as_in_order() {
     }
 }
 
+/// A frame asked for while the worker runs a long stretch comes before the stretch ends
+/// (the run stops at the next frame, the frame is read, the run goes on), and the
+/// records are those of the run without it, bit for bit.
+#[test]
+fn a_frame_load_during_a_long_run_comes_first_and_changes_nothing() {
+    use beliefscope::app::EngineWorker;
+    use beliefscope::app::engine::{Command, Update};
+    let opts = options(&["chpf", "fixed"], 30);
+    let mut reference = Engine::open(&opts).expect("engine");
+    reference.run_to(30, |_, _| {}).expect("run");
+
+    let mut worker = EngineWorker::spawn(Engine::open(&opts).expect("engine"), || {});
+    worker.send(Command::RunTo(30));
+    // Once the first frame is done, ask for it again.
+    let mut updates: Vec<Update> = Vec::new();
+    while !updates
+        .iter()
+        .any(|u| matches!(u, Update::Step { record, .. } if record.report.frame == 0))
+    {
+        updates.extend(worker.poll());
+        std::thread::yield_now();
+    }
+    worker.send(Command::LoadFrame(0));
+    updates.extend(worker.wait_idle());
+    assert!(!worker.busy());
+    let loaded = updates
+        .iter()
+        .position(|u| matches!(u, Update::Frame(f) if f.index == 0))
+        .expect("the frame came");
+    let last_step = updates
+        .iter()
+        .rposition(|u| matches!(u, Update::Step { .. }))
+        .expect("steps");
+    assert!(
+        loaded < last_step,
+        "the frame came after the run: update {loaded} of {}",
+        updates.len()
+    );
+    let mut history: Vec<Vec<StepReport>> = vec![Vec::new(); 2];
+    for u in updates {
+        match u {
+            Update::Step { tracker, record } => {
+                let h = &mut history[tracker];
+                h.truncate(record.report.frame);
+                h.push(record.report.without_timings());
+            }
+            Update::Error(e) => panic!("{e}"),
+            _ => {}
+        }
+    }
+    for (t, h) in history.iter().enumerate() {
+        let want: Vec<StepReport> = reference
+            .steps(t)
+            .iter()
+            .map(|r| r.report.without_timings())
+            .collect();
+        assert_eq!(h.len(), 31);
+        assert_eq!(*h, want, "tracker {t}");
+    }
+}
+
 /// The articulated debugger on a short generated humanoid sequence: both trackers run on
 /// the worker; choosing a link in the "link" box shows that node's α, β, γ for each
 /// tracker; the slider moves between frames; a snapshot of the window where an adapter

@@ -440,6 +440,12 @@ fn bench_long_sequence_measures_the_debuggers_memory_and_scrubs() {
         "{f}"
     );
     assert!(num("ui_frame_ms_median") > 0.0, "{f}");
+    // Jumps back while the trackers ran on came before the run's end.
+    assert!(
+        f["scrubs_while_tracking"].as_u64().expect("count") >= 1,
+        "{f}"
+    );
+    assert!(num("scrub_while_tracking_ms_median") > 0.0, "{f}");
     // `--frames` belongs to `--long-sequence`, and `--seconds` does not.
     let (ok, _, err) = beliefscope(&["bench", "--frames", "8"]);
     assert!(!ok && err.contains("--long-sequence"), "{err}");

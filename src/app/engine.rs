@@ -9,15 +9,17 @@
 //! articulated one.
 
 use std::sync::Arc;
-use std::sync::atomic::{AtomicUsize, Ordering};
-use std::sync::mpsc::{Receiver, Sender, channel};
+use std::sync::atomic::{AtomicBool, AtomicUsize, Ordering};
+use std::sync::mpsc::{Receiver, Sender, TryRecvError, channel};
 
 use crate::bp::BpReport;
 use crate::config::TrackerConfig;
 use crate::dataset::Frame;
 use crate::filter::RuleConfig;
 use crate::record::{RecordTarget, Recorder, RunRecorder};
-use crate::run::{Observer, ObserverError, Run, RunError, RunReport, RunSpec, StepRecord};
+use crate::run::{
+    Observer, ObserverError, Run, RunError, RunReport, RunSpec, RunStatus, StepRecord,
+};
 use crate::{Pose, StepReport};
 
 /// A failure of the engine, with the tracker and frame it happened at.
@@ -219,18 +221,18 @@ impl<R: RunReport> Engine<R> {
 
     /// Runs every tracker up to and including frame `last` (clamped to the run), calling
     /// `on_step(tracker, record)` after each step. A tracker stops at its first failing
-    /// frame (the error is returned, the others go on).
+    /// frame (the error is returned, the others go on). On a worker, it stops early
+    /// ([`RunStatus::Stopped`]) when a command that goes first is waiting.
     pub fn run_to(
         &mut self,
         last: usize,
         on_step: impl FnMut(usize, &Arc<StepRecord<R>>),
-    ) -> Result<(), EngineError> {
+    ) -> Result<RunStatus, EngineError> {
         let mut history = History {
             history: &mut self.history,
             on_step,
         };
-        self.run.run_to(last, &mut [&mut history])?;
-        Ok(())
+        Ok(self.run.run_to(last, &mut [&mut history])?)
     }
 
     /// Replaces tracker `t`'s rule from frame `from` on: its records from `from` are
@@ -324,14 +326,22 @@ pub enum Update<R: RunReport = StepReport> {
 }
 
 /// An [`Engine`] on its own thread.
+///
+/// Edits, replacements and frame loads go first: sent while the worker runs a long
+/// `RunTo`, they stop it at the next frame, and a run stopped for a frame load or an edit
+/// goes on once they are done. So a jump back to a tracked frame shows its image while
+/// the trackers go on, instead of after them; the records are the same either way.
 pub struct EngineWorker<R: EngineReport = StepReport> {
     commands: Option<Sender<(u64, Command<R>)>>,
-    /// Edits and replacements sent and not yet started: while there is one, a running
+    /// Commands that go first, sent and not yet started: while there is one, a running
     /// `RunTo` stops early so that it does not wait behind it.
     pending: Arc<AtomicUsize>,
+    /// Set when the worker is dropped: every run stops at the next frame.
+    closing: Arc<AtomicBool>,
     updates: Receiver<Update<R>>,
     sent: u64,
-    done: u64,
+    /// Commands finished (`Update::Done` received; they may finish out of order).
+    finished: u64,
     thread: Option<std::thread::JoinHandle<()>>,
 }
 
@@ -344,17 +354,19 @@ where
         let pending = Arc::new(AtomicUsize::new(0));
         let (command_tx, command_rx) = channel::<(u64, Command<R>)>();
         let (update_tx, update_rx) = channel::<Update<R>>();
-        let flag = pending.clone();
+        let closing = Arc::new(AtomicBool::new(false));
+        let (flag, closed) = (pending.clone(), closing.clone());
         let thread = std::thread::Builder::new()
             .name("beliefscope-engine".into())
-            .spawn(move || work(engine, flag, command_rx, update_tx, wake))
+            .spawn(move || work(engine, flag, closed, command_rx, update_tx, wake))
             .ok();
         Self {
             commands: Some(command_tx),
             pending,
+            closing,
             updates: update_rx,
             sent: 0,
-            done: 0,
+            finished: 0,
             thread,
         }
     }
@@ -362,7 +374,10 @@ where
     /// Queues a command; returns its sequence number.
     pub fn send(&mut self, command: Command<R>) -> u64 {
         self.sent += 1;
-        if matches!(command, Command::SetRule { .. } | Command::Replace(_)) {
+        if matches!(
+            command,
+            Command::SetRule { .. } | Command::Replace(_) | Command::LoadFrame(_)
+        ) {
             self.pending.fetch_add(1, Ordering::SeqCst);
         }
         if let Some(tx) = &self.commands {
@@ -375,8 +390,8 @@ where
     pub fn poll(&mut self) -> Vec<Update<R>> {
         let mut out = Vec::new();
         while let Ok(u) = self.updates.try_recv() {
-            if let Update::Done(seq) = u {
-                self.done = self.done.max(seq);
+            if matches!(u, Update::Done(_)) {
+                self.finished += 1;
             }
             out.push(u);
         }
@@ -385,7 +400,7 @@ where
 
     /// True while commands are queued or running.
     pub fn busy(&self) -> bool {
-        self.done < self.sent && self.thread.is_some()
+        self.finished < self.sent && self.thread.is_some()
     }
 
     /// Waits until every command sent so far is done and returns all updates (for tests,
@@ -395,8 +410,8 @@ where
         while self.busy() {
             match self.updates.recv() {
                 Ok(u) => {
-                    if let Update::Done(seq) = u {
-                        self.done = self.done.max(seq);
+                    if matches!(u, Update::Done(_)) {
+                        self.finished += 1;
                     }
                     out.push(u);
                 }
@@ -407,10 +422,12 @@ where
     }
 }
 
-/// The worker thread: runs each command on `engine` in order.
+/// The worker thread: runs each command on `engine` in order, except that a `RunTo`
+/// stopped by a command that goes first is suspended and goes on once nothing is queued.
 fn work<R: EngineReport>(
     mut engine: Engine<R>,
     pending: Arc<AtomicUsize>,
+    closing: Arc<AtomicBool>,
     commands: Receiver<(u64, Command<R>)>,
     updates: Sender<Update<R>>,
     wake: impl Fn(),
@@ -418,8 +435,8 @@ fn work<R: EngineReport>(
     RunRecorder: Observer<R>,
 {
     let interrupt = |engine: &mut Engine<R>| {
-        let flag = pending.clone();
-        engine.set_stop(move || flag.load(Ordering::SeqCst) > 0);
+        let (flag, closed) = (pending.clone(), closing.clone());
+        engine.set_stop(move || flag.load(Ordering::SeqCst) > 0 || closed.load(Ordering::SeqCst));
     };
     interrupt(&mut engine);
     let send = |u: Update<R>| {
@@ -432,23 +449,69 @@ fn work<R: EngineReport>(
             record: record.clone(),
         });
     };
-    while let Ok((seq, command)) = commands.recv() {
+    // A `RunTo` (its sequence number and last frame) stopped early, to go on.
+    let mut suspended: Option<(u64, usize)> = None;
+    // Runs to `last` for command `seq`; stopped early, it is suspended, else done.
+    let run = |engine: &mut Engine<R>, suspended: &mut Option<(u64, usize)>, seq, last| match engine
+        .run_to(last, forward)
+    {
+        Ok(RunStatus::Stopped { .. }) => *suspended = Some((seq, last)),
+        Ok(RunStatus::Reached) => send(Update::Done(seq)),
+        Err(e) => {
+            send(Update::Error(e.to_string()));
+            send(Update::Done(seq));
+        }
+    };
+    loop {
+        let next = if suspended.is_some() {
+            match commands.try_recv() {
+                Ok(c) => Some(c),
+                Err(TryRecvError::Empty) => None,
+                Err(TryRecvError::Disconnected) => break,
+            }
+        } else {
+            match commands.recv() {
+                Ok(c) => Some(c),
+                Err(_) => break,
+            }
+        };
+        let Some((seq, command)) = next else {
+            // Nothing is queued: the suspended run goes on.
+            if let Some((seq, last)) = suspended.take() {
+                run(&mut engine, &mut suspended, seq, last);
+            }
+            continue;
+        };
         match command {
             Command::RunTo(last) => {
-                if let Err(e) = engine.run_to(last, forward) {
-                    send(Update::Error(e.to_string()));
-                }
+                // A suspended run is folded into this one, which goes as far as both.
+                let last = match suspended.take() {
+                    Some((earlier, to)) => {
+                        send(Update::Done(earlier));
+                        last.max(to)
+                    }
+                    None => last,
+                };
+                run(&mut engine, &mut suspended, seq, last);
+                continue;
             }
             Command::Record(target) => match engine.record(&target) {
                 Ok(where_to) => send(Update::Message(format!("recording written to {where_to}"))),
                 Err(e) => send(Update::Error(e.to_string())),
             },
-            Command::LoadFrame(index) => match engine.frame(index) {
-                Ok(f) => send(Update::Frame(f)),
-                Err(e) => send(Update::Error(e.to_string())),
-            },
+            Command::LoadFrame(index) => {
+                pending.fetch_sub(1, Ordering::SeqCst);
+                match engine.frame(index) {
+                    Ok(f) => send(Update::Frame(f)),
+                    Err(e) => send(Update::Error(e.to_string())),
+                }
+            }
             Command::Replace(next) => {
                 pending.fetch_sub(1, Ordering::SeqCst);
+                // What the old engine was asked to run is dropped with it.
+                if let Some((earlier, _)) = suspended.take() {
+                    send(Update::Done(earlier));
+                }
                 engine = *next;
                 interrupt(&mut engine);
             }
@@ -461,18 +524,21 @@ fn work<R: EngineReport>(
                 pending.fetch_sub(1, Ordering::SeqCst);
                 // The edit applies from `from`: the frames before it are run first (a run
                 // cut short for this edit may not have reached them), so the result does
-                // not depend on when it arrived.
-                if let Some(last) = from.checked_sub(1)
-                    && let Err(e) = engine.run_to(last, forward)
-                {
-                    send(Update::Error(e.to_string()));
+                // not depend on when it arrived; commands queued behind the edit do not
+                // stop that part (only closing does).
+                if let Some(last) = from.checked_sub(1) {
+                    let flag = closing.clone();
+                    engine.set_stop(move || flag.load(Ordering::SeqCst));
+                    if let Err(e) = engine.run_to(last, forward) {
+                        send(Update::Error(e.to_string()));
+                    }
+                    interrupt(&mut engine);
                 }
                 match engine.set_rule(tracker, from, rule) {
                     Ok(()) => {
                         send(Update::Truncate { tracker, from });
-                        if let Err(e) = engine.run_to(rerun_to, forward) {
-                            send(Update::Error(e.to_string()));
-                        }
+                        run(&mut engine, &mut suspended, seq, rerun_to);
+                        continue;
                     }
                     Err(e) => send(Update::Error(e.to_string())),
                 }
@@ -488,7 +554,7 @@ impl<R: EngineReport> Drop for EngineWorker<R> {
         // the next frame. It is not waited for: a closing window should not wait on a
         // tracker step, and the thread touches nothing but its own engine.
         self.commands = None;
-        self.pending.fetch_add(1, Ordering::SeqCst);
+        self.closing.store(true, Ordering::SeqCst);
         self.thread = None;
     }
 }

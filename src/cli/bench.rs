@@ -708,7 +708,18 @@ struct LongFigure {
     scrub_reads: usize,
     /// One UI frame's time while scrubbing (median), milliseconds.
     ui_frame_ms_median: f64,
+    /// Jumps to frames already tracked made while the trackers were still running to the
+    /// end (a frame load stops the run at the next frame, then it goes on), unpaced.
+    scrubs_while_tracking: usize,
+    /// Their latency until the image is laid out: median and slowest, milliseconds
+    /// (`None` when the sequence was too short to make any).
+    scrub_while_tracking_ms_median: Option<f64>,
+    scrub_while_tracking_ms_max: Option<f64>,
 }
+
+/// Jumps made while the trackers run.
+#[cfg(feature = "app")]
+const WHILE_TRACKING: usize = 50;
 
 /// A line of `/proc/self/status` in kB (`VmRSS`, `VmHWM`) as MB; `None` off Linux.
 #[cfg(feature = "app")]
@@ -750,14 +761,41 @@ fn long_figure(frames: Option<usize>) -> Result<LongFigure> {
     anyhow::ensure!(len > 0, "{} has no frames", spec.sequence);
     let trackers = app.tracker_names().to_vec();
     app.go_to(len - 1);
-    app.wait_idle();
-    let tracking_s = started.elapsed().as_secs_f64();
-    if let Some(e) = app.messages().first() {
-        anyhow::bail!("tracking {}: {e}", spec.sequence);
-    }
     let mut harness = egui_kittest::Harness::builder()
         .with_size(egui::vec2(1400.0, 900.0))
         .build_ui_state(|ui, app: &mut App| Panel::Main.show(app, ui), app);
+    // While the trackers run to the end: jumps back to frames already tracked, once a
+    // quarter of the sequence is, each timed until its image is laid out.
+    let tracked = |app: &App| {
+        (0..app.tracker_names().len())
+            .map(|t| app.records(t).len())
+            .min()
+            .unwrap_or(0)
+    };
+    while tracked(harness.state()) < (len / 4).max(1) && harness.state().busy() {
+        harness.step();
+        std::thread::sleep(std::time::Duration::from_millis(5));
+    }
+    let mut while_tracking_ms = Vec::new();
+    for i in 0..WHILE_TRACKING {
+        let done = tracked(harness.state());
+        if done < 2 || done >= len {
+            break;
+        }
+        let target = (i * 17) % WHILE_TRACKING * (done - 1) / (WHILE_TRACKING - 1);
+        let t = Instant::now();
+        harness.state_mut().go_to(target);
+        while !harness.state().frame_loaded() && t.elapsed().as_secs_f64() < 60.0 {
+            harness.step();
+        }
+        while_tracking_ms.push(t.elapsed().as_secs_f64() * 1e3);
+    }
+    while_tracking_ms.sort_by(f64::total_cmp);
+    harness.state_mut().wait_idle();
+    let tracking_s = started.elapsed().as_secs_f64();
+    if let Some(e) = harness.state().messages().first() {
+        anyhow::bail!("tracking {}: {e}", spec.sequence);
+    }
     for _ in 0..5 {
         harness.step();
     }
@@ -820,6 +858,9 @@ fn long_figure(frames: Option<usize>) -> Result<LongFigure> {
         scrub_ms_max: scrub_ms[scrub_ms.len() - 1],
         scrub_ui_frames_late_max: most_late,
         scrub_reads: reads,
+        scrubs_while_tracking: while_tracking_ms.len(),
+        scrub_while_tracking_ms_median: while_tracking_ms.get(while_tracking_ms.len() / 2).copied(),
+        scrub_while_tracking_ms_max: while_tracking_ms.last().copied(),
         ui_frame_ms_median: median(ui_ms),
     })
 }
@@ -867,6 +908,16 @@ pub(crate) fn long_sequence(json: bool, frames: Option<usize>, out: &mut impl Wr
         f.scrubs,
         f.ui_frame_ms_median
     )?;
+    if let (Some(median), Some(max)) = (
+        f.scrub_while_tracking_ms_median,
+        f.scrub_while_tracking_ms_max,
+    ) {
+        writeln!(
+            out,
+            "{} jumps back to tracked frames while the trackers ran on: median {median:.1} ms, slowest {max:.1} ms",
+            f.scrubs_while_tracking
+        )?;
+    }
     Ok(())
 }
 
