@@ -452,19 +452,19 @@ fn a_frame_load_during_a_long_run_comes_first_and_changes_nothing() {
     let mut reference = Engine::open(&opts).expect("engine");
     reference.run_to(30, |_, _| {}).expect("run");
 
-    let mut worker = EngineWorker::spawn(Engine::open(&opts).expect("engine"), || {});
+    // The worker waits after its first update (tracker 0's step of frame 0) until the
+    // frame is asked for, so that the run is certainly still going when it is.
+    let asked = std::sync::Arc::new(std::sync::atomic::AtomicBool::new(false));
+    let gate = asked.clone();
+    let mut worker = EngineWorker::spawn(Engine::open(&opts).expect("engine"), move || {
+        while !gate.load(std::sync::atomic::Ordering::SeqCst) {
+            std::thread::yield_now();
+        }
+    });
     worker.send(Command::RunTo(30));
-    // Once the first frame is done, ask for it again.
-    let mut updates: Vec<Update> = Vec::new();
-    while !updates
-        .iter()
-        .any(|u| matches!(u, Update::Step { record, .. } if record.report.frame == 0))
-    {
-        updates.extend(worker.poll());
-        std::thread::yield_now();
-    }
     worker.send(Command::LoadFrame(0));
-    updates.extend(worker.wait_idle());
+    asked.store(true, std::sync::atomic::Ordering::SeqCst);
+    let updates = worker.wait_idle();
     assert!(!worker.busy());
     let loaded = updates
         .iter()
@@ -500,6 +500,76 @@ fn a_frame_load_during_a_long_run_comes_first_and_changes_nothing() {
         assert_eq!(h.len(), 31);
         assert_eq!(*h, want, "tracker {t}");
     }
+}
+
+/// A run, an edit and a frame load sent back to back: the run stops for the edit, the
+/// edit's re-run stops for the load, and every command still finishes (none is lost, so
+/// the worker is idle at the end), with the records of the run with the edit.
+#[test]
+fn a_run_an_edit_and_a_frame_load_back_to_back_all_finish() {
+    use beliefscope::app::EngineWorker;
+    use beliefscope::app::engine::{Command, Update};
+    let opts = options(&["chpf", "fixed"], 30);
+    let edit = RuleConfig::Fixed(FixedParams { rate: 0.7 });
+    let mut reference = Engine::open(&opts).expect("engine");
+    reference.run_to(4, |_, _| {}).expect("run");
+    reference.set_rule(1, 5, edit.clone()).expect("edit");
+    reference.run_to(30, |_, _| {}).expect("run");
+    let want: Vec<Vec<StepReport>> = (0..2)
+        .map(|t| {
+            reference
+                .steps(t)
+                .iter()
+                .map(|r| r.report.without_timings())
+                .collect()
+        })
+        .collect();
+
+    // On a thread of its own, so that a lost command fails the test instead of hanging it.
+    let (done_tx, done_rx) = std::sync::mpsc::channel();
+    let worker_opts = opts.clone();
+    std::thread::spawn(move || {
+        let mut worker = EngineWorker::spawn(Engine::open(&worker_opts).expect("engine"), || {});
+        worker.send(Command::RunTo(30));
+        worker.send(Command::SetRule {
+            tracker: 1,
+            from: 5,
+            rule: edit,
+            rerun_to: 30,
+        });
+        worker.send(Command::LoadFrame(0));
+        worker.send(Command::LoadFrame(20));
+        let updates = worker.wait_idle();
+        let _ = done_tx.send((updates, worker.busy()));
+    });
+    let (updates, busy) = done_rx
+        .recv_timeout(std::time::Duration::from_secs(120))
+        .expect("every command finished");
+    assert!(!busy);
+    let dones = updates
+        .iter()
+        .filter(|u| matches!(u, Update::Done(_)))
+        .count();
+    assert_eq!(dones, 4, "one Done per command");
+    let frames = updates
+        .iter()
+        .filter(|u| matches!(u, Update::Frame(_)))
+        .count();
+    assert_eq!(frames, 2);
+    let mut history: Vec<Vec<StepReport>> = vec![Vec::new(); 2];
+    for u in updates {
+        match u {
+            Update::Step { tracker, record } => {
+                let h = &mut history[tracker];
+                h.truncate(record.report.frame);
+                h.push(record.report.without_timings());
+            }
+            Update::Truncate { tracker, from } => history[tracker].truncate(from),
+            Update::Error(e) => panic!("{e}"),
+            _ => {}
+        }
+    }
+    assert_eq!(history, want);
 }
 
 /// The articulated debugger on a short generated humanoid sequence: both trackers run on

@@ -321,7 +321,8 @@ pub enum Update<R: RunReport = StepReport> {
     Error(String),
     /// Something the user should read (a file written).
     Message(String),
-    /// Every command up to this sequence number is done.
+    /// The command of this sequence number is done (commands may finish out of order: a
+    /// run stopped for one that goes first finishes after it).
     Done(u64),
 }
 
@@ -451,19 +452,40 @@ fn work<R: EngineReport>(
     };
     // A `RunTo` (its sequence number and last frame) stopped early, to go on.
     let mut suspended: Option<(u64, usize)> = None;
-    // Runs to `last` for command `seq`; stopped early, it is suspended, else done.
+    // Runs to `last` for command `seq`; stopped early, it is suspended (folded into one
+    // suspended before, which is then done), else done.
     let run = |engine: &mut Engine<R>, suspended: &mut Option<(u64, usize)>, seq, last| match engine
         .run_to(last, forward)
     {
-        Ok(RunStatus::Stopped { .. }) => *suspended = Some((seq, last)),
+        Ok(RunStatus::Stopped { .. }) => {
+            let last = match suspended.take() {
+                Some((earlier, to)) => {
+                    send(Update::Done(earlier));
+                    last.max(to)
+                }
+                None => last,
+            };
+            *suspended = Some((seq, last));
+        }
         Ok(RunStatus::Reached) => send(Update::Done(seq)),
         Err(e) => {
             send(Update::Error(e.to_string()));
             send(Update::Done(seq));
         }
     };
+    // Runs to `last` whatever is queued, stopping only when the worker closes.
+    let run_through = |engine: &mut Engine<R>, last: usize| {
+        let flag = closing.clone();
+        engine.set_stop(move || flag.load(Ordering::SeqCst));
+        if let Err(e) = engine.run_to(last, forward) {
+            send(Update::Error(e.to_string()));
+        }
+        interrupt(engine);
+    };
     loop {
-        let next = if suspended.is_some() {
+        // With a run suspended, the queue is looked at without waiting, unless a command
+        // that goes first is on its way (it is counted before it is sent).
+        let next = if suspended.is_some() && pending.load(Ordering::SeqCst) == 0 {
             match commands.try_recv() {
                 Ok(c) => Some(c),
                 Err(TryRecvError::Empty) => None,
@@ -495,10 +517,20 @@ fn work<R: EngineReport>(
                 run(&mut engine, &mut suspended, seq, last);
                 continue;
             }
-            Command::Record(target) => match engine.record(&target) {
-                Ok(where_to) => send(Update::Message(format!("recording written to {where_to}"))),
-                Err(e) => send(Update::Error(e.to_string())),
-            },
+            Command::Record(target) => {
+                // A recording holds what was asked for before it: a suspended run is
+                // finished first.
+                if let Some((earlier, last)) = suspended.take() {
+                    run_through(&mut engine, last);
+                    send(Update::Done(earlier));
+                }
+                match engine.record(&target) {
+                    Ok(where_to) => {
+                        send(Update::Message(format!("recording written to {where_to}")))
+                    }
+                    Err(e) => send(Update::Error(e.to_string())),
+                }
+            }
             Command::LoadFrame(index) => {
                 pending.fetch_sub(1, Ordering::SeqCst);
                 match engine.frame(index) {
@@ -527,12 +559,7 @@ fn work<R: EngineReport>(
                 // not depend on when it arrived; commands queued behind the edit do not
                 // stop that part (only closing does).
                 if let Some(last) = from.checked_sub(1) {
-                    let flag = closing.clone();
-                    engine.set_stop(move || flag.load(Ordering::SeqCst));
-                    if let Err(e) = engine.run_to(last, forward) {
-                        send(Update::Error(e.to_string()));
-                    }
-                    interrupt(&mut engine);
+                    run_through(&mut engine, last);
                 }
                 match engine.set_rule(tracker, from, rule) {
                     Ok(()) => {

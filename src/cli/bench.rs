@@ -680,7 +680,8 @@ struct LongFigure {
     frames: usize,
     trackers: Vec<String>,
     particles: usize,
-    /// Wall time from opening the debugger until every tracker has every frame, seconds.
+    /// Wall time from opening the debugger until every tracker has every frame, seconds
+    /// (the jumps made meanwhile included).
     tracking_s: f64,
     /// Resident memory of the process before the debugger opened, MB (`None` where
     /// `/proc/self/status` cannot be read: not Linux).
@@ -787,6 +788,9 @@ fn long_figure(frames: Option<usize>) -> Result<LongFigure> {
         harness.state_mut().go_to(target);
         while !harness.state().frame_loaded() && t.elapsed().as_secs_f64() < 60.0 {
             harness.step();
+            if let Some(e) = harness.state().messages().first() {
+                anyhow::bail!("frame {target}: {e}");
+            }
         }
         while_tracking_ms.push(t.elapsed().as_secs_f64() * 1e3);
     }
@@ -875,7 +879,7 @@ pub(crate) fn long_sequence(json: bool, frames: Option<usize>, out: &mut impl Wr
     }
     writeln!(
         out,
-        "debugger on {}: {} frames, {} at N = {}, tracked in {:.1} s",
+        "debugger on {}: {} frames, {} at N = {}, tracked (with the jumps meanwhile) in {:.1} s",
         f.sequence,
         f.frames,
         f.trackers.join(", "),

@@ -291,6 +291,9 @@ pub struct Run<R: RunReport> {
     cache: VecDeque<Arc<Frame>>,
     keep_checkpoints: bool,
     stop: Option<StopFn>,
+    /// A tracker's failure in a call of [`Run::run_to`] that was then stopped, returned
+    /// when a later call reaches its frame.
+    deferred_failure: Option<RunError>,
     notes: Vec<String>,
 }
 
@@ -333,6 +336,7 @@ impl<R: RunReport> Run<R> {
             cache: VecDeque::new(),
             keep_checkpoints: false,
             stop: None,
+            deferred_failure: None,
             notes,
         }
     }
@@ -413,7 +417,8 @@ impl<R: RunReport> Run<R> {
     /// Steps every tracker that is behind up to and including frame `last` (clamped to the
     /// run), handing each record to `observers` (after each frame is read, `frame`; after
     /// each step, `step`). A tracker whose step fails stops there and the others go on:
-    /// the first such failure is returned once the others are done. A frame that cannot
+    /// the first such failure is returned once the others are done (by the call that
+    /// reaches `last`, when the stop condition cut this one short). A frame that cannot
     /// be read stops every tracker at once.
     pub fn run_to(
         &mut self,
@@ -434,6 +439,10 @@ impl<R: RunReport> Run<R> {
         let mut first_failure = None;
         for index in start..=last {
             if self.stop.as_ref().is_some_and(|stop| stop()) {
+                // A failure of this call is returned by the call that goes on from here.
+                if self.deferred_failure.is_none() {
+                    self.deferred_failure = first_failure;
+                }
                 return Ok(RunStatus::Stopped { at: index });
             }
             if self.slots.iter().all(|s| s.failed || s.done > index) {
@@ -487,7 +496,10 @@ impl<R: RunReport> Run<R> {
                 }
             }
         }
-        first_failure.map_or(Ok(RunStatus::Reached), Err)
+        self.deferred_failure
+            .take()
+            .or(first_failure)
+            .map_or(Ok(RunStatus::Reached), Err)
     }
 
     /// Hands steps recorded earlier (per tracker, by frame) to `observers` as the loop did:
