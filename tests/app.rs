@@ -529,7 +529,16 @@ fn a_run_an_edit_and_a_frame_load_back_to_back_all_finish() {
     let (done_tx, done_rx) = std::sync::mpsc::channel();
     let worker_opts = opts.clone();
     std::thread::spawn(move || {
-        let mut worker = EngineWorker::spawn(Engine::open(&worker_opts).expect("engine"), || {});
+        // The worker waits after its first update until all four are sent, so that the
+        // edit and both loads are queued while the run goes on.
+        let sent = std::sync::Arc::new(std::sync::atomic::AtomicBool::new(false));
+        let gate = sent.clone();
+        let engine = Engine::open(&worker_opts).expect("engine");
+        let mut worker = EngineWorker::spawn(engine, move || {
+            while !gate.load(std::sync::atomic::Ordering::SeqCst) {
+                std::thread::yield_now();
+            }
+        });
         worker.send(Command::RunTo(30));
         worker.send(Command::SetRule {
             tracker: 1,
@@ -539,6 +548,7 @@ fn a_run_an_edit_and_a_frame_load_back_to_back_all_finish() {
         });
         worker.send(Command::LoadFrame(0));
         worker.send(Command::LoadFrame(20));
+        sent.store(true, std::sync::atomic::Ordering::SeqCst);
         let updates = worker.wait_idle();
         let _ = done_tx.send((updates, worker.busy()));
     });

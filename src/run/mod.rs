@@ -291,9 +291,10 @@ pub struct Run<R: RunReport> {
     cache: VecDeque<Arc<Frame>>,
     keep_checkpoints: bool,
     stop: Option<StopFn>,
-    /// A tracker's failure in a call of [`Run::run_to`] that was then stopped, returned
-    /// when a later call reaches its frame.
-    deferred_failure: Option<RunError>,
+    /// A tracker's failure (its index, the error) in a call of [`Run::run_to`] that the
+    /// stop condition then cut short: the next call that runs to its end returns it,
+    /// unless that tracker is rewound first ([`Run::rewind`]).
+    deferred_failure: Option<(usize, RunError)>,
     notes: Vec<String>,
 }
 
@@ -417,8 +418,8 @@ impl<R: RunReport> Run<R> {
     /// Steps every tracker that is behind up to and including frame `last` (clamped to the
     /// run), handing each record to `observers` (after each frame is read, `frame`; after
     /// each step, `step`). A tracker whose step fails stops there and the others go on:
-    /// the first such failure is returned once the others are done (by the call that
-    /// reaches `last`, when the stop condition cut this one short). A frame that cannot
+    /// the first such failure is returned once the others are done (when the stop
+    /// condition cuts the call short, by the next call that runs to its end). A frame that cannot
     /// be read stops every tracker at once.
     pub fn run_to(
         &mut self,
@@ -491,7 +492,7 @@ impl<R: RunReport> Run<R> {
                         for o in observers.iter_mut() {
                             o.failed(t, index, &error.to_string());
                         }
-                        first_failure.get_or_insert(error);
+                        first_failure.get_or_insert((t, error));
                     }
                 }
             }
@@ -499,7 +500,7 @@ impl<R: RunReport> Run<R> {
         self.deferred_failure
             .take()
             .or(first_failure)
-            .map_or(Ok(RunStatus::Reached), Err)
+            .map_or(Ok(RunStatus::Reached), |(_, e)| Err(e))
     }
 
     /// Hands steps recorded earlier (per tracker, by frame) to `observers` as the loop did:
@@ -541,6 +542,14 @@ impl<R: RunReport> Run<R> {
         let slot = self.slots.get_mut(t).ok_or(RunError::NoTracker(t))?;
         let from = from.min(slot.done);
         slot.failed = false;
+        // A failure held for a later call is the rewound tracker's past, not its future.
+        if self
+            .deferred_failure
+            .as_ref()
+            .is_some_and(|(failed, _)| *failed == t)
+        {
+            self.deferred_failure = None;
+        }
         if from == 0 {
             slot.tracker.reset();
         } else {
@@ -609,5 +618,90 @@ mod tests {
             r.iter().map(StepReport::without_timings).collect()
         };
         assert_eq!(strip(&again[1]), strip(&all[1][3..]));
+    }
+
+    /// A tracker that fails its first step, then steps as `inner` does.
+    struct FailsOnce {
+        inner: Box<dyn Tracker<Report = StepReport>>,
+        failed: bool,
+    }
+
+    impl Tracker for FailsOnce {
+        type Report = StepReport;
+        fn name(&self) -> &str {
+            self.inner.name()
+        }
+        fn step(&mut self, frame: &Frame) -> Result<StepReport, TrackError> {
+            if !self.failed {
+                self.failed = true;
+                return Err(TrackError::Unsupported {
+                    tracker: self.name().to_string(),
+                    what: "first step",
+                });
+            }
+            self.inner.step(frame)
+        }
+        fn reset(&mut self) {
+            self.inner.reset();
+        }
+        fn checkpoint(&self, report: &StepReport) -> Checkpoint {
+            self.inner.checkpoint(report)
+        }
+        fn restore(&mut self, c: &Checkpoint, report: &StepReport) -> Result<(), TrackError> {
+            self.inner.restore(c, report)
+        }
+    }
+
+    /// `chpf` and a `fixed` tracker that fails at frame 0, stopped before frame 2.
+    fn stopped_with_a_failure() -> Run<StepReport> {
+        let spec = RunSpec {
+            sequence: "analytic:flip".into(),
+            frames: Some(6),
+            trackers: TrackerSpec::from_names("chpf,fixed", &TrackerOptions::particles(20))
+                .expect("known rules"),
+            ..RunSpec::default()
+        };
+        let mut run = spec.open_object().expect("opens").keep_checkpoints(true);
+        let slot = run.slots.remove(1);
+        run.slots.push(Slot {
+            tracker: Box::new(FailsOnce {
+                inner: slot.tracker,
+                failed: false,
+            }),
+            done: 0,
+            checkpoints: Vec::new(),
+            failed: false,
+        });
+        // Stops before the third frame it is asked for, once.
+        let calls = Arc::new(std::sync::atomic::AtomicUsize::new(0));
+        run.set_stop(move || calls.fetch_add(1, std::sync::atomic::Ordering::SeqCst) == 2);
+        let status = run.run_to(5, &mut []).expect("the failure is held");
+        assert_eq!(status, RunStatus::Stopped { at: 2 });
+        run
+    }
+
+    #[test]
+    fn a_failure_in_a_run_cut_short_is_returned_by_the_call_that_goes_on() {
+        let mut run = stopped_with_a_failure();
+        let err = run.run_to(5, &mut []).expect_err("the held failure");
+        assert!(
+            matches!(&err, RunError::Tracker { tracker, frame: 0, .. } if tracker == "fixed"),
+            "{err}"
+        );
+        assert_eq!((run.done(0), run.done(1)), (6, 0));
+        // Returned once.
+        assert!(run.run_to(5, &mut []).is_ok());
+    }
+
+    #[test]
+    fn a_held_failure_of_a_rewound_tracker_is_dropped() {
+        let mut run = stopped_with_a_failure();
+        run.rewind(1, 0).expect("rewinds");
+        // The tracker steps from frame 0 again, this time without failing.
+        assert_eq!(
+            run.run_to(5, &mut []).expect("no failure"),
+            RunStatus::Reached
+        );
+        assert_eq!((run.done(0), run.done(1)), (6, 6));
     }
 }
