@@ -395,6 +395,39 @@ fn snapshot_inspector() {
     snapshot_of(Panel::Inspector, [240.0, 420.0], "inspector");
 }
 
+/// Each tracker's reports (timings stripped) as a worker's updates leave them: a step
+/// replaces its frame and what follows, a truncation drops frames; an error fails.
+fn replay(updates: Vec<beliefscope::app::engine::Update>, trackers: usize) -> Vec<Vec<StepReport>> {
+    use beliefscope::app::engine::Update;
+    let mut history: Vec<Vec<StepReport>> = vec![Vec::new(); trackers];
+    for u in updates {
+        match u {
+            Update::Step { tracker, record } => {
+                let h = &mut history[tracker];
+                h.truncate(record.report.frame);
+                h.push(record.report.without_timings());
+            }
+            Update::Truncate { tracker, from } => history[tracker].truncate(from),
+            Update::Error(e) => panic!("{e}"),
+            _ => {}
+        }
+    }
+    history
+}
+
+/// An engine's reports per tracker, timings stripped.
+fn engine_reports(engine: &Engine, trackers: usize) -> Vec<Vec<StepReport>> {
+    (0..trackers)
+        .map(|t| {
+            engine
+                .steps(t)
+                .iter()
+                .map(|r| r.report.without_timings())
+                .collect()
+        })
+        .collect()
+}
+
 /// An edit sent while the worker runs a long stretch stops that run early and goes first;
 /// either way the result is the run with the edit at its frame, bit for bit.
 #[test]
@@ -430,15 +463,8 @@ fn an_edit_during_a_long_run_gives_the_same_result_as_in_order() {
             _ => {}
         }
     }
-    for (t, h) in history.iter().enumerate() {
-        let want: Vec<StepReport> = reference
-            .steps(t)
-            .iter()
-            .map(|r| r.report.without_timings())
-            .collect();
-        assert_eq!(h.len(), 31);
-        assert_eq!(*h, want, "tracker {t}");
-    }
+    assert_eq!(history, engine_reports(&reference, 2));
+    assert!(history.iter().all(|h| h.len() == 31));
 }
 
 /// A frame asked for while the worker runs a long stretch comes before the stretch ends
@@ -479,27 +505,9 @@ fn a_frame_load_during_a_long_run_comes_first_and_changes_nothing() {
         "the frame came after the run: update {loaded} of {}",
         updates.len()
     );
-    let mut history: Vec<Vec<StepReport>> = vec![Vec::new(); 2];
-    for u in updates {
-        match u {
-            Update::Step { tracker, record } => {
-                let h = &mut history[tracker];
-                h.truncate(record.report.frame);
-                h.push(record.report.without_timings());
-            }
-            Update::Error(e) => panic!("{e}"),
-            _ => {}
-        }
-    }
-    for (t, h) in history.iter().enumerate() {
-        let want: Vec<StepReport> = reference
-            .steps(t)
-            .iter()
-            .map(|r| r.report.without_timings())
-            .collect();
-        assert_eq!(h.len(), 31);
-        assert_eq!(*h, want, "tracker {t}");
-    }
+    let history = replay(updates, 2);
+    assert_eq!(history, engine_reports(&reference, 2));
+    assert!(history.iter().all(|h| h.len() == 31));
 }
 
 /// A run, an edit and a frame load sent back to back: the run stops for the edit, the
@@ -515,15 +523,7 @@ fn a_run_an_edit_and_a_frame_load_back_to_back_all_finish() {
     reference.run_to(4, |_, _| {}).expect("run");
     reference.set_rule(1, 5, edit.clone()).expect("edit");
     reference.run_to(30, |_, _| {}).expect("run");
-    let want: Vec<Vec<StepReport>> = (0..2)
-        .map(|t| {
-            reference
-                .steps(t)
-                .iter()
-                .map(|r| r.report.without_timings())
-                .collect()
-        })
-        .collect();
+    let want = engine_reports(&reference, 2);
 
     // On a thread of its own, so that a lost command fails the test instead of hanging it.
     let (done_tx, done_rx) = std::sync::mpsc::channel();
@@ -566,19 +566,7 @@ fn a_run_an_edit_and_a_frame_load_back_to_back_all_finish() {
         .filter(|u| matches!(u, Update::Frame(_)))
         .count();
     assert_eq!(frames, 2);
-    let mut history: Vec<Vec<StepReport>> = vec![Vec::new(); 2];
-    for u in updates {
-        match u {
-            Update::Step { tracker, record } => {
-                let h = &mut history[tracker];
-                h.truncate(record.report.frame);
-                h.push(record.report.without_timings());
-            }
-            Update::Truncate { tracker, from } => history[tracker].truncate(from),
-            Update::Error(e) => panic!("{e}"),
-            _ => {}
-        }
-    }
+    let history = replay(updates, 2);
     assert_eq!(history, want);
 }
 
