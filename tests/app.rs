@@ -428,19 +428,25 @@ fn engine_reports(engine: &Engine, trackers: usize) -> Vec<Vec<StepReport>> {
         .collect()
 }
 
+/// CH-PF and a fixed rule over 31 frames, and the fixed rule's edit to rate 0.7 from
+/// frame 5, with an engine run through it in order: what the worker tests compare with.
+fn edited_reference() -> (RunSpec, RuleConfig, Engine) {
+    let opts = options(&["chpf", "fixed"], 30);
+    let edit = RuleConfig::Fixed(FixedParams { rate: 0.7 });
+    let mut reference = Engine::open(&opts).expect("engine");
+    reference.run_to(4, |_, _| {}).expect("run");
+    reference.set_rule(1, 5, edit.clone()).expect("edit");
+    reference.run_to(30, |_, _| {}).expect("run");
+    (opts, edit, reference)
+}
+
 /// An edit sent while the worker runs a long stretch stops that run early and goes first;
 /// either way the result is the run with the edit at its frame, bit for bit.
 #[test]
 fn an_edit_during_a_long_run_gives_the_same_result_as_in_order() {
     use beliefscope::app::EngineWorker;
     use beliefscope::app::engine::{Command, Update};
-    let opts = options(&["chpf", "fixed"], 30);
-    let edit = RuleConfig::Fixed(FixedParams { rate: 0.7 });
-
-    let mut reference = Engine::open(&opts).expect("engine");
-    reference.run_to(4, |_, _| {}).expect("run");
-    reference.set_rule(1, 5, edit.clone()).expect("edit");
-    reference.run_to(30, |_, _| {}).expect("run");
+    let (opts, edit, reference) = edited_reference();
 
     let mut worker = EngineWorker::spawn(Engine::open(&opts).expect("engine"), || {});
     worker.send(Command::RunTo(30));
@@ -517,12 +523,7 @@ fn a_frame_load_during_a_long_run_comes_first_and_changes_nothing() {
 fn a_run_an_edit_and_a_frame_load_back_to_back_all_finish() {
     use beliefscope::app::EngineWorker;
     use beliefscope::app::engine::{Command, Update};
-    let opts = options(&["chpf", "fixed"], 30);
-    let edit = RuleConfig::Fixed(FixedParams { rate: 0.7 });
-    let mut reference = Engine::open(&opts).expect("engine");
-    reference.run_to(4, |_, _| {}).expect("run");
-    reference.set_rule(1, 5, edit.clone()).expect("edit");
-    reference.run_to(30, |_, _| {}).expect("run");
+    let (opts, edit, reference) = edited_reference();
     let want = engine_reports(&reference, 2);
 
     // On a thread of its own, so that a lost command fails the test instead of hanging it.
