@@ -445,7 +445,7 @@ fn edited_reference() -> (RunSpec, RuleConfig, Engine) {
 #[test]
 fn an_edit_during_a_long_run_gives_the_same_result_as_in_order() {
     use beliefscope::app::EngineWorker;
-    use beliefscope::app::engine::{Command, Update};
+    use beliefscope::app::engine::Command;
     let (opts, edit, reference) = edited_reference();
 
     let mut worker = EngineWorker::spawn(Engine::open(&opts).expect("engine"), || {});
@@ -456,19 +456,7 @@ fn an_edit_during_a_long_run_gives_the_same_result_as_in_order() {
         rule: edit,
         rerun_to: 30,
     });
-    let mut history: Vec<Vec<StepReport>> = vec![Vec::new(); 2];
-    for u in worker.wait_idle() {
-        match u {
-            Update::Step { tracker, record } => {
-                let h = &mut history[tracker];
-                h.truncate(record.report.frame);
-                h.push(record.report.without_timings());
-            }
-            Update::Truncate { tracker, from } => history[tracker].truncate(from),
-            Update::Error(e) => panic!("{e}"),
-            _ => {}
-        }
-    }
+    let history = replay(worker.wait_idle(), 2);
     assert_eq!(history, engine_reports(&reference, 2));
     assert!(history.iter().all(|h| h.len() == 31));
 }

@@ -203,6 +203,17 @@ impl<R: RunReport> Observer<R> for Clock {
 }
 
 /// The median of `values` (0 for none).
+/// The value `percent` % of the way through `sorted` (ascending): index
+/// ⌊len · percent / 100⌋, clamped to the last (50: the median as `median` takes it; 100:
+/// the largest); `None` when empty.
+#[cfg(feature = "app")]
+fn at_percent(sorted: &[f64], percent: usize) -> Option<f64> {
+    let last = sorted.len().checked_sub(1)?;
+    sorted
+        .get((sorted.len() * percent / 100).min(last))
+        .copied()
+}
+
 fn median(mut values: Vec<f64>) -> f64 {
     values.sort_by(f64::total_cmp);
     values.get(values.len() / 2).copied().unwrap_or(0.0)
@@ -663,12 +674,9 @@ fn app_figure(seconds: f64) -> Result<Option<AppFigure>> {
         trackers,
         particles: spec.trackers.first().map_or(0, |t| t.particles()),
         ui_frames: frame_ms.len(),
-        ui_frame_ms_median: frame_ms.get(frame_ms.len() / 2).copied().unwrap_or(0.0),
-        ui_frame_ms_p99: frame_ms
-            .get(frame_ms.len() * 99 / 100)
-            .copied()
-            .unwrap_or(0.0),
-        ui_frame_ms_max: frame_ms.last().copied().unwrap_or(0.0),
+        ui_frame_ms_median: at_percent(&frame_ms, 50).unwrap_or(0.0),
+        ui_frame_ms_p99: at_percent(&frame_ms, 99).unwrap_or(0.0),
+        ui_frame_ms_max: at_percent(&frame_ms, 100).unwrap_or(0.0),
         tracked_frames_per_s: tracked as f64 / elapsed,
     }))
 }
@@ -857,14 +865,14 @@ fn long_figure(frames: Option<usize>) -> Result<LongFigure> {
         rss_mb,
         peak_rss_mb: proc_status_mb("VmHWM"),
         scrubs,
-        scrub_ms_median: scrub_ms[scrub_ms.len() / 2],
-        scrub_ms_p99: scrub_ms[(scrub_ms.len() * 99 / 100).min(scrub_ms.len() - 1)],
-        scrub_ms_max: scrub_ms[scrub_ms.len() - 1],
+        scrub_ms_median: at_percent(&scrub_ms, 50).unwrap_or(0.0),
+        scrub_ms_p99: at_percent(&scrub_ms, 99).unwrap_or(0.0),
+        scrub_ms_max: at_percent(&scrub_ms, 100).unwrap_or(0.0),
         scrub_ui_frames_late_max: most_late,
         scrub_reads: reads,
         scrubs_while_tracking: while_tracking_ms.len(),
-        scrub_while_tracking_ms_median: while_tracking_ms.get(while_tracking_ms.len() / 2).copied(),
-        scrub_while_tracking_ms_max: while_tracking_ms.last().copied(),
+        scrub_while_tracking_ms_median: at_percent(&while_tracking_ms, 50),
+        scrub_while_tracking_ms_max: at_percent(&while_tracking_ms, 100),
         ui_frame_ms_median: median(ui_ms),
     })
 }

@@ -118,13 +118,15 @@ struct Pending {
 
 /// Everything a [`ParticleFilter`] carries from one frame to the next: its particle set
 /// with their evidence and weights (or where to find them), the RNG, the previous
-/// frame's time and the rule's state. Restoring one ([`ParticleFilter::restore`]) and stepping on gives, bit for bit,
-/// what the filter gave after the step it was taken at.
+/// frame's time and the rule's state. Restoring one ([`ParticleFilter::restore`]) and
+/// stepping on gives, bit for bit, what the filter gave after the step it was taken at.
 ///
 /// One taken beside the step's report ([`ParticleFilter::checkpoint_beside`]) leaves the
 /// set out, since the report holds the same set: it is a few hundred bytes instead of
-/// the N particles with their evidence and weights, and is restored with that report ([`ParticleFilter::restore_beside`]), which is checked to
-/// hold the same set (its frame, and a hash of the set's bits). The debugger keeps one per tracker and frame, beside the reports it keeps anyway.
+/// the N particles with their evidence and weights, and is restored with that report
+/// ([`ParticleFilter::restore_beside`]), which is checked to hold the same set (its
+/// frame, and a hash of the set's bits). The debugger keeps one per tracker and frame,
+/// beside the reports it keeps anyway.
 #[derive(Debug, Clone, PartialEq)]
 pub struct FilterCheckpoint {
     rng: FilterRng,
@@ -164,6 +166,24 @@ impl FilterCheckpoint {
     }
 }
 
+/// A particle's pose and velocities as bits.
+fn particle_bits(p: &Particle) -> [u32; 13] {
+    let (q, t) = (
+        p.camera_from_object.rotation,
+        p.camera_from_object.translation,
+    );
+    let (v, w) = (p.linear_velocity_m_s, p.angular_velocity_rad_s);
+    [
+        q.x, q.y, q.z, q.w, t.x, t.y, t.z, v.x, v.y, v.z, w.x, w.y, w.z,
+    ]
+    .map(f32::to_bits)
+}
+
+/// An evidence triple as bits.
+fn evidence_bits(e: &Evidence) -> [u64; 3] {
+    [e.likelihood, e.doubt, e.ambiguity].map(f64::to_bits)
+}
+
 /// A 64-bit FNV-1a hash of the bits of a particle set with its evidence and weights: a
 /// report holds the set a compact checkpoint was taken with when the hashes agree.
 fn set_fingerprint(particles: &[Particle], evidence: &[Evidence], weights: &[f64]) -> u64 {
@@ -174,28 +194,14 @@ fn set_fingerprint(particles: &[Particle], evidence: &[Evidence], weights: &[f64
         }
     };
     add(particles.len() as u64);
-    for p in particles {
-        let (q, t) = (
-            p.camera_from_object.rotation,
-            p.camera_from_object.translation,
-        );
-        let (v, w) = (p.linear_velocity_m_s, p.angular_velocity_rad_s);
-        for x in [
-            q.x, q.y, q.z, q.w, t.x, t.y, t.z, v.x, v.y, v.z, w.x, w.y, w.z,
-        ] {
-            add(u64::from(x.to_bits()));
-        }
-    }
+    particles
+        .iter()
+        .flat_map(particle_bits)
+        .for_each(|x| add(u64::from(x)));
     add(evidence.len() as u64);
-    for e in evidence {
-        for x in [e.likelihood, e.doubt, e.ambiguity] {
-            add(x.to_bits());
-        }
-    }
+    evidence.iter().flat_map(evidence_bits).for_each(&mut add);
     add(weights.len() as u64);
-    for w in weights {
-        add(w.to_bits());
-    }
+    weights.iter().for_each(|w| add(w.to_bits()));
     hash
 }
 
@@ -207,31 +213,20 @@ fn report_holds(
     evidence: &[Evidence],
     weights: &[f64],
 ) -> bool {
-    let pose_bits = |p: &Particle| {
-        let (q, t) = (
-            p.camera_from_object.rotation,
-            p.camera_from_object.translation,
-        );
-        let (v, w) = (p.linear_velocity_m_s, p.angular_velocity_rad_s);
-        [
-            q.x, q.y, q.z, q.w, t.x, t.y, t.z, v.x, v.y, v.z, w.x, w.y, w.z,
-        ]
-        .map(f32::to_bits)
+    let same = |a: &[Particle], b: &[Particle]| {
+        a.len() == b.len()
+            && a.iter()
+                .zip(b)
+                .all(|(x, y)| particle_bits(x) == particle_bits(y))
     };
-    let evidence_bits = |e: &Evidence| [e.likelihood, e.doubt, e.ambiguity].map(f64::to_bits);
-    report.particles.len() == particles.len()
+    same(&report.particles, particles)
         && report.evidence.len() == evidence.len()
-        && report.weights.len() == weights.len()
-        && report
-            .particles
-            .iter()
-            .zip(particles)
-            .all(|(a, b)| pose_bits(a) == pose_bits(b))
         && report
             .evidence
             .iter()
             .zip(evidence)
             .all(|(a, b)| evidence_bits(a) == evidence_bits(b))
+        && report.weights.len() == weights.len()
         && report
             .weights
             .iter()
