@@ -42,15 +42,7 @@ fn editing_a_rule_reruns_that_tracker_from_the_frame_only() {
     let opts = options(&["chpf", "fixed"], 40);
     let mut engine = Engine::open(&opts).expect("engine");
     engine.run_to(9, |_, _| {}).expect("run");
-    let before: Vec<Vec<StepReport>> = (0..2)
-        .map(|t| {
-            engine
-                .steps(t)
-                .iter()
-                .map(|r| r.report.without_timings())
-                .collect()
-        })
-        .collect();
+    let before = engine_reports(&engine, 2);
     assert_eq!(before[1].len(), 10);
 
     // The same rule put back at frame 4: the checkpoint restores the filter exactly, so
