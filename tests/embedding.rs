@@ -33,6 +33,7 @@ fn tiny() -> TrainSpec {
             encoder_channels: vec![6, 8],
             hidden: [16, 8],
             code_len: 16,
+            ..Architecture::default()
         },
         frame_px: 32,
         validation_pairs: 96,
@@ -91,6 +92,7 @@ fn a_short_embedding_training_run_lowers_the_reconstruction_error_the_same_way_t
             .tensors(&spec.architecture)
             .unwrap(),
         likelihood_sigma: None,
+        robot: None,
     };
     let trained = Weights::load(&a, ModelKind::Embedding, Mode::Rgbd).unwrap();
     let unseen = PairGenerator::new(PairSpec {
@@ -402,6 +404,7 @@ fn a_weights_file_that_is_not_an_embedding_is_a_clear_error() {
             .tensors(&spec.architecture)
             .unwrap(),
         likelihood_sigma: None,
+        robot: None,
     };
     let unfinished = dir.join("unfinished.bsw");
     weights.save(&unfinished).unwrap();

@@ -29,6 +29,7 @@ fn tiny() -> TrainSpec {
             encoder_channels: vec![6, 8],
             hidden: [16, 8],
             code_len: 16,
+            ..Architecture::default()
         },
         frame_px: 32,
         validation_pairs: 96,

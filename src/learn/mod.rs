@@ -11,7 +11,9 @@
 //! - [`Weights`]: the file format, checked on load against kind, modality and shape;
 //! - [`DoubtClassifier`]: batched inference on the CPU backend;
 //! - [`EmbedNet`] and [`Embedding`]: the augmented autoencoder whose codes give the
-//!   embedding likelihood (PoseRBPF's), its training on the same scenes, and inference.
+//!   embedding likelihood (PoseRBPF's), its training on the same scenes, and inference;
+//! - [`mod@unary`]: the articulated trackers' learned three-head unary (§5.3), its
+//!   training on `builtin:lumber-train` and inference ([`LearnedUnary`]).
 //!
 //! Networks run on burn's pure-Rust CPU backend (`flex`).
 
@@ -20,6 +22,7 @@ mod embed;
 pub mod input;
 mod net;
 pub mod train;
+pub mod unary;
 mod weights;
 
 use std::path::PathBuf;
@@ -33,6 +36,7 @@ pub use embed::EmbedNet;
 pub use input::{INPUT_CHANNELS, InputBatch};
 pub use net::{Architecture, DoubtNet};
 pub use train::{Card, TrainSpec, auroc, train};
+pub use unary::{LearnedUnary, UnarySpec};
 pub use weights::{NamedTensor, WEIGHTS_VERSION, Weights};
 
 /// What a learned model computes.
@@ -44,6 +48,9 @@ pub enum ModelKind {
     /// The augmented autoencoder whose codes give the embedding likelihood `L`
     /// (PoseRBPF's, which ch. 3 gives every tracker).
     Embedding,
+    /// The learned unary of the articulated trackers (§5.3): `L`, `C` and `A` of a link
+    /// hypothesis from the depth image.
+    DnbpUnary,
 }
 
 impl ModelKind {
@@ -52,8 +59,9 @@ impl ModelKind {
         match s {
             "chpf-doubt" => Ok(Self::ChpfDoubt),
             "embedding" => Ok(Self::Embedding),
+            "dnbp-unary" => Ok(Self::DnbpUnary),
             other => Err(LearnError::Spec(format!(
-                "--kind `{other}`: expected chpf-doubt or embedding"
+                "--kind `{other}`: expected chpf-doubt, embedding or dnbp-unary"
             ))),
         }
     }
@@ -63,6 +71,7 @@ impl ModelKind {
         match self {
             Self::ChpfDoubt => "chpf-doubt",
             Self::Embedding => "embedding",
+            Self::DnbpUnary => "dnbp-unary",
         }
     }
 }

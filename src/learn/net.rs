@@ -7,6 +7,9 @@
 //! embedding), so that the head can compare *where* the observation and the rendering
 //! agree; the head sees both embeddings and their element-wise product.
 //!
+//! The same encoder and head, on one depth crop with a link's one-hot code and ending in
+//! three logits, are the learned unary of §5.3 ([`super::unary`]).
+//!
 //! Parameters are plain burn `Param`s initialised from our own seeded generator (not the
 //! backend's global one), so that a model is a function of its seed, and they move to and
 //! from [`Weights`](super::Weights) by name.
@@ -43,6 +46,22 @@ pub struct Architecture {
         skip_serializing_if = "is_default_code_len"
     )]
     pub code_len: usize,
+    /// The learned unary's links (the width of its link one-hot input); 0 for the other
+    /// kinds, and then left out of files.
+    #[serde(default, skip_serializing_if = "is_zero")]
+    pub links: usize,
+    /// The learned unary's crop window, millimetres across at the hypothesis' depth; 0 for
+    /// the other kinds, and then left out of files.
+    #[serde(default, skip_serializing_if = "is_zero_u32")]
+    pub window_mm: u32,
+}
+
+fn is_zero(n: &usize) -> bool {
+    *n == 0
+}
+
+fn is_zero_u32(n: &u32) -> bool {
+    *n == 0
 }
 
 fn default_code_len() -> usize {
@@ -61,6 +80,8 @@ impl Default for Architecture {
             encoder_channels: vec![16, 32, 32],
             hidden: [128, 64],
             code_len: default_code_len(),
+            links: 0,
+            window_mm: 0,
         }
     }
 }
@@ -86,11 +107,21 @@ impl Architecture {
         match kind {
             ModelKind::ChpfDoubt => self.parameter_shapes(),
             ModelKind::Embedding => super::embed::parameter_shapes(self),
+            ModelKind::DnbpUnary => self.trunk_shapes(
+                self.embedding_len() + super::unary::extra_inputs(self.links),
+                super::unary::HEADS,
+            ),
         }
     }
 
     /// The name and shape of every parameter of the doubt classifier, in order.
     pub fn parameter_shapes(&self) -> Vec<(String, Vec<usize>)> {
+        self.trunk_shapes(3 * self.embedding_len(), 1)
+    }
+
+    /// The encoder's parameters, then a three-layer head from `head_in` inputs to
+    /// `outputs` logits.
+    fn trunk_shapes(&self, head_in: usize, outputs: usize) -> Vec<(String, Vec<usize>)> {
         let mut shapes = Vec::new();
         let mut c_in = self.input_channels;
         for (i, &c_out) in self.encoder_channels.iter().enumerate() {
@@ -98,7 +129,7 @@ impl Architecture {
             shapes.push((format!("encoder.{i}.bias"), vec![c_out]));
             c_in = c_out;
         }
-        let widths = [3 * self.embedding_len(), self.hidden[0], self.hidden[1], 1];
+        let widths = [head_in, self.hidden[0], self.hidden[1], outputs];
         for i in 0..3 {
             shapes.push((format!("head.{i}.weight"), vec![widths[i], widths[i + 1]]));
             shapes.push((format!("head.{i}.bias"), vec![widths[i + 1]]));
@@ -106,17 +137,28 @@ impl Architecture {
         shapes
     }
 
-    /// A check that the shape makes sense.
+    /// A check that the shape makes sense for a doubt classifier or an embedding.
     pub fn validate(&self) -> Result<(), String> {
+        self.validate_for(ModelKind::ChpfDoubt)
+    }
+
+    /// A check that the shape makes sense for a `kind` model.
+    pub fn validate_for(&self, kind: ModelKind) -> Result<(), String> {
         if self.encoder_channels.is_empty() {
             return Err("the encoder needs at least one layer".into());
         }
-        if self.input_channels != super::INPUT_CHANNELS {
+        let channels = match kind {
+            ModelKind::DnbpUnary => super::unary::UNARY_CHANNELS,
+            _ => super::INPUT_CHANNELS,
+        };
+        if self.input_channels != channels {
             return Err(format!(
-                "{} input channels where the crops have {}",
+                "{} input channels where the crops have {channels}",
                 self.input_channels,
-                super::INPUT_CHANNELS
             ));
+        }
+        if kind == ModelKind::DnbpUnary && (self.links == 0 || self.window_mm == 0) {
+            return Err("a learned unary needs its links and its crop window".into());
         }
         if self.side_px < 4 || self.side_px > 512 {
             return Err(format!("crop side {} px is outside 4..=512", self.side_px));
@@ -140,9 +182,19 @@ pub struct DoubtNet {
 impl DoubtNet {
     /// A freshly initialised network (He-uniform weights, zero biases) from `seed`.
     pub fn init(architecture: &Architecture, seed: u64, device: &Device) -> Self {
+        Self::init_of(ModelKind::ChpfDoubt, architecture, seed, device)
+    }
+
+    /// A freshly initialised `kind` network (a doubt classifier or a unary).
+    pub fn init_of(
+        kind: ModelKind,
+        architecture: &Architecture,
+        seed: u64,
+        device: &Device,
+    ) -> Self {
         let mut rng = Xoshiro256PlusPlus::seed_from_u64(seed ^ 0x6E65_745F_696E_6974);
         let tensors = architecture
-            .parameter_shapes()
+            .parameter_shapes_of(kind)
             .into_iter()
             .map(|(name, shape)| {
                 let len: usize = shape.iter().product();
@@ -163,6 +215,7 @@ impl DoubtNet {
             })
             .collect();
         let weights = Weights {
+            kind,
             tensors,
             ..Weights::empty(architecture.clone())
         };
@@ -172,9 +225,9 @@ impl DoubtNet {
 
     /// The network holding `weights`, which must match their architecture.
     pub fn from_weights(weights: &Weights, device: &Device) -> Result<Self, LearnError> {
-        if weights.kind != ModelKind::ChpfDoubt {
+        if weights.kind == ModelKind::Embedding {
             return Err(LearnError::Format(format!(
-                "a `{}` model is not a doubt classifier",
+                "a `{}` model is not a doubt classifier or a unary",
                 weights.kind.name()
             )));
         }
@@ -213,6 +266,16 @@ impl DoubtNet {
 
     /// The parameters as named tensors, in [`Architecture::parameter_shapes`] order.
     pub fn tensors(&self, architecture: &Architecture) -> Result<Vec<NamedTensor>, LearnError> {
+        self.tensors_of(ModelKind::ChpfDoubt, architecture)
+    }
+
+    /// The parameters of a `kind` network as named tensors, in
+    /// [`Architecture::parameter_shapes_of`] order.
+    pub fn tensors_of(
+        &self,
+        kind: ModelKind,
+        architecture: &Architecture,
+    ) -> Result<Vec<NamedTensor>, LearnError> {
         let mut values: Vec<Vec<f32>> = Vec::new();
         for (w, b) in self.encoder_weights.iter().zip(&self.encoder_biases) {
             values.push(param_values(w)?);
@@ -222,7 +285,7 @@ impl DoubtNet {
             values.push(param_values(w)?);
             values.push(param_values(b)?);
         }
-        Ok(named(architecture.parameter_shapes(), values))
+        Ok(named(architecture.parameter_shapes_of(kind), values))
     }
 
     /// The gradient of every parameter in `grads`, in [`Architecture::parameter_shapes`]
@@ -260,7 +323,18 @@ impl DoubtNet {
         let e = both.dims()[1];
         let eo = both.clone().slice([0..n, 0..e]);
         let eh = both.slice([n..2 * n, 0..e]);
-        let mut h = Tensor::cat(vec![eo.clone(), eh.clone(), eo * eh], 1);
+        self.head(Tensor::cat(vec![eo.clone(), eh.clone(), eo * eh], 1))
+    }
+
+    /// The learned unary's logits `[n, 3]` (likelihood, doubt, ambiguity) of `n` depth
+    /// crops `[n, 2, side, side]` with their extra inputs `[n, links + 1]` (see
+    /// [`super::unary`]).
+    pub fn unary_logits(&self, crops: Tensor<4>, extras: Tensor<2>) -> Tensor<2> {
+        self.head(Tensor::cat(vec![self.encode(crops), extras], 1))
+    }
+
+    /// The three fully connected layers (ReLU between them).
+    fn head(&self, mut h: Tensor<2>) -> Tensor<2> {
         let layers = self.head_weights.len();
         for (i, (w, b)) in self.head_weights.iter().zip(&self.head_biases).enumerate() {
             h = linear(h, w.val(), Some(b.val()));

@@ -100,7 +100,7 @@ impl TrainSpec {
             mesh_files: self.mesh_files.clone(),
             frame_px: self.frame_px,
             negatives: match self.kind {
-                ModelKind::ChpfDoubt => PairSpec::default().negatives,
+                ModelKind::ChpfDoubt | ModelKind::DnbpUnary => PairSpec::default().negatives,
                 ModelKind::Embedding => 0.0,
             },
             ..PairSpec::default()
@@ -117,6 +117,11 @@ impl TrainSpec {
     }
 
     fn validate(&self) -> Result<(), LearnError> {
+        if self.kind == ModelKind::DnbpUnary {
+            return Err(LearnError::Spec(
+                "the learned unary trains on labelled robot frames: `learn::unary::train`".into(),
+            ));
+        }
         self.architecture.validate().map_err(LearnError::Spec)?;
         if self.kind == ModelKind::Embedding {
             super::embed::validate(&self.architecture).map_err(LearnError::Spec)?;
@@ -188,7 +193,7 @@ struct CheckpointState {
 }
 
 /// Adam's moments and step count.
-struct Adam {
+pub(crate) struct Adam {
     m: Vec<NamedTensor>,
     v: Vec<NamedTensor>,
 }
@@ -198,7 +203,7 @@ const BETA2: f64 = 0.999;
 const EPSILON: f64 = 1e-8;
 
 impl Adam {
-    fn zeros_like(tensors: &[NamedTensor]) -> Self {
+    pub(crate) fn zeros_like(tensors: &[NamedTensor]) -> Self {
         let zeros = || {
             tensors
                 .iter()
@@ -215,7 +220,13 @@ impl Adam {
     }
 
     /// One update of `params` with `grads`, at step `t ≥ 1`.
-    fn step(&mut self, params: &mut [NamedTensor], grads: &[Vec<f32>], t: usize, lr: f64) {
+    pub(crate) fn step(
+        &mut self,
+        params: &mut [NamedTensor],
+        grads: &[Vec<f32>],
+        t: usize,
+        lr: f64,
+    ) {
         let c1 = 1.0 - BETA1.powi(t as i32);
         let c2 = 1.0 - BETA2.powi(t as i32);
         for (((p, g), m), v) in params
@@ -450,7 +461,7 @@ pub fn likelihood_sigma(
 }
 
 /// The one value of a loss tensor.
-fn scalar(loss: Tensor<1>) -> Result<f32, LearnError> {
+pub(crate) fn scalar(loss: Tensor<1>) -> Result<f32, LearnError> {
     Ok(loss
         .into_data()
         .try_to_vec::<f32>()
@@ -472,7 +483,7 @@ pub enum Progress<'a> {
     Checkpoint(usize, &'a Path),
 }
 
-fn checkpoint_dir(out: &Path) -> PathBuf {
+pub(crate) fn checkpoint_dir(out: &Path) -> PathBuf {
     let mut name = out.file_name().unwrap_or_default().to_os_string();
     name.push(".checkpoint");
     out.with_file_name(name)
@@ -500,19 +511,20 @@ pub fn train(
     let validation = PairGenerator::new(spec.validation_spec())?;
     let (val_inputs, val_labels, _) = batch_of(&validation, 0..spec.validation_pairs as u64, side)?;
     let val_truths = match spec.kind {
-        ModelKind::ChpfDoubt => InputBatch::default(),
+        ModelKind::ChpfDoubt | ModelKind::DnbpUnary => InputBatch::default(),
         ModelKind::Embedding => {
             truth_batch_of(&validation, 0..spec.validation_pairs as u64, side, true)?
         }
     };
     let evaluate_weights = |weights: &Weights| match spec.kind {
-        ModelKind::ChpfDoubt => evaluate(weights, &val_inputs, &val_labels),
+        ModelKind::ChpfDoubt | ModelKind::DnbpUnary => evaluate(weights, &val_inputs, &val_labels),
         ModelKind::Embedding => evaluate_embedding(weights, &val_inputs, &val_labels, &val_truths),
     };
 
     let device = Device::default().autodiff();
     let ckpt = checkpoint_dir(out);
-    let (mut params, mut adam, mut step, mut log, mut since) = match resume(&ckpt, spec)? {
+    let resumed = resume::<CheckpointState>(&ckpt, spec.kind, spec.mode, |s| s.spec == *spec)?;
+    let (mut params, mut adam, mut step, mut log, mut since) = match resumed {
         Some((params, adam, state)) => {
             let _ = progress(Progress::Resumed(state.step));
             (params, adam, state.step, state.log, state.losses_since_log)
@@ -533,8 +545,10 @@ pub fn train(
                     start.tensors
                 }
                 None => match spec.kind {
-                    ModelKind::ChpfDoubt => DoubtNet::init(&spec.architecture, spec.seed, &device)
-                        .tensors(&spec.architecture)?,
+                    ModelKind::ChpfDoubt | ModelKind::DnbpUnary => {
+                        DoubtNet::init(&spec.architecture, spec.seed, &device)
+                            .tensors(&spec.architecture)?
+                    }
                     ModelKind::Embedding => EmbedNet::init(&spec.architecture, spec.seed, &device)?
                         .tensors(&spec.architecture)?,
                 },
@@ -549,6 +563,7 @@ pub fn train(
         architecture: spec.architecture.clone(),
         tensors: tensors.to_vec(),
         likelihood_sigma: None,
+        robot: None,
     };
     let checkpoint = |params: &[NamedTensor],
                       adam: &Adam,
@@ -582,7 +597,7 @@ pub fn train(
             )
         };
         let (loss_value, grad_values) = match spec.kind {
-            ModelKind::ChpfDoubt => {
+            ModelKind::ChpfDoubt | ModelKind::DnbpUnary => {
                 let (inputs, labels, _) = batch_of(&generator, range, side)?;
                 let net = DoubtNet::from_weights(&weights_of(&params), &device)?;
                 debug_assert_eq!(inputs.observed.len(), labels.len() * image);
@@ -676,7 +691,7 @@ pub fn train(
 }
 
 /// A training loss that is not a number stops the run.
-fn check_loss(value: f32, step: usize) -> Result<(), LearnError> {
+pub(crate) fn check_loss(value: f32, step: usize) -> Result<(), LearnError> {
     if value.is_finite() {
         Ok(())
     } else {
@@ -686,11 +701,11 @@ fn check_loss(value: f32, step: usize) -> Result<(), LearnError> {
     }
 }
 
-fn save_checkpoint(
+pub(crate) fn save_checkpoint<S: Serialize>(
     dir: &Path,
     params: &Weights,
     adam: &Adam,
-    state: &CheckpointState,
+    state: &S,
 ) -> Result<(), LearnError> {
     std::fs::create_dir_all(dir).map_err(|e| LearnError::Io {
         path: dir.to_path_buf(),
@@ -719,30 +734,34 @@ fn save_checkpoint(
     })
 }
 
-fn resume(
+/// The checkpoint in `dir` of a `kind` model for `mode`, when there is one; an error when
+/// its state is not `same` run's.
+pub(crate) fn resume<S: serde::de::DeserializeOwned>(
     dir: &Path,
-    spec: &TrainSpec,
-) -> Result<Option<(Vec<NamedTensor>, Adam, CheckpointState)>, LearnError> {
+    kind: ModelKind,
+    mode: Mode,
+    same: impl Fn(&S) -> bool,
+) -> Result<Option<(Vec<NamedTensor>, Adam, S)>, LearnError> {
     let path = dir.join("state.json");
     let Ok(text) = std::fs::read_to_string(&path) else {
         return Ok(None);
     };
-    let state: CheckpointState = serde_json::from_str(&text).map_err(|e| LearnError::Io {
+    let state: S = serde_json::from_str(&text).map_err(|e| LearnError::Io {
         path: path.clone(),
         message: format!(
             "a checkpoint state that cannot be read ({e}); delete {} to start again",
             dir.display()
         ),
     })?;
-    if state.spec != *spec {
+    if !same(&state) {
         return Err(LearnError::Spec(format!(
             "{} holds a checkpoint of another training run; delete it or train to another --out",
             dir.display()
         )));
     }
-    let params = Weights::load(&dir.join("params.bsw"), spec.kind, spec.mode)?;
-    let m = Weights::load(&dir.join("adam_m.bsw"), spec.kind, spec.mode)?;
-    let v = Weights::load(&dir.join("adam_v.bsw"), spec.kind, spec.mode)?;
+    let params = Weights::load(&dir.join("params.bsw"), kind, mode)?;
+    let m = Weights::load(&dir.join("adam_m.bsw"), kind, mode)?;
+    let v = Weights::load(&dir.join("adam_v.bsw"), kind, mode)?;
     Ok(Some((
         params.tensors,
         Adam {

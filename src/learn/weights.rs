@@ -1,7 +1,8 @@
 //! Weight files: what a trained network is, in one file that says what it is for.
 //!
 //! Layout: the line `beliefscope-weights`, one line of JSON (format version, kind,
-//! modality, architecture, and the name and shape of every tensor), then every tensor's
+//! modality, architecture, the name and shape of every tensor, and for a learned unary
+//! its robot's fingerprint), then every tensor's
 //! values as little-endian `f32`, in the header's order. Loading checks each of these
 //! against what the caller expects and names the file in every error.
 
@@ -46,6 +47,9 @@ pub struct Weights {
     /// typical right hypothesis has `L = e^(−½)` whatever the modality's code scale
     /// (`None` for the doubt classifier, and while training).
     pub likelihood_sigma: Option<f64>,
+    /// A learned unary's robot: its [`crate::robot::Robot::fingerprint`] (`None` for the
+    /// other kinds).
+    pub robot: Option<String>,
 }
 
 #[derive(Serialize, Deserialize)]
@@ -58,6 +62,8 @@ struct Header {
     tensors: Vec<(String, Vec<usize>)>,
     #[serde(default, skip_serializing_if = "Option::is_none")]
     likelihood_sigma: Option<f64>,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    robot: Option<String>,
 }
 
 impl Weights {
@@ -69,12 +75,13 @@ impl Weights {
             architecture,
             tensors: Vec::new(),
             likelihood_sigma: None,
+            robot: None,
         }
     }
 
     /// `Ok` when the tensors are exactly those of the architecture, by name and shape.
     pub fn check_shapes(&self) -> Result<(), String> {
-        self.architecture.validate()?;
+        self.architecture.validate_for(self.kind)?;
         let expected = self.architecture.parameter_shapes_of(self.kind);
         if expected.len() != self.tensors.len() {
             return Err(format!(
@@ -131,6 +138,7 @@ impl Weights {
                 .map(|t| (t.name.clone(), t.shape.clone()))
                 .collect(),
             likelihood_sigma: self.likelihood_sigma,
+            robot: self.robot.clone(),
         };
         let json = serde_json::to_string(&header).map_err(|e| LearnError::Io {
             path: path.to_path_buf(),
@@ -252,7 +260,19 @@ impl Weights {
             architecture: header.architecture,
             tensors,
             likelihood_sigma: header.likelihood_sigma,
+            robot: header.robot,
         };
+        if (weights.robot.is_some()) != (weights.kind == ModelKind::DnbpUnary) {
+            return Err(bad(format!(
+                "a `{}` model {} a robot's fingerprint, which only a learned unary has",
+                weights.kind.name(),
+                if weights.robot.is_some() {
+                    "carries"
+                } else {
+                    "lacks"
+                }
+            )));
+        }
         if weights.likelihood_sigma.is_some() && weights.kind != ModelKind::Embedding {
             return Err(bad(format!(
                 "a `{}` model carries a likelihood width, which only an embedding has",
