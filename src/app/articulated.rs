@@ -318,11 +318,12 @@ impl BpApp {
         ui.horizontal(|ui| {
             let last = self.tracked().saturating_sub(1);
             ui.label(format!(
-                "{}: frame {} of {} ({} tracked)",
+                "{}: frame {} of {} ({} tracked), {} unary",
                 self.sequence_name,
                 self.frame,
                 self.count,
-                self.tracked()
+                self.tracked(),
+                self.spec.unary.name()
             ));
             let mut frame = self.frame;
             ui.add_enabled(

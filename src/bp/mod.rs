@@ -13,7 +13,9 @@
 //!    frame's support `L` and doubt `C`), `β_s` from the neighbours in proportion to their
 //!    `α` (eq. 5.5) and `γ_s = 1 − α_s − β_s` uniform (eq. 5.6), as integer counts
 //!    summing to `N`;
-//! 2. **unary**: each particle's evidence triple from the depth image ([`SphereEvidence`]:
+//! 2. **unary**: each particle's evidence triple from the depth image: the learned unary
+//!    of §5.3 ([`BpTracker::with_learned_unary`], [`crate::learn::unary`]: a network on a
+//!    depth crop around the hypothesis with three heads), or ([`SphereEvidence`]:
 //!    the link as a sphere of its size at the tracked point, classified pixel by pixel as the depth
 //!    model does: support, doubt where the sensor sees behind it, ambiguity in front or
 //!    missing), with the link's learned shape cue ([`LinkShape`], module `shape`) read
@@ -40,6 +42,7 @@
 //! learned from the same sequences' rendered frames and cached with them.
 
 use std::path::Path;
+use std::sync::Arc;
 
 use glam::Vec3;
 use rand::{Rng, SeedableRng};
@@ -49,6 +52,7 @@ use crate::dataset::Frame;
 use crate::evidence::{Evidence, unexplained_likelihood};
 use crate::filter::FilterRng;
 use crate::geometry::{NormalSampler, PinholeCamera};
+use crate::learn::LearnedUnary;
 use crate::robot::{LinkPoint, Robot};
 
 mod shape;
@@ -1067,6 +1071,7 @@ pub struct BpTracker {
     rng: FilterRng,
     normals: NormalSampler,
     frames_done: usize,
+    unary: Option<Arc<LearnedUnary>>,
 }
 
 impl BpTracker {
@@ -1105,7 +1110,27 @@ impl BpTracker {
             rng: FilterRng::seed_from_u64(seed),
             normals: NormalSampler::new(),
             frames_done: 0,
+            unary: None,
         })
+    }
+
+    /// The same tracker scoring its particles with the learned unary of §5.3 instead of
+    /// the sphere and shape cue; it must have been trained for `robot`.
+    pub fn with_learned_unary(
+        mut self,
+        robot: &Robot,
+        unary: Arc<LearnedUnary>,
+    ) -> Result<Self, BpError> {
+        unary
+            .check_robot(robot)
+            .map_err(|e| BpError::Model(format!("the learned unary: {e}")))?;
+        self.unary = Some(unary);
+        Ok(self)
+    }
+
+    /// The learned unary, when the tracker scores with it.
+    pub fn learned_unary(&self) -> Option<&LearnedUnary> {
+        self.unary.as_deref()
     }
 
     /// The tracker's name.
@@ -1258,15 +1283,25 @@ impl BpTracker {
             .collect()
     }
 
-    /// The unary evidence of node `s`'s particles `xs`.
+    /// The unary evidence of node `s`'s particles `xs` on frame `frame`.
     fn score_node(
         &self,
         s: usize,
         xs: &[Vec3],
         camera: &PinholeCamera,
         depth_m: &[f32],
-    ) -> Vec<Evidence> {
-        xs.iter()
+        frame: usize,
+    ) -> Result<Vec<Evidence>, BpError> {
+        if let Some(unary) = &self.unary {
+            return unary
+                .score(camera, depth_m, s, xs)
+                .map_err(|e| BpError::Frame {
+                    frame,
+                    message: format!("link {}: {e}", self.model.links[s]),
+                });
+        }
+        Ok(xs
+            .iter()
             .map(|&x| {
                 self.params.evidence.score(
                     camera,
@@ -1276,7 +1311,7 @@ impl BpTracker {
                     self.model.shapes.get(s),
                 )
             })
-            .collect()
+            .collect())
     }
 
     /// The density at `x` of component `c` of node `s`'s proposal this frame.
@@ -1417,7 +1452,7 @@ impl BpTracker {
                     next.push(x);
                 }
                 mixtures[s].push((uniform as f64 / n as f64, Component::Uniform));
-                scored[s] = self.score_node(s, &next, &camera, depth.depth_m());
+                scored[s] = self.score_node(s, &next, &camera, depth.depth_m(), frame.index)?;
                 proposed[s] = next;
             }
             first_evidence = Some(scored);
@@ -1486,13 +1521,14 @@ impl BpTracker {
             proposed[s] = next;
         }
         // 2. Unary evidence.
-        let evidence: Vec<Vec<Evidence>> = first_evidence.unwrap_or_else(|| {
-            proposed
+        let evidence: Vec<Vec<Evidence>> = match first_evidence {
+            Some(e) => e,
+            None => proposed
                 .iter()
                 .enumerate()
-                .map(|(s, ps)| self.score_node(s, ps, &camera, depth.depth_m()))
-                .collect()
-        });
+                .map(|(s, ps)| self.score_node(s, ps, &camera, depth.depth_m(), frame.index))
+                .collect::<Result<_, _>>()?,
+        };
         // 3. The proposal's density at each particle, for the importance weights.
         let log_proposal: Option<Vec<Vec<f64>>> = self.params.importance_correction.then(|| {
             let valid = self.valid_pixels(depth.depth_m());

@@ -71,9 +71,13 @@ pub(crate) struct SweepFlags {
     /// humanoid).
     #[arg(long, value_name = "FILE.urdf")]
     robot: Option<PathBuf>,
+    /// The articulated trackers' unary: `shape`, `learned` or `learned:FILE` (as for
+    /// `run --unary`).
+    #[arg(long, default_value = "shape")]
+    unary: String,
     /// Read the sweep from a TOML spec (the same names as these flags, `modes` a list)
     /// instead of the flags.
-    #[arg(long, value_name = "FILE.toml", conflicts_with_all = ["sequences", "object", "models", "config", "evidence", "crop_px", "frames", "potentials", "point", "robot"])]
+    #[arg(long, value_name = "FILE.toml", conflicts_with_all = ["sequences", "object", "models", "config", "evidence", "crop_px", "frames", "potentials", "point", "robot", "unary"])]
     spec: Option<PathBuf>,
 }
 
@@ -134,6 +138,7 @@ impl SweepFlags {
             potentials: self.potentials.clone(),
             point: self.point,
             robot: self.robot.clone(),
+            unary: beliefscope::run::UnaryChoice::parse(&self.unary)?,
         })
     }
 }

@@ -20,7 +20,8 @@ use beliefscope::TrackerConfig;
 use beliefscope::filter::{ResamplingScheme, RuleConfig};
 use beliefscope::robot::LinkPoint;
 use beliefscope::run::{
-    DetectorSource, EvidenceChoice, RunSpec, TrackerOptions, TrackerSpec, default_trackers,
+    DetectorSource, EvidenceChoice, RunSpec, TrackerOptions, TrackerSpec, UnaryChoice,
+    default_trackers,
 };
 use beliefscope::session::Mode;
 use clap::{Parser, Subcommand};
@@ -171,11 +172,17 @@ pub(crate) struct SpecArgs {
     /// in `potentials/R-lumber-train.json` for `R.urdf`), and its links tracked.
     #[arg(long, value_name = "FILE.urdf")]
     robot: Option<PathBuf>,
+    /// The articulated trackers' unary: `shape` (a sphere of the link's size with its
+    /// learned shape cue), `learned` (the shipped three-head network of §5.3 for the
+    /// built-in humanoid, at --point's point) or `learned:FILE` (weights made by `train
+    /// --kind dnbp-unary`).
+    #[arg(long, default_value = "shape")]
+    unary: String,
     /// Read the whole run from a TOML spec (as `run --write-spec` writes it, and a sweep's
     /// jobs hold it) instead of the flags above.
     #[arg(long, value_name = "FILE.toml", conflicts_with_all = [
         "sequence", "object", "models", "evidence", "crop_px", "tracker", "config",
-        "particles", "resampling", "frames", "potentials", "point", "robot",
+        "particles", "resampling", "frames", "potentials", "point", "robot", "unary",
     ])]
     spec: Option<PathBuf>,
 }
@@ -260,6 +267,7 @@ impl SpecArgs {
             potentials: self.potentials.clone(),
             point: self.point,
             robot: self.robot.clone(),
+            unary: UnaryChoice::parse(&self.unary)?,
         })
     }
 }

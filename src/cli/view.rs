@@ -27,7 +27,7 @@ pub(crate) struct ViewArgs {
     /// run the flags describe.
     #[arg(long, value_name = "JOB.json", conflicts_with_all = [
         "sequence", "object", "models", "evidence", "crop_px", "tracker", "config",
-        "particles", "resampling", "frames", "potentials", "point", "robot", "spec",
+        "particles", "resampling", "frames", "potentials", "point", "robot", "unary", "spec",
     ])]
     job: Option<PathBuf>,
 }

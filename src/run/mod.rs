@@ -53,7 +53,7 @@ pub use metrics::{
 pub use observe::{FrameProgress, Observer, ObserverError, Reports};
 pub use spec::{
     AnyRun, CODEBOOK_SUFFIX, DetectorSource, EvidenceChoice, ObjectSubject, RunSpec, SpecError,
-    TrackerOptions, TrackerSpec, articulated_sequence, default_trackers,
+    TrackerOptions, TrackerSpec, UnaryChoice, articulated_sequence, default_trackers,
 };
 pub use tracker::{Checkpoint, TrackError, Tracker};
 

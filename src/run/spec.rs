@@ -202,6 +202,88 @@ impl EvidenceChoice {
     }
 }
 
+/// The unary of the articulated trackers. In TOML and on the command line: `shape` (the
+/// sphere with the learned shape cue, [`crate::bp::SphereEvidence`]), `learned` (the
+/// shipped learned unary of §5.3 for the built-in humanoid and the run's point) or
+/// `learned:FILE` (one `beliefscope train --kind dnbp-unary` made).
+#[derive(Debug, Clone, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(try_from = "String", into = "String")]
+pub enum UnaryChoice {
+    /// The sphere of the link's size with its shape cue.
+    #[default]
+    Shape,
+    /// The learned three-head unary ([`crate::learn::LearnedUnary`]): the shipped
+    /// weights, or these.
+    Learned(Option<PathBuf>),
+}
+
+impl TryFrom<String> for UnaryChoice {
+    type Error = SpecError;
+    fn try_from(s: String) -> Result<Self, SpecError> {
+        Self::parse(&s)
+    }
+}
+
+impl From<UnaryChoice> for String {
+    fn from(u: UnaryChoice) -> String {
+        u.name()
+    }
+}
+
+impl UnaryChoice {
+    /// Parses `shape`, `learned` or `learned:FILE`.
+    pub fn parse(s: &str) -> Result<Self, SpecError> {
+        match s {
+            "shape" => Ok(Self::Shape),
+            "learned" => Ok(Self::Learned(None)),
+            other => match other.strip_prefix("learned:").filter(|f| !f.is_empty()) {
+                Some(f) => Ok(Self::Learned(Some(PathBuf::from(f)))),
+                None => Err(invalid(format!(
+                    "--unary `{other}`: expected shape, learned or learned:FILE"
+                ))),
+            },
+        }
+    }
+
+    /// The name used on the command line.
+    pub fn name(&self) -> String {
+        match self {
+            Self::Shape => "shape".into(),
+            Self::Learned(None) => "learned".into(),
+            Self::Learned(Some(f)) => format!("learned:{}", f.display()),
+        }
+    }
+
+    /// The learned unary this choice names for `robot`'s links' `point` (`None` for the
+    /// shape cue).
+    pub fn load(
+        &self,
+        robot: &Robot,
+        point: LinkPoint,
+    ) -> Result<Option<Arc<crate::learn::LearnedUnary>>, SpecError> {
+        use crate::learn::LearnedUnary;
+        let unary = match self {
+            Self::Shape => return Ok(None),
+            Self::Learned(Some(path)) => {
+                LearnedUnary::load(path).map_err(|e| invalid(format!("--unary: {e}")))?
+            }
+            Self::Learned(None) => {
+                let unary = LearnedUnary::shipped(point)
+                    .map_err(|e| invalid(format!("--unary learned: {e}")))?;
+                if unary.check_robot(robot).is_err() {
+                    return Err(invalid(format!(
+                        "--unary learned is the built-in humanoid's; for {} train one with `beliefscope train --kind dnbp-unary --robot FILE.urdf --point {} --out U.bsw` and pass --unary learned:U.bsw",
+                        robot.name,
+                        point.name()
+                    )));
+                }
+                unary
+            }
+        };
+        Ok(Some(Arc::new(unary)))
+    }
+}
+
 /// One tracker of a run: its kind, its name (unique within the run) and its parameters.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(tag = "kind", rename_all = "lowercase")]
@@ -458,6 +540,8 @@ pub struct RunSpec {
     /// LUMBER-like sequences are generated with it, its potentials learnt from
     /// `builtin:lumber-train` generated with it, and its links tracked.
     pub robot: Option<PathBuf>,
+    /// The articulated trackers' unary: the shape cue or the learned one (§5.3).
+    pub unary: UnaryChoice,
 }
 
 impl Default for RunSpec {
@@ -481,6 +565,7 @@ impl Default for RunSpec {
             potentials: None,
             point: LinkPoint::default(),
             robot: None,
+            unary: UnaryChoice::Shape,
         }
     }
 }
@@ -693,6 +778,13 @@ impl RunSpec {
             return Err(invalid(format!(
                 "--robot {} applies to articulated sequences (builtin:lumber/…, LUMBER folders), not {}",
                 path.display(),
+                self.sequence
+            )));
+        }
+        if self.unary != UnaryChoice::Shape {
+            return Err(invalid(format!(
+                "--unary {} applies to articulated sequences (builtin:lumber/…, LUMBER folders), not {}",
+                self.unary.name(),
                 self.sequence
             )));
         }
@@ -1023,7 +1115,14 @@ impl RunSpec {
             ));
         }
         let robot = self.load_robot()?;
+        let unary = self.unary.load(&robot, self.point)?;
         let mut notes = Vec::new();
+        if unary.is_some() {
+            notes.push(format!(
+                "the unary: the learned three-head network of §5.3 (--unary {}), not the shape cue",
+                self.unary.name()
+            ));
+        }
         let model = match model {
             Some(m) if m.point != self.point => {
                 return Err(SpecError::Potentials(format!(
@@ -1051,6 +1150,10 @@ impl RunSpec {
                     params.clone(),
                     self.seed,
                 )
+                .and_then(|t| match &unary {
+                    Some(u) => t.with_learned_unary(&robot, u.clone()),
+                    None => Ok(t),
+                })
                 .map_err(|e| SpecError::Tracker {
                     tracker: name.clone(),
                     message: e.to_string(),

@@ -50,7 +50,8 @@ use crate::filter::ResamplingScheme;
 use crate::robot::LinkPoint;
 use crate::run::{
     AnyRun, BpMetrics, DetectorSource, EvidenceChoice, LinkMetrics, ObjectMetrics, Observer,
-    RunSpec, SpecError, TrackerMetrics, TrackerOptions, TrackerSpec, articulated_sequence,
+    RunSpec, SpecError, TrackerMetrics, TrackerOptions, TrackerSpec, UnaryChoice,
+    articulated_sequence,
 };
 use crate::session::Mode;
 
@@ -140,6 +141,8 @@ pub struct SweepSpec {
     /// The articulated robot's URDF (as for `run --robot`; default the built-in
     /// humanoid); its articulated jobs only.
     pub robot: Option<PathBuf>,
+    /// The articulated trackers' unary (as for `run --unary`); its articulated jobs only.
+    pub unary: UnaryChoice,
 }
 
 impl Default for SweepSpec {
@@ -164,6 +167,7 @@ impl Default for SweepSpec {
             potentials: None,
             point: LinkPoint::default(),
             robot: None,
+            unary: UnaryChoice::Shape,
         }
     }
 }
@@ -287,6 +291,11 @@ impl SweepSpec {
                     .robot
                     .clone()
                     .filter(|_| articulated_sequence(sequence)),
+                unary: if articulated_sequence(sequence) {
+                    self.unary.clone()
+                } else {
+                    UnaryChoice::Shape
+                },
                 ..RunSpec::default()
             };
             if articulated_sequence(sequence) {
