@@ -96,11 +96,16 @@ struct RecordFigure {
 #[derive(Serialize)]
 struct BpFigure {
     tracker: String,
+    /// `shape` (the sphere and shape cue) or `learned` (the three-head network, §5.3).
+    unary: String,
     /// Particles per node.
     particles: usize,
     /// Nodes (links) of the graph.
     nodes: usize,
     fps: f64,
+    /// The unary alone: milliseconds to score `nodes × particles` hypotheses on one frame
+    /// (median).
+    unary_ms: f64,
 }
 
 #[derive(Serialize)]
@@ -555,14 +560,21 @@ fn filter_figures(seconds: f64) -> Result<Vec<FilterFigure>> {
 
 /// WAGER-DNBP on the humanoid's 29-link graph (`builtin:lumber/pole/lateral-walk`, the
 /// potentials learnt from the training split): the median step of the run loop over
-/// frames 3 to 7.
+/// frames 3 to 7, with each unary.
 fn bp_figures() -> Result<Vec<BpFigure>> {
+    use beliefscope::run::UnaryChoice;
     let mut out = Vec::new();
-    for particles in [100, 200] {
+    for (unary, particles) in [
+        (UnaryChoice::Shape, 100),
+        (UnaryChoice::Shape, 200),
+        (UnaryChoice::Learned(None), 100),
+        (UnaryChoice::Learned(None), 200),
+    ] {
         let spec = RunSpec {
             sequence: "builtin:lumber/pole/lateral-walk".into(),
             trackers: TrackerSpec::from_names("wager", &TrackerOptions::particles(particles))?,
             frames: Some(8),
+            unary: unary.clone(),
             ..RunSpec::default()
         };
         let mut run = spec.open_articulated(None)?;
@@ -577,12 +589,74 @@ fn bp_figures() -> Result<Vec<BpFigure>> {
             .collect();
         out.push(BpFigure {
             tracker: "wager".into(),
+            unary: unary.name(),
+            unary_ms: 1e3 * unary_seconds(&spec, particles)?,
             particles,
             nodes,
             fps: 1e3 / median(steps).max(1e-9),
         });
     }
     Ok(out)
+}
+
+/// The spec's unary alone: the median time to score `particles` hypotheses per link (each
+/// link's centre moved by up to 30 cm along each axis) on frame 7 of the spec's sequence.
+fn unary_seconds(spec: &RunSpec, particles: usize) -> Result<f64> {
+    use beliefscope::bp::{SphereEvidence, link_radii};
+    use beliefscope::dataset::Sequence;
+    use beliefscope::dataset::lumber::{LumberScenario, LumberSynthSequence};
+    use rand::{Rng, SeedableRng};
+    let robot = spec.load_robot()?;
+    let name = spec.sequence.trim_start_matches("builtin:");
+    let scenario = LumberScenario::named(name)
+        .ok_or_else(|| anyhow::anyhow!("no built-in sequence {name}"))?;
+    let seq = LumberSynthSequence::new(scenario, robot.clone());
+    let frame = seq.frame(7)?;
+    let depth = frame
+        .depth
+        .as_ref()
+        .ok_or_else(|| anyhow::anyhow!("{name} frame 7 has no depth"))?;
+    let centres = robot.link_centres(&seq.labels(7)?.0);
+    let mut rng = beliefscope::filter::FilterRng::seed_from_u64(7);
+    let hypotheses: Vec<Vec<glam::Vec3>> = centres
+        .iter()
+        .map(|&c| {
+            (0..particles)
+                .map(|_| {
+                    let mut r = || rng.random_range(-0.3f32..0.3);
+                    c + glam::Vec3::new(r(), r(), r())
+                })
+                .collect()
+        })
+        .collect();
+    let camera = frame.camera;
+    match spec.unary.load(&robot, spec.point)? {
+        Some(unary) => median_time(0.3, || {
+            for (s, xs) in hypotheses.iter().enumerate() {
+                std::hint::black_box(unary.score(&camera, depth.depth_m(), s, xs)?);
+            }
+            Ok(())
+        }),
+        None => {
+            let model = spec.potentials_model(&robot)?.0;
+            let radii = link_radii(&robot);
+            let evidence = SphereEvidence::default();
+            median_time(0.3, || {
+                for (s, xs) in hypotheses.iter().enumerate() {
+                    for &x in xs {
+                        std::hint::black_box(evidence.score(
+                            &camera,
+                            depth.depth_m(),
+                            x,
+                            radii[s],
+                            model.shapes.get(s),
+                        ));
+                    }
+                }
+                Ok(())
+            })
+        }
+    }
 }
 
 /// Labelling (ch. 4.5) on `builtin:lumber/pole/lateral-walk` written as a recording
@@ -1102,8 +1176,8 @@ pub(crate) fn run(json: bool, seconds: f64, out: &mut impl Write) -> Result<()> 
     for b in &figures.articulated {
         writeln!(
             out,
-            "articulated: {} on the {}-link graph, {} particles per node: {:.2} frames/s",
-            b.tracker, b.nodes, b.particles, b.fps
+            "articulated: {} ({} unary) on the {}-link graph, {} particles per node: {:.2} frames/s (the unary alone {:.1} ms a frame)",
+            b.tracker, b.unary, b.nodes, b.particles, b.fps, b.unary_ms
         )?;
     }
     for l in &figures.label {
