@@ -457,6 +457,7 @@ fn displaced_arm_run(
     frames: &[beliefscope::dataset::Frame],
     truth: &[Vec<Vec3>],
     displace_at: usize,
+    unary: Option<&std::sync::Arc<beliefscope::learn::LearnedUnary>>,
 ) -> Recovery {
     let robot = humanoid().unwrap();
     let model = model();
@@ -481,6 +482,9 @@ fn displaced_arm_run(
         seed,
     )
     .unwrap();
+    if let Some(u) = unary {
+        t = t.with_learned_unary(&robot, u.clone()).unwrap();
+    }
     let offset_m = Vec3::new(0.0, -0.6, 0.0);
     let mut arm_error_m = Vec::new();
     let mut displaced_error_m = f32::NAN;
@@ -559,6 +563,20 @@ fn displaced_arm_run(
 /// DNBP's share of uniform samples is only λ^t by then.
 #[test]
 fn wager_brings_a_displaced_arm_back_sooner_than_dnbp() {
+    displaced_arm_comparison(None);
+}
+
+/// The same with the learned three-head unary of §5.3 (the shipped weights) for both
+/// trackers: its `C` doubts the moved particles in free space, and WAGER's `α` falls.
+/// Seeds 0–3 give WAGER 0, 1, 0 and 2 frames (0: the displaced frame's own step brings
+/// the arm within 15 cm), DNBP 2, 12, 12 and 12.
+#[test]
+fn wager_brings_a_displaced_arm_back_sooner_than_dnbp_with_the_learned_unary() {
+    let unary = beliefscope::learn::LearnedUnary::shipped(LinkPoint::Centre).unwrap();
+    displaced_arm_comparison(Some(&std::sync::Arc::new(unary)));
+}
+
+fn displaced_arm_comparison(unary: Option<&std::sync::Arc<beliefscope::learn::LearnedUnary>>) {
     let robot = humanoid().unwrap();
     let seq = sequence("lumber/unoccluded/torso-arms", 60);
     let (displace_at, len) = (24, 36);
@@ -568,13 +586,14 @@ fn wager_brings_a_displaced_arm_back_sooner_than_dnbp() {
         .collect();
     let (mut faster, mut wager_back) = (0, 0);
     for seed in 0..4 {
-        let w = displaced_arm_run(BpRule::Wager, seed, &frames, &truth, displace_at);
+        let w = displaced_arm_run(BpRule::Wager, seed, &frames, &truth, displace_at, unary);
         let d = displaced_arm_run(
             BpRule::Dnbp { lambda: 0.9 },
             seed,
             &frames,
             &truth,
             displace_at,
+            unary,
         );
         eprintln!(
             "seed {seed}: WAGER {} frames, DNBP {}; arm error before/displaced: WAGER {:.3}/{:.3} m, DNBP {:.3}/{:.3} m",

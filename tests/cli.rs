@@ -354,6 +354,17 @@ fn bench_prints_computed_figures_as_json() {
         );
     }
     // The labelling figures: the registration and the three pipelines over 60 frames.
+    // The articulated rows: WAGER with the shape cue and with the learned unary.
+    let articulated = json["articulated"].as_array().expect("articulated figures");
+    for unary in ["shape", "learned"] {
+        let rows: Vec<_> = articulated.iter().filter(|b| b["unary"] == unary).collect();
+        assert_eq!(rows.len(), 2, "{unary}: {articulated:?}");
+        for b in rows {
+            assert_eq!(b["nodes"].as_u64(), Some(29), "{b}");
+            assert!(b["fps"].as_f64().expect("number") > 0.0, "{b}");
+            assert!(b["unary_ms"].as_f64().expect("number") > 0.0, "{b}");
+        }
+    }
     let label = json["label"].as_array().expect("labelling figures");
     let what: Vec<&str> = label
         .iter()
@@ -1067,4 +1078,53 @@ fn snapshot_of_an_articulated_sequence_shows_the_link_asked_for() {
         "{err}"
     );
     let _ = std::fs::remove_dir_all(&dir);
+}
+
+/// `--unary`: the learned unary runs the articulated trackers and says so, and is refused
+/// on an object sequence or when misspelt; a spec written with it reads back with it.
+#[test]
+fn the_learned_unary_is_chosen_on_the_command_line() {
+    let dir = std::env::temp_dir().join(format!("beliefscope-unary-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let spec = dir.join("spec.toml");
+    let (ok, out, err) = beliefscope(&[
+        "run",
+        "--sequence",
+        "builtin:lumber/unoccluded/torso-arms",
+        "--unary",
+        "learned",
+        "--frames",
+        "2",
+        "--particles",
+        "20",
+        "--write-spec",
+        spec.to_str().unwrap(),
+    ]);
+    assert!(ok, "{err}\n{out}");
+    assert!(
+        out.contains("the learned three-head network of §5.3 (--unary learned)"),
+        "{out}"
+    );
+    assert!(out.contains("wager"), "{out}");
+    let toml = std::fs::read_to_string(&spec).unwrap();
+    assert!(toml.contains("unary = \"learned\""), "{toml}");
+    let (ok, out, err) = beliefscope(&["run", "--spec", spec.to_str().unwrap()]);
+    assert!(ok, "{err}\n{out}");
+    assert!(out.contains("--unary learned"), "{out}");
+    let (ok, _, err) = beliefscope(&["run", "--sequence", "analytic:flip", "--unary", "learned"]);
+    assert!(!ok);
+    assert!(err.contains("applies to articulated sequences"), "{err}");
+    let (ok, _, err) = beliefscope(&[
+        "run",
+        "--sequence",
+        "builtin:lumber/unoccluded/torso-arms",
+        "--unary",
+        "network",
+    ]);
+    assert!(!ok);
+    assert!(
+        err.contains("expected shape, learned or learned:FILE"),
+        "{err}"
+    );
+    let _ = std::fs::remove_dir_all(dir);
 }

@@ -395,3 +395,79 @@ fn the_arm_is_generated_learnt_tracked_and_evaluated() {
     assert_eq!(names, robot.link_names(), "{job}");
     let _ = std::fs::remove_dir_all(dir);
 }
+
+/// The arm learns its own three-head unary (`train --kind dnbp-unary --robot`, a few
+/// steps of a small network on `builtin:lumber-train` generated with the arm) and tracks
+/// with it; the humanoid's shipped unary is refused for the arm with the command to train
+/// one.
+#[test]
+fn the_arm_learns_its_own_unary_and_tracks_with_it() {
+    let dir = scratch("second-robot-unary");
+    let weights = dir.join("arm-unary.bsw");
+    let (ok, out, err) = beliefscope(&[
+        "train",
+        "--kind",
+        "dnbp-unary",
+        "--robot",
+        ARM,
+        "--steps",
+        "40",
+        "--crop-px",
+        "8",
+        "--validate-every",
+        "20",
+        "--validation-frames",
+        "2",
+        "--out",
+        weights.to_str().unwrap(),
+    ]);
+    assert!(ok, "{err}\n{out}");
+    assert!(out.contains("step     40/40"), "{out}");
+    let card: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(dir.join("arm-unary.json")).unwrap())
+            .unwrap();
+    assert_eq!(card["robot"], "arm7", "{card}");
+    assert_eq!(card["spec"]["architecture"]["links"], 9, "{card}");
+    assert_eq!(card["robot_fingerprint"], arm().fingerprint().as_str());
+    let potentials = dir.join("arm-potentials.json");
+    let metrics = dir.join("m.json");
+    let unary = format!("learned:{}", weights.display());
+    let (ok, out, err) = beliefscope(&[
+        "run",
+        "--sequence",
+        "builtin:lumber/unoccluded/torso-arms",
+        "--robot",
+        ARM,
+        "--unary",
+        &unary,
+        "--frames",
+        "3",
+        "--particles",
+        "20",
+        "--potentials",
+        potentials.to_str().unwrap(),
+        "--metrics",
+        metrics.to_str().unwrap(),
+    ]);
+    assert!(ok, "{err}\n{out}");
+    let json: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(dir.join("m-wager.json")).unwrap()).unwrap();
+    assert_eq!(json["frames"].as_array().unwrap().len(), 3);
+    // The humanoid's unary on the arm.
+    let (ok, _, err) = beliefscope(&[
+        "run",
+        "--sequence",
+        "builtin:lumber/unoccluded/torso-arms",
+        "--robot",
+        ARM,
+        "--unary",
+        "learned",
+        "--frames",
+        "1",
+        "--potentials",
+        potentials.to_str().unwrap(),
+    ]);
+    assert!(!ok);
+    assert!(err.contains("train --kind dnbp-unary --robot"), "{err}");
+    let _ = std::fs::remove_dir_all(dir);
+}
