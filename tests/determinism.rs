@@ -102,6 +102,9 @@ fn bp_trackers_are_bit_identical_at_any_thread_count() {
     // Learn the potentials once, outside the comparison.
     spec.open().expect("the potentials are learnt");
     same_on_one_two_and_three_threads(&spec);
+    // The learned unary's network runs in batches on the tensor backend's threads.
+    spec.unary = beliefscope::run::UnaryChoice::Learned(None);
+    same_on_one_two_and_three_threads(&spec);
     let _ = std::fs::remove_dir_all(&dir);
 }
 

@@ -93,6 +93,7 @@ fn a_short_embedding_training_run_lowers_the_reconstruction_error_the_same_way_t
             .unwrap(),
         likelihood_sigma: None,
         robot: None,
+        point: None,
     };
     let trained = Weights::load(&a, ModelKind::Embedding, Mode::Rgbd).unwrap();
     let unseen = PairGenerator::new(PairSpec {
@@ -405,6 +406,7 @@ fn a_weights_file_that_is_not_an_embedding_is_a_clear_error() {
             .unwrap(),
         likelihood_sigma: None,
         robot: None,
+        point: None,
     };
     let unfinished = dir.join("unfinished.bsw");
     weights.save(&unfinished).unwrap();

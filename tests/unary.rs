@@ -238,6 +238,86 @@ fn the_shipped_unary_doubts_the_far_and_ranks_the_label_first() {
     );
 }
 
+/// A run opened with `unary = "learned"` scores every node's particles with the learned
+/// unary: each reported triple is, bit for bit, what the shipped unary gives those
+/// particles on that frame, computed here.
+#[test]
+fn a_run_with_the_learned_unary_reports_its_scores() {
+    use beliefscope::run::{Reports, RunSpec, TrackerOptions, TrackerSpec, UnaryChoice};
+    let robot = humanoid().unwrap();
+    let name = "lumber/unoccluded/torso-arms";
+    let seq = LumberSynthSequence::new(LumberScenario::named(name).unwrap(), robot.clone());
+    let labels: Vec<Vec<Vec3>> = (0..seq.len())
+        .map(|k| robot.link_centres(&seq.labels(k).unwrap().0))
+        .collect();
+    let model = PairwiseModel::learn(&robot, &[labels], LinkPoint::Centre);
+    let spec = RunSpec {
+        sequence: format!("builtin:{name}"),
+        trackers: TrackerSpec::from_names("dnbp,wager", &TrackerOptions::particles(15)).unwrap(),
+        frames: Some(3),
+        unary: UnaryChoice::Learned(None),
+        ..RunSpec::default()
+    };
+    let mut run = spec.open_articulated(Some(model.clone())).unwrap();
+    let mut reports = Reports::new(2);
+    run.run_all(&mut [&mut reports]).unwrap();
+    let unary = LearnedUnary::shipped(LinkPoint::Centre).unwrap();
+    let mut compared = 0;
+    for tracker in reports.reports() {
+        assert_eq!(tracker.len(), 3);
+        for report in tracker {
+            let frame = seq.frame(report.frame).unwrap();
+            let depth = frame.depth.as_ref().unwrap().depth_m();
+            for (s, node) in report.nodes.iter().enumerate() {
+                let xs: Vec<Vec3> = node.particles.iter().map(|p| Vec3::from(*p)).collect();
+                let want = unary.score(&frame.camera, depth, s, &xs).unwrap();
+                for (got, want) in node.evidence.iter().zip(&want) {
+                    assert_eq!(
+                        [got.likelihood, got.doubt, got.ambiguity].map(f64::to_bits),
+                        [want.likelihood, want.doubt, want.ambiguity].map(f64::to_bits),
+                        "frame {}, {}",
+                        report.frame,
+                        node.link
+                    );
+                    compared += 1;
+                }
+            }
+        }
+    }
+    assert_eq!(compared, 2 * 3 * 29 * 15);
+    // The centres' unary is refused for joint locations, naming the file.
+    let joint = RunSpec {
+        point: LinkPoint::Joint,
+        unary: UnaryChoice::Learned(Some("assets/dnbp-unary-centre.bsw".into())),
+        ..spec
+    };
+    let e = joint.open_articulated(None).unwrap_err().to_string();
+    assert!(
+        e.contains("dnbp-unary-centre.bsw") && e.contains("centres") && e.contains("joint"),
+        "{e}"
+    );
+}
+
+/// The shipped files read and written back are the same bytes (the header this build
+/// writes is the one they hold).
+#[test]
+fn the_shipped_unaries_round_trip_byte_for_byte() {
+    let dir = scratch("unary-round-trip");
+    for point in ["centre", "joint"] {
+        let path = format!("assets/dnbp-unary-{point}.bsw");
+        let bytes = std::fs::read(&path).unwrap();
+        let w = Weights::from_bytes(&bytes, std::path::Path::new(&path)).unwrap();
+        assert_eq!(w.point.map(LinkPoint::name), Some(point));
+        let again = dir.join("again.bsw");
+        w.save(&again).unwrap();
+        assert!(
+            std::fs::read(&again).unwrap() == bytes,
+            "{path} differs once rewritten"
+        );
+    }
+    let _ = std::fs::remove_dir_all(dir);
+}
+
 /// Weights of another kind, or of another robot, are refused naming the file or the
 /// robot; a network whose output is not a number stops the step with the tracker's error.
 #[test]

@@ -1122,8 +1122,13 @@ impl BpTracker {
         unary: Arc<LearnedUnary>,
     ) -> Result<Self, BpError> {
         unary
-            .check_robot(robot)
+            .check_for(robot, self.model.point)
             .map_err(|e| BpError::Model(format!("the learned unary: {e}")))?;
+        if robot.link_names() != self.model.links {
+            return Err(BpError::Model(
+                "the learned unary's robot is not the tracker's (its links differ)".into(),
+            ));
+        }
         self.unary = Some(unary);
         Ok(self)
     }

@@ -132,6 +132,12 @@ const INFERENCE_BATCH: usize = 128;
 impl DoubtClassifier {
     /// The classifier holding `weights`.
     pub fn new(weights: Weights) -> Result<Self, LearnError> {
+        if weights.kind != ModelKind::ChpfDoubt {
+            return Err(LearnError::Format(format!(
+                "a `{}` model is not a doubt classifier",
+                weights.kind.name()
+            )));
+        }
         let device = Device::default();
         let net = DoubtNet::from_weights(&weights, &device)?;
         Ok(Self {

@@ -564,6 +564,7 @@ pub fn train(
         tensors: tensors.to_vec(),
         likelihood_sigma: None,
         robot: None,
+        point: None,
     };
     let checkpoint = |params: &[NamedTensor],
                       adam: &Adam,

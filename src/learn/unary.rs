@@ -13,8 +13,9 @@
 //! **Training** (`beliefscope train --kind dnbp-unary`, [`train`]) on frames of
 //! `builtin:lumber-train` rendered as the trackers see them. Each step takes a few frames
 //! and, per frame, groups of hypotheses of one link around its labelled point: a quarter
-//! within about 1 cm, a quarter 2–10 cm off, a quarter 10–60 cm off, a quarter at other
-//! links' points or on random surfaces (the confusions a tracker meets). The loss per
+//! Gaussian about it (1 cm per axis: three in four within [`NEAR_M`]), a quarter 2–10 cm
+//! off, a quarter 10–60 cm off, a quarter at other links' points or on random surfaces
+//! (the confusions a tracker meets). The loss per
 //! group is:
 //!
 //! - `L`: eq. 5.8, `−log bel(x_GT)`, the belief being the group's hypotheses weighted by
@@ -222,6 +223,20 @@ impl LearnedUnary {
     /// Its architecture.
     pub fn architecture(&self) -> &Architecture {
         &self.weights.architecture
+    }
+
+    /// `Ok` when it was trained for `robot`'s links' `point`.
+    pub fn check_for(&self, robot: &Robot, point: LinkPoint) -> Result<(), String> {
+        self.check_robot(robot)?;
+        match self.weights.point {
+            Some(p) if p == point => Ok(()),
+            Some(p) => Err(format!(
+                "it was trained for the links' {}s, and the run tracks their {}s",
+                p.noun(),
+                point.noun()
+            )),
+            None => Err("it does not say which point of the links it was trained for".into()),
+        }
     }
 
     /// `Ok` when it was trained for `robot` (the same links, by fingerprint).
@@ -488,7 +503,11 @@ impl LabelledDepth {
         if px < 0 || py < 0 || px >= w || py >= h {
             return false;
         }
-        let d = self.depth_m[(py * w + px) as usize];
+        let d = self
+            .depth_m
+            .get((py * w + px) as usize)
+            .copied()
+            .unwrap_or(f32::NAN);
         !(d.is_finite() && d > 0.0 && d < x.z - HIDDEN_M)
     }
 
@@ -557,9 +576,14 @@ impl LabelledDepth {
                                     rng.random_range(0..w) as f32,
                                     rng.random_range(0..h) as f32,
                                 );
-                                let d = self.depth_m[(px.y as u32 * w + px.x as u32) as usize];
+                                let d = self
+                                    .depth_m
+                                    .get((px.y as u32 * w + px.x as u32) as usize)
+                                    .copied()
+                                    .unwrap_or(f32::NAN);
+                                let r = radii_m.get(s).copied().unwrap_or(0.05);
                                 if d.is_finite() && d > 0.0 {
-                                    self.camera.back_project(px, d + radii_m[s])
+                                    self.camera.back_project(px, d + r)
                                 } else {
                                     truth + direction(rng) * rng.random_range(FAR_M..0.6)
                                 }
@@ -664,7 +688,7 @@ impl UnaryValidation {
             let batch = group_batch(&arch, frame, groups);
             if !batch.is_empty() {
                 let logits = unary.logits(&batch)?;
-                loss_sum += group_loss_value(&logits, frame, groups, spec);
+                loss_sum += group_loss_value(&logits, groups, spec);
                 loss_n += groups.len();
                 for (g, chunk) in groups.iter().zip(logits.chunks(spec.hypotheses.max(1))) {
                     let seen = frame.seen(g.truth);
@@ -807,12 +831,7 @@ fn loss_tensor(
 }
 
 /// The same loss computed on plain numbers (for validation).
-fn group_loss_value(
-    logits: &[[f32; HEADS]],
-    _frame: &LabelledDepth,
-    groups: &[Group],
-    spec: &UnarySpec,
-) -> f64 {
+fn group_loss_value(logits: &[[f32; HEADS]], groups: &[Group], spec: &UnarySpec) -> f64 {
     let k = spec.hypotheses.max(1);
     let (log_k, near, far) = loss_constants(groups, spec.kernel_m);
     let ls = |z: f32| -> f64 {
@@ -880,6 +899,7 @@ pub struct UnaryCard {
 #[derive(Debug, Clone, Serialize, Deserialize)]
 struct UnaryCheckpoint {
     spec: UnarySpec,
+    robot_fingerprint: String,
     step: usize,
     log: Vec<LogPoint>,
     losses_since_log: Vec<f64>,
@@ -911,11 +931,22 @@ pub fn train(
             "--steps, frames per step and groups per frame must be at least 1".into(),
         ));
     }
-    if !(spec.learning_rate.is_finite() && spec.learning_rate > 0.0) {
-        return Err(LearnError::Spec(format!(
-            "learning rate {} is not a positive number",
-            spec.learning_rate
-        )));
+    for (name, value, zero_ok) in [
+        ("learning rate", spec.learning_rate, false),
+        ("kernel_m", spec.kernel_m, false),
+        ("calibration_weight", spec.calibration_weight, true),
+    ] {
+        if !(value.is_finite() && (value > 0.0 || (zero_ok && value == 0.0))) {
+            return Err(LearnError::Spec(format!(
+                "{name} {value} is not a {} number",
+                if zero_ok { "non-negative" } else { "positive" }
+            )));
+        }
+    }
+    if spec.validation_frames == 0 {
+        return Err(LearnError::Spec(
+            "--validation-frames must be at least 1".into(),
+        ));
     }
     let started = Instant::now();
     let robot = Robot::from_urdf_or_humanoid(spec.robot.as_deref())
@@ -947,11 +978,14 @@ pub fn train(
         tensors: tensors.to_vec(),
         likelihood_sigma: None,
         robot: Some(robot.fingerprint()),
+        point: Some(spec.point),
     };
     let device = Device::default().autodiff();
     let ckpt = checkpoint_dir(out);
-    let resumed =
-        resume::<UnaryCheckpoint>(&ckpt, ModelKind::DnbpUnary, Mode::Rgbd, |s| s.spec == *spec)?;
+    let fingerprint = robot.fingerprint();
+    let resumed = resume::<UnaryCheckpoint>(&ckpt, ModelKind::DnbpUnary, Mode::Rgbd, |s| {
+        s.spec == *spec && s.robot_fingerprint == fingerprint
+    })?;
     let (mut params, mut adam, mut step, mut log, mut since) = match resumed {
         Some((params, adam, state)) => {
             let _ = progress(Progress::Resumed(state.step));
@@ -978,6 +1012,7 @@ pub fn train(
             adam,
             &UnaryCheckpoint {
                 spec: spec.clone(),
+                robot_fingerprint: fingerprint.clone(),
                 step,
                 log: log.to_vec(),
                 losses_since_log: since.to_vec(),
@@ -1085,3 +1120,48 @@ pub fn train(
 const SHIPPED_CENTRE: &[u8] = include_bytes!("../../assets/dnbp-unary-centre.bsw");
 /// The shipped unary of the humanoid's joint locations.
 const SHIPPED_JOINT: &[u8] = include_bytes!("../../assets/dnbp-unary-joint.bsw");
+
+#[cfg(test)]
+mod tests {
+    #![allow(clippy::unwrap_used, clippy::expect_used)] // test code
+
+    use super::*;
+
+    /// The loss the trainer differentiates and the one validation computes on plain
+    /// numbers agree (the trainer's is the mean over groups).
+    #[test]
+    fn the_training_and_validation_losses_agree() {
+        let spec = UnarySpec {
+            hypotheses: 8,
+            ..UnarySpec::default()
+        };
+        let mut rng = Xoshiro256PlusPlus::seed_from_u64(3);
+        let groups: Vec<Group> = (0..3)
+            .map(|g| {
+                let truth = Vec3::new(0.1 * g as f32, 0.0, 2.0);
+                Group {
+                    link: g,
+                    truth,
+                    hypotheses: (0..8)
+                        .map(|i| {
+                            let r = [0.005, 0.015, 0.05, 0.08, 0.2, 0.4, 0.01, 0.3][i];
+                            truth + Vec3::new(r, rng.random_range(-0.01..0.01), 0.0)
+                        })
+                        .collect(),
+                }
+            })
+            .collect();
+        let logits: Vec<[f32; HEADS]> = (0..24)
+            .map(|_| [(); HEADS].map(|_| rng.random_range(-4.0f32..4.0)))
+            .collect();
+        let device = Device::default();
+        let flat: Vec<f32> = logits.iter().flatten().copied().collect();
+        let tensor = Tensor::<2>::from_data(TensorData::new(flat, [24, HEADS]), &device);
+        let trained = f64::from(scalar(loss_tensor(tensor, &groups, &spec, &device)).unwrap());
+        let validated = group_loss_value(&logits, &groups, &spec) / groups.len() as f64;
+        assert!(
+            (trained - validated).abs() < 1e-4 * validated.abs().max(1.0),
+            "{trained} against {validated}"
+        );
+    }
+}

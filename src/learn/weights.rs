@@ -2,7 +2,7 @@
 //!
 //! Layout: the line `beliefscope-weights`, one line of JSON (format version, kind,
 //! modality, architecture, the name and shape of every tensor, and for a learned unary
-//! its robot's fingerprint), then every tensor's
+//! its robot's fingerprint and link point), then every tensor's
 //! values as little-endian `f32`, in the header's order. Loading checks each of these
 //! against what the caller expects and names the file in every error.
 
@@ -13,6 +13,7 @@ use std::path::Path;
 use serde::{Deserialize, Serialize};
 
 use super::{Architecture, LearnError, ModelKind};
+use crate::robot::LinkPoint;
 use crate::session::Mode;
 
 /// The first line of every weights file.
@@ -50,6 +51,8 @@ pub struct Weights {
     /// A learned unary's robot: its [`crate::robot::Robot::fingerprint`] (`None` for the
     /// other kinds).
     pub robot: Option<String>,
+    /// A learned unary's point of each link (`None` for the other kinds).
+    pub point: Option<LinkPoint>,
 }
 
 #[derive(Serialize, Deserialize)]
@@ -64,6 +67,8 @@ struct Header {
     likelihood_sigma: Option<f64>,
     #[serde(default, skip_serializing_if = "Option::is_none")]
     robot: Option<String>,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    point: Option<LinkPoint>,
 }
 
 impl Weights {
@@ -76,6 +81,7 @@ impl Weights {
             tensors: Vec::new(),
             likelihood_sigma: None,
             robot: None,
+            point: None,
         }
     }
 
@@ -139,6 +145,7 @@ impl Weights {
                 .collect(),
             likelihood_sigma: self.likelihood_sigma,
             robot: self.robot.clone(),
+            point: self.point,
         };
         let json = serde_json::to_string(&header).map_err(|e| LearnError::Io {
             path: path.to_path_buf(),
@@ -261,17 +268,20 @@ impl Weights {
             tensors,
             likelihood_sigma: header.likelihood_sigma,
             robot: header.robot,
+            point: header.point,
         };
-        if (weights.robot.is_some()) != (weights.kind == ModelKind::DnbpUnary) {
-            return Err(bad(format!(
-                "a `{}` model {} a robot's fingerprint, which only a learned unary has",
-                weights.kind.name(),
-                if weights.robot.is_some() {
-                    "carries"
-                } else {
-                    "lacks"
-                }
-            )));
+        let unary = weights.kind == ModelKind::DnbpUnary;
+        for (what, has) in [
+            ("a robot's fingerprint", weights.robot.is_some()),
+            ("a link point", weights.point.is_some()),
+        ] {
+            if has != unary {
+                return Err(bad(format!(
+                    "a `{}` model {} {what}, which only a learned unary has",
+                    weights.kind.name(),
+                    if has { "carries" } else { "lacks" }
+                )));
+            }
         }
         if weights.likelihood_sigma.is_some() && weights.kind != ModelKind::Embedding {
             return Err(bad(format!(

@@ -265,7 +265,12 @@ impl UnaryChoice {
         let unary = match self {
             Self::Shape => return Ok(None),
             Self::Learned(Some(path)) => {
-                LearnedUnary::load(path).map_err(|e| invalid(format!("--unary: {e}")))?
+                let unary =
+                    LearnedUnary::load(path).map_err(|e| invalid(format!("--unary: {e}")))?;
+                unary
+                    .check_for(robot, point)
+                    .map_err(|e| invalid(format!("--unary {}: {e}", path.display())))?;
+                unary
             }
             Self::Learned(None) => {
                 let unary = LearnedUnary::shipped(point)
