@@ -46,6 +46,7 @@ use std::sync::Arc;
 
 use glam::Vec3;
 use rand::{Rng, SeedableRng};
+use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
 
 use crate::dataset::Frame;
@@ -55,7 +56,9 @@ use crate::geometry::{NormalSampler, PinholeCamera};
 use crate::learn::LearnedUnary;
 use crate::robot::{LinkPoint, Robot};
 
+mod kernel;
 mod shape;
+use kernel::KernelSum;
 pub use shape::{LinkShape, SHAPE_CELLS, SHAPE_SCALES_M, ShapeCounts, shape_cells};
 
 /// Kernel centres kept per learned density.
@@ -77,29 +80,17 @@ fn in_bounds(d: f32, r: f32, lo: f32, hi: f32) -> bool {
 }
 
 /// `Σ_j ω_j k(sign · (x − from_j))` with `ω` the normalised `weights` and `k` the
-/// sampler density of `kde`: the density of `from_j + kde.sample(sign)` with `j` drawn in
-/// proportion to `weights` (all on the last particle when none has weight, as `pick`
-/// draws).
-fn mixture_density(kde: &Kde, sign: f32, x: Vec3, from: &[Vec3], weights: &[f64]) -> f64 {
+/// sampler density `sampler` sums ([`KernelSum::sampler`] of a KDE): the density of
+/// `from_j + kde.sample(sign)` with `j` drawn in proportion to `weights` (all on the last
+/// particle when none has weight, as `pick` draws).
+fn mixture_density(sampler: &KernelSum, sign: f32, x: Vec3, from: &[Vec3], weights: &[f64]) -> f64 {
     let total: f64 = weights.iter().sum();
     if total.is_nan() || total <= 0.0 {
         return from
             .last()
-            .map_or(0.0, |&f| kde.sampler_density(sign * (x - f)));
+            .map_or(0.0, |&f| sampler.weighted(x, sign, &[f], &[1.0], 0.0, 0.0));
     }
-    let (middle, reach2) = kde.reach(true);
-    from.iter()
-        .zip(weights)
-        .filter(|(_, w)| **w > 1e-12 * total)
-        .map(|(&f, &w)| {
-            let d = sign * (x - f);
-            if (d - middle).length_squared() > reach2 {
-                0.0
-            } else {
-                w / total * kde.sampler_density(d)
-            }
-        })
-        .sum()
+    sampler.weighted(x, sign, from, weights, 1e-12 * total, 0.0) / total
 }
 
 /// A failure of belief propagation.
@@ -934,6 +925,11 @@ pub fn belief_weights(tree: &BpTree, inputs: &BeliefInputs<'_>) -> Vec<Vec<f64>>
     let mut log_messages: Vec<Vec<Vec<f64>>> = (0..n_nodes)
         .map(|s| vec![vec![0.0; len(s)]; tree.neighbours[s].len()])
         .collect();
+    let densities: Vec<KernelSum> = inputs
+        .pairwise
+        .iter()
+        .map(|k| KernelSum::density(k))
+        .collect();
     for _ in 0..inputs.passes.max(1) {
         for &(r, s) in &tree.schedule {
             let Some(k) = tree.neighbours[s].iter().position(|&(u, _, _)| u == r) else {
@@ -953,24 +949,18 @@ pub fn belief_weights(tree: &BpTree, inputs: &BeliefInputs<'_>) -> Vec<Vec<f64>>
                 })
                 .collect();
             let total = exp_from_max(&mut log_w);
-            let kde = inputs.pairwise[e];
-            let (middle, reach2) = kde.reach(false);
+            let kernels = &densities[e];
             let senders = &inputs.particles[r];
-            for (i, &xs) in inputs.particles[s].iter().enumerate() {
-                let mut m = 0.0;
-                for (&w, &xr) in log_w.iter().zip(senders) {
-                    if w > 1e-12 * total {
-                        // δ from r to s: child − parent = sign · (x_s − x_r).
-                        let d = sign * (xs - xr);
-                        m += w * if (d - middle).length_squared() > reach2 {
-                            Kde::FLOOR
-                        } else {
-                            kde.density(d)
-                        };
-                    }
-                }
-                log_messages[s][k][i] = (m / total.max(1e-300)).max(1e-300).ln();
-            }
+            // δ from r to s: child − parent = sign · (x_s − x_r).
+            let message: Vec<f64> = inputs.particles[s]
+                .par_iter()
+                .with_min_len(8)
+                .map(|&xs| {
+                    let m = kernels.weighted(xs, sign, senders, &log_w, 1e-12 * total, Kde::FLOOR);
+                    (m / total.max(1e-300)).max(1e-300).ln()
+                })
+                .collect();
+            log_messages[s][k] = message;
         }
     }
     (0..n_nodes)
@@ -1039,6 +1029,12 @@ enum Component {
     },
     /// [`BpTracker::uniform`].
     Uniform,
+}
+
+/// The samplers' kernels of a frame's proposal densities, per node (time) and per edge.
+struct Samplers {
+    time: Vec<KernelSum>,
+    edges: Vec<KernelSum>,
 }
 
 #[derive(Debug, Clone, Default)]
@@ -1325,6 +1321,7 @@ impl BpTracker {
         &self,
         s: usize,
         c: Component,
+        samplers: &Samplers,
         x: Vec3,
         proposed: &[Vec<Vec3>],
         evidence: &[Vec<Evidence>],
@@ -1335,7 +1332,7 @@ impl BpTracker {
         match c {
             Component::Own => {
                 let set = &self.nodes[s];
-                mixture_density(&self.model.time[s], 1.0, x, &set.particles, &set.weights)
+                mixture_density(&samplers.time[s], 1.0, x, &set.particles, &set.weights)
             }
             Component::Pair {
                 node,
@@ -1343,7 +1340,7 @@ impl BpTracker {
                 sign,
                 current,
             } => {
-                let kde = &self.model.edges[edge].2;
+                let kde = &samplers.edges[edge];
                 if current {
                     let l: Vec<f64> = evidence[node].iter().map(|e| e.likelihood).collect();
                     mixture_density(kde, sign, x, &proposed[node], &l)
@@ -1537,10 +1534,21 @@ impl BpTracker {
         // 3. The proposal's density at each particle, for the importance weights.
         let log_proposal: Option<Vec<Vec<f64>>> = self.params.importance_correction.then(|| {
             let valid = self.valid_pixels(depth.depth_m());
+            let samplers = Samplers {
+                time: self.model.time.iter().map(KernelSum::sampler).collect(),
+                edges: self
+                    .model
+                    .edges
+                    .iter()
+                    .map(|(_, _, k)| KernelSum::sampler(k))
+                    .collect(),
+            };
             (0..n_nodes)
+                .into_par_iter()
                 .map(|s| {
                     proposed[s]
-                        .iter()
+                        .par_iter()
+                        .with_min_len(8)
                         .map(|&x| {
                             let q: f64 = mixtures[s]
                                 .iter()
@@ -1550,6 +1558,7 @@ impl BpTracker {
                                         * self.component_density(
                                             s,
                                             c,
+                                            &samplers,
                                             x,
                                             &proposed,
                                             &evidence,
