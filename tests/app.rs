@@ -162,6 +162,46 @@ fn the_ui_steps_and_a_rule_edit_reruns_from_the_current_frame() {
     assert_eq!(h.state().current_frame(), 0);
 }
 
+/// A jump to a tracked frame outside the UI's cache is drawn in the jump's own UI frame
+/// when the worker brings the frame within the wait ([`App::set_frame_wait`], long here so
+/// that the test does not depend on the machine's speed; `bench --long-sequence` measures
+/// the default's), and with no wait that UI frame says the frame is loading and the next
+/// one shows it.
+#[test]
+fn a_jump_shows_its_frame_in_its_own_ui_frame() {
+    let mut app = App::new(&options(&["chpf"], 40), || {}).expect("app");
+    app.go_to(19);
+    app.wait_idle();
+    let mut h = egui_kittest::Harness::builder()
+        .with_size(egui::vec2(1400.0, 900.0))
+        .build_ui_state(|ui, app: &mut App| Panel::Main.show(app, ui), app);
+    h.run_steps(2);
+    let loading =
+        |h: &egui_kittest::Harness<'_, App>| h.query_by_label("loading the frame…").is_some();
+    h.state_mut()
+        .set_frame_wait(std::time::Duration::from_secs(30));
+    for target in [0, 12, 3, 19, 7] {
+        h.state_mut().go_to(target);
+        assert!(!h.state().frame_loaded(), "frame {target} was cached");
+        h.step();
+        assert!(h.state().frame_loaded(), "frame {target} not in hand");
+        assert!(
+            !loading(&h),
+            "frame {target}: its UI frame says it is loading"
+        );
+    }
+    h.state_mut().set_frame_wait(std::time::Duration::ZERO);
+    h.state_mut().go_to(14);
+    h.step();
+    assert!(
+        loading(&h),
+        "without the wait the jump's UI frame cannot have the frame"
+    );
+    h.state_mut().wait_idle();
+    h.step();
+    assert!(h.state().frame_loaded() && !loading(&h));
+}
+
 fn gpu_available() -> bool {
     match WgpuRenderer::new() {
         Ok(_) => true,

@@ -404,6 +404,41 @@ where
         self.finished < self.sent && self.thread.is_some()
     }
 
+    /// The updates that arrive until frame `index` (or an error) does, or until `budget`
+    /// has passed: what a UI frame may wait for so that a jump shows its frame at once.
+    pub fn wait_for_frame(&mut self, index: usize, budget: std::time::Duration) -> Vec<Update<R>> {
+        let deadline = std::time::Instant::now() + budget;
+        let mut out = self.poll();
+        let arrived = |u: &Update<R>| match u {
+            Update::Frame(f) => f.index == index,
+            Update::Error(_) => true,
+            _ => false,
+        };
+        if out.iter().any(arrived) {
+            return out;
+        }
+        loop {
+            let left = deadline.saturating_duration_since(std::time::Instant::now());
+            if left.is_zero() {
+                break;
+            }
+            match self.updates.recv_timeout(left) {
+                Ok(u) => {
+                    if matches!(u, Update::Done(_)) {
+                        self.finished += 1;
+                    }
+                    let done = arrived(&u);
+                    out.push(u);
+                    if done {
+                        break;
+                    }
+                }
+                Err(_) => break,
+            }
+        }
+        out
+    }
+
     /// Waits until every command sent so far is done and returns all updates (for tests,
     /// snapshots and scripted runs; the UI itself only polls).
     pub fn wait_idle(&mut self) -> Vec<Update<R>> {

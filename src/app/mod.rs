@@ -137,6 +137,10 @@ impl Default for Settings {
 /// The storage key of [`Settings`].
 pub const SETTINGS_KEY: &str = "beliefscope.settings";
 
+/// How long the UI frame of a jump waits for the worker to bring the frame: a generated
+/// 640 × 480 frame takes about 10 ms, and a 60 Hz UI frame lasts 16.7 ms.
+pub const FRAME_WAIT: std::time::Duration = std::time::Duration::from_millis(12);
+
 /// A particle the user clicked: its tracker, frame and index, with its explanation.
 #[derive(Clone)]
 struct Selection {
@@ -178,6 +182,10 @@ pub struct App {
     requested_to: Option<usize>,
     frames: HashMap<usize, Arc<Frame>>,
     frame_requested: Option<usize>,
+    /// The frame a UI frame last waited for ([`App::await_current`]).
+    frame_awaited: Option<usize>,
+    /// How long it waits ([`FRAME_WAIT`] unless [`App::set_frame_wait`] says otherwise).
+    frame_wait: std::time::Duration,
     image_texture: Option<(usize, ImageKind, egui::TextureHandle)>,
     outlines: Option<(usize, Vec<Outline>)>,
     selection: Option<Selection>,
@@ -237,6 +245,8 @@ impl App {
             requested_to: None,
             frames: HashMap::new(),
             frame_requested: None,
+            frame_awaited: None,
+            frame_wait: FRAME_WAIT,
             image_texture: None,
             outlines: None,
             selection: None,
@@ -315,6 +325,32 @@ impl App {
     /// then the image panel says it is loading).
     pub fn frame_loaded(&self) -> bool {
         self.frames.contains_key(&self.current)
+    }
+
+    /// How long the UI frame of a jump waits for the worker to bring the frame
+    /// ([`FRAME_WAIT`] by default; zero never waits).
+    pub fn set_frame_wait(&mut self, wait: std::time::Duration) {
+        self.frame_wait = wait;
+    }
+
+    /// In the first UI frame after the current frame was asked for, waits up to
+    /// [`App::set_frame_wait`]'s time for the worker to bring it, so that a jump to a frame the worker
+    /// reads or generates in time is drawn in the jump's own UI frame. Later UI frames do
+    /// not wait: while the trackers run, a load waits behind the frame's steps, and the
+    /// image panel says it is loading until it comes.
+    fn await_current(&mut self) {
+        if self.frame_loaded()
+            || self.frame_requested != Some(self.current)
+            || self.frame_awaited == Some(self.current)
+        {
+            return;
+        }
+        self.frame_awaited = Some(self.current);
+        if self.frame_wait.is_zero() {
+            return;
+        }
+        let updates = self.worker.wait_for_frame(self.current, self.frame_wait);
+        self.apply(updates);
     }
 
     /// One frame forward.

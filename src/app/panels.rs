@@ -284,6 +284,7 @@ pub(super) fn image_view(app: &mut App, ui: &mut egui::Ui) {
         ui.checkbox(&mut app.settings.show_truth, "truth");
         ui.checkbox(&mut app.settings.show_estimates, "estimates");
     });
+    app.await_current();
     let Some(frame) = app.frames.get(&app.current).cloned() else {
         ui.label("loading the frame…");
         return;
