@@ -677,8 +677,19 @@ pub fn train(
         threads: rayon::current_num_threads(),
         elapsed_s: started.elapsed().as_secs_f64(),
     };
+    finish(out, &card, &ckpt)?;
+    Ok(card)
+}
+
+/// The end of a complete training run: its card written beside the weights `out` (the
+/// path [`card_path`] gives), and its checkpoint, no longer needed, removed.
+pub(crate) fn finish<C: Serialize>(
+    out: &Path,
+    card: &C,
+    checkpoint: &Path,
+) -> Result<(), LearnError> {
     let card_file = card_path(out);
-    let json = serde_json::to_string_pretty(&card).map_err(|e| LearnError::Io {
+    let json = serde_json::to_string_pretty(card).map_err(|e| LearnError::Io {
         path: card_file.clone(),
         message: e.to_string(),
     })?;
@@ -686,9 +697,8 @@ pub fn train(
         path: card_file.clone(),
         message: e.to_string(),
     })?;
-    // The run is complete: its checkpoint is no longer needed.
-    let _ = std::fs::remove_dir_all(&ckpt);
-    Ok(card)
+    let _ = std::fs::remove_dir_all(checkpoint);
+    Ok(())
 }
 
 /// A training loss that is not a number stops the run.

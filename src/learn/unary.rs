@@ -48,8 +48,7 @@ use serde::{Deserialize, Serialize};
 
 use super::net::DoubtNet;
 use super::train::{
-    Adam, LogPoint, Progress, card_path, check_loss, checkpoint_dir, resume, save_checkpoint,
-    scalar,
+    Adam, LogPoint, Progress, check_loss, checkpoint_dir, finish, resume, save_checkpoint, scalar,
 };
 use super::{Architecture, LearnError, ModelKind, NamedTensor, Weights, auroc};
 use crate::dataset::Sequence;
@@ -1103,16 +1102,7 @@ pub fn train(
         threads: rayon::current_num_threads(),
         elapsed_s: started.elapsed().as_secs_f64(),
     };
-    let card_file = card_path(out);
-    let json = serde_json::to_string_pretty(&card).map_err(|e| LearnError::Io {
-        path: card_file.clone(),
-        message: e.to_string(),
-    })?;
-    std::fs::write(&card_file, json + "\n").map_err(|e| LearnError::Io {
-        path: card_file.clone(),
-        message: e.to_string(),
-    })?;
-    let _ = std::fs::remove_dir_all(&ckpt);
+    finish(out, &card, &ckpt)?;
     Ok(card)
 }
 
