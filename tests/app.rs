@@ -165,8 +165,8 @@ fn the_ui_steps_and_a_rule_edit_reruns_from_the_current_frame() {
 /// A jump to a tracked frame outside the UI's cache is drawn in the jump's own UI frame
 /// when the worker brings the frame within the wait ([`App::set_frame_wait`], long here so
 /// that the test does not depend on the machine's speed; `bench --long-sequence` measures
-/// the default's), and with no wait that UI frame says the frame is loading and the next
-/// one shows it.
+/// the default's): also when other updates (another frame, the trackers' steps) come
+/// first, and when the frame left the cache before it came and is asked for again.
 #[test]
 fn a_jump_shows_its_frame_in_its_own_ui_frame() {
     let mut app = App::new(&options(&["chpf"], 40), || {}).expect("app");
@@ -190,16 +190,37 @@ fn a_jump_shows_its_frame_in_its_own_ui_frame() {
             "frame {target}: its UI frame says it is loading"
         );
     }
-    h.state_mut().set_frame_wait(std::time::Duration::ZERO);
-    h.state_mut().go_to(14);
+    // Frame 27 and the steps up to it are asked for first, then frame 2: the wait is for
+    // frame 2, past frame 27 and the steps that come before it.
+    h.state_mut().set_frame_wait(std::time::Duration::MAX);
+    h.state_mut().go_to(27);
+    h.state_mut().go_to(2);
     h.step();
+    assert_eq!(h.state().current_frame(), 2);
     assert!(
-        loading(&h),
-        "without the wait the jump's UI frame cannot have the frame"
+        h.state().frame_loaded() && !loading(&h),
+        "frame 2 not drawn"
     );
     h.state_mut().wait_idle();
+    assert_eq!(
+        reports(h.state(), 0).len(),
+        28,
+        "the steps that came meanwhile"
+    );
+    // Frame 10 asked for but left before it came (its answer is dropped from the cache
+    // around frame 2), then asked for again: it is read again.
+    h.state_mut().set_frame_wait(std::time::Duration::ZERO);
+    h.state_mut().go_to(10);
+    h.state_mut().go_to(2);
+    h.state_mut().wait_idle();
+    h.state_mut()
+        .set_frame_wait(std::time::Duration::from_secs(30));
+    h.state_mut().go_to(10);
     h.step();
-    assert!(h.state().frame_loaded() && !loading(&h));
+    assert!(
+        h.state().frame_loaded() && !loading(&h),
+        "frame 10 asked for again"
+    );
 }
 
 fn gpu_available() -> bool {

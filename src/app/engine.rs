@@ -407,7 +407,8 @@ where
     /// The updates that arrive until frame `index` (or an error) does, or until `budget`
     /// has passed: what a UI frame may wait for so that a jump shows its frame at once.
     pub fn wait_for_frame(&mut self, index: usize, budget: std::time::Duration) -> Vec<Update<R>> {
-        let deadline = std::time::Instant::now() + budget;
+        // A budget past what an `Instant` can hold waits without a deadline.
+        let deadline = std::time::Instant::now().checked_add(budget);
         let mut out = self.poll();
         let arrived = |u: &Update<R>| match u {
             Update::Frame(f) => f.index == index,
@@ -418,12 +419,18 @@ where
             return out;
         }
         loop {
-            let left = deadline.saturating_duration_since(std::time::Instant::now());
-            if left.is_zero() {
-                break;
-            }
-            match self.updates.recv_timeout(left) {
-                Ok(u) => {
+            let received = match deadline {
+                Some(deadline) => {
+                    let left = deadline.saturating_duration_since(std::time::Instant::now());
+                    if left.is_zero() {
+                        break;
+                    }
+                    self.updates.recv_timeout(left).ok()
+                }
+                None => self.updates.recv().ok(),
+            };
+            match received {
+                Some(u) => {
                     if matches!(u, Update::Done(_)) {
                         self.finished += 1;
                     }
@@ -433,7 +440,7 @@ where
                         break;
                     }
                 }
-                Err(_) => break,
+                None => break,
             }
         }
         out

@@ -471,6 +471,12 @@ impl App {
                         self.settings.orbit.target_m = t.translation.to_array();
                         self.orbit_centred = true;
                     }
+                    // The request is answered: a later jump back to this frame, once
+                    // it has left the cache, asks again.
+                    if self.frame_requested == Some(frame.index) {
+                        self.frame_requested = None;
+                        self.frame_awaited = None;
+                    }
                     self.frames.insert(frame.index, frame);
                     // Keep a few frames around the current one.
                     let current = self.current;
