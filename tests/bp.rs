@@ -207,7 +207,7 @@ fn generated_frames_show_every_visible_link_where_its_label_says() {
 /// against the distance to each label pose's origin computed here), and, once it has
 /// settled (frames 20–59 of the unoccluded lateral walk), puts the estimates of the links
 /// whose joint is more than 10 cm from their centre nearer the joint than the centre
-/// (37 m from the joints against 103 m from the centres, summed over those links and
+/// (39 m from the joints against 105 m from the centres, summed over those links and
 /// frames). A spec of joints refuses a model of centres, and finds its cache at the
 /// joints' default path.
 #[test]
@@ -863,7 +863,14 @@ fn the_messages_agree_with_exact_kernel_sums() {
                 .map(|_| (0..n).map(|_| rng.random_range(lo..hi)).collect())
                 .collect()
         };
-    let log_unary = random_logs(-4.0, 0.0, &mut rng);
+    // A few senders weigh nothing beside the others (below the 10⁻¹² of the total that
+    // the messages skip); the exact sums count them.
+    let mut log_unary = random_logs(-4.0, 0.0, &mut rng);
+    for l in log_unary.iter_mut() {
+        for v in l.iter_mut().step_by(7) {
+            *v -= 40.0;
+        }
+    }
     let log_sender = random_logs(-0.7, 0.0, &mut rng);
     let log_proposal = random_logs(-1.0, 2.0, &mut rng);
     // ψ in f64: the mean of the kernels cut beyond √18 bandwidths, floored at 10⁻⁸.

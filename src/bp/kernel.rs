@@ -24,8 +24,9 @@ use super::Kde;
 /// The partial sums a kernel sum keeps, and the padding of the centres.
 pub(crate) const LANES: usize = 16;
 
-/// Where padding centres sit: so far away that every kernel of them is cut.
-const FAR_M: f32 = 1e18;
+/// The coordinates of padding centres: not a number, so that every kernel of them is cut
+/// (`r² < cut` is false) whatever the bandwidth.
+const PAD: f32 = f32::NAN;
 
 /// `e^{−t}` for `t ≥ 0` (and for a NaN `t`, some finite value), with a relative error
 /// below 1.5·10⁻⁷ while `e^{−t}` is a normal `f32` (`t ≤ 80`; beyond, `e^{−80}`). Range
@@ -125,7 +126,7 @@ impl KernelSum {
         let padded = kde.centres.len().div_ceil(LANES).max(1) * LANES;
         let column = |axis: usize| {
             let mut v: Vec<f32> = kde.centres.iter().map(|c| c[axis]).collect();
-            v.resize(padded, FAR_M);
+            v.resize(padded, PAD);
             v
         };
         let h2 = kde.bandwidth_m * kde.bandwidth_m;
@@ -334,7 +335,8 @@ mod tests {
 
     #[test]
     fn every_instruction_set_gives_the_same_bits() {
-        let kde = kde(9, 96, 0.04);
+        // 90 centres: the last lanes are padding.
+        let kde = kde(9, 90, 0.04);
         let mut rng = FilterRng::seed_from_u64(6);
         let from: Vec<Vec3> = (0..200)
             .map(|_| Vec3::new(rng.random(), rng.random(), rng.random()) * 0.4)
