@@ -186,6 +186,111 @@ fn an_explanation_gives_the_same_triple_as_scoring_and_counts_its_pixels() {
     assert!(model.explain(&frame, &behind).unwrap().is_none());
 }
 
+/// The class of every crop pixel as the model's documentation defines it, one pixel at a
+/// time: the pixel's centre in the image, the measured depth of the image pixel it falls
+/// in (none off the image, or where the depth is not finite and positive), compared with
+/// the rendered depth.
+fn per_pixel_classes(frame: &Frame, e: &beliefscope::evidence::Explanation) -> Vec<PixelClass> {
+    let side = e.side_px as usize;
+    let scale = e.crop.width() / side as f32;
+    let depth = frame.depth.as_ref().unwrap();
+    e.rendered_depth_m
+        .iter()
+        .enumerate()
+        .map(|(k, &r)| {
+            if r <= 0.0 {
+                return PixelClass::Background;
+            }
+            let x = e.crop.x1 + ((k % side) as f32 + 0.5) * scale;
+            let y = e.crop.y1 + ((k / side) as f32 + 0.5) * scale;
+            let on = x >= -0.5 && y >= -0.5 && x < 159.5 && y < 119.5;
+            let (col, row) = ((x + 0.5) as usize, (y + 0.5) as usize);
+            let d = if on && col < 160 && row < 120 {
+                depth.depth_m()[row * 160 + col]
+            } else {
+                f32::NAN
+            };
+            let tau = 0.01;
+            if !(d.is_finite() && d > 0.0) {
+                PixelClass::Ambiguity
+            } else if (d - r).abs() <= tau {
+                PixelClass::Support
+            } else if d > r + tau {
+                PixelClass::Doubt
+            } else {
+                PixelClass::Ambiguity
+            }
+        })
+        .collect()
+}
+
+#[test]
+fn every_pixel_is_classified_as_a_per_pixel_comparison_says_on_and_off_the_image() {
+    let truth = Pose::new(Quat::from_rotation_x(1.2), Vec3::new(0.0, 0.0, 0.7));
+    let mut frame = synthetic_frame(&truth);
+    // Missing, infinite, negative and NaN depths among the measured ones, and an occluder.
+    let depth = frame.depth.as_mut().unwrap();
+    for (k, d) in depth.depth_m_mut().iter_mut().enumerate() {
+        *d = match k % 23 {
+            0 => 0.0,
+            5 => f32::INFINITY,
+            9 => -1.0,
+            14 => f32::NAN,
+            _ if k % 160 < 30 => 0.3,
+            _ => *d,
+        };
+    }
+    let model = DepthEvidence::new(
+        &builtin::by_name("mug").unwrap(),
+        DepthEvidenceParams {
+            crop_px: 37,
+            ..DepthEvidenceParams::default()
+        },
+    );
+    // In the middle, across each edge and corner.
+    let hypotheses: Vec<Pose> = [
+        (0.0, 0.0),
+        (0.19, 0.0),
+        (-0.19, 0.0),
+        (0.0, 0.14),
+        (0.0, -0.14),
+        (0.18, 0.13),
+        (-0.2, -0.15),
+        (0.005, 0.01),
+    ]
+    .into_iter()
+    .enumerate()
+    .map(|(k, (x, y))| {
+        let rotation = Quat::from_rotation_x(1.2 + 0.5 * k as f32);
+        Pose::new(rotation, Vec3::new(x, y, 0.7 - 0.01 * k as f32))
+    })
+    .collect();
+    let scored = score(&model, &frame, &hypotheses);
+    let mut off_image = 0;
+    for (h, got) in hypotheses.iter().zip(&scored) {
+        let e = model.explain(&frame, h).unwrap().expect("in view");
+        let classes = per_pixel_classes(&frame, &e);
+        assert_eq!(e.classes, classes, "{h:?}");
+        let count = |c: PixelClass| classes.iter().filter(|&&k| k == c).count() as f64;
+        let object = classes.len() as f64 - count(PixelClass::Background);
+        let (c, a) = (
+            count(PixelClass::Doubt) / object,
+            count(PixelClass::Ambiguity) / object,
+        );
+        let u = c + 0.3 * a;
+        let sigma = 0.15f64;
+        let l =
+            (-u * u / (2.0 * sigma * sigma)).exp() / (sigma * (2.0 * std::f64::consts::PI).sqrt());
+        assert_eq!((got.doubt, got.ambiguity), (c, a), "{h:?}");
+        assert!((got.likelihood - l).abs() <= 1e-12 * l, "{h:?}");
+        assert_eq!(e.evidence, *got);
+        off_image += usize::from(
+            e.crop.x1 < 0.0 || e.crop.y1 < 0.0 || e.crop.x2 > 160.0 || e.crop.y2 > 120.0,
+        );
+    }
+    assert!(off_image >= 6, "only {off_image} crops reach off the image");
+}
+
 #[test]
 fn an_rgb_only_frame_is_a_clear_error() {
     let mut frame = synthetic_frame(&Pose::from_translation(Vec3::new(0.0, 0.0, 0.7)));

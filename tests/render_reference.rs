@@ -6,7 +6,9 @@
 
 use beliefscope::geometry::{PinholeCamera, Pose, uniform_rotation};
 use beliefscope::mesh::{TriangleMesh, builtin};
-use beliefscope::render::{CpuRenderer, CropCameras, DepthCrops, Renderer, reference_case};
+use beliefscope::render::{
+    CpuRenderer, CropCameras, DepthCrops, PixelRect, Renderer, reference_case,
+};
 use glam::{DVec3, Vec3};
 use rand::{Rng, SeedableRng};
 use rand_xoshiro::Xoshiro256PlusPlus;
@@ -379,19 +381,41 @@ fn the_fused_render_hands_each_hypothesis_the_crop_render_would_give() {
         .clone()
         .render(&mesh, CropCameras::Shared(&camera), &poses, &mut crops)
         .unwrap();
-    let mut fused: Vec<Vec<f32>> = vec![Vec::new(); poses.len()];
+    let mut fused: Vec<(Vec<f32>, Option<PixelRect>)> = vec![(Vec::new(), None); poses.len()];
+    // The per-worker state counts the crops each worker saw.
     renderer
         .render_reduce(
             &mesh,
             CropCameras::Shared(&camera),
             &poses,
             &mut fused,
-            |_, crop| crop.to_vec(),
+            |seen: &mut usize, _, crop| {
+                *seen += 1;
+                assert_eq!(crop.width, 64);
+                (crop.depth_m.to_vec(), crop.drawn)
+            },
         )
         .unwrap();
-    for (i, crop) in fused.iter().enumerate() {
+    let mut drawn_somewhere = 0;
+    for (i, (crop, drawn)) in fused.iter().enumerate() {
         assert_eq!(crop.as_slice(), crops.crop(i), "hypothesis {i}");
+        // Every object pixel lies in the rectangle handed over with the crop.
+        for (k, &d) in crop.iter().enumerate() {
+            let (x, y) = (k % 64, k / 64);
+            let inside =
+                drawn.is_some_and(|r| (r.x0..=r.x1).contains(&x) && (r.y0..=r.y1).contains(&y));
+            assert!(
+                d == 0.0 || inside,
+                "hypothesis {i}: pixel ({x}, {y}) outside {drawn:?}"
+            );
+        }
+        assert_eq!(drawn.is_none(), crops.mask_count(i) == 0, "hypothesis {i}");
+        drawn_somewhere += usize::from(drawn.is_some_and(|r| r.x1 - r.x0 < 63 || r.y1 - r.y0 < 63));
     }
+    assert!(
+        drawn_somewhere > 0,
+        "no crop is drawn in less than the whole crop"
+    );
     let mut short = vec![0usize; 3];
     assert!(
         renderer
@@ -400,7 +424,7 @@ fn the_fused_render_hands_each_hypothesis_the_crop_render_would_give() {
                 CropCameras::Shared(&camera),
                 &poses,
                 &mut short,
-                |_, c| c.len()
+                |_: &mut (), _, c| c.depth_m.len()
             )
             .is_err()
     );

@@ -11,7 +11,7 @@ use super::{Evidence, EvidenceError};
 use crate::dataset::{DepthImage, Frame, RgbImage};
 use crate::geometry::{BoxPx, PinholeCamera, Pose};
 use crate::mesh::{TriangleMesh, simplify_to_budget};
-use crate::render::{CpuRenderer, CropCameras, DepthCrops, Renderer};
+use crate::render::{CpuRenderer, CropCameras, DepthCrops, RenderedCrop, Renderer};
 
 /// A mesh ready for crop rendering, with reusable per-batch buffers.
 pub(crate) struct CropRenderer {
@@ -65,7 +65,8 @@ impl CropRenderer {
         Vec2::new(b.x1 + (col + 0.5) * scale, b.y1 + (row + 0.5) * scale)
     }
 
-    /// Renders every hypothesis into its crop and sets `out[i] = compare(box, crop)`;
+    /// Renders every hypothesis into its crop and sets `out[i] = compare(box, map, crop)`,
+    /// `map` the crop pixels' places in the frame's image (`image_width × image_height`);
     /// hypotheses without a crop get `(0, 0, 1)`: nothing supports or refutes them.
     pub(crate) fn score_each(
         &self,
@@ -73,23 +74,33 @@ impl CropRenderer {
         hypotheses: &[Pose],
         out: &mut [Evidence],
         frame: usize,
-        compare: impl Fn(&BoxPx, &[f32]) -> Evidence + Sync,
+        compare: impl Fn(&BoxPx, &mut PixelMap, RenderedCrop<'_>) -> Evidence + Sync,
     ) -> Result<(), EvidenceError> {
-        self.map_each(camera, hypotheses, out, frame, |_, b, rendered| match b {
-            Some(b) => compare(b, rendered),
-            None => Evidence::new(0.0, 0.0, 1.0),
-        })
+        self.map_each(
+            camera,
+            hypotheses,
+            out,
+            frame,
+            |map, _, b, rendered| match b {
+                Some(b) => {
+                    map.fill(b, self.side, camera.width, camera.height);
+                    compare(b, map, rendered)
+                }
+                None => Evidence::new(0.0, 0.0, 1.0),
+            },
+        )
     }
 
-    /// Renders every hypothesis into its crop and sets `out[i] = f(i, box, crop)`, the box
-    /// `None` (and the crop empty of the object) for hypotheses without a crop.
+    /// Renders every hypothesis into its crop and sets `out[i] = f(map, i, box, crop)`,
+    /// the box `None` (and the crop empty of the object) for hypotheses without a crop;
+    /// `map` is a [`PixelMap`] of the worker's own, for `f` to fill and reuse.
     pub(crate) fn map_each<T: Send>(
         &self,
         camera: &PinholeCamera,
         hypotheses: &[Pose],
         out: &mut [T],
         frame: usize,
-        f: impl Fn(usize, Option<&BoxPx>, &[f32]) -> T + Sync,
+        f: impl Fn(&mut PixelMap, usize, Option<&BoxPx>, RenderedCrop<'_>) -> T + Sync,
     ) -> Result<(), EvidenceError> {
         let mut guard = self
             .buffers
@@ -120,7 +131,7 @@ impl CropRenderer {
                 CropCameras::PerHypothesis(cameras),
                 hypotheses,
                 out,
-                |i, rendered| f(i, boxes[i].as_ref(), rendered),
+                |map: &mut PixelMap, i, rendered| f(map, i, boxes[i].as_ref(), rendered),
             )
             .map_err(|e| EvidenceError::MissingInput {
                 frame,
@@ -138,8 +149,8 @@ impl CropRenderer {
     ) -> Result<(), EvidenceError> {
         let mut out = vec![0.0f32; hypotheses.len()];
         // One pixel read per crop, so that the rendering cannot be optimised away.
-        self.map_each(camera, hypotheses, &mut out, frame, |_, _, rendered| {
-            std::hint::black_box(rendered)
+        self.map_each(camera, hypotheses, &mut out, frame, |_, _, _, rendered| {
+            std::hint::black_box(rendered.depth_m)
                 .first()
                 .copied()
                 .unwrap_or(0.0)
@@ -184,6 +195,152 @@ impl std::fmt::Debug for CropRenderer {
             .field("side", &self.side)
             .finish()
     }
+}
+
+/// Where the pixels of one crop fall in the frame's image: the image column of each crop
+/// column and the image row of each crop row, and which of them lie on the image. A crop
+/// pixel's image pixel is the one its centre ([`CropRenderer::pixel_centre`]) falls in
+/// ([`PinholeCamera::pixel_of`]), so the map gives the same pixels, computed once per
+/// column and row instead of once per pixel.
+/// It also holds the buffers a comparison gathers one crop row's image values into, so
+/// that it then runs over contiguous slices.
+#[derive(Debug, Default)]
+pub(crate) struct PixelMap {
+    columns: Vec<u32>,
+    rows: Vec<u32>,
+    on_columns: std::ops::Range<usize>,
+    on_rows: std::ops::Range<usize>,
+    depth_m: Vec<f32>,
+    cells: Vec<u8>,
+}
+
+impl PixelMap {
+    /// The map of crop `b` of `side × side` pixels on an image of `width × height`.
+    pub(crate) fn fill(&mut self, b: &BoxPx, side: u32, width: u32, height: u32) {
+        // As `CropRenderer::pixel_centre`: one scale for both axes.
+        let scale = b.width() / side as f32;
+        self.on_columns = axis(&mut self.columns, b.x1, scale, side, width);
+        self.on_rows = axis(&mut self.rows, b.y1, scale, side, height);
+    }
+
+    /// The crop columns that lie on the image (a range: the centres grow with the column).
+    pub(crate) fn on_columns(&self) -> std::ops::Range<usize> {
+        self.on_columns.clone()
+    }
+
+    /// `image_row[c]` for the image column `c` of each crop column in `crop_columns`
+    /// (inside [`Self::on_columns`]), in a buffer of the map's.
+    pub(crate) fn gather_depth(
+        &mut self,
+        image_row: &[f32],
+        crop_columns: std::ops::Range<usize>,
+    ) -> &[f32] {
+        gather(
+            &self.columns,
+            image_row,
+            0,
+            crop_columns,
+            f32::NAN,
+            &mut self.depth_m,
+        )
+    }
+
+    /// As [`Self::gather_depth`], for a row of bytes that starts at image column
+    /// `first_column`; `missing` for columns the row does not hold.
+    pub(crate) fn gather_cells(
+        &mut self,
+        row: &[u8],
+        first_column: usize,
+        crop_columns: std::ops::Range<usize>,
+        missing: u8,
+    ) -> &[u8] {
+        gather(
+            &self.columns,
+            row,
+            first_column,
+            crop_columns,
+            missing,
+            &mut self.cells,
+        )
+    }
+
+    /// The image pixels the on-image pixels of crop `b` (`side × side`) can fall in, on an
+    /// image of `width × height`: columns `x0..=x1` and rows `y0..=y1` as
+    /// `[x0, x1, y0, y1]`, a rectangle that holds every pixel [`Self::fill`] maps to
+    /// (the first and last crop pixel's, clamped to the image: the mapping grows with the
+    /// crop pixel).
+    pub(crate) fn bounds(b: &BoxPx, side: u32, width: u32, height: u32) -> [u32; 4] {
+        let scale = b.width() / side as f32;
+        // The same operations as `axis`, at its first and last pixel; the casts saturate.
+        let end = |start: f32, k: u32, limit: u32| {
+            ((start + (k as f32 + 0.5) * scale + 0.5) as u32).min(limit.saturating_sub(1))
+        };
+        let last = side.saturating_sub(1);
+        [
+            end(b.x1, 0, width),
+            end(b.x1, last, width),
+            end(b.y1, 0, height),
+            end(b.y1, last, height),
+        ]
+    }
+
+    /// The image row of crop row `row`, `None` off the image.
+    pub(crate) fn row(&self, row: usize) -> Option<usize> {
+        self.on_rows.contains(&row).then(|| self.rows[row] as usize)
+    }
+}
+
+/// `source[columns[k] − first]` for each `k` of `range` in `out` (`missing` where
+/// `source` does not hold the column), which is returned.
+fn gather<'a, T: Copy>(
+    columns: &[u32],
+    source: &[T],
+    first: usize,
+    range: std::ops::Range<usize>,
+    missing: T,
+    out: &'a mut Vec<T>,
+) -> &'a [T] {
+    out.clear();
+    out.extend(columns[range].iter().map(|&c| {
+        (c as usize)
+            .checked_sub(first)
+            .and_then(|i| source.get(i))
+            .copied()
+            .unwrap_or(missing)
+    }));
+    out
+}
+
+/// The image coordinate of each of `side` crop pixels along one axis, starting at `start`
+/// with `scale` image pixels per crop pixel, on an image `limit` pixels long; returns the
+/// range of those on the image.
+fn axis(
+    out: &mut Vec<u32>,
+    start: f32,
+    scale: f32,
+    side: u32,
+    limit: u32,
+) -> std::ops::Range<usize> {
+    out.clear();
+    let (mut first, mut end, mut count) = (usize::MAX, 0, 0);
+    for k in 0..side {
+        // The same operations as `pixel_centre` and `PinholeCamera::pixel_of`.
+        let x = start + (k as f32 + 0.5) * scale;
+        let on = x >= -0.5 && x < limit as f32 - 0.5;
+        let pixel = (x + 0.5) as u32;
+        let on = on && pixel < limit;
+        out.push(if on { pixel } else { 0 });
+        if on {
+            first = first.min(k as usize);
+            end = k as usize + 1;
+            count += 1;
+        }
+    }
+    if count == 0 {
+        return 0..0;
+    }
+    debug_assert_eq!(count, end - first, "crop pixels on the image form a range");
+    first..end
 }
 
 /// The frame's colour image, checked against its camera; `model` names who needs it in
@@ -245,4 +402,56 @@ pub(crate) fn checked_depth<'a>(
         });
     }
     Ok(depth)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn the_pixel_map_gives_each_crop_pixel_the_image_pixel_its_centre_falls_in() {
+        let camera = PinholeCamera {
+            fx: 300.0,
+            fy: 300.0,
+            cx: 79.5,
+            cy: 59.5,
+            width: 160,
+            height: 120,
+        };
+        let crops = CropRenderer::new(
+            &crate::mesh::builtin::by_name("mug").expect("built in"),
+            100,
+            23,
+            1.1,
+        );
+        let mut map = PixelMap::default();
+        // Inside, across every edge, past the far edges, and on pixel edges exactly.
+        let boxes = [
+            BoxPx::new(10.0, 20.0, 50.0, 60.0),
+            BoxPx::new(-13.3, -7.1, 20.2, 26.0),
+            BoxPx::new(140.7, 100.2, 175.5, 135.0),
+            BoxPx::new(-0.5, -0.5, 159.5, 159.5),
+            BoxPx::new(-40.0, 110.0, 0.0, 150.0),
+            BoxPx::new(159.49, 119.49, 170.0, 130.0),
+        ];
+        let mut on_image = 0;
+        for b in &boxes {
+            map.fill(b, 23, 160, 120);
+            let [x0, x1, y0, y1] = PixelMap::bounds(b, 23, 160, 120);
+            for k in 0..23 * 23 {
+                let (col, row) = (k % 23, k / 23);
+                let want = camera.pixel_of(crops.pixel_centre(b, k));
+                let got = map
+                    .row(row)
+                    .filter(|_| map.on_columns().contains(&col))
+                    .map(|y| (map.columns[col], y as u32));
+                assert_eq!(got, want, "box {b:?}, crop pixel ({col}, {row})");
+                if let Some((x, y)) = got {
+                    assert!((x0..=x1).contains(&x) && (y0..=y1).contains(&y));
+                    on_image += 1;
+                }
+            }
+        }
+        assert!(on_image > 0 && on_image < boxes.len() * 23 * 23);
+    }
 }

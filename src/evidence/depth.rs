@@ -22,11 +22,12 @@
 
 use serde::{Deserialize, Serialize};
 
-use super::crop::CropRenderer;
+use super::crop::{CropRenderer, PixelMap};
 use super::{Evidence, EvidenceError, EvidenceModel, unexplained_likelihood};
 use crate::dataset::{DepthImage, Frame};
-use crate::geometry::{BoxPx, PinholeCamera, Pose};
+use crate::geometry::{BoxPx, Pose};
 use crate::mesh::TriangleMesh;
+use crate::render::{PixelRect, RenderedCrop};
 
 /// Parameters of [`DepthEvidence`].
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -86,48 +87,82 @@ impl DepthEvidence {
         &self.params
     }
 
-    /// Classifies every pixel of one hypothesis' rendered crop (`rendered`, the crop of
-    /// image box `b`) against the observed depth, calls `visit(pixel, class)` for each,
-    /// and returns the hypothesis' evidence triple.
+    /// Classifies every object pixel of one hypothesis' rendered crop against the observed
+    /// depth (`map`, the crop pixels' places in the image), calls `visit(pixel, class)` for
+    /// each, and returns the hypothesis' evidence triple. Pixels outside the rectangle the
+    /// crop was drawn in are background and not visited.
     fn classify_crop(
         &self,
-        camera: &PinholeCamera,
         depth: &DepthImage,
-        b: &BoxPx,
-        rendered: &[f32],
+        map: &mut PixelMap,
+        rendered: RenderedCrop<'_>,
         mut visit: impl FnMut(usize, PixelClass),
     ) -> Evidence {
         let tau = self.params.tolerance_m as f32;
-        let mut counts = Counts::default();
-        for (k, &r) in rendered.iter().enumerate() {
-            if r <= 0.0 {
-                visit(k, PixelClass::Background);
-                continue;
-            }
-            let p = self.crops.pixel_centre(b, k);
-            let observed = camera.pixel_of(p).and_then(|(x, y)| depth.at(x, y));
-            let class = match observed {
-                Some(d) if (d - r).abs() <= tau => {
-                    counts.support += 1;
-                    PixelClass::Support
-                }
-                Some(d) if d > r + tau => {
-                    counts.doubt += 1;
-                    PixelClass::Doubt
-                }
-                _ => {
-                    counts.ambiguity += 1;
-                    PixelClass::Ambiguity
-                }
+        let Some(rect) = rendered.drawn else {
+            return Evidence::new(0.0, 0.0, 1.0);
+        };
+        let (side, image_width) = (rendered.width, depth.width() as usize);
+        let on = map.on_columns();
+        let (on_start, on_end) = (
+            on.start.clamp(rect.x0, rect.x1 + 1),
+            on.end.clamp(rect.x0, rect.x1 + 1),
+        );
+        // Object pixels, and of them those supporting and those doubting; the rest are
+        // ambiguous.
+        let (mut objects, mut support, mut doubt) = (0u32, 0u32, 0u32);
+        for y in rect.y0..=rect.y1 {
+            let row = &rendered.depth_m[y * side..(y + 1) * side];
+            // Columns `x0..on_start` and `on_end..=x1` are off the image, and so is the
+            // whole row when its image row is: nothing measured there.
+            let image_row = map.row(y);
+            let (compared, off) = match image_row {
+                Some(_) => (on_start..on_end, [rect.x0..on_start, on_end..rect.x1 + 1]),
+                None => (0..0, [rect.x0..rect.x1 + 1, 0..0]),
             };
-            visit(k, class);
+            for x in off.into_iter().flatten() {
+                if is_object(row[x]) {
+                    objects += 1;
+                    visit(y * side + x, PixelClass::Ambiguity);
+                }
+            }
+            let Some(image_row) = image_row else {
+                continue;
+            };
+            let observed = map.gather_depth(
+                &depth.depth_m()[image_row * image_width..(image_row + 1) * image_width],
+                compared.clone(),
+            );
+            // Branch-free, over two contiguous slices, so that it vectorises.
+            for (x, (&r, &d)) in compared.zip(row[on_start..on_end].iter().zip(observed)) {
+                // As `DepthImage::at`: a measurement is finite and positive.
+                let measured = (d > 0.0) & (d < f32::INFINITY);
+                let object = is_object(r);
+                let supports = object & measured & ((d - r).abs() <= tau);
+                let doubts = object & measured & !supports & (d > r + tau);
+                objects += u32::from(object);
+                support += u32::from(supports);
+                doubt += u32::from(doubts);
+                if object {
+                    visit(
+                        y * side + x,
+                        if supports {
+                            PixelClass::Support
+                        } else if doubts {
+                            PixelClass::Doubt
+                        } else {
+                            PixelClass::Ambiguity
+                        },
+                    );
+                }
+            }
         }
-        let total = counts.support + counts.doubt + counts.ambiguity;
-        if total == 0 {
+        if objects == 0 {
             return Evidence::new(0.0, 0.0, 1.0);
         }
-        let n = f64::from(total);
-        let (c, a) = (f64::from(counts.doubt) / n, f64::from(counts.ambiguity) / n);
+        let n = f64::from(objects);
+        let ambiguity = objects - support - doubt;
+        let (c, a) = (f64::from(doubt) / n, f64::from(ambiguity) / n);
         let u = c + self.params.ambiguity_weight * a;
         Evidence::new(unexplained_likelihood(u, self.params.support_sigma), c, a)
     }
@@ -147,10 +182,21 @@ impl DepthEvidence {
         else {
             return Ok(None);
         };
-        let camera = frame.camera;
         let side = self.crops.side();
+        let mut map = PixelMap::default();
+        map.fill(&b, side, frame.camera.width, frame.camera.height);
+        let whole = RenderedCrop {
+            depth_m: &rendered,
+            width: side as usize,
+            drawn: Some(PixelRect {
+                x0: 0,
+                x1: side as usize - 1,
+                y0: 0,
+                y1: side as usize - 1,
+            }),
+        };
         let mut classes = vec![PixelClass::Background; rendered.len()];
-        let evidence = self.classify_crop(&camera, depth, &b, &rendered, |k, c| classes[k] = c);
+        let evidence = self.classify_crop(depth, &mut map, whole, |k, c| classes[k] = c);
         Ok(Some(Explanation {
             crop: b,
             side_px: side,
@@ -164,6 +210,14 @@ impl DepthEvidence {
     fn checked_depth(frame: &Frame) -> Result<&DepthImage, EvidenceError> {
         super::crop::checked_depth(frame, "the depth evidence model")
     }
+}
+
+/// Whether a rendered depth is an object pixel: anything but a depth `≤ 0` (the
+/// renderer's "absent"), so that a NaN would count, as a pixel nothing explains.
+#[allow(clippy::neg_cmp_op_on_partial_ord)] // the negation is what keeps NaN in
+#[inline]
+fn is_object(rendered_m: f32) -> bool {
+    !(rendered_m <= 0.0)
 }
 
 /// What one pixel of a hypothesis' rendered crop says about it.
@@ -214,14 +268,6 @@ impl Explanation {
     }
 }
 
-/// Counts of the three kinds of object pixels.
-#[derive(Default)]
-struct Counts {
-    support: u32,
-    doubt: u32,
-    ambiguity: u32,
-}
-
 impl EvidenceModel for DepthEvidence {
     fn name(&self) -> &str {
         "depth"
@@ -235,11 +281,13 @@ impl EvidenceModel for DepthEvidence {
     ) -> Result<(), EvidenceError> {
         EvidenceError::check_buffer(hypotheses.len(), out.len())?;
         let depth = Self::checked_depth(frame)?;
-        let camera = frame.camera;
-        self.crops
-            .score_each(&camera, hypotheses, out, frame.index, |b, rendered| {
-                self.classify_crop(&camera, depth, b, rendered, |_, _| {})
-            })?;
+        self.crops.score_each(
+            &frame.camera,
+            hypotheses,
+            out,
+            frame.index,
+            |_, map, rendered| self.classify_crop(depth, map, rendered, |_, _| {}),
+        )?;
         Ok(())
     }
 

@@ -33,7 +33,11 @@
 
 use serde::{Deserialize, Serialize};
 
-use super::crop::CropRenderer;
+use std::sync::Mutex;
+
+use rayon::prelude::*;
+
+use super::crop::{CropRenderer, PixelMap};
 use super::{Evidence, EvidenceError, EvidenceModel, unexplained_likelihood};
 use crate::dataset::{Frame, RgbImage};
 use crate::geometry::{BoxPx, Pose};
@@ -189,6 +193,8 @@ pub struct RgbEvidence {
     params: RgbEvidenceParams,
     object: ColourModel,
     crops: CropRenderer,
+    /// The last frame's [`ClassMap`] cells, reused.
+    cells: Mutex<Vec<u8>>,
 }
 
 impl RgbEvidence {
@@ -199,6 +205,7 @@ impl RgbEvidence {
             params,
             object,
             crops,
+            cells: Mutex::new(Vec::new()),
         }
     }
 
@@ -257,29 +264,54 @@ impl EvidenceModel for RgbEvidence {
         let classes = self.class_table(&background);
         let w_out = self.params.outside_weight;
         let (w_a, sigma) = (self.params.ambiguity_weight, self.params.support_sigma);
-        let width = image.width as usize;
+        // Each image pixel's class, once, over the pixels the crops can reach.
+        let side = self.crops.side();
+        let reach = hypotheses
+            .iter()
+            .filter_map(|h| self.crops.crop_box(&camera, h))
+            .map(|b| PixelMap::bounds(&b, side, camera.width, camera.height))
+            .reduce(|a, b| {
+                [
+                    a[0].min(b[0]),
+                    a[1].max(b[1]),
+                    a[2].min(b[2]),
+                    a[3].max(b[3]),
+                ]
+            });
+        let mut cells = self
+            .cells
+            .lock()
+            .unwrap_or_else(std::sync::PoisonError::into_inner);
+        let cells = ClassMap::fill(&mut cells, image, &classes, reach);
         self.crops
-            .score_each(&camera, hypotheses, out, frame.index, |b, rendered| {
+            .score_each(&camera, hypotheses, out, frame.index, |_, map, rendered| {
                 let (mut inside, mut doubt, mut ambiguous, mut outside) = (0u32, 0u32, 0u32, 0u32);
-                for (k, &r) in rendered.iter().enumerate() {
-                    let p = self.crops.pixel_centre(b, k);
-                    let Some((x, y)) = camera.pixel_of(p) else {
-                        if r > 0.0 {
-                            // Off the image: nothing seen either way.
-                            inside += 1;
-                            ambiguous += 1;
-                        }
+                let side = rendered.width;
+                let on = map.on_columns();
+                for (y, row) in rendered.depth_m.chunks_exact(side).enumerate() {
+                    let image_row = map.row(y).map(|iy| cells.row(iy));
+                    let (compared, off) = match image_row {
+                        Some(_) => (on.clone(), [0..on.start, on.end..side]),
+                        None => (0..0, [0..side, 0..0]),
+                    };
+                    // Off the image: nothing seen either way.
+                    for x in off.into_iter().flatten() {
+                        let object = u32::from(row[x] > 0.0);
+                        inside += object;
+                        ambiguous += object;
+                    }
+                    let Some(image_row) = image_row else {
                         continue;
                     };
-                    let i = 3 * (y as usize * width + x as usize);
-                    let (class, object_coloured) =
-                        classes[colour_bin([image.rgb[i], image.rgb[i + 1], image.rgb[i + 2]])];
-                    if r > 0.0 {
-                        inside += 1;
-                        doubt += u32::from(class == 1);
-                        ambiguous += u32::from(class == 2);
-                    } else {
-                        outside += u32::from(object_coloured);
+                    let seen = image_row.gather(map, compared.clone());
+                    // Branch-free, over two contiguous slices, so that it vectorises.
+                    for (&r, &cell) in row[compared].iter().zip(seen) {
+                        let object = r > 0.0;
+                        let class = cell & CLASS_BITS;
+                        inside += u32::from(object);
+                        doubt += u32::from(object & (class == 1));
+                        ambiguous += u32::from(object & (class == 2));
+                        outside += u32::from(!object & (cell & OBJECT_COLOURED != 0));
                     }
                 }
                 if inside == 0 {
@@ -298,5 +330,221 @@ impl EvidenceModel for RgbEvidence {
         self.crops
             .render_only(&frame.camera, hypotheses, frame.index)?;
         Ok(true)
+    }
+}
+
+/// The bits of a [`ClassMap`] cell that hold the class inside a silhouette (0 support,
+/// 1 doubt, 2 ambiguity).
+const CLASS_BITS: u8 = 0b11;
+/// The bit of a [`ClassMap`] cell set when the pixel is object-coloured.
+const OBJECT_COLOURED: u8 = 0b100;
+
+/// The class table's verdict on every pixel of a rectangle of the image, computed once a
+/// frame instead of once per crop pixel.
+struct ClassMap<'a> {
+    cells: &'a [u8],
+    x0: usize,
+    y0: usize,
+    width: usize,
+}
+
+impl<'a> ClassMap<'a> {
+    /// The cells of `image`'s pixels in `reach` (`[x0, x1, y0, y1]`, inclusive; nothing
+    /// when `None`), in `buffer`, rows in parallel.
+    fn fill(
+        buffer: &'a mut Vec<u8>,
+        image: &RgbImage,
+        classes: &[(u8, bool)],
+        reach: Option<[u32; 4]>,
+    ) -> Self {
+        let [x0, x1, y0, y1] = reach.map_or([0, 0, 0, 0], |r| r.map(|v| v as usize));
+        let (width, height) = if reach.is_some() {
+            (x1 + 1 - x0, y1 + 1 - y0)
+        } else {
+            (0, 0)
+        };
+        buffer.clear();
+        buffer.resize(width * height, CLASS_AMBIGUOUS);
+        let stride = image.width as usize;
+        if width > 0 {
+            buffer
+                .par_chunks_mut(width)
+                .enumerate()
+                .for_each(|(dy, cells)| {
+                    let start = 3 * ((y0 + dy) * stride + x0);
+                    let pixels = image.rgb.get(start..start + 3 * width).unwrap_or_default();
+                    for (cell, p) in cells.iter_mut().zip(pixels.chunks_exact(3)) {
+                        let (class, object_coloured) = classes[colour_bin([p[0], p[1], p[2]])];
+                        *cell = class | if object_coloured { OBJECT_COLOURED } else { 0 };
+                    }
+                });
+        }
+        Self {
+            cells: buffer,
+            x0,
+            y0,
+            width,
+        }
+    }
+
+    /// The cells of image row `y`.
+    fn row(&self, y: usize) -> ClassRow<'_> {
+        let start = y.checked_sub(self.y0).map(|dy| dy * self.width);
+        ClassRow {
+            cells: start
+                .and_then(|s| self.cells.get(s..s + self.width))
+                .unwrap_or_default(),
+            x0: self.x0,
+        }
+    }
+}
+
+/// A row of a [`ClassMap`].
+struct ClassRow<'a> {
+    cells: &'a [u8],
+    x0: usize,
+}
+
+impl ClassRow<'_> {
+    /// The cells of the image columns of `crop_columns` (`map`'s), ambiguous outside the
+    /// class map (which holds every pixel a crop maps to, so never).
+    fn gather<'m>(&self, map: &'m mut PixelMap, crop_columns: std::ops::Range<usize>) -> &'m [u8] {
+        map.gather_cells(self.cells, self.x0, crop_columns, CLASS_AMBIGUOUS)
+    }
+}
+
+/// An ambiguous pixel that is not object-coloured.
+const CLASS_AMBIGUOUS: u8 = 2;
+
+#[cfg(test)]
+mod tests {
+    #![allow(clippy::unwrap_used)] // test code: a failed expectation is the failure
+
+    use glam::{Quat, Vec3};
+
+    use super::*;
+    use crate::geometry::PinholeCamera;
+    use crate::mesh::builtin;
+
+    /// The triple of one hypothesis as the model's documentation defines it, one crop pixel
+    /// at a time: each pixel's centre mapped to its image pixel, its colour binned there.
+    fn per_pixel(model: &RgbEvidence, frame: &Frame, hypothesis: &Pose) -> Evidence {
+        let camera = frame.camera;
+        let image = frame.rgb.as_ref().unwrap();
+        let classes = model.class_table(&ColourModel::of_image(image).unwrap());
+        let Some((b, rendered)) = model.crops.render_one(&camera, hypothesis, 0).unwrap() else {
+            return Evidence::new(0.0, 0.0, 1.0);
+        };
+        let (mut inside, mut doubt, mut ambiguous, mut outside) = (0u32, 0u32, 0u32, 0u32);
+        for (k, &r) in rendered.iter().enumerate() {
+            let Some((x, y)) = camera.pixel_of(model.crops.pixel_centre(&b, k)) else {
+                if r > 0.0 {
+                    inside += 1;
+                    ambiguous += 1;
+                }
+                continue;
+            };
+            let i = 3 * (y as usize * image.width as usize + x as usize);
+            let (class, object_coloured) =
+                classes[colour_bin([image.rgb[i], image.rgb[i + 1], image.rgb[i + 2]])];
+            if r > 0.0 {
+                inside += 1;
+                doubt += u32::from(class == 1);
+                ambiguous += u32::from(class == 2);
+            } else {
+                outside += u32::from(object_coloured);
+            }
+        }
+        if inside == 0 {
+            return Evidence::new(0.0, 0.0, 1.0);
+        }
+        let p = &model.params;
+        let o = p.outside_weight * f64::from(outside);
+        let n = f64::from(inside) + o;
+        let c = (f64::from(doubt) + o) / n;
+        let a = f64::from(ambiguous) / n;
+        Evidence::new(
+            unexplained_likelihood(c + p.ambiguity_weight * a, p.support_sigma),
+            c,
+            a,
+        )
+    }
+
+    #[test]
+    fn scoring_gives_the_triple_a_per_pixel_comparison_gives_on_and_off_the_image() {
+        let camera = PinholeCamera {
+            fx: 300.0,
+            fy: 300.0,
+            cx: 79.5,
+            cy: 59.5,
+            width: 160,
+            height: 120,
+        };
+        // Stripes of the object's red, of grey and of a colour neither model knows.
+        let mut state = 7u32;
+        let mut noise = move || {
+            state = state.wrapping_mul(1_664_525).wrapping_add(1_013_904_223);
+            (state >> 24) as u8
+        };
+        let rgb: Vec<u8> = (0..160 * 120)
+            .flat_map(|k| match (k % 160 / 7 + k / 160 / 9) % 3 {
+                0 => [200, 40, 30],
+                1 => [100, 100, 110],
+                _ => [noise(), noise(), noise()],
+            })
+            .collect();
+        let frame = Frame {
+            index: 0,
+            time_s: 0.0,
+            camera,
+            depth: None,
+            rgb: Some(RgbImage {
+                width: 160,
+                height: 120,
+                rgb,
+            }),
+            labels: None,
+            source: Default::default(),
+            detections: Vec::new(),
+            pose_estimates: Vec::new(),
+            ground_truth: Vec::new(),
+        };
+        let model = RgbEvidence::new(
+            &builtin::by_name("mug").unwrap(),
+            ColourModel::from_material(&[[200, 40, 30]]).unwrap(),
+            RgbEvidenceParams {
+                crop_px: 37,
+                ..RgbEvidenceParams::default()
+            },
+        );
+        // In the middle, across each edge and corner, and one off the image.
+        let mut hypotheses = Vec::new();
+        for (k, (x, y)) in [
+            (0.0, 0.0),
+            (0.19, 0.0),
+            (-0.19, 0.0),
+            (0.0, 0.14),
+            (0.0, -0.14),
+            (0.18, 0.13),
+            (-0.2, -0.15),
+            (0.9, 0.0),
+        ]
+        .into_iter()
+        .enumerate()
+        {
+            let rotation = Quat::from_rotation_x(0.7 * k as f32) * Quat::from_rotation_z(0.3);
+            hypotheses.push(Pose::new(rotation, Vec3::new(x, y, 0.7)));
+        }
+        let mut scored = vec![Evidence::default(); hypotheses.len()];
+        model.score(&frame, &hypotheses, &mut scored).unwrap();
+        let mut partial = 0;
+        for (h, got) in hypotheses.iter().zip(&scored) {
+            assert_eq!(*got, per_pixel(&model, &frame, h), "{h:?}");
+            partial += usize::from(got.doubt > 0.0 && got.ambiguity > 0.0);
+        }
+        assert!(
+            partial >= 4,
+            "too few hypotheses see both doubt and ambiguity"
+        );
     }
 }

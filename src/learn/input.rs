@@ -107,13 +107,17 @@ impl CropInputs {
             .map(|h| h.transform_point(center).z)
             .collect();
         let mut indexed: Vec<Option<Vec<f32>>> = vec![None; hypotheses.len()];
-        self.crops
-            .map_each(&camera, hypotheses, &mut indexed, frame.index, |i, b, r| {
+        self.crops.map_each(
+            &camera,
+            hypotheses,
+            &mut indexed,
+            frame.index,
+            |_, i, b, r| {
                 let b = b?;
                 let z = z_ref[i];
                 let mut out = vec![0.0f32; 2 * image];
                 let (obs, ren) = out.split_at_mut(image);
-                for (k, &r) in r.iter().enumerate() {
+                for (k, &r) in r.depth_m.iter().enumerate() {
                     let on = r > 0.0;
                     let m = if on { 0.5 } else { -0.5 };
                     ren[k] = m;
@@ -136,7 +140,8 @@ impl CropInputs {
                     }
                 }
                 Some(out)
-            })?;
+            },
+        )?;
         let mut observed = vec![0.0f32; hypotheses.len() * image];
         let mut rendered = vec![0.0f32; hypotheses.len() * image];
         let mut has_crop = vec![false; hypotheses.len()];

@@ -354,17 +354,19 @@ impl Renderer for CpuRenderer {
 
 impl CpuRenderer {
     /// Renders each hypothesis and hands its depth crop (metres, row-major, `0` where the
-    /// object is absent) to `reduce` while it is still in cache, storing what `reduce`
-    /// returns in `out[i]`: rendering fused with whatever consumes the crop (the depth
-    /// evidence model's comparison), without a batch of crops in memory. Parallel across
-    /// hypotheses; each result depends only on its hypothesis.
-    pub fn render_reduce<T: Send>(
+    /// object is absent) with the rectangle it was drawn in to `reduce` while it is still
+    /// in cache, storing what `reduce` returns in `out[i]`: rendering fused with whatever
+    /// consumes the crop (the evidence models' comparisons), without a batch of crops in
+    /// memory. Parallel across hypotheses; each result depends only on its hypothesis.
+    /// `reduce` also gets a state of its own per worker (`S::default()` once per block of
+    /// hypotheses), for buffers it reuses from crop to crop.
+    pub fn render_reduce<S: Default, T: Send>(
         &self,
         mesh: &TriangleMesh,
         cameras: CropCameras<'_>,
         camera_from_object: &[Pose],
         out: &mut [T],
-        reduce: impl Fn(usize, &[f32]) -> T + Sync,
+        reduce: impl Fn(&mut S, usize, RenderedCrop<'_>) -> T + Sync,
     ) -> Result<(), RenderError> {
         let (width, height) = validate_batch(&cameras, camera_from_object)?;
         if out.len() != camera_from_object.len() {
@@ -381,6 +383,7 @@ impl CpuRenderer {
             .enumerate()
             .for_each(|(b, chunk)| {
                 let mut scratch = Scratch::default();
+                let mut state = S::default();
                 let mut crop = vec![0.0f32; pixels];
                 let mut support = NO_SUPPORT;
                 for (k, slot) in chunk.iter_mut().enumerate() {
@@ -396,11 +399,51 @@ impl CpuRenderer {
                             support: &mut support,
                         },
                     );
-                    *slot = reduce(i, &crop);
+                    let [x0, x1, y0, y1] = support;
+                    let drawn = (x0 <= x1 && y0 <= y1).then_some(PixelRect {
+                        x0: x0 as usize,
+                        x1: x1 as usize,
+                        y0: y0 as usize,
+                        y1: y1 as usize,
+                    });
+                    *slot = reduce(
+                        &mut state,
+                        i,
+                        RenderedCrop {
+                            depth_m: &crop,
+                            width: width as usize,
+                            drawn,
+                        },
+                    );
                 }
             });
         Ok(())
     }
+}
+
+/// One rendered crop, as [`CpuRenderer::render_reduce`] hands it over.
+#[derive(Debug, Clone, Copy)]
+pub struct RenderedCrop<'a> {
+    /// The depths, metres, row-major, `0.0` where the object is absent.
+    pub depth_m: &'a [f32],
+    /// The crop's width, pixels.
+    pub width: usize,
+    /// The rectangle outside of which every depth is `0.0`; `None` when the hypothesis
+    /// drew no pixel.
+    pub drawn: Option<PixelRect>,
+}
+
+/// A rectangle of pixels, its bounds included: columns `x0..=x1`, rows `y0..=y1`.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct PixelRect {
+    /// First column.
+    pub x0: usize,
+    /// Last column.
+    pub x1: usize,
+    /// First row.
+    pub y0: usize,
+    /// Last row.
+    pub y1: usize,
 }
 
 /// `1.5 · 2²³`: adding it to a number under `2²²` in magnitude rounds that number to an

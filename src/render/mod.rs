@@ -12,7 +12,7 @@ mod cpu;
 mod gpu;
 mod reference;
 
-pub use cpu::{CpuRenderer, NEAR_M};
+pub use cpu::{CpuRenderer, NEAR_M, PixelRect, RenderedCrop};
 #[cfg(feature = "gpu")]
 pub use gpu::{FAR_M, WgpuRenderer};
 pub use reference::reference_case;
