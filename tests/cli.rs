@@ -321,12 +321,20 @@ fn bench_prints_computed_figures_as_json() {
             .all(|f| f["bookkeeping_us"].as_f64().expect("number") > 0.0)
     );
     let track = json["track"].as_array().expect("tracking figures");
-    // CH-PF at N = 50 and 200, with the depth model, with the learned doubt, and with
-    // the learned doubt and the embedding likelihood.
-    assert_eq!(track.len(), 6);
-    for evidence in ["depth", "learned", "embedding"] {
+    // CH-PF at N = 50 and 200, with the depth model, with the colour model in RGB mode,
+    // with the learned doubt, and with the learned doubt and the embedding likelihood.
+    assert_eq!(track.len(), 8);
+    for (mode, evidence) in [
+        ("rgbd", "depth"),
+        ("rgb", "rgb"),
+        ("rgbd", "learned"),
+        ("rgbd", "embedding"),
+    ] {
         assert_eq!(
-            track.iter().filter(|t| t["evidence"] == evidence).count(),
+            track
+                .iter()
+                .filter(|t| t["evidence"] == evidence && t["mode"] == mode)
+                .count(),
             2,
             "{evidence}"
         );

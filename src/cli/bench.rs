@@ -18,6 +18,7 @@ use beliefscope::run::{
     EvidenceChoice, Observer, ObserverError, Run, RunReport, RunSpec, StepRecord, TrackerOptions,
     TrackerSpec,
 };
+use beliefscope::session::Mode;
 use beliefscope::{EvidenceModel, ParticleFilter, StepReport, TrackerConfig};
 use serde::Serialize;
 
@@ -289,22 +290,24 @@ fn clocked(
 }
 
 /// Whole CH-PF steps (scoring included) at N = 50 and N = 200 with the depth evidence
-/// (128 × 128 crops), the learned doubt on the depth model's `L`, and the learned doubt
+/// (128 × 128 crops), the colour evidence in RGB mode, the learned doubt on the depth model's `L`, and the learned doubt
 /// with the embedding likelihood: frames per second (the median step of a bare run loop
 /// over the tracking sequence's frames after the first ten) and, from a second run of
 /// the same spec, the medians of the step's parts.
 fn track_figures() -> Result<Vec<TrackFigure>> {
     let mut out = Vec::new();
-    for evidence in [
-        EvidenceChoice::Depth,
-        EvidenceChoice::Learned(None),
-        EvidenceChoice::Embedding(None),
+    for (mode, evidence) in [
+        (Mode::Rgbd, EvidenceChoice::Depth),
+        (Mode::Rgb, EvidenceChoice::Rgb),
+        (Mode::Rgbd, EvidenceChoice::Learned(None)),
+        (Mode::Rgbd, EvidenceChoice::Embedding(None)),
     ] {
         for n in [50usize, 200] {
             let mut spec = tracking_spec(TrackerSpec::from_names(
                 "chpf",
                 &TrackerOptions::particles(n),
             )?);
+            spec.mode = mode;
             spec.evidence = Some(evidence.clone());
             // The frame rate from a run with nothing else in the loop; the breakdown from a
             // second run of the same spec (the same particles), which renders each step's
@@ -329,7 +332,7 @@ fn track_figures() -> Result<Vec<TrackFigure>> {
             out.push(TrackFigure {
                 tracker: "chpf".into(),
                 particles: n,
-                mode: "rgbd".into(),
+                mode: mode.name().into(),
                 evidence: evidence.name(),
                 crop: 128,
                 frame,
@@ -1106,7 +1109,7 @@ pub(crate) fn run(json: bool, seconds: f64, out: &mut impl Write) -> Result<()> 
     if let Some(first) = figures.track.first() {
         writeln!(
             out,
-            "tracking (whole steps; depth evidence on {0}×{0} crops, learned: its L and the classifier's C on {2}×{2}, embedding: the autoencoder's L and the same C) on {1}",
+            "tracking (whole steps; depth evidence on {0}×{0} crops, rgb: the colour evidence on the same crops in RGB mode, learned: its L and the classifier's C on {2}×{2}, embedding: the autoencoder's L and the same C) on {1}",
             first.crop,
             first.frame,
             beliefscope::learn::Architecture::default().side_px
