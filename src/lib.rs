@@ -27,6 +27,7 @@ pub mod render;
 pub mod robot;
 pub mod run;
 pub mod session;
+mod simd;
 pub mod sweep;
 
 pub use config::{ConfigError, EstimateKind, EstimateParams, TrackerConfig};

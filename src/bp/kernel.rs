@@ -20,6 +20,7 @@
 use glam::Vec3;
 
 use super::Kde;
+use crate::simd::Isa;
 
 /// The partial sums a kernel sum keeps, and the padding of the centres.
 pub(crate) const LANES: usize = 16;
@@ -54,39 +55,6 @@ pub(crate) fn exp_neg(t: f32) -> f32 {
     // 2^k, k in [−116, 0]: a normal number.
     let scale = f32::from_bits(((ki + 127) << 23) as u32);
     p * scale
-}
-
-/// The vector instructions a [`KernelSum`] runs on.
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
-pub(crate) enum Isa {
-    /// What the target guarantees (SSE2 on x86-64).
-    Baseline,
-    /// AVX2.
-    #[cfg(target_arch = "x86_64")]
-    Avx2,
-    /// AVX-512 (foundation).
-    #[cfg(target_arch = "x86_64")]
-    Avx512,
-}
-
-impl Isa {
-    /// Every variant this CPU supports, widest first; the baseline is always last.
-    pub(crate) fn supported() -> Vec<Self> {
-        let mut all = Vec::new();
-        #[cfg(target_arch = "x86_64")]
-        {
-            if std::arch::is_x86_feature_detected!("avx512f")
-                && std::arch::is_x86_feature_detected!("avx2")
-            {
-                all.push(Isa::Avx512);
-            }
-            if std::arch::is_x86_feature_detected!("avx2") {
-                all.push(Isa::Avx2);
-            }
-        }
-        all.push(Isa::Baseline);
-        all
-    }
 }
 
 /// A KDE's kernels laid out for summing: `scale · Σ_k [r_k² < cut] e^{−r_k² / 2h²}` with

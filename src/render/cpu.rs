@@ -30,6 +30,7 @@ use super::{
 };
 use crate::geometry::{PinholeCamera, Pose};
 use crate::mesh::TriangleMesh;
+use crate::simd::Isa;
 
 /// Closest depth at which triangles are drawn, metres.
 pub const NEAR_M: f32 = 0.01;
@@ -38,58 +39,6 @@ pub const NEAR_M: f32 = 0.01;
 #[derive(Debug, Clone)]
 pub struct CpuRenderer {
     isa: Isa,
-}
-
-/// The vector instructions the rasteriser is compiled for. Every variant runs the same
-/// code on the same IEEE operations (Rust never fuses a multiply and an add on its own), so
-/// they give the same depth bit for bit; wider vectors only set up more triangles at once.
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
-enum Isa {
-    /// What the target guarantees (SSE2 on x86-64).
-    Baseline,
-    /// AVX2 (x86-64-v3).
-    #[cfg(target_arch = "x86_64")]
-    Avx2,
-    /// AVX-512 (x86-64-v4).
-    #[cfg(target_arch = "x86_64")]
-    Avx512,
-}
-
-impl Isa {
-    /// Every variant this CPU supports, widest first; the baseline is always last.
-    fn supported() -> Vec<Self> {
-        let mut all = Vec::new();
-        #[cfg(target_arch = "x86_64")]
-        {
-            if std::arch::is_x86_feature_detected!("avx512f")
-                && std::arch::is_x86_feature_detected!("avx512bw")
-                && std::arch::is_x86_feature_detected!("avx512dq")
-                && std::arch::is_x86_feature_detected!("avx512vl")
-            {
-                all.push(Isa::Avx512);
-            }
-            if std::arch::is_x86_feature_detected!("avx2") {
-                all.push(Isa::Avx2);
-            }
-        }
-        all.push(Isa::Baseline);
-        all
-    }
-
-    /// The widest this CPU supports.
-    fn detect() -> Self {
-        Self::supported()[0]
-    }
-
-    fn name(self) -> &'static str {
-        match self {
-            Isa::Baseline => "baseline",
-            #[cfg(target_arch = "x86_64")]
-            Isa::Avx2 => "avx2",
-            #[cfg(target_arch = "x86_64")]
-            Isa::Avx512 => "avx512",
-        }
-    }
 }
 
 impl Default for CpuRenderer {
