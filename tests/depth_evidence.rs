@@ -292,6 +292,77 @@ fn every_pixel_is_classified_as_a_per_pixel_comparison_says_on_and_off_the_image
 }
 
 #[test]
+fn random_poses_at_every_crop_size_are_classified_as_per_pixel() {
+    let truth = Pose::new(Quat::from_rotation_x(1.2), Vec3::new(0.0, 0.0, 0.7));
+    let mut frame = synthetic_frame(&truth);
+    let depth = frame.depth.as_mut().unwrap();
+    for (k, d) in depth.depth_m_mut().iter_mut().enumerate() {
+        *d = match k % 17 {
+            0 => 0.0,
+            3 => f32::INFINITY,
+            6 => f32::NEG_INFINITY,
+            8 => -1.0,
+            11 => f32::NAN,
+            _ if k % 160 < 40 => 0.3 + (k % 7) as f32 * 0.1,
+            _ => *d,
+        };
+    }
+    let mut state = 12_345u64;
+    let mut uniform = move || {
+        state = state
+            .wrapping_mul(6_364_136_223_846_793_005)
+            .wrapping_add(1_442_695_040_888_963_407);
+        (state >> 40) as f32 / (1u64 << 24) as f32
+    };
+    let mut checked = 0;
+    for crop_px in [1u32, 2, 3, 7, 16, 50, 129] {
+        let model = DepthEvidence::new(
+            &builtin::by_name("mug").unwrap(),
+            DepthEvidenceParams {
+                crop_px,
+                ..DepthEvidenceParams::default()
+            },
+        );
+        let hypotheses: Vec<Pose> = (0..40)
+            .map(|_| {
+                let rotation = Quat::from_euler(
+                    glam::EulerRot::XYZ,
+                    6.3 * uniform(),
+                    6.3 * uniform(),
+                    6.3 * uniform(),
+                );
+                let z = 0.25 + 1.5 * uniform();
+                let (x, y) = ((uniform() - 0.5) * 0.9 * z, (uniform() - 0.5) * 0.7 * z);
+                Pose::new(rotation, Vec3::new(x, y, z))
+            })
+            .collect();
+        let scored = score(&model, &frame, &hypotheses);
+        for (h, got) in hypotheses.iter().zip(&scored) {
+            let Some(e) = model.explain(&frame, h).unwrap() else {
+                assert_eq!(*got, Evidence::new(0.0, 0.0, 1.0));
+                continue;
+            };
+            let classes = per_pixel_classes(&frame, &e);
+            assert_eq!(e.classes, classes, "{h:?}, crop {crop_px}");
+            let count = |c: PixelClass| classes.iter().filter(|&&k| k == c).count() as f64;
+            let object = classes.len() as f64 - count(PixelClass::Background);
+            if object > 0.0 {
+                let (c, a) = (
+                    count(PixelClass::Doubt) / object,
+                    count(PixelClass::Ambiguity) / object,
+                );
+                assert_eq!((got.doubt, got.ambiguity), (c, a), "{h:?}, crop {crop_px}");
+                checked += 1;
+            } else {
+                assert_eq!((got.doubt, got.ambiguity), (0.0, 1.0));
+            }
+            assert_eq!(e.evidence, *got);
+        }
+    }
+    assert!(checked > 150, "only {checked} hypotheses drew pixels");
+}
+
+#[test]
 fn an_rgb_only_frame_is_a_clear_error() {
     let mut frame = synthetic_frame(&Pose::from_translation(Vec3::new(0.0, 0.0, 0.7)));
     frame.depth = None;

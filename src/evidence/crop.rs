@@ -102,11 +102,14 @@ impl CropRenderer {
         frame: usize,
         f: impl Fn(&mut PixelMap, usize, Option<&BoxPx>, RenderedCrop<'_>) -> T + Sync,
     ) -> Result<(), EvidenceError> {
-        let mut guard = self
-            .buffers
-            .lock()
-            .unwrap_or_else(std::sync::PoisonError::into_inner);
-        let (cameras, boxes) = &mut *guard;
+        // The buffers are taken out of their lock, not held across the parallel work below
+        // (a worker that waits for a lock it holds itself would never wake).
+        let (mut cameras, mut boxes) = std::mem::take(
+            &mut *self
+                .buffers
+                .lock()
+                .unwrap_or_else(std::sync::PoisonError::into_inner),
+        );
         let side = self.side;
         boxes.clear();
         boxes.extend(hypotheses.iter().map(|h| self.crop_box(camera, h)));
@@ -123,12 +126,11 @@ impl CropRenderer {
                 height: side,
             },
         }));
-        let boxes = &*boxes;
         // Rendering fused with the comparison: each crop is compared while in cache.
-        CpuRenderer::new()
+        let rendered = CpuRenderer::new()
             .render_reduce(
                 &self.mesh,
-                CropCameras::PerHypothesis(cameras),
+                CropCameras::PerHypothesis(&cameras),
                 hypotheses,
                 out,
                 |map: &mut PixelMap, i, rendered| f(map, i, boxes[i].as_ref(), rendered),
@@ -136,7 +138,12 @@ impl CropRenderer {
             .map_err(|e| EvidenceError::MissingInput {
                 frame,
                 what: format!("rendering failed: {e}"),
-            })
+            });
+        *self
+            .buffers
+            .lock()
+            .unwrap_or_else(std::sync::PoisonError::into_inner) = (cameras, boxes);
+        rendered
     }
 
     /// Renders every hypothesis into its crop as [`map_each`](Self::map_each) does, and

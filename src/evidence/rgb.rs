@@ -278,52 +278,62 @@ impl EvidenceModel for RgbEvidence {
                     a[3].max(b[3]),
                 ]
             });
-        let mut cells = self
+        // The buffer is taken out of its lock, not held across the parallel work below.
+        let mut buffer = std::mem::take(
+            &mut *self
+                .cells
+                .lock()
+                .unwrap_or_else(std::sync::PoisonError::into_inner),
+        );
+        let cells = ClassMap::fill(&mut buffer, image, &classes, reach);
+        let scored =
+            self.crops
+                .score_each(&camera, hypotheses, out, frame.index, |_, map, rendered| {
+                    let (mut inside, mut doubt, mut ambiguous, mut outside) =
+                        (0u32, 0u32, 0u32, 0u32);
+                    let side = rendered.width;
+                    let on = map.on_columns();
+                    for (y, row) in rendered.depth_m.chunks_exact(side).enumerate() {
+                        let image_row = map.row(y).map(|iy| cells.row(iy));
+                        let (compared, off) = match image_row {
+                            Some(_) => (on.clone(), [0..on.start, on.end..side]),
+                            None => (0..0, [0..side, 0..0]),
+                        };
+                        // Off the image: nothing seen either way.
+                        for x in off.into_iter().flatten() {
+                            let object = u32::from(row[x] > 0.0);
+                            inside += object;
+                            ambiguous += object;
+                        }
+                        let Some(image_row) = image_row else {
+                            continue;
+                        };
+                        let seen = image_row.gather(map, compared.clone());
+                        // Branch-free, over two contiguous slices, so that it vectorises.
+                        for (&r, &cell) in row[compared].iter().zip(seen) {
+                            let object = r > 0.0;
+                            let class = cell & CLASS_BITS;
+                            inside += u32::from(object);
+                            doubt += u32::from(object & (class == 1));
+                            ambiguous += u32::from(object & (class == 2));
+                            outside += u32::from(!object & (cell & OBJECT_COLOURED != 0));
+                        }
+                    }
+                    if inside == 0 {
+                        return Evidence::new(0.0, 0.0, 1.0);
+                    }
+                    let o = w_out * f64::from(outside);
+                    let n = f64::from(inside) + o;
+                    let c = (f64::from(doubt) + o) / n;
+                    let a = f64::from(ambiguous) / n;
+                    let u = c + w_a * a;
+                    Evidence::new(unexplained_likelihood(u, sigma), c, a)
+                });
+        *self
             .cells
             .lock()
-            .unwrap_or_else(std::sync::PoisonError::into_inner);
-        let cells = ClassMap::fill(&mut cells, image, &classes, reach);
-        self.crops
-            .score_each(&camera, hypotheses, out, frame.index, |_, map, rendered| {
-                let (mut inside, mut doubt, mut ambiguous, mut outside) = (0u32, 0u32, 0u32, 0u32);
-                let side = rendered.width;
-                let on = map.on_columns();
-                for (y, row) in rendered.depth_m.chunks_exact(side).enumerate() {
-                    let image_row = map.row(y).map(|iy| cells.row(iy));
-                    let (compared, off) = match image_row {
-                        Some(_) => (on.clone(), [0..on.start, on.end..side]),
-                        None => (0..0, [0..side, 0..0]),
-                    };
-                    // Off the image: nothing seen either way.
-                    for x in off.into_iter().flatten() {
-                        let object = u32::from(row[x] > 0.0);
-                        inside += object;
-                        ambiguous += object;
-                    }
-                    let Some(image_row) = image_row else {
-                        continue;
-                    };
-                    let seen = image_row.gather(map, compared.clone());
-                    // Branch-free, over two contiguous slices, so that it vectorises.
-                    for (&r, &cell) in row[compared].iter().zip(seen) {
-                        let object = r > 0.0;
-                        let class = cell & CLASS_BITS;
-                        inside += u32::from(object);
-                        doubt += u32::from(object & (class == 1));
-                        ambiguous += u32::from(object & (class == 2));
-                        outside += u32::from(!object & (cell & OBJECT_COLOURED != 0));
-                    }
-                }
-                if inside == 0 {
-                    return Evidence::new(0.0, 0.0, 1.0);
-                }
-                let o = w_out * f64::from(outside);
-                let n = f64::from(inside) + o;
-                let c = (f64::from(doubt) + o) / n;
-                let a = f64::from(ambiguous) / n;
-                let u = c + w_a * a;
-                Evidence::new(unexplained_likelihood(u, sigma), c, a)
-            })
+            .unwrap_or_else(std::sync::PoisonError::into_inner) = buffer;
+        scored
     }
 
     fn render_only(&self, frame: &Frame, hypotheses: &[Pose]) -> Result<bool, EvidenceError> {
@@ -470,8 +480,9 @@ mod tests {
         )
     }
 
-    #[test]
-    fn scoring_gives_the_triple_a_per_pixel_comparison_gives_on_and_off_the_image() {
+    /// A 160 × 120 frame of stripes: the object's red, grey, and colours neither model
+    /// knows.
+    fn striped_frame() -> Frame {
         let camera = PinholeCamera {
             fx: 300.0,
             fy: 300.0,
@@ -493,7 +504,7 @@ mod tests {
                 _ => [noise(), noise(), noise()],
             })
             .collect();
-        let frame = Frame {
+        Frame {
             index: 0,
             time_s: 0.0,
             camera,
@@ -508,15 +519,24 @@ mod tests {
             detections: Vec::new(),
             pose_estimates: Vec::new(),
             ground_truth: Vec::new(),
-        };
-        let model = RgbEvidence::new(
+        }
+    }
+
+    fn model(crop_px: u32) -> RgbEvidence {
+        RgbEvidence::new(
             &builtin::by_name("mug").unwrap(),
             ColourModel::from_material(&[[200, 40, 30]]).unwrap(),
             RgbEvidenceParams {
-                crop_px: 37,
+                crop_px,
                 ..RgbEvidenceParams::default()
             },
-        );
+        )
+    }
+
+    #[test]
+    fn scoring_gives_the_triple_a_per_pixel_comparison_gives_on_and_off_the_image() {
+        let frame = striped_frame();
+        let model = model(37);
         // In the middle, across each edge and corner, and one off the image.
         let mut hypotheses = Vec::new();
         for (k, (x, y)) in [
@@ -545,6 +565,69 @@ mod tests {
         assert!(
             partial >= 4,
             "too few hypotheses see both doubt and ambiguity"
+        );
+    }
+
+    #[test]
+    fn scoring_gives_the_per_pixel_triple_where_the_crops_reach_part_of_the_image() {
+        let frame = striped_frame();
+        let camera = frame.camera;
+        let mut state = 99u64;
+        let mut uniform = move || {
+            state = state
+                .wrapping_mul(6_364_136_223_846_793_005)
+                .wrapping_add(1_442_695_040_888_963_407);
+            (state >> 40) as f32 / (1u64 << 24) as f32
+        };
+        let mut offset_reach = 0;
+        for crop_px in [1u32, 5, 37, 64] {
+            let model = model(crop_px);
+            // Clustered inside the image, at its bottom right only, and anywhere.
+            for (x, y, spread) in [
+                (0.04f32, 0.03f32, 0.02f32),
+                (0.17, 0.12, 0.03),
+                (0.0, 0.0, 0.4),
+            ] {
+                let hypotheses: Vec<Pose> = (0..30)
+                    .map(|_| {
+                        let rotation = Quat::from_euler(
+                            glam::EulerRot::XYZ,
+                            6.3 * uniform(),
+                            6.3 * uniform(),
+                            6.3 * uniform(),
+                        );
+                        let offset = Vec3::new(
+                            x + (uniform() - 0.5) * spread,
+                            y + (uniform() - 0.5) * spread,
+                            0.7 + 0.3 * uniform(),
+                        );
+                        Pose::new(rotation, offset)
+                    })
+                    .collect();
+                let reach = hypotheses
+                    .iter()
+                    .filter_map(|h| model.crops.crop_box(&camera, h))
+                    .map(|b| PixelMap::bounds(&b, crop_px, 160, 120))
+                    .reduce(|a, b| {
+                        [
+                            a[0].min(b[0]),
+                            a[1].max(b[1]),
+                            a[2].min(b[2]),
+                            a[3].max(b[3]),
+                        ]
+                    })
+                    .unwrap();
+                offset_reach += usize::from(reach[0] > 0 && reach[2] > 0);
+                let mut scored = vec![Evidence::default(); hypotheses.len()];
+                model.score(&frame, &hypotheses, &mut scored).unwrap();
+                for (h, got) in hypotheses.iter().zip(&scored) {
+                    assert_eq!(*got, per_pixel(&model, &frame, h), "{h:?}, crop {crop_px}");
+                }
+            }
+        }
+        assert!(
+            offset_reach >= 8,
+            "the class map started at the image's corner too often"
         );
     }
 }
