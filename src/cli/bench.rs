@@ -290,10 +290,10 @@ fn clocked(
 }
 
 /// Whole CH-PF steps (scoring included) at N = 50 and N = 200 with the depth evidence
-/// (128 × 128 crops), the colour evidence in RGB mode, the learned doubt on the depth model's `L`, and the learned doubt
-/// with the embedding likelihood: frames per second (the median step of a bare run loop
-/// over the tracking sequence's frames after the first ten) and, from a second run of
-/// the same spec, the medians of the step's parts.
+/// (128 × 128 crops), the colour evidence in RGB mode, the learned doubt on the depth
+/// model's `L`, and the learned doubt with the embedding likelihood: frames per second
+/// (the median step of a bare run loop over the tracking sequence's frames after the
+/// first ten) and, from a second run of the same spec, the medians of the step's parts.
 fn track_figures() -> Result<Vec<TrackFigure>> {
     let mut out = Vec::new();
     for (mode, evidence) in [

@@ -60,9 +60,9 @@ impl CropRenderer {
     /// The image position of the centre of crop pixel `k` (row-major) of crop `b`.
     #[inline]
     pub(crate) fn pixel_centre(&self, b: &BoxPx, k: usize) -> Vec2 {
-        let scale = b.width() / self.side as f32;
-        let (col, row) = ((k as u32 % self.side) as f32, (k as u32 / self.side) as f32);
-        Vec2::new(b.x1 + (col + 0.5) * scale, b.y1 + (row + 0.5) * scale)
+        let scale = crop_scale(b, self.side);
+        let (col, row) = (k as u32 % self.side, k as u32 / self.side);
+        Vec2::new(centre(b.x1, col, scale), centre(b.y1, row, scale))
     }
 
     /// Renders every hypothesis into its crop and sets `out[i] = compare(box, map, crop)`,
@@ -225,7 +225,7 @@ impl PixelMap {
     /// The map of crop `b` of `side × side` pixels on an image of `width × height`.
     pub(crate) fn fill(&mut self, b: &BoxPx, side: u32, width: u32, height: u32) {
         // As `CropRenderer::pixel_centre`: one scale for both axes.
-        let scale = b.width() / side as f32;
+        let scale = crop_scale(b, side);
         self.on_columns = axis(&mut self.columns, b.x1, scale, side, width);
         self.on_rows = axis(&mut self.rows, b.y1, scale, side, height);
     }
@@ -277,10 +277,10 @@ impl PixelMap {
     /// (the first and last crop pixel's, clamped to the image: the mapping grows with the
     /// crop pixel).
     pub(crate) fn bounds(b: &BoxPx, side: u32, width: u32, height: u32) -> [u32; 4] {
-        let scale = b.width() / side as f32;
-        // The same operations as `axis`, at its first and last pixel; the casts saturate.
+        let scale = crop_scale(b, side);
+        // As `axis`, at its first and last pixel; the casts saturate.
         let end = |start: f32, k: u32, limit: u32| {
-            ((start + (k as f32 + 0.5) * scale + 0.5) as u32).min(limit.saturating_sub(1))
+            ((centre(start, k, scale) + 0.5) as u32).min(limit.saturating_sub(1))
         };
         let last = side.saturating_sub(1);
         [
@@ -295,6 +295,21 @@ impl PixelMap {
     pub(crate) fn row(&self, row: usize) -> Option<usize> {
         self.on_rows.contains(&row).then(|| self.rows[row] as usize)
     }
+}
+
+/// Image pixels per crop pixel of crop `b`, `side` pixels a side (both axes: crops are
+/// square).
+#[inline]
+fn crop_scale(b: &BoxPx, side: u32) -> f32 {
+    b.width() / side as f32
+}
+
+/// The image coordinate of the centre of crop pixel `k` along an axis on which the crop
+/// starts at `start`: the one formula `pixel_centre`, `PixelMap::fill` and
+/// `PixelMap::bounds` share, so that they map every pixel alike, bit for bit.
+#[inline]
+fn centre(start: f32, k: u32, scale: f32) -> f32 {
+    start + (k as f32 + 0.5) * scale
 }
 
 /// `source[columns[k] − first]` for each `k` of `range` in `out` (`missing` where
@@ -331,8 +346,8 @@ fn axis(
     out.clear();
     let (mut first, mut end, mut count) = (usize::MAX, 0, 0);
     for k in 0..side {
-        // The same operations as `pixel_centre` and `PinholeCamera::pixel_of`.
-        let x = start + (k as f32 + 0.5) * scale;
+        // As `pixel_centre`, then as `PinholeCamera::pixel_of` and the images' bounds.
+        let x = centre(start, k, scale);
         let on = x >= -0.5 && x < limit as f32 - 0.5;
         let pixel = (x + 0.5) as u32;
         let on = on && pixel < limit;

@@ -308,7 +308,12 @@ impl EvidenceModel for RgbEvidence {
                         let Some(image_row) = image_row else {
                             continue;
                         };
-                        let seen = image_row.gather(map, compared.clone());
+                        let seen = map.gather_cells(
+                            image_row,
+                            cells.x0,
+                            compared.clone(),
+                            CLASS_AMBIGUOUS,
+                        );
                         // Branch-free, over two contiguous slices, so that it vectorises.
                         for (&r, &cell) in row[compared].iter().zip(seen) {
                             let object = r > 0.0;
@@ -349,8 +354,8 @@ const CLASS_BITS: u8 = 0b11;
 /// The bit of a [`ClassMap`] cell set when the pixel is object-coloured.
 const OBJECT_COLOURED: u8 = 0b100;
 
-/// The class table's verdict on every pixel of a rectangle of the image, computed once a
-/// frame instead of once per crop pixel.
+/// The class table's verdict on every pixel of a rectangle of the image, computed once per
+/// scoring call instead of once per crop pixel.
 struct ClassMap<'a> {
     cells: &'a [u8],
     x0: usize,
@@ -397,29 +402,13 @@ impl<'a> ClassMap<'a> {
         }
     }
 
-    /// The cells of image row `y`.
-    fn row(&self, y: usize) -> ClassRow<'_> {
-        let start = y.checked_sub(self.y0).map(|dy| dy * self.width);
-        ClassRow {
-            cells: start
-                .and_then(|s| self.cells.get(s..s + self.width))
-                .unwrap_or_default(),
-            x0: self.x0,
-        }
-    }
-}
-
-/// A row of a [`ClassMap`].
-struct ClassRow<'a> {
-    cells: &'a [u8],
-    x0: usize,
-}
-
-impl ClassRow<'_> {
-    /// The cells of the image columns of `crop_columns` (`map`'s), ambiguous outside the
-    /// class map (which holds every pixel a crop maps to, so never).
-    fn gather<'m>(&self, map: &'m mut PixelMap, crop_columns: std::ops::Range<usize>) -> &'m [u8] {
-        map.gather_cells(self.cells, self.x0, crop_columns, CLASS_AMBIGUOUS)
+    /// The cells of image row `y` (they start at image column `x0`); empty outside the
+    /// map, which holds every pixel a crop maps to.
+    fn row(&self, y: usize) -> &'a [u8] {
+        y.checked_sub(self.y0)
+            .map(|dy| dy * self.width)
+            .and_then(|s| self.cells.get(s..s + self.width))
+            .unwrap_or_default()
     }
 }
 
