@@ -99,6 +99,11 @@ pub struct BoxCandidate {
 
 impl CandidateDistribution for BoxCandidate {
     fn sample(&self, frame: &Frame, n: usize, rng: &mut FilterRng, out: &mut Vec<Particle>) {
+        // Nothing to draw: skip the box's median depth (a selection over its pixels,
+        // every frame a rule asks for no candidates).
+        if n == 0 {
+            return;
+        }
         let p = &self.params;
         let bbox = frame
             .detection(&self.object)

@@ -494,6 +494,11 @@ const DEPTH_SEARCH: [f32; 5] = [0.0, -0.3, -0.6, 0.3, 0.6];
 
 impl CandidateDistribution for CodebookCandidate {
     fn sample(&self, frame: &Frame, n: usize, rng: &mut FilterRng, out: &mut Vec<Particle>) {
+        // Nothing to draw: skip the template match (every frame a rule asks for no
+        // candidates).
+        if n == 0 {
+            return;
+        }
         let first = out.len();
         self.translations.sample(frame, n, rng, out);
         let (Some(depth), Some(detection)) = (
