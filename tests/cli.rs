@@ -320,6 +320,21 @@ fn bench_prints_computed_figures_as_json() {
             .iter()
             .all(|f| f["bookkeeping_us"].as_f64().expect("number") > 0.0)
     );
+    // Its parts, from the steps' own timings.
+    for f in filter {
+        for key in [
+            "rule_us",
+            "resample_us",
+            "candidates_us",
+            "motion_us",
+            "weigh_us",
+        ] {
+            let value = f[key]
+                .as_f64()
+                .unwrap_or_else(|| panic!("no `{key}` in {f}"));
+            assert!(value.is_finite() && value >= 0.0, "{key} = {value} in {f}");
+        }
+    }
     let track = json["track"].as_array().expect("tracking figures");
     // CH-PF at N = 50 and 200, with the depth model, with the colour model in RGB mode,
     // with the learned doubt, and with the learned doubt and the embedding likelihood.

@@ -39,7 +39,16 @@ struct RenderFigure {
 struct FilterFigure {
     rule: String,
     particles: usize,
+    /// The whole of `predict` and `update` (everything but scoring).
     bookkeeping_us: f64,
+    /// Its parts, from the steps' own timings (medians, so they need not add up): the
+    /// rule, resampling and copying the resampled particles, the candidate draws, the
+    /// motion model, and the weights with the estimate and the report.
+    rule_us: f64,
+    resample_us: f64,
+    candidates_us: f64,
+    motion_us: f64,
+    weigh_us: f64,
 }
 
 #[derive(Serialize)]
@@ -545,17 +554,34 @@ fn filter_figures(seconds: f64) -> Result<Vec<FilterFigure>> {
         }
         // Everything but scoring: predict and update against a fixed scoring.
         let mut frame = scenario.frames[20].clone();
+        let mut parts: [Vec<f64>; 5] = Default::default();
         let t = median_time(seconds, || {
             frame.index += 1;
             frame.time_s += 1.0 / 30.0;
             filter.predict(&frame)?;
-            filter.update(&frame, &evidence)?;
+            let t = filter.update(&frame, &evidence)?.timings;
+            let values = [
+                t.rule_us,
+                t.draw_us - t.candidates_us,
+                t.candidates_us,
+                t.motion_us,
+                t.weigh_us,
+            ];
+            for (part, value) in parts.iter_mut().zip(values) {
+                part.push(value);
+            }
             Ok(())
         })?;
+        let [rule_us, resample_us, candidates_us, motion_us, weigh_us] = parts.map(median);
         out.push(FilterFigure {
             rule: rule.to_string(),
             particles: n,
             bookkeeping_us: t * 1e6,
+            rule_us,
+            resample_us,
+            candidates_us,
+            motion_us,
+            weigh_us,
         });
     }
     Ok(out)
@@ -1096,14 +1122,21 @@ pub(crate) fn run(json: bool, seconds: f64, out: &mut impl Write) -> Result<()> 
     )?;
     writeln!(
         out,
-        "{:<8} {:>9} {:>14}",
-        "rule", "particles", "microseconds"
+        "{:<8} {:>9} {:>14} {:>6} {:>9} {:>11} {:>7} {:>6}",
+        "rule", "particles", "microseconds", "rule", "resample", "candidates", "motion", "weigh"
     )?;
     for f in &figures.filter {
         writeln!(
             out,
-            "{:<8} {:>9} {:>14.1}",
-            f.rule, f.particles, f.bookkeeping_us
+            "{:<8} {:>9} {:>14.1} {:>6.1} {:>9.1} {:>11.1} {:>7.1} {:>6.1}",
+            f.rule,
+            f.particles,
+            f.bookkeeping_us,
+            f.rule_us,
+            f.resample_us,
+            f.candidates_us,
+            f.motion_us,
+            f.weigh_us
         )?;
     }
     if let Some(first) = figures.track.first() {

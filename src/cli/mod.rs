@@ -59,7 +59,8 @@ enum Command {
     /// the debugger on this machine and print the figures.
     Bench {
         /// Print JSON: `{"render": [{"backend", "crop", "particles", "triangles",
-        /// "hypotheses_per_s"}, …], "filter": [{"rule", "particles", "bookkeeping_us"}, …],
+        /// "hypotheses_per_s"}, …], "filter": [{"rule", "particles", "bookkeeping_us",
+        /// "rule_us", "resample_us", "candidates_us", "motion_us", "weigh_us"}, …],
         /// "track": [{"tracker", "particles", "mode", "evidence", "fps"}, …], …}`.
         #[arg(long)]
         json: bool,
