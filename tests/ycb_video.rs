@@ -170,3 +170,33 @@ fn rendered_depth_at_the_ground_truth_matches_the_measured_depth() {
         }
     }
 }
+
+/// The meta files read for their four variables alone (`vertmap` neither inflated nor
+/// converted) give those variables exactly as a whole read does, in every scene.
+#[test]
+fn meta_files_read_for_some_variables_give_them_as_a_whole_read_does() {
+    use beliefscope::dataset::mat::{read_mat, read_mat_where};
+    let Some(dir) = data_dir() else { return };
+    let wanted = ["intrinsic_matrix", "factor_depth", "cls_indexes", "poses"];
+    let mut files = 0;
+    for scene in std::fs::read_dir(dir.join("scenes")).unwrap() {
+        for file in std::fs::read_dir(scene.unwrap().path()).unwrap() {
+            let path = file.unwrap().path();
+            if !path.to_string_lossy().ends_with("-meta.mat") {
+                continue;
+            }
+            let bytes = std::fs::read(&path).unwrap();
+            let whole = read_mat(&bytes).unwrap();
+            assert!(whole.iter().any(|a| a.name == "vertmap"), "{path:?}");
+            let expected: Vec<_> = whole
+                .into_iter()
+                .filter(|a| wanted.contains(&a.name.as_str()))
+                .collect();
+            assert_eq!(expected.len(), wanted.len(), "{path:?}");
+            let some = read_mat_where(&bytes, |name| wanted.contains(&name)).unwrap();
+            assert_eq!(some, expected, "{path:?}");
+            files += 1;
+        }
+    }
+    assert!(files >= 3, "{files} meta files");
+}

@@ -1,6 +1,6 @@
 //! MATLAB 5 (`.mat`) files as the YCB-Video meta files are: a reader of their numeric
-//! matrices ([`read_mat`], compressed or not, either byte order) and a small writer of
-//! double matrices ([`write_mat`]).
+//! matrices ([`read_mat`], compressed or not, either byte order; [`read_mat_where`] for
+//! some of them) and a small writer of double matrices ([`write_mat`]).
 
 use std::io::Read;
 use std::path::Path;
@@ -19,6 +19,11 @@ pub struct MatArray {
 /// Deflate expands at most 1032:1, so a compressed variable that inflates past this many
 /// times its size is corrupt.
 const MAX_INFLATION: usize = 1032;
+
+/// Bytes inflated first of a compressed variable: enough for its tag, array flags,
+/// dimensions and name (up to MATLAB's 63 characters), so that a variable nobody wants is
+/// skipped without inflating the rest.
+const HEADER_BYTES: u64 = 256;
 
 const MI_INT8: u32 = 1;
 const MI_UINT32: u32 = 6;
@@ -119,9 +124,26 @@ fn element(b: &[u8], order: Order) -> Result<(u32, &[u8], &[u8]), String> {
     Ok((first, data, b.get(8 + padded..).unwrap_or(&[])))
 }
 
+/// The name of the matrix whose element (tag included) starts `prefix`, the first bytes
+/// of an inflated variable; `None` when they do not hold it whole or are not a matrix.
+fn matrix_name(prefix: &[u8], order: Order) -> Option<String> {
+    let tag = prefix.get(..4)?;
+    if order.u32([tag[0], tag[1], tag[2], tag[3]]) != MI_MATRIX {
+        return None;
+    }
+    let (_, _, rest) = element(prefix.get(8..)?, order).ok()?;
+    let (_, _, rest) = element(rest, order).ok()?;
+    let (ty, name, _) = element(rest, order).ok()?;
+    (ty == MI_INT8).then(|| String::from_utf8_lossy(name).into_owned())
+}
+
 /// A numeric matrix from the data of a matrix element; `None` for the classes that are
-/// skipped (cell, struct, object, char, sparse).
-fn matrix(data: &[u8], order: Order) -> Result<Option<MatArray>, String> {
+/// skipped (cell, struct, object, char, sparse) and for names `wanted` refuses.
+fn matrix(
+    data: &[u8],
+    order: Order,
+    wanted: &dyn Fn(&str) -> bool,
+) -> Result<Option<MatArray>, String> {
     let (ty, flags, rest) = element(data, order)?;
     if ty != MI_UINT32 || flags.len() != 8 {
         return Err("a matrix has no array flags".into());
@@ -143,6 +165,9 @@ fn matrix(data: &[u8], order: Order) -> Result<Option<MatArray>, String> {
         return Err("a matrix has no name".into());
     }
     let name = String::from_utf8_lossy(name).into_owned();
+    if !wanted(&name) {
+        return Ok(None);
+    }
     let shape = dims
         .iter()
         .map(i32::to_string)
@@ -176,6 +201,18 @@ fn matrix(data: &[u8], order: Order) -> Result<Option<MatArray>, String> {
 /// file declares is checked against the bytes it has before anything that size is
 /// allocated; the message names what is wrong.
 pub fn read_mat(bytes: &[u8]) -> Result<Vec<MatArray>, String> {
+    read_mat_where(bytes, |_| true)
+}
+
+/// [`read_mat`] for the variables whose names `wanted` accepts: the others are skipped
+/// before their values are read, and a compressed one is not inflated past its name
+/// (YCB-Video's meta files hold a 480 × 640 × 3 `vertmap` that the readers do not use).
+/// What is read of the wanted ones is checked as `read_mat` checks it; the bytes of a
+/// skipped variable are not.
+pub fn read_mat_where(
+    bytes: &[u8],
+    wanted: impl Fn(&str) -> bool,
+) -> Result<Vec<MatArray>, String> {
     if bytes.len() < 128 || bytes[..4].contains(&0) {
         return Err("no MATLAB 5 header".into());
     }
@@ -198,14 +235,22 @@ pub fn read_mat(bytes: &[u8]) -> Result<Vec<MatArray>, String> {
         let (ty, data, next) = element(rest, order)?;
         rest = next;
         let array = match ty {
-            MI_MATRIX => matrix(data, order)?,
+            MI_MATRIX => matrix(data, order, &wanted)?,
             MI_COMPRESSED => {
                 let limit = MAX_INFLATION * data.len();
+                let inflate_error =
+                    |e: std::io::Error| format!("a compressed variable does not inflate: {e}");
+                let mut decoder = flate2::read::ZlibDecoder::new(data).take(limit as u64 + 1);
                 let mut inflated = Vec::new();
-                flate2::read::ZlibDecoder::new(data)
-                    .take(limit as u64 + 1)
+                // Its header first: the rest only when the variable is wanted.
+                (&mut decoder)
+                    .take(HEADER_BYTES)
                     .read_to_end(&mut inflated)
-                    .map_err(|e| format!("a compressed variable does not inflate: {e}"))?;
+                    .map_err(inflate_error)?;
+                if matrix_name(&inflated, order).is_some_and(|name| !wanted(&name)) {
+                    continue;
+                }
+                decoder.read_to_end(&mut inflated).map_err(inflate_error)?;
                 if inflated.len() > limit {
                     return Err(format!(
                         "a compressed variable of {} bytes inflates past {limit}",
@@ -213,7 +258,7 @@ pub fn read_mat(bytes: &[u8]) -> Result<Vec<MatArray>, String> {
                     ));
                 }
                 match element(&inflated, order)? {
-                    (MI_MATRIX, data, _) => matrix(data, order)?,
+                    (MI_MATRIX, data, _) => matrix(data, order, &wanted)?,
                     _ => None,
                 }
             }
@@ -278,4 +323,110 @@ pub fn write_mat(path: &Path, variables: &[MatVariable<'_>]) -> std::io::Result<
         out.extend(body);
     }
     std::fs::write(path, out)
+}
+
+#[cfg(test)]
+mod tests {
+    #![allow(clippy::unwrap_used)] // test code: a failed expectation is the failure
+
+    use std::io::Write;
+
+    use super::*;
+
+    /// A file of three double matrices as `write_mat` writes it, and the same file with
+    /// each variable compressed (as MATLAB and the YCB-Video meta files store them); in
+    /// the second, `vertmap`'s compressed bytes are cut to `keep` of their length.
+    fn files(keep: f64) -> (Vec<u8>, Vec<u8>) {
+        let mut state = 12345u64;
+        let mut noise = || {
+            state = state
+                .wrapping_mul(6_364_136_223_846_793_005)
+                .wrapping_add(1_442_695_040_888_963_407);
+            (state >> 11) as f64 / (1u64 << 53) as f64
+        };
+        let vertmap: Vec<f64> = (0..3 * 4 * 200).map(|_| noise()).collect();
+        let variables = [
+            MatVariable {
+                name: "poses",
+                dims: vec![3, 4],
+                values: (0..12).map(f64::from).collect(),
+            },
+            MatVariable {
+                name: "vertmap",
+                dims: vec![3, 4, 200],
+                values: vertmap,
+            },
+            MatVariable {
+                name: "k",
+                dims: vec![1, 1],
+                values: vec![0.5],
+            },
+        ];
+        let path = std::env::temp_dir().join(format!(
+            "beliefscope-mat-{}-{}.mat",
+            std::process::id(),
+            (keep * 100.0) as u32
+        ));
+        write_mat(&path, &variables).unwrap();
+        let plain = std::fs::read(&path).unwrap();
+        std::fs::remove_file(&path).unwrap();
+        let mut compressed = plain[..128].to_vec();
+        let mut rest = &plain[128..];
+        while !rest.is_empty() {
+            let size = u32::from_le_bytes(rest[4..8].try_into().unwrap()) as usize;
+            let whole = &rest[..8 + size];
+            let name = matrix_name(whole, Order(false)).unwrap();
+            let mut encoder =
+                flate2::write::ZlibEncoder::new(Vec::new(), flate2::Compression::default());
+            encoder.write_all(whole).unwrap();
+            let mut z = encoder.finish().unwrap();
+            if name == "vertmap" {
+                z.truncate((z.len() as f64 * keep) as usize);
+            }
+            compressed.extend(MI_COMPRESSED.to_le_bytes());
+            compressed.extend((z.len() as u32).to_le_bytes());
+            compressed.extend(z);
+            rest = &rest[8 + size..];
+        }
+        (plain, compressed)
+    }
+
+    #[test]
+    fn some_variables_read_as_the_whole_file_gives_them() {
+        let (plain, compressed) = files(1.0);
+        let whole = read_mat(&plain).unwrap();
+        assert_eq!(
+            whole.iter().map(|a| a.name.as_str()).collect::<Vec<_>>(),
+            ["poses", "vertmap", "k"]
+        );
+        assert_eq!(read_mat(&compressed).unwrap(), whole);
+        let wanted = |name: &str| name != "vertmap";
+        let expected: Vec<_> = whole.into_iter().filter(|a| wanted(&a.name)).collect();
+        assert_eq!(read_mat_where(&plain, wanted).unwrap(), expected);
+        assert_eq!(read_mat_where(&compressed, wanted).unwrap(), expected);
+        assert_eq!(read_mat_where(&compressed, |_| false).unwrap(), []);
+    }
+
+    #[test]
+    fn an_unwanted_compressed_variable_is_not_inflated_past_its_name() {
+        // The second half of `vertmap`'s stream is gone: a whole read fails on it, a read
+        // that does not want it never gets there.
+        let (plain, cut) = files(0.5);
+        let error = read_mat(&cut).unwrap_err();
+        assert!(
+            error.contains("inflate") || error.contains("remain"),
+            "{error}"
+        );
+        let expected: Vec<_> = read_mat(&plain)
+            .unwrap()
+            .into_iter()
+            .filter(|a| a.name != "vertmap")
+            .collect();
+        assert_eq!(
+            read_mat_where(&cut, |name| name != "vertmap").unwrap(),
+            expected
+        );
+        // Wanted, it is still an error.
+        assert!(read_mat_where(&cut, |name| name == "vertmap").is_err());
+    }
 }

@@ -210,8 +210,11 @@ pub fn read_meta(path: &Path) -> Result<YcbMeta, DatasetError> {
         path: path.to_path_buf(),
         message: e.to_string(),
     })?;
-    let arrays = super::mat::read_mat(&bytes)
-        .map_err(|e| meta_error(format!("not a readable MATLAB 5 file: {e}")))?;
+    // Only the variables read below: the meta files' `vertmap` is most of their bytes.
+    let arrays = super::mat::read_mat_where(&bytes, |name| {
+        ["intrinsic_matrix", "factor_depth", "cls_indexes", "poses"].contains(&name)
+    })
+    .map_err(|e| meta_error(format!("not a readable MATLAB 5 file: {e}")))?;
     let doubles = |name: &str| -> Result<(Vec<usize>, Vec<f64>), DatasetError> {
         arrays
             .iter()
