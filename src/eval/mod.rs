@@ -68,15 +68,19 @@ impl ModelPoints {
 
     /// ADD-S, metres. Distances are invariant under the estimate's rigid motion, so each
     /// point moved by the truth is brought back into the object frame by the estimate's
-    /// inverse and matched there: the tree is built once.
+    /// inverse and matched there: the tree is built once. The nearest neighbours are
+    /// found in parallel and summed in the points' order, so the figure does not depend
+    /// on the thread count.
     pub fn add_s(&self, estimate: &Pose, truth: &Pose) -> f64 {
+        use rayon::prelude::*;
         if self.points.is_empty() {
             return f64::NAN;
         }
         let object_from_truth = estimate.inverse().compose(truth);
-        let total: f64 = self
+        let distances: Vec<f64> = self
             .points
-            .iter()
+            .par_iter()
+            .with_min_len(512)
             .map(|p| {
                 let q = object_from_truth.transform_point(*p);
                 let nearest = self
@@ -84,7 +88,8 @@ impl ModelPoints {
                     .nearest_one::<kiddo::SquaredEuclidean>(&q.to_array());
                 f64::from(nearest.distance.sqrt())
             })
-            .sum();
+            .collect();
+        let total: f64 = distances.iter().sum();
         total / self.points.len() as f64
     }
 }
@@ -229,6 +234,50 @@ mod tests {
             / cloud.len() as f64;
         assert!((add_s(&cloud, &est, &truth) - brute).abs() < 1e-6);
         assert!(add_s(&points, &shifted, &truth) <= add(&points, &shifted, &truth) + 1e-9);
+    }
+
+    #[test]
+    fn add_s_on_many_points_matches_brute_force_at_any_thread_count() {
+        // Enough points for the nearest-neighbour search to be split between threads.
+        let cloud: Vec<Vec3> = (0..3000)
+            .map(|i| {
+                let t = i as f32 * 0.113;
+                Vec3::new(
+                    t.sin() * 0.06,
+                    (2.3 * t).cos() * 0.02,
+                    (0.7 * t).sin() * 0.09,
+                )
+            })
+            .collect();
+        let truth = Pose::from_translation(Vec3::new(0.0, 0.0, 0.8));
+        let est = Pose::new(
+            glam::Quat::from_rotation_x(0.3),
+            Vec3::new(-0.01, 0.02, 0.82),
+        );
+        let brute = cloud
+            .iter()
+            .map(|p| {
+                let q = truth.transform_point(*p);
+                let d = cloud
+                    .iter()
+                    .map(|m| est.transform_point(*m).distance(q))
+                    .fold(f32::INFINITY, f32::min);
+                f64::from(d)
+            })
+            .sum::<f64>()
+            / cloud.len() as f64;
+        let model = ModelPoints::new(cloud);
+        let at = |threads: usize| {
+            rayon::ThreadPoolBuilder::new()
+                .num_threads(threads)
+                .build()
+                .map(|pool| pool.install(|| model.add_s(&est, &truth)))
+                .unwrap_or(f64::NAN)
+        };
+        let one = at(1);
+        assert!((one - brute).abs() < 1e-6, "{one} against {brute}");
+        assert_eq!(at(3).to_bits(), one.to_bits());
+        assert_eq!(at(2).to_bits(), one.to_bits());
     }
 
     #[test]
