@@ -200,3 +200,45 @@ fn meta_files_read_for_some_variables_give_them_as_a_whole_read_does() {
     }
     assert!(files >= 3, "{files} meta files");
 }
+
+/// A frame's images decoded in parallel are those the loaders give one after the other.
+#[test]
+fn frame_images_read_in_parallel_are_those_read_one_by_one() {
+    use beliefscope::dataset::{
+        load_depth_png_with_source, load_frame_pngs, load_label_png, load_rgb_png_with_source,
+    };
+    let Some(dir) = common::shared_path("data/ycbv/scenes/0001") else {
+        return;
+    };
+    let scene = YcbVideoScene::open(&dir, None).unwrap();
+    let meta = scene.meta(0).unwrap();
+    let id = scene.frame_id(0).unwrap();
+    let path = |suffix: &str| dir.join(format!("{id:06}-{suffix}"));
+    let all = load_frame_pngs(
+        &path("color.png"),
+        &path("depth.png"),
+        meta.factor_depth,
+        &path("label.png"),
+    )
+    .unwrap();
+    let (rgb, rgb_png) = load_rgb_png_with_source(&path("color.png"), None).unwrap();
+    let size = Some((rgb.width, rgb.height));
+    let (depth, depth_png) =
+        load_depth_png_with_source(&path("depth.png"), meta.factor_depth, size).unwrap();
+    let labels = load_label_png(&path("label.png"), size).unwrap();
+    assert_eq!(all.rgb, (rgb, rgb_png));
+    assert_eq!(all.depth, (depth, depth_png));
+    assert_eq!(all.labels, labels);
+    // A missing file is an error that names it.
+    let error = load_frame_pngs(
+        &path("color.png"),
+        &path("depth.png"),
+        meta.factor_depth,
+        &common::shared_path("data/ycbv/scenes/0001")
+            .unwrap()
+            .join("no-such-label.png"),
+    )
+    .unwrap_err()
+    .to_string();
+    assert!(error.contains("no-such-label.png"), "{error}");
+}

@@ -200,7 +200,15 @@ fn load_rgb(
     path: &Path,
     expected: Option<(u32, u32)>,
 ) -> Result<(RgbImage, Option<Vec<u8>>), ImageError> {
-    let d = decode_png(path)?;
+    rgb_from(path, decode_png(path)?, expected)
+}
+
+/// [`load_rgb`] of a decoded file.
+fn rgb_from(
+    path: &Path,
+    d: Decoded,
+    expected: Option<(u32, u32)>,
+) -> Result<(RgbImage, Option<Vec<u8>>), ImageError> {
     check_size(path, &d, expected)?;
     if d.bit_depth != 8 || !(d.channels == 3 || d.channels == 4) {
         return Err(ImageError::Format {
@@ -258,7 +266,16 @@ fn load_depth(
     factor: f32,
     expected: Option<(u32, u32)>,
 ) -> Result<(DepthImage, Vec<u8>), ImageError> {
-    let d = decode_png(path)?;
+    depth_from(path, decode_png(path)?, factor, expected)
+}
+
+/// [`load_depth`] of a decoded file.
+fn depth_from(
+    path: &Path,
+    d: Decoded,
+    factor: f32,
+    expected: Option<(u32, u32)>,
+) -> Result<(DepthImage, Vec<u8>), ImageError> {
     check_size(path, &d, expected)?;
     if d.bit_depth != 16 || d.channels != 1 {
         return Err(ImageError::Format {
@@ -288,9 +305,59 @@ fn load_depth(
     Ok((image, d.file))
 }
 
+/// A frame's three images, read as [`load_rgb_png_with_source`], [`load_depth_png_with_source`]
+/// (metres are `value / depth_factor`) and [`load_label_png`] read them, the depth and
+/// the labels checked against the RGB image's size, with the files decoded in parallel.
+/// Of several errors, the first in that order is returned, as reading them one after the
+/// other would.
+pub fn load_frame_pngs(
+    rgb: &Path,
+    depth: &Path,
+    depth_factor: f32,
+    labels: &Path,
+) -> Result<FramePngs, ImageError> {
+    let (rgb_file, (depth_file, labels_file)) = rayon::join(
+        || decode_png(rgb),
+        || rayon::join(|| decode_png(depth), || decode_png(labels)),
+    );
+    let (rgb_image, rgb_file) = rgb_from(rgb, rgb_file?, None)?;
+    let rgb_png = rgb_file.map(|f| EncodedPng::from_file(f, rgb_image.width, rgb_image.height));
+    let size = Some((rgb_image.width, rgb_image.height));
+    let (depth_image, depth_file) = depth_from(depth, depth_file?, depth_factor, size)?;
+    let depth_png = EncodedDepth {
+        png: EncodedPng::from_file(depth_file, depth_image.width(), depth_image.height()),
+        units_per_m: depth_factor,
+    };
+    let labels = labels_from(labels, labels_file?, size)?;
+    Ok(FramePngs {
+        rgb: (rgb_image, rgb_png),
+        depth: (depth_image, depth_png),
+        labels,
+    })
+}
+
+/// What [`load_frame_pngs`] reads.
+#[derive(Debug)]
+pub struct FramePngs {
+    /// The RGB image, and its file when it is plain RGB.
+    pub rgb: (RgbImage, Option<EncodedPng>),
+    /// The depth image and its file.
+    pub depth: (DepthImage, EncodedDepth),
+    /// The labels.
+    pub labels: LabelImage,
+}
+
 /// Reads an 8- or 16-bit single-channel label PNG.
 pub fn load_label_png(path: &Path, expected: Option<(u32, u32)>) -> Result<LabelImage, ImageError> {
-    let d = decode_png(path)?;
+    labels_from(path, decode_png(path)?, expected)
+}
+
+/// [`load_label_png`] of a decoded file.
+fn labels_from(
+    path: &Path,
+    d: Decoded,
+    expected: Option<(u32, u32)>,
+) -> Result<LabelImage, ImageError> {
     check_size(path, &d, expected)?;
     if d.channels != 1 {
         return Err(ImageError::Format {

@@ -18,9 +18,9 @@ pub mod ycb;
 
 pub use frame::{DepthImage, Detection, Frame, FrameError, ObjectPose};
 pub use image::{
-    EncodedDepth, EncodedPng, ImageError, LabelImage, RgbImage, SourceImages, load_depth_png,
-    load_depth_png_with_source, load_label_png, load_rgb_png, load_rgb_png_with_source,
-    write_rgb_png, write_u8_png, write_u16_png,
+    EncodedDepth, EncodedPng, FramePngs, ImageError, LabelImage, RgbImage, SourceImages,
+    load_depth_png, load_depth_png_with_source, load_frame_pngs, load_label_png, load_rgb_png,
+    load_rgb_png_with_source, write_rgb_png, write_u8_png, write_u16_png,
 };
 
 use std::path::PathBuf;

@@ -10,9 +10,7 @@ use std::path::{Path, PathBuf};
 
 use glam::{Mat3, Vec3};
 
-use super::image::{
-    SourceImages, load_depth_png_with_source, load_label_png, load_rgb_png_with_source,
-};
+use super::image::{FramePngs, SourceImages, load_frame_pngs};
 use super::{DatasetError, Detection, Frame, ObjectInfo, ObjectPose, Sequence};
 use crate::geometry::{BoxPx, PinholeCamera, Pose};
 
@@ -343,11 +341,16 @@ impl Sequence for YcbVideoScene {
             });
         }
         let meta = self.meta(index)?;
-        let (rgb, rgb_png) = load_rgb_png_with_source(&self.path(index, "color.png"), None)?;
-        let size = Some((rgb.width, rgb.height));
-        let (depth, depth_png) =
-            load_depth_png_with_source(&self.path(index, "depth.png"), meta.factor_depth, size)?;
-        let labels = load_label_png(&self.path(index, "label.png"), size)?;
+        let FramePngs {
+            rgb: (rgb, rgb_png),
+            depth: (depth, depth_png),
+            labels,
+        } = load_frame_pngs(
+            &self.path(index, "color.png"),
+            &self.path(index, "depth.png"),
+            meta.factor_depth,
+            &self.path(index, "label.png"),
+        )?;
         let detections = read_boxes(&self.path(index, "box.txt"))?;
         let [fx, fy, cx, cy] = meta.intrinsics;
         let camera = PinholeCamera {
