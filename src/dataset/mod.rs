@@ -13,6 +13,7 @@ mod image;
 pub mod lumber;
 pub mod mat;
 pub mod recorded;
+pub mod shared;
 pub mod synth;
 pub mod ycb;
 

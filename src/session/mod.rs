@@ -11,7 +11,8 @@ use rand::SeedableRng;
 use rand_xoshiro::Xoshiro256PlusPlus;
 
 use crate::dataset::bop::BopScene;
-use crate::dataset::synth::{SynthScenario, SynthSequence};
+use crate::dataset::shared::open_builtin;
+use crate::dataset::synth::SynthScenario;
 use crate::dataset::ycb::YcbVideoScene;
 use crate::dataset::{DatasetError, Frame, Sequence};
 use crate::evidence::{
@@ -192,8 +193,10 @@ pub fn open_sequence(
     if let Some(name) = spec.strip_prefix("builtin:") {
         let scenario =
             SynthScenario::named(name).ok_or_else(|| SessionError::UnknownBuiltin(name.into()))?;
-        let sequence = SynthSequence::new(scenario).map_err(dataset)?;
-        let object = pick_object(&sequence, object, spec)?;
+        // Shared with the other runs of the scenario in a sweep (`dataset::shared`).
+        let shared = open_builtin(scenario).map_err(dataset)?;
+        let sequence = shared.sequence();
+        let object = pick_object(sequence, object, spec)?;
         let mesh = sequence
             .mesh(&object)
             .cloned()
@@ -208,7 +211,7 @@ pub fn open_sequence(
             .find(|o| o.name == object)
             .and_then(|o| ColourModel::from_material(&[o.color]));
         return Ok(OpenedSequence {
-            sequence: Box::new(sequence),
+            sequence: Box::new(shared),
             object,
             mesh,
             model_points,

@@ -572,6 +572,8 @@ pub fn run_jobs(
     let (skipped, pending): (Vec<usize>, Vec<usize>) =
         wanted.into_iter().partition(|&id| job_done(dir, id));
     prepare_shared(&plan, &pending)?;
+    // The jobs of one built-in sequence read its frames from one store.
+    let _sharing = crate::dataset::shared::share_frames();
     let overall = options.progress.as_ref().map(|m| {
         let bar = m.add(indicatif::ProgressBar::new(pending.len() as u64));
         if let Ok(style) = indicatif::ProgressStyle::with_template(
