@@ -1,70 +1,102 @@
-//! Built-in sequences whose frames are generated once per process and shared by every
-//! run of the same scenario, while frame sharing is on ([`share_frames`]).
+//! Built-in synthetic sequences (`builtin:NAME`) whose frames are generated once per
+//! process and shared by every run of the same scenario, while frame sharing is on
+//! ([`share_frames`]).
 //!
 //! A sweep runs each (sequence, mode, seed, tracker) as its own job, and each job used to
 //! generate its sequence's frames again: rendering the scene, its noise and its shading,
 //! most of a job's time for one tracker at N = 50. A frame is a function of (scenario,
-//! frame index), so every job of a scenario can read the same frames; [`open_builtin`]
-//! gives them a [`SharedSynthSequence`] over one [`FrameStore`] that keeps each frame
-//! once it is generated, and hands out copies. Sharing is on only while a
-//! [`FrameSharing`] guard lives (the sweep's job loop holds one): a single run reads
-//! each frame once and has nothing to gain from keeping them. Memory is bounded: a
-//! scenario whose frames would take more than [`STORE_BYTES`] is not kept (the
-//! 2,000-frame `long-pole`), and the stores kept between runs take at most
-//! [`KEPT_BYTES`] together, the least recently opened dropped first (runs still reading
-//! one keep it until they end).
+//! frame index), so the jobs of a scenario can read the same frames: they get a
+//! [`SharedSynthSequence`] over one store that keeps each frame once it is generated and
+//! hands out copies. Sharing is on only while a [`FrameSharing`] guard lives (the sweep's
+//! job loop holds one): a single run reads each frame once and has nothing to gain from
+//! keeping them.
+//!
+//! Memory is bounded. A scenario whose frames would take more than [`STORE_BYTES`] is
+//! never kept (the 2,000-frame `long-pole`). The stores that keep frames take at most
+//! [`LIVE_BYTES`] together, counting those still read by a run: past that, a new run of
+//! another scenario gets a store that keeps nothing (it generates its frames as before).
+//! Between runs, the most recently opened stores are kept up to [`KEPT_BYTES`], so that
+//! the next job of a scenario finds its frames; a store let go is generated again by the
+//! next run that needs it. Two runs asking for the same new frame at once may both
+//! generate it; the frames are the same.
 
 use std::collections::VecDeque;
-use std::sync::atomic::{AtomicUsize, Ordering};
-use std::sync::{Arc, Mutex, OnceLock, PoisonError};
+use std::sync::{Arc, Mutex, MutexGuard, OnceLock, PoisonError, Weak};
 
 use super::synth::{SynthScenario, SynthSequence};
 use super::{DatasetError, Frame, ObjectInfo, Sequence};
 
 /// The most one scenario's kept frames may take, bytes (estimated from the image size).
 pub const STORE_BYTES: usize = 256 << 20;
+/// The most the stores that keep frames may take together, those in use included, bytes.
+pub const LIVE_BYTES: usize = 768 << 20;
 /// The most the stores kept between runs may take together, bytes.
 pub const KEPT_BYTES: usize = 512 << 20;
 
-/// How many [`FrameSharing`] guards live.
-static SHARING: AtomicUsize = AtomicUsize::new(0);
-/// The stores kept between runs, most recently opened first.
-static KEPT: Mutex<VecDeque<Arc<FrameStore>>> = Mutex::new(VecDeque::new());
+/// The guards, the stores that keep frames, and those kept between runs, under one lock.
+struct Registry {
+    guards: usize,
+    live: Vec<Weak<FrameStore>>,
+    kept: VecDeque<Arc<FrameStore>>,
+}
 
-/// While one of these lives, [`open_builtin`] shares frames between the runs of a
-/// scenario. When the last one is dropped, the kept stores are let go.
+static REGISTRY: Mutex<Registry> = Mutex::new(Registry {
+    guards: 0,
+    live: Vec::new(),
+    kept: VecDeque::new(),
+});
+
+fn registry() -> MutexGuard<'static, Registry> {
+    REGISTRY.lock().unwrap_or_else(PoisonError::into_inner)
+}
+
+/// While one of these lives, built-in sequences share their frames between the runs of
+/// a scenario. When the last one is dropped, the stores kept between runs are let go.
 #[derive(Debug)]
 #[must_use = "frames are shared only while the guard lives"]
 pub struct FrameSharing(());
 
 /// Turns frame sharing on until the guard is dropped.
 pub fn share_frames() -> FrameSharing {
-    SHARING.fetch_add(1, Ordering::SeqCst);
+    registry().guards += 1;
     FrameSharing(())
 }
 
 impl Drop for FrameSharing {
     fn drop(&mut self) {
-        if SHARING.fetch_sub(1, Ordering::SeqCst) == 1 {
-            KEPT.lock().unwrap_or_else(PoisonError::into_inner).clear();
+        let mut r = registry();
+        r.guards = r.guards.saturating_sub(1);
+        if r.guards == 0 {
+            r.kept.clear();
         }
     }
 }
 
-/// One scenario's sequence and the frames generated so far (none kept when `keep` is
-/// false).
-#[derive(Debug)]
-pub struct FrameStore {
+/// One scenario's sequence and the frames generated so far (none kept when `frames` is
+/// empty).
+struct FrameStore {
     sequence: SynthSequence,
     frames: Vec<OnceLock<Frame>>,
+    bytes: usize,
+}
+
+impl std::fmt::Debug for FrameStore {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("FrameStore")
+            .field("sequence", &self.sequence)
+            .field("keeps_frames", &!self.frames.is_empty())
+            .finish()
+    }
 }
 
 impl FrameStore {
     fn new(sequence: SynthSequence, keep: bool) -> Self {
+        let bytes = Self::bytes(sequence.scenario());
         let kept = if keep { sequence.len() } else { 0 };
         Self {
             frames: (0..kept).map(|_| OnceLock::new()).collect(),
             sequence,
+            bytes,
         }
     }
 
@@ -74,6 +106,10 @@ impl FrameStore {
         scenario
             .frames
             .saturating_mul(pixels.saturating_mul(4 + 3 + 2))
+    }
+
+    fn keeps_frames(&self) -> bool {
+        !self.frames.is_empty()
     }
 }
 
@@ -93,7 +129,7 @@ impl SharedSynthSequence {
 
     /// True when its frames are kept (shared with other runs of its scenario).
     pub fn keeps_frames(&self) -> bool {
-        !self.store.frames.is_empty()
+        self.store.keeps_frames()
     }
 }
 
@@ -117,43 +153,55 @@ impl Sequence for SharedSynthSequence {
         if let Some(frame) = cell.get() {
             return Ok(frame.clone());
         }
-        // Two runs asking at once may both generate it: the frames are the same.
         let frame = self.store.sequence.frame(index)?;
         Ok(cell.get_or_init(|| frame).clone())
     }
 }
 
-/// The sequence of `scenario`: with frame sharing on ([`share_frames`]), the store of an
-/// earlier run of the same scenario when one is kept, else a new one, kept when its
-/// frames fit [`STORE_BYTES`]; with sharing off, a store of its own that keeps nothing.
-pub fn open_builtin(scenario: SynthScenario) -> Result<SharedSynthSequence, DatasetError> {
-    if SHARING.load(Ordering::SeqCst) == 0 {
+impl Registry {
+    /// Keeps `store` between runs, the most recent first, within [`KEPT_BYTES`].
+    fn keep(&mut self, store: &Arc<FrameStore>) {
+        self.kept.retain(|s| !Arc::ptr_eq(s, store));
+        self.kept.push_front(store.clone());
+        let mut total = 0usize;
+        self.kept.retain(|s| {
+            total = total.saturating_add(s.bytes);
+            total <= KEPT_BYTES
+        });
+    }
+}
+
+/// The sequence of `scenario`, which must be [`SynthScenario::named`] of its own name
+/// (stores are found by name). With frame sharing on ([`share_frames`]): the store of
+/// the scenario when one keeps frames, else a new one, which keeps frames when they fit
+/// [`STORE_BYTES`] and [`LIVE_BYTES`]. With sharing off: a store of its own that keeps
+/// nothing.
+pub(crate) fn open_builtin(scenario: SynthScenario) -> Result<SharedSynthSequence, DatasetError> {
+    let mut r = registry();
+    if r.guards == 0 {
+        drop(r);
         let sequence = SynthSequence::new(scenario)?;
         return Ok(SharedSynthSequence {
             store: Arc::new(FrameStore::new(sequence, false)),
         });
     }
-    let bytes = FrameStore::bytes(&scenario);
-    let mut kept = KEPT.lock().unwrap_or_else(PoisonError::into_inner);
-    let found = kept
-        .iter()
-        .position(|s| s.sequence.name() == scenario.name && !s.frames.is_empty());
-    if let Some(store) = found.and_then(|at| kept.remove(at)) {
-        kept.push_front(store.clone());
-        return Ok(SharedSynthSequence { store });
-    }
-    // Generating the meshes under the lock keeps two runs from making the same store.
-    let store = Arc::new(FrameStore::new(
-        SynthSequence::new(scenario)?,
-        bytes <= STORE_BYTES,
-    ));
-    if !store.frames.is_empty() {
-        kept.push_front(store.clone());
-        let mut total = 0usize;
-        kept.retain(|s| {
-            total = total.saturating_add(FrameStore::bytes(s.sequence.scenario()));
-            total <= KEPT_BYTES
+    let live: Vec<Arc<FrameStore>> = r.live.iter().filter_map(Weak::upgrade).collect();
+    r.live.retain(|w| w.strong_count() > 0);
+    if let Some(store) = live.iter().find(|s| s.sequence.name() == scenario.name) {
+        r.keep(store);
+        return Ok(SharedSynthSequence {
+            store: store.clone(),
         });
+    }
+    let in_use: usize = live.iter().map(|s| s.bytes).sum();
+    let bytes = FrameStore::bytes(&scenario);
+    let keep = bytes <= STORE_BYTES && in_use.saturating_add(bytes) <= LIVE_BYTES;
+    // Made under the lock (the meshes only; frames are generated outside it), so that
+    // two runs opening the same scenario get one store.
+    let store = Arc::new(FrameStore::new(SynthSequence::new(scenario)?, keep));
+    if keep {
+        r.live.push(Arc::downgrade(&store));
+        r.keep(&store);
     }
     Ok(SharedSynthSequence { store })
 }
@@ -201,8 +249,28 @@ mod tests {
             drop((a, b));
             let again = open_builtin(named("occluded-mug")).unwrap();
             assert!(Arc::ptr_eq(&kept.upgrade().unwrap(), &again.store));
+            // The stores that keep frames stay within LIVE_BYTES, those in use counted
+            // (nothing is generated here: a store's frames are made when read).
+            let per_store = FrameStore::bytes(&named("bench-00"));
+            let open: Vec<SharedSynthSequence> = (0..8)
+                .map(|i| open_builtin(named(&format!("bench-{i:02}"))).unwrap())
+                .collect();
+            let keeping = open.iter().filter(|s| s.keeps_frames()).count();
+            // occluded-mug and can-pole are in use too.
+            assert_eq!(
+                keeping,
+                LIVE_BYTES / per_store - 2,
+                "{per_store} bytes a store"
+            );
+            assert!(
+                open.iter()
+                    .rev()
+                    .take(8 - keeping)
+                    .all(|s| !s.keeps_frames())
+            );
+            drop(open);
         }
         // Off again: what was kept is let go.
-        assert!(KEPT.lock().unwrap().is_empty());
+        assert!(registry().kept.is_empty());
     }
 }
