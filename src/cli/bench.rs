@@ -43,7 +43,8 @@ struct FilterFigure {
     bookkeeping_us: f64,
     /// Its parts, from the steps' own timings (medians, so they need not add up): the
     /// rule, resampling and copying the resampled particles, the candidate draws, the
-    /// motion model, and the weights with the estimate and the report.
+    /// motion model, and the validation, weights, ESS and estimate (the report's copies
+    /// of the set are in the whole only).
     rule_us: f64,
     resample_us: f64,
     candidates_us: f64,
@@ -554,7 +555,8 @@ fn filter_figures(seconds: f64) -> Result<Vec<FilterFigure>> {
         }
         // Everything but scoring: predict and update against a fixed scoring.
         let mut frame = scenario.frames[20].clone();
-        let mut parts: [Vec<f64>; 5] = Default::default();
+        // Sized for `median_time`'s most calls, so that no push reallocates while timed.
+        let mut parts: [Vec<f64>; 5] = std::array::from_fn(|_| Vec::with_capacity(100_001));
         let t = median_time(seconds, || {
             frame.index += 1;
             frame.time_s += 1.0 / 30.0;
@@ -572,7 +574,9 @@ fn filter_figures(seconds: f64) -> Result<Vec<FilterFigure>> {
             }
             Ok(())
         })?;
-        let [rule_us, resample_us, candidates_us, motion_us, weigh_us] = parts.map(median);
+        // The first call is `median_time`'s untimed warm-up.
+        let [rule_us, resample_us, candidates_us, motion_us, weigh_us] =
+            parts.map(|mut p| median(p.split_off(1.min(p.len()))));
         out.push(FilterFigure {
             rule: rule.to_string(),
             particles: n,

@@ -205,10 +205,12 @@ pub fn read_mat(bytes: &[u8]) -> Result<Vec<MatArray>, String> {
 }
 
 /// [`read_mat`] for the variables whose names `wanted` accepts: the others are skipped
-/// before their values are read, and a compressed one is not inflated past its name
-/// (YCB-Video's meta files hold a 480 × 640 × 3 `vertmap` that the readers do not use).
-/// What is read of the wanted ones is checked as `read_mat` checks it; the bytes of a
-/// skipped variable are not.
+/// before their values are read, and of a compressed one only the first 256 bytes are
+/// inflated, which hold its name (YCB-Video's meta files hold a 480 × 640 × 3 `vertmap`
+/// that the readers do not use). The wanted ones are checked as `read_mat` checks them.
+/// Of a skipped variable, an uncompressed one has its flags, dimensions and name checked,
+/// a compressed one only that its first bytes inflate and name it: the rest of its
+/// stream is not read, so a skipped variable that is corrupt further on is no error.
 pub fn read_mat_where(
     bytes: &[u8],
     wanted: impl Fn(&str) -> bool,
