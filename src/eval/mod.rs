@@ -187,6 +187,22 @@ mod tests {
         assert!((vocap_auc(&[0.0; 4], 0.1) - 1.0).abs() < 1e-12);
     }
 
+    /// ADD-S by comparing every pair of points, as the tests' independent reference.
+    fn brute_force_add_s(cloud: &[Vec3], estimate: &Pose, truth: &Pose) -> f64 {
+        cloud
+            .iter()
+            .map(|p| {
+                let q = truth.transform_point(*p);
+                let d = cloud
+                    .iter()
+                    .map(|m| estimate.transform_point(*m).distance(q))
+                    .fold(f32::INFINITY, f32::min);
+                f64::from(d)
+            })
+            .sum::<f64>()
+            / cloud.len() as f64
+    }
+
     #[test]
     fn add_s_is_at_most_add_and_zero_for_a_symmetry() {
         let points: Vec<Vec3> = (0..8)
@@ -220,18 +236,7 @@ mod tests {
             glam::Quat::from_rotation_y(0.4),
             Vec3::new(0.01, -0.02, 0.75),
         );
-        let brute: f64 = cloud
-            .iter()
-            .map(|p| {
-                let q = truth.transform_point(*p);
-                let d = cloud
-                    .iter()
-                    .map(|m| est.transform_point(*m).distance(q))
-                    .fold(f32::INFINITY, f32::min);
-                f64::from(d)
-            })
-            .sum::<f64>()
-            / cloud.len() as f64;
+        let brute = brute_force_add_s(&cloud, &est, &truth);
         assert!((add_s(&cloud, &est, &truth) - brute).abs() < 1e-6);
         assert!(add_s(&points, &shifted, &truth) <= add(&points, &shifted, &truth) + 1e-9);
     }
@@ -254,18 +259,7 @@ mod tests {
             glam::Quat::from_rotation_x(0.3),
             Vec3::new(-0.01, 0.02, 0.82),
         );
-        let brute = cloud
-            .iter()
-            .map(|p| {
-                let q = truth.transform_point(*p);
-                let d = cloud
-                    .iter()
-                    .map(|m| est.transform_point(*m).distance(q))
-                    .fold(f32::INFINITY, f32::min);
-                f64::from(d)
-            })
-            .sum::<f64>()
-            / cloud.len() as f64;
+        let brute = brute_force_add_s(&cloud, &est, &truth);
         let model = ModelPoints::new(cloud);
         let at = |threads: usize| {
             rayon::ThreadPoolBuilder::new()
