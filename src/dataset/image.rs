@@ -252,12 +252,18 @@ pub fn load_depth_png_with_source(
     expected: Option<(u32, u32)>,
 ) -> Result<(DepthImage, EncodedDepth), ImageError> {
     let (image, file) = load_depth(path, factor, expected)?;
-    let png = EncodedPng::from_file(file, image.width(), image.height());
-    let encoded = EncodedDepth {
-        png,
-        units_per_m: factor,
-    };
+    let encoded = EncodedDepth::of_file(file, &image, factor);
     Ok((image, encoded))
+}
+
+impl EncodedDepth {
+    /// The file of `image`, whose values are `factor` units per metre.
+    fn of_file(file: Vec<u8>, image: &DepthImage, factor: f32) -> Self {
+        Self {
+            png: EncodedPng::from_file(file, image.width(), image.height()),
+            units_per_m: factor,
+        }
+    }
 }
 
 /// The image and its file.
@@ -324,10 +330,7 @@ pub fn load_frame_pngs(
     let rgb_png = rgb_file.map(|f| EncodedPng::from_file(f, rgb_image.width, rgb_image.height));
     let size = Some((rgb_image.width, rgb_image.height));
     let (depth_image, depth_file) = depth_from(depth, depth_file?, depth_factor, size)?;
-    let depth_png = EncodedDepth {
-        png: EncodedPng::from_file(depth_file, depth_image.width(), depth_image.height()),
-        units_per_m: depth_factor,
-    };
+    let depth_png = EncodedDepth::of_file(depth_file, &depth_image, depth_factor);
     let labels = labels_from(labels, labels_file?, size)?;
     Ok(FramePngs {
         rgb: (rgb_image, rgb_png),
