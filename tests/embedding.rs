@@ -496,3 +496,66 @@ fn chpf_runs_on_the_embedding_evidence_from_the_command_line() {
     );
     let _ = std::fs::remove_dir_all(&dir);
 }
+
+/// Per frame of `tracker` (N = 50, seed 0) on `sequence` in `mode`, with `evidence` or
+/// the default: ADD-S and ADD (m).
+fn rbpf_errors(
+    sequence: &str,
+    tracker: &str,
+    mode: &str,
+    evidence: Option<&str>,
+) -> Vec<(f64, f64)> {
+    use beliefscope::run::{EvidenceChoice, ObjectMetrics, RunSpec, TrackerOptions, TrackerSpec};
+    let spec = RunSpec {
+        sequence: sequence.into(),
+        trackers: TrackerSpec::from_names(tracker, &TrackerOptions::particles(50)).unwrap(),
+        evidence: evidence.map(|e| EvidenceChoice::parse(e).unwrap()),
+        mode: beliefscope::session::Mode::parse(mode).unwrap(),
+        ..RunSpec::default()
+    };
+    let mut run = spec.open_object().unwrap();
+    let mut metrics = ObjectMetrics::new(run.info(), &run.subject().object);
+    run.run_all(&mut [&mut metrics]).unwrap();
+    metrics.finish()[0]
+        .frames
+        .iter()
+        .map(|f| (f.add_s.unwrap(), f.add.unwrap()))
+        .collect()
+}
+
+#[test]
+fn the_poserbpf_baselines_score_with_the_embeddings_codebook() {
+    // Under `--evidence embedding` rbpf's rotation likelihood is PoseRBPF's: the cosine of
+    // the observed crop's code with each bin's code. On the unoccluded box the depth
+    // templates lose the box's rotation (ADD AUC 0 over five seeds in the README), the
+    // codes keep it.
+    // The share of frames within 5 cm.
+    let within = |v: &[(f64, f64)], add_s: bool| {
+        let n = v
+            .iter()
+            .filter(|e| if add_s { e.0 } else { e.1 } < 0.05)
+            .count();
+        n as f64 / v.len() as f64
+    };
+    let templates = rbpf_errors("builtin:bench-00", "rbpf", "rgbd", None);
+    let codes = rbpf_errors("builtin:bench-00", "rbpf", "rgbd", Some("embedding"));
+    println!(
+        "bench-00, frames within 5 cm, ADD-S / ADD: templates {:.2} / {:.2}, codes {:.2} / {:.2}",
+        within(&templates, true),
+        within(&templates, false),
+        within(&codes, true),
+        within(&codes, false)
+    );
+    assert_ne!(templates, codes);
+    assert!(within(&codes, true) > 0.9, "{codes:?}");
+    assert!(
+        within(&codes, false) > within(&templates, false) + 0.1,
+        "{codes:?}"
+    );
+    // In RGB the RGB embedding replaces the colour model.
+    let rgb = rbpf_errors("builtin:bench-00", "rbpf++", "rgb", Some("embedding"));
+    let colours = rbpf_errors("builtin:bench-00", "rbpf++", "rgb", None);
+    assert_eq!(rgb.len(), 60);
+    assert_ne!(rgb, colours);
+    assert!(rgb.iter().all(|e| e.0.is_finite()));
+}

@@ -47,7 +47,12 @@ impl CropRenderer {
     /// The crop box of a hypothesis in image coordinates, `None` when its bounding
     /// sphere does not lie in front of the camera or the crop is off the image.
     pub(crate) fn crop_box(&self, camera: &PinholeCamera, hypothesis: &Pose) -> Option<BoxPx> {
-        let c = hypothesis.transform_point(self.center);
+        self.sphere_box(camera, hypothesis.transform_point(self.center))
+    }
+
+    /// The crop box of the bounding sphere centred at `c` (camera frame, metres), as
+    /// [`crop_box`](Self::crop_box) has it.
+    pub(crate) fn sphere_box(&self, camera: &PinholeCamera, c: Vec3) -> Option<BoxPx> {
         if c.z <= self.radius_m + 0.01 {
             return None;
         }

@@ -17,6 +17,16 @@
 //! posterior. The grid is coarse by default (`viewpoints × in_plane` = 80 × 12 bins, ≈ 25°
 //! apart, against the original's 191,808 bins of 5°).
 //!
+//! With an autoencoder ([`RbpfTracker::with_embedding`]; `--evidence embedding`) the
+//! codebook is PoseRBPF's own: the code of every bin's view (the learned evidence's
+//! rendered crop of the object at the bin's rotation on the optical axis), each of unit
+//! length, and the score of bin `k` for a particle the cosine similarity of its observed
+//! crop's code (the crop around its translation, sized by its distance, depth relative
+//! to it) with bin `k`'s; the likelihood then as above, `exp(−(1 − s/s_max)² / 2σ²)`,
+//! which is PoseRBPF's normalisation of the cosine. The embedding sees no occlusion, so
+//! each particle's visible share is 1 (0 off the image), and in RGB it replaces the colour
+//! model.
+//!
 //! A bin is a rotation *relative to the viewing ray*: a template is rendered on the optical
 //! axis, so an object seen off-axis with the template's appearance has the template's
 //! rotation turned by the ray's angle (`Codebook::rotation_at`). The estimate, the
@@ -55,8 +65,11 @@ use super::{FilterRng, Origin, Particle};
 use crate::dataset::{DepthImage, Frame, RgbImage};
 use crate::evidence::{ColourModel, Evidence};
 use crate::geometry::{PinholeCamera, Pose, gaussian_rotation, standard_normal};
+use crate::learn::Embedding;
+use crate::learn::input::CropInputs;
 use crate::mesh::{TriangleMesh, simplify_to_budget};
 use crate::render::{CpuRenderer, CropCameras, DepthCrops, Renderer};
+use crate::session::Mode;
 
 /// Parameters of [`RbpfTracker`].
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -180,6 +193,8 @@ enum Observation<'a> {
         object: ColourModel,
         background: ColourModel,
     },
+    /// Scored by the embedding's codebook; the depth image of an RGB-D embedding.
+    Codes(Option<&'a DepthImage>),
 }
 
 /// The depth range initial translations are drawn from without depth, metres.
@@ -427,6 +442,115 @@ impl Codebook {
     }
 }
 
+/// The codebook as PoseRBPF has it: the autoencoder's code of every bin's template
+/// ([`CropInputs::templates`]), each of unit length, and a particle's score of a bin the
+/// cosine similarity of its observed crop's code with the bin's.
+struct CodeTable {
+    model: Arc<Embedding>,
+    inputs: CropInputs,
+    /// `bins × len` values, each code of unit length (zeros where a code is zero).
+    codes: Vec<f32>,
+    len: usize,
+}
+
+/// Per bin: a particle's score and the share of the bin's template it sees.
+type BinScores = (Vec<f32>, Vec<f32>);
+
+/// `v` scaled to unit length, unchanged where it is zero; the length summed in `f64`, in
+/// order.
+fn unit(v: &mut [f32]) {
+    let norm = v
+        .iter()
+        .map(|&x| f64::from(x) * f64::from(x))
+        .sum::<f64>()
+        .sqrt();
+    if norm > 0.0 {
+        v.iter_mut()
+            .for_each(|x| *x = (f64::from(*x) / norm) as f32);
+    }
+}
+
+impl CodeTable {
+    fn build(
+        mesh: &TriangleMesh,
+        rotations: &[Quat],
+        model: Arc<Embedding>,
+    ) -> Result<Self, String> {
+        let architecture = model.architecture();
+        let inputs = CropInputs::new(mesh, architecture.side_px, model.weights().mode);
+        let templates = inputs
+            .templates(rotations)
+            .map_err(|e| format!("rendering the codebook's templates failed: {e}"))?;
+        let mut codes = model
+            .codes(&templates)
+            .map_err(|e| format!("encoding the codebook's templates failed: {e}"))?;
+        let len = architecture.code_len.max(1);
+        if codes.len() != rotations.len() * len || codes.iter().any(|c| !c.is_finite()) {
+            return Err(format!(
+                "the embedding gave {} code values for {} templates of {len}, or a value that is not finite",
+                codes.len(),
+                rotations.len()
+            ));
+        }
+        codes.chunks_mut(len).for_each(unit);
+        Ok(Self {
+            model,
+            inputs,
+            codes,
+            len,
+        })
+    }
+
+    /// Per particle centred at each of `translations_m`: the cosine similarity of its
+    /// observed crop's code with every bin's, and the visible share (1 with a crop; 0, and
+    /// every score 0, without one).
+    fn scores(
+        &self,
+        frame: &Frame,
+        translations_m: &[Vec3],
+    ) -> Result<Vec<BinScores>, String> {
+        let (observed, has_crop) = self
+            .inputs
+            .observed_around(frame, translations_m)
+            .map_err(|e| e.to_string())?;
+        let mut codes = self
+            .model
+            .codes(&observed)
+            .map_err(|e| format!("the embedding failed: {e}"))?;
+        let len = self.len;
+        if codes.len() != translations_m.len() * len {
+            return Err(format!(
+                "the embedding gave {} code values for {} crops of {len}",
+                codes.len(),
+                translations_m.len()
+            ));
+        }
+        if let Some(i) = codes.iter().position(|c| !c.is_finite()) {
+            return Err(format!(
+                "the embedding's code of particle {}'s crop is not finite (NaN or infinite)",
+                i / len
+            ));
+        }
+        let bins = self.codes.len() / len;
+        Ok(codes
+            .par_chunks_mut(len)
+            .zip(has_crop.par_iter())
+            .map(|(code, &seen)| {
+                if !seen {
+                    return (vec![0.0; bins], vec![0.0; bins]);
+                }
+                unit(code);
+                let score = self
+                    .codes
+                    .chunks(len)
+                    .map(|t| t.iter().zip(code.iter()).map(|(a, b)| a * b).sum::<f32>())
+                    .collect();
+                (score, vec![1.0; bins])
+            })
+            .collect())
+    }
+}
+
 /// The detection-box candidate distribution with rotations from the codebook instead of
 /// uniform: translations as [`BoxCandidate`] draws them, rotation bins drawn in
 /// proportion to how well their templates match the observed depth at the box centre
@@ -580,6 +704,8 @@ pub struct RbpfTracker {
     scratch: Vec<f64>,
     /// The object's colours, for RGB-only frames.
     colours: Option<ColourModel>,
+    /// The embedding's codebook, which replaces the templates' depth and colour scores.
+    code_table: Option<Arc<CodeTable>>,
 }
 
 impl std::fmt::Debug for RbpfTracker {
@@ -603,6 +729,14 @@ pub enum RbpfError {
     NoDepth {
         /// Frame index.
         frame: usize,
+    },
+    /// The embedding's codebook could not be built, or its code of a frame's crop failed.
+    #[error("{}the PoseRBPF baseline's embedding: {message}", frame.map(|f| format!("frame {f}: ")).unwrap_or_default())]
+    Embedding {
+        /// Frame index, `None` while the codebook is built.
+        frame: Option<usize>,
+        /// What went wrong.
+        message: String,
     },
     /// The first frame has no detection box to start from.
     #[error("frame {frame}: no detection box of `{object}` to initialise the PoseRBPF baseline")]
@@ -636,6 +770,7 @@ impl RbpfTracker {
             next: Vec::new(),
             scratch: Vec::new(),
             colours: None,
+            code_table: None,
         }
     }
 
@@ -645,6 +780,33 @@ impl RbpfTracker {
     pub fn with_colours(mut self, colours: ColourModel) -> Self {
         self.colours = Some(colours);
         self
+    }
+
+    /// Scores every frame with the augmented autoencoder `embedding`, as PoseRBPF does: a
+    /// codebook of the codes of every bin's template, rendered once here, and a particle's
+    /// likelihood of a bin from the cosine similarity of its observed crop's code with the
+    /// bin's (normalised by the frame's best, with `sigma`). The embedding's modality
+    /// decides what the frames need: colour, and depth for an RGB-D embedding (which
+    /// also gives the first particles their depth); the colour model is then unused.
+    pub fn with_embedding(
+        mut self,
+        mesh: &TriangleMesh,
+        embedding: Arc<Embedding>,
+    ) -> Result<Self, RbpfError> {
+        let table =
+            CodeTable::build(mesh, &self.codebook.rotations, embedding).map_err(|message| {
+                RbpfError::Embedding {
+                    frame: None,
+                    message,
+                }
+            })?;
+        self.code_table = Some(Arc::new(table));
+        Ok(self)
+    }
+
+    /// Whether the likelihood is the embedding's ([`Self::with_embedding`]).
+    pub fn uses_embedding(&self) -> bool {
+        self.code_table.is_some()
     }
 
     /// The tracker's name.
@@ -715,6 +877,12 @@ impl RbpfTracker {
     ) -> Result<StepReport, Box<dyn std::error::Error + Send + Sync>> {
         let start = Instant::now();
         let observation = match (&frame.depth, &frame.rgb, self.colours.clone()) {
+            _ if self.code_table.is_some() => Observation::Codes(
+                match self.code_table.as_ref().map(|t| t.model.weights().mode) {
+                    Some(Mode::Rgbd) => frame.depth.as_ref(),
+                    _ => None,
+                },
+            ),
             (_, Some(image), Some(colours)) => {
                 let background = ColourModel::of_image(image)
                     .ok_or(RbpfError::NoDepth { frame: frame.index })?;
@@ -731,8 +899,10 @@ impl RbpfTracker {
         let n = self.params.particles.max(1);
         let detection = frame.detection(&self.object).map(|d| {
             let depth = match &observation {
-                Observation::Depth(depth) => Some(depth.median_in_box(&d.bbox).unwrap_or(1.0)),
-                Observation::Colour { .. } => None,
+                Observation::Depth(depth) | Observation::Codes(Some(depth)) => {
+                    Some(depth.median_in_box(&d.bbox).unwrap_or(1.0))
+                }
+                Observation::Colour { .. } | Observation::Codes(None) => None,
             };
             (depth, d.bbox.center())
         });
@@ -792,18 +962,32 @@ impl RbpfTracker {
         // Score every particle against every bin.
         let cb = &self.codebook;
         let tau = self.params.tolerance_m as f32;
-        let scores: Vec<(Vec<f32>, Vec<f32>)> = self
-            .particles
-            .par_iter()
-            .map(|p| match &observation {
-                Observation::Depth(depth) => cb.scores(&camera, depth, p.translation_m, tau),
-                Observation::Colour {
-                    image,
-                    object,
-                    background,
-                } => cb.colour_scores(&camera, image, object, background, p.translation_m),
-            })
-            .collect();
+        let scores: Vec<(Vec<f32>, Vec<f32>)> = match (&observation, &self.code_table) {
+            (Observation::Codes(_), Some(table)) => {
+                let translations: Vec<Vec3> =
+                    self.particles.iter().map(|p| p.translation_m).collect();
+                table
+                    .scores(frame, &translations)
+                    .map_err(|message| RbpfError::Embedding {
+                        frame: Some(frame.index),
+                        message,
+                    })?
+            }
+            _ => self
+                .particles
+                .par_iter()
+                .map(|p| match &observation {
+                    Observation::Depth(depth) => cb.scores(&camera, depth, p.translation_m, tau),
+                    Observation::Colour {
+                        image,
+                        object,
+                        background,
+                    } => cb.colour_scores(&camera, image, object, background, p.translation_m),
+                    // Built only with a code table, scored above.
+                    Observation::Codes(_) => (vec![0.0; cb.bins()], vec![0.0; cb.bins()]),
+                })
+                .collect(),
+        };
         let score_done = start.elapsed();
         let s_max = scores
             .iter()
@@ -985,6 +1169,124 @@ mod tests {
         let frame = sequence.frame(0).unwrap();
         let mesh = sequence.mesh("banana").unwrap().clone();
         (frame.camera, frame.depth.unwrap(), mesh)
+    }
+
+    /// The frame of the banana alone at `camera_from_object` (as [`banana_depth`]).
+    fn banana_frame(camera_from_object: Pose) -> (Frame, TriangleMesh) {
+        let mut scenario = SynthScenario::named("banana-flip").unwrap();
+        scenario.camera = PinholeCamera {
+            fx: 400.0,
+            fy: 400.0,
+            cx: 319.5,
+            cy: 239.5,
+            width: 640,
+            height: 480,
+        };
+        scenario.occluders.clear();
+        scenario.objects[0].trajectory = Trajectory::fixed(camera_from_object);
+        let sequence = SynthSequence::new(scenario).unwrap();
+        let mesh = sequence.mesh("banana").unwrap().clone();
+        (sequence.frame(0).unwrap(), mesh)
+    }
+
+    #[test]
+    fn the_embedding_codebook_scores_a_bin_by_the_cosine_of_its_view_with_the_crop() {
+        let embedding = Arc::new(crate::learn::shipped_embedding(Mode::Rgbd).unwrap());
+        let params = RbpfParams {
+            viewpoints: 20,
+            in_plane: 6,
+            ..RbpfParams::default()
+        };
+        let mesh = banana_frame(Pose::IDENTITY).1;
+        let codebook = Codebook::build(&mesh, &params);
+        let table = CodeTable::build(&mesh, &codebook.rotations, embedding.clone()).unwrap();
+        let side = embedding.architecture().side_px;
+        let inputs = CropInputs::new(&mesh, side, Mode::Rgbd);
+        let (center, _) = mesh.bounding_sphere();
+        let mut ranks = Vec::new();
+        for (k, t) in [
+            (5, Vec3::new(0.0, 0.0, 0.6)),
+            (37, Vec3::new(0.05, -0.03, 0.7)),
+            (64, Vec3::new(-0.1, 0.04, 0.65)),
+            (101, Vec3::new(0.0, 0.08, 0.55)),
+        ] {
+            let truth = codebook.rotation_at(k, t);
+            let pose = Pose::new(truth, t - truth * center);
+            let frame = banana_frame(pose).0;
+            let (score, visible) = table.scores(&frame, &[t]).unwrap().remove(0);
+            assert_eq!(visible, vec![1.0; codebook.bins()]);
+            // The same crop as the learned evidence cuts for the hypothesis at the truth.
+            let batch = inputs.build(&frame, &[pose]).unwrap();
+            let observed = embedding.codes(&batch.observed).unwrap();
+            let template = inputs.templates(&[codebook.rotations[k]]).unwrap();
+            let bin = embedding.codes(&template).unwrap();
+            let cos = crate::learn::cosine(&observed, &bin);
+            assert!(
+                (score[k] - cos).abs() < 1e-4,
+                "bin {k}: {} against {cos}",
+                score[k]
+            );
+            // The bin's template is the view the hypothesis' own crop renders: the same
+            // silhouette, up to the ray's perspective.
+            let plane = (side * side) as usize;
+            let differ = (0..plane)
+                .filter(|&i| (template[i] > 0.0) != (batch.rendered[i] > 0.0))
+                .count();
+            let on = (0..plane).filter(|&i| template[i] > 0.0).count();
+            assert!(
+                on > plane / 20 && differ * 10 < on,
+                "bin {k}: {differ} of {on} pixels differ"
+            );
+            // And the same depths relative to the centre, where both show the object.
+            let depth = 3 * plane;
+            let both: Vec<f32> = (0..plane)
+                .filter(|&i| template[i] > 0.0 && batch.rendered[i] > 0.0)
+                .map(|i| (template[depth + i] - batch.rendered[depth + i]).abs())
+                .collect();
+            let mean = both.iter().sum::<f32>() / both.len().max(1) as f32;
+            assert!(
+                mean < 0.05,
+                "bin {k}: relative depths differ by {mean} on average"
+            );
+            let own = embedding.codes(&batch.rendered).unwrap();
+            assert!(crate::learn::cosine(&own, &bin) > 0.9, "bin {k}");
+            ranks.push(score.iter().filter(|&&s| s > score[k]).count());
+        }
+        println!(
+            "ranks of the true bins among {}: {ranks:?}",
+            codebook.bins()
+        );
+        // Of 120 bins ≈ 50° apart, the true one is among the best few.
+        assert!(ranks.iter().all(|&r| r < 12), "{ranks:?}");
+    }
+
+    #[test]
+    fn an_embedding_that_gives_nan_is_refused_when_its_codebook_is_built() {
+        let mut weights = crate::learn::shipped_embedding(Mode::Rgbd)
+            .unwrap()
+            .weights()
+            .clone();
+        let bias = weights
+            .tensors
+            .iter_mut()
+            .find(|t| t.name == "code.bias")
+            .unwrap();
+        bias.values[0] = f32::NAN;
+        let embedding = Arc::new(Embedding::new(weights).unwrap());
+        let mesh = banana_frame(Pose::IDENTITY).1;
+        let params = RbpfParams {
+            viewpoints: 4,
+            in_plane: 2,
+            ..RbpfParams::default()
+        };
+        let err = RbpfTracker::new("rbpf", "banana", &mesh, params, 0)
+            .with_embedding(&mesh, embedding)
+            .unwrap_err()
+            .to_string();
+        assert!(
+            err.contains("embedding") && err.contains("not finite"),
+            "{err}"
+        );
     }
 
     #[test]

@@ -99,7 +99,6 @@ impl CropInputs {
         let (center, radius) = self.crops.sphere();
         let radius = radius.max(1e-3);
         let pixels = (self.side() * self.side()) as usize;
-        let plane = pixels;
         let image = INPUT_CHANNELS * pixels;
         // The reference depth of each hypothesis: its sphere centre's.
         let z_ref: Vec<f32> = hypotheses
@@ -117,28 +116,8 @@ impl CropInputs {
                 let z = z_ref[i];
                 let mut out = vec![0.0f32; 2 * image];
                 let (obs, ren) = out.split_at_mut(image);
-                for (k, &r) in r.depth_m.iter().enumerate() {
-                    let on = r > 0.0;
-                    let m = if on { 0.5 } else { -0.5 };
-                    ren[k] = m;
-                    ren[plane + k] = m;
-                    ren[2 * plane + k] = m;
-                    ren[3 * plane + k] = if on {
-                        relative_depth(r, z, radius)
-                    } else {
-                        1.0
-                    };
-                    let p = self.crops.pixel_centre(b, k);
-                    if let Some((x, y)) = camera.pixel_of(p) {
-                        let at = 3 * (y as usize * rgb.width as usize + x as usize);
-                        for c in 0..3 {
-                            obs[c * plane + k] = f32::from(rgb.rgb[at + c]) / 255.0 - 0.5;
-                        }
-                        if let Some(d) = depth.and_then(|d| d.at(x, y)) {
-                            obs[3 * plane + k] = relative_depth(d, z, radius);
-                        }
-                    }
-                }
+                fill_rendered(ren, r.depth_m, z, radius);
+                self.fill_observed(obs, b, &camera, rgb, depth, z, radius);
                 Some(out)
             },
         )?;
@@ -157,6 +136,122 @@ impl CropInputs {
             rendered,
             has_crop,
         })
+    }
+
+    /// One image's observed channels (`INPUT_CHANNELS` planes) of crop `b`, depth
+    /// relative to the centre depth `z` and the sphere's `radius`.
+    #[allow(clippy::too_many_arguments)]
+    fn fill_observed(
+        &self,
+        obs: &mut [f32],
+        b: &BoxPx,
+        camera: &crate::geometry::PinholeCamera,
+        rgb: &crate::dataset::RgbImage,
+        depth: Option<&crate::dataset::DepthImage>,
+        z: f32,
+        radius: f32,
+    ) {
+        let plane = (self.side() * self.side()) as usize;
+        for k in 0..plane {
+            let p = self.crops.pixel_centre(b, k);
+            if let Some((x, y)) = camera.pixel_of(p) {
+                let at = 3 * (y as usize * rgb.width as usize + x as usize);
+                for c in 0..3 {
+                    obs[c * plane + k] = f32::from(rgb.rgb[at + c]) / 255.0 - 0.5;
+                }
+                if let Some(d) = depth.and_then(|d| d.at(x, y)) {
+                    obs[3 * plane + k] = relative_depth(d, z, radius);
+                }
+            }
+        }
+    }
+
+    /// The rendered images of the object at each of `rotations`, its bounding sphere's
+    /// centre on the optical axis of a camera whose image is the crop: the views of a
+    /// rotation grid, as a codebook holds them (`[n, INPUT_CHANNELS, side, side]`,
+    /// flattened). Off the axis, a hypothesis' crop shows about the same image when its
+    /// rotation is turned by the viewing ray's angle.
+    pub(crate) fn templates(&self, rotations: &[glam::Quat]) -> Result<Vec<f32>, EvidenceError> {
+        let side = self.side();
+        let (center, radius) = self.crops.sphere();
+        let radius = radius.max(1e-3);
+        // Any distance gives the same relative depths up to perspective: one at which
+        // the crop is the whole image.
+        let distance = 0.7f32.max(3.0 * radius);
+        let half = 0.5 * side as f32;
+        let focal = half * distance / (CROP_MARGIN as f32 * radius);
+        let camera = crate::geometry::PinholeCamera {
+            fx: focal,
+            fy: focal,
+            cx: half - 0.5,
+            cy: half - 0.5,
+            width: side,
+            height: side,
+        };
+        let poses: Vec<Pose> = rotations
+            .iter()
+            .map(|q| Pose::new(*q, glam::Vec3::new(0.0, 0.0, distance) - *q * center))
+            .collect();
+        let image = INPUT_CHANNELS * (side * side) as usize;
+        let mut out = vec![Vec::new(); poses.len()];
+        self.crops
+            .map_each(&camera, &poses, &mut out, 0, |_, _, _, r| {
+                let mut ren = vec![0.0f32; image];
+                fill_rendered(&mut ren, r.depth_m, distance, radius);
+                ren
+            })?;
+        Ok(out.concat())
+    }
+
+    /// The observed images of crops around the bounding sphere centred at each of
+    /// `centres_m` (camera frame), depth relative to each centre's; and whether each
+    /// has a crop (an image of zeros where not).
+    pub(crate) fn observed_around(
+        &self,
+        frame: &Frame,
+        centres_m: &[glam::Vec3],
+    ) -> Result<(Vec<f32>, Vec<bool>), EvidenceError> {
+        use rayon::prelude::*;
+        let rgb = checked_rgb(frame, "the learned evidence")?;
+        let depth = match self.mode {
+            Mode::Rgb => None,
+            Mode::Rgbd => Some(checked_depth(frame, "the RGB-D learned evidence")?),
+        };
+        let camera = frame.camera;
+        let (_, radius) = self.crops.sphere();
+        let radius = radius.max(1e-3);
+        let image = INPUT_CHANNELS * (self.side() * self.side()) as usize;
+        let mut observed = vec![0.0f32; centres_m.len() * image];
+        let has_crop: Vec<bool> = observed
+            .par_chunks_mut(image.max(1))
+            .zip(centres_m.par_iter())
+            .map(|(obs, &c)| match self.crops.sphere_box(&camera, c) {
+                Some(b) => {
+                    self.fill_observed(obs, &b, &camera, rgb, depth, c.z, radius);
+                    true
+                }
+                None => false,
+            })
+            .collect();
+        Ok((observed, has_crop))
+    }
+}
+
+/// One image's rendered channels (`INPUT_CHANNELS` planes) from a crop's rendered depths
+/// (`> 0` on the object), relative to the centre depth `z` and the sphere's `radius`.
+fn fill_rendered(ren: &mut [f32], depth_m: &[f32], z: f32, radius: f32) {
+    let plane = depth_m.len();
+    for (k, &r) in depth_m.iter().enumerate() {
+        let on = r > 0.0;
+        let m = if on { 0.5 } else { -0.5 };
+        ren[k] = m;
+        ren[plane + k] = m;
+        ren[2 * plane + k] = m;
+        ren[3 * plane + k] = if on {
+            relative_depth(r, z, radius)
+        } else {
+            1.0
+        };
     }
 }
 

@@ -848,6 +848,8 @@ impl RunSpec {
             return Err(invalid("--crop-px must be in [8, 512]"));
         }
         let (evidence, depth_evidence) = evidence_model(&mesh, evidence_colours, self.crop_px);
+        // The autoencoder of `--evidence embedding`, which the PoseRBPF baselines use too.
+        let mut rbpf_embedding: Option<Arc<crate::learn::Embedding>> = None;
         let (evidence, learned) = match &evidence_kind {
             EvidenceChoice::Learned(file) => {
                 let learned = learned_evidence(
@@ -868,7 +870,9 @@ impl RunSpec {
                     None => crate::learn::shipped_embedding(self.mode),
                 }
                 .map_err(|e| invalid(e.to_string()))?;
-                let learned = Arc::new(learned.with_embedding(&mesh, Arc::new(embedding)));
+                let embedding = Arc::new(embedding);
+                rbpf_embedding = Some(embedding.clone());
+                let learned = Arc::new(learned.with_embedding(&mesh, embedding));
                 (learned.clone() as Arc<dyn EvidenceModel>, Some(learned))
             }
             _ => (evidence, None),
@@ -927,7 +931,16 @@ impl RunSpec {
                         ..params.clone()
                     };
                     let mut tracker = RbpfTracker::new(name, &object, &mesh, params, self.seed);
-                    if self.mode == Mode::Rgb
+                    if let Some(embedding) = &rbpf_embedding {
+                        // PoseRBPF's own likelihood: the embedding's codebook.
+                        tracker =
+                            tracker
+                                .with_embedding(&mesh, embedding.clone())
+                                .map_err(|e| SpecError::Tracker {
+                                    tracker: name.clone(),
+                                    message: e.to_string(),
+                                })?;
+                    } else if self.mode == Mode::Rgb
                         && let Some(colours) = &colours
                     {
                         tracker = tracker.with_colours(colours.clone());
