@@ -484,7 +484,11 @@ fn chpf_runs_on_the_embedding_evidence_from_the_command_line() {
     };
     let embedding = run("embedding");
     let learned = run("learned");
+    let codebook = run("embedding-codebook");
     assert_eq!(embedding.len(), 4);
+    // Read from the codebook, the same doubt and another likelihood again.
+    assert_eq!(codebook[0].1, learned[0].1);
+    assert_ne!(codebook[0].0, embedding[0].0);
     // The same seed and doubt model, another likelihood: the first frame's particles are
     // the same draws, so the doubt agrees and the likelihood does not.
     assert_eq!(embedding[0].1, learned[0].1);
@@ -558,4 +562,30 @@ fn the_poserbpf_baselines_score_with_the_embeddings_codebook() {
     assert_eq!(rgb.len(), 60);
     assert_ne!(rgb, colours);
     assert!(rgb.iter().all(|e| e.0.is_finite()));
+}
+
+#[test]
+fn every_evidence_name_parses_back_to_itself() {
+    use beliefscope::run::EvidenceChoice;
+    for name in [
+        "depth",
+        "rgb",
+        "learned",
+        "learned:a.bsw",
+        "embedding",
+        "embedding:b.bsw",
+        "embedding-codebook",
+        "embedding-codebook:c.bsw",
+    ] {
+        let choice = EvidenceChoice::parse(name).unwrap();
+        assert_eq!(choice.name(), name);
+        assert_eq!(choice.is_learned(), !matches!(name, "depth" | "rgb"));
+    }
+    let err = EvidenceChoice::parse("embedding-codebok")
+        .unwrap_err()
+        .to_string();
+    assert!(
+        err.contains("embedding-codebok") && err.contains("embedding-codebook:FILE"),
+        "{err}"
+    );
 }

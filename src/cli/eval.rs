@@ -53,8 +53,9 @@ pub(crate) struct SweepFlags {
     /// `dataset`, `sim` or `ideal` (see `run --detector`).
     #[arg(long, default_value = "dataset")]
     detector: String,
-    /// `depth`, `rgb`, `learned`, `learned:FILE`, `embedding` or `embedding:FILE` (see
-    /// `run --evidence`; default: each mode's).
+    /// `depth`, `rgb`, `learned`, `learned:FILE`, `embedding`, `embedding:FILE`,
+    /// `embedding-codebook` or `embedding-codebook:FILE` (see `run --evidence`; default:
+    /// each mode's).
     #[arg(long)]
     evidence: Option<String>,
     /// The side of the image evidence's crops, pixels (default 64).

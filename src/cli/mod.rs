@@ -122,8 +122,10 @@ pub(crate) struct SpecArgs {
     detector: String,
     /// The evidence model: `depth`, `rgb`, `learned` (the shipped doubt classifier of the
     /// mode, on the mode's model's likelihood), `learned:FILE`, `embedding` (the same
-    /// doubt with the shipped autoencoder's embedding likelihood) or `embedding:FILE`
-    /// (default: the mode's).
+    /// doubt with the shipped autoencoder's embedding likelihood), `embedding:FILE`,
+    /// `embedding-codebook[:FILE]` (that likelihood read from a codebook of the views of
+    /// an 80 × 12 rotation grid, as PoseRBPF reads it; the PoseRBPF baselines read the
+    /// codebook under either) (default: the mode's).
     #[arg(long)]
     evidence: Option<String>,
     /// The side of the crops the image evidence renders and compares, pixels (default

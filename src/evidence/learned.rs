@@ -38,6 +38,7 @@ use std::sync::Arc;
 use super::{Evidence, EvidenceError, EvidenceModel};
 use crate::dataset::Frame;
 use crate::geometry::Pose;
+use crate::learn::codebook::ViewCodebook;
 use crate::learn::input::CropInputs;
 use crate::learn::{DoubtClassifier, Embedding};
 use crate::mesh::TriangleMesh;
@@ -54,10 +55,12 @@ pub struct LearnedEvidence {
 }
 
 /// The embedding likelihood's model, and its own crops where its side is not the
-/// classifier's.
+/// classifier's; with a codebook, the codes of the grid's views that a hypothesis' bin
+/// reads instead of its own rendering's.
 struct EmbeddingLikelihood {
     model: Arc<Embedding>,
     inputs: Option<CropInputs>,
+    codebook: Option<ViewCodebook>,
 }
 
 impl std::fmt::Debug for LearnedEvidence {
@@ -101,8 +104,28 @@ impl LearnedEvidence {
         self.embedding = Some(EmbeddingLikelihood {
             model: embedding,
             inputs,
+            codebook: None,
         });
         self
+    }
+
+    /// The same model with `L` from `embedding` read from its codebook over `rotations`,
+    /// as PoseRBPF reads it: the cosine of the observed crop's code with the code of the
+    /// view of the hypothesis' bin (the grid rotation nearest to its rotation relative to
+    /// the viewing ray), instead of its own rendering's. An error saying what failed if
+    /// the views cannot be rendered or encoded.
+    pub fn with_embedding_codebook(
+        self,
+        mesh: &TriangleMesh,
+        embedding: Arc<Embedding>,
+        rotations: Vec<glam::Quat>,
+    ) -> Result<Self, String> {
+        let codebook = ViewCodebook::build(mesh, rotations, embedding.clone())?;
+        let mut model = self.with_embedding(mesh, embedding);
+        if let Some(e) = model.embedding.as_mut() {
+            e.codebook = Some(codebook);
+        }
+        Ok(model)
     }
 
     /// The embedding of the embedding likelihood, if `L` is it.
@@ -195,8 +218,12 @@ impl DoubtExplanation {
 
 impl EvidenceModel for LearnedEvidence {
     fn name(&self) -> &str {
-        if self.embedding.is_some() {
-            "embedding"
+        if let Some(e) = &self.embedding {
+            if e.codebook.is_some() {
+                "embedding-codebook"
+            } else {
+                "embedding"
+            }
         } else {
             "learned"
         }
@@ -227,14 +254,34 @@ impl EvidenceModel for LearnedEvidence {
                 }
                 None => &batch,
             };
-            let cos =
-                embedding
+            let failed = |what: String| EvidenceError::MissingInput {
+                frame: frame.index,
+                what,
+            };
+            let cos = match &embedding.codebook {
+                None => embedding
                     .model
                     .similarity(crops)
-                    .map_err(|e| EvidenceError::MissingInput {
-                        frame: frame.index,
-                        what: format!("the embedding failed: {e}"),
-                    })?;
+                    .map_err(|e| failed(format!("the embedding failed: {e}")))?,
+                Some(codebook) => {
+                    let codes = codebook
+                        .unit_codes(&crops.observed, hypotheses.len())
+                        .map_err(failed)?;
+                    let len = codes.len() / hypotheses.len().max(1);
+                    let inputs = embedding.inputs.as_ref().unwrap_or(&self.inputs);
+                    hypotheses
+                        .iter()
+                        .enumerate()
+                        .map(|(i, h)| {
+                            if !crops.has_crop[i] {
+                                return -1.0;
+                            }
+                            let k = codebook.bin_of(h.rotation, inputs.centre_of(h));
+                            codebook.cosine_with(&codes[i * len..(i + 1) * len], k)
+                        })
+                        .collect()
+                }
+            };
             for (e, &c) in out.iter_mut().zip(&cos) {
                 // A NaN passes on, for the filter to refuse.
                 e.likelihood = embedding.model.likelihood(c);
@@ -260,5 +307,72 @@ impl EvidenceModel for LearnedEvidence {
             inputs.render_only(frame, hypotheses)?;
         }
         Ok(true)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    #![allow(clippy::unwrap_used, clippy::expect_used)]
+
+    use super::*;
+    use crate::dataset::Sequence;
+    use crate::dataset::synth::{SynthScenario, SynthSequence};
+    use crate::evidence::{DepthEvidence, DepthEvidenceParams};
+    use glam::{Quat, Vec3};
+
+    #[test]
+    fn the_codebook_likelihood_reads_the_code_of_the_nearest_views_bin() {
+        let sequence = SynthSequence::new(SynthScenario::named("bench-00").unwrap()).unwrap();
+        let frame = sequence.frame(3).unwrap();
+        let mesh = sequence.mesh("box").unwrap().clone();
+        let truth = *frame.ground_truth("box").unwrap();
+        let hypotheses: Vec<Pose> = (0..24)
+            .map(|i| {
+                let a = i as f32 * 0.61;
+                Pose::new(
+                    (Quat::from_rotation_x(0.2 * (i % 5) as f32) * truth.rotation).normalize(),
+                    truth.translation + Vec3::new(a.sin(), a.cos(), 0.5) * 0.004 * (i % 7) as f32,
+                )
+            })
+            .collect();
+        let embedding = Arc::new(crate::learn::shipped_embedding(Mode::Rgbd).unwrap());
+        let classifier = Arc::new(crate::learn::shipped_doubt_classifier(Mode::Rgbd).unwrap());
+        let base: Arc<dyn EvidenceModel> =
+            Arc::new(DepthEvidence::new(&mesh, DepthEvidenceParams::default()));
+        let grid = crate::geometry::rotation_grid(20, 6);
+        let model = LearnedEvidence::new(base, 1.0, &mesh, classifier, Mode::Rgbd)
+            .with_embedding_codebook(&mesh, embedding.clone(), grid.clone())
+            .unwrap();
+        assert_eq!(model.name(), "embedding-codebook");
+        let mut out = vec![Evidence::new(0.0, 0.0, 0.0); hypotheses.len()];
+        model.score(&frame, &hypotheses, &mut out).unwrap();
+        // Independently: the bin whose rotation, turned onto the ray to the hypothesis'
+        // centre, is nearest to the hypothesis' by angle; that bin's view rendered and
+        // encoded alone; the cosine in f64.
+        let inputs = CropInputs::new(&mesh, embedding.architecture().side_px, Mode::Rgbd);
+        let batch = inputs.build(&frame, &hypotheses).unwrap();
+        let image = batch.observed.len() / hypotheses.len();
+        for (i, h) in hypotheses.iter().enumerate() {
+            let ray = inputs.centre_of(h).normalize_or_zero();
+            let turn = Quat::from_rotation_arc(Vec3::Z, ray);
+            let k = (0..grid.len())
+                .min_by(|&a, &b| {
+                    let d = |k: usize| (turn * grid[k]).angle_between(h.rotation);
+                    d(a).total_cmp(&d(b))
+                })
+                .unwrap();
+            let view = embedding
+                .codes(&inputs.templates(&[grid[k]]).unwrap())
+                .unwrap();
+            let observed = embedding
+                .codes(&batch.observed[i * image..(i + 1) * image])
+                .unwrap();
+            let want = embedding.likelihood(crate::learn::cosine(&observed, &view));
+            assert!(
+                (out[i].likelihood - want).abs() < 1e-4,
+                "hypothesis {i}: L {} against {want} (bin {k})",
+                out[i].likelihood
+            );
+        }
     }
 }

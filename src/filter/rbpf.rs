@@ -64,9 +64,9 @@ use super::weights::effective_sample_size;
 use super::{FilterRng, Origin, Particle};
 use crate::dataset::{DepthImage, Frame, RgbImage};
 use crate::evidence::{ColourModel, Evidence};
-use crate::geometry::{PinholeCamera, Pose, gaussian_rotation, standard_normal};
+use crate::geometry::{PinholeCamera, Pose, gaussian_rotation, rotation_grid, standard_normal};
 use crate::learn::Embedding;
-use crate::learn::input::CropInputs;
+use crate::learn::codebook::ViewCodebook;
 use crate::mesh::{TriangleMesh, simplify_to_budget};
 use crate::render::{CpuRenderer, CropCameras, DepthCrops, Renderer};
 use crate::session::Mode;
@@ -238,21 +238,7 @@ impl Codebook {
             width: side,
             height: side,
         };
-        let m = params.viewpoints.max(1);
-        let golden = std::f32::consts::PI * (3.0 - 5f32.sqrt());
-        let mut rotations = Vec::new();
-        for j in 0..m {
-            let z = 1.0 - 2.0 * (j as f32 + 0.5) / m as f32;
-            let r = (1.0 - z * z).max(0.0).sqrt();
-            let phi = golden * j as f32;
-            // The direction from the object towards the camera, in the object frame.
-            let towards_camera = Vec3::new(r * phi.cos(), r * phi.sin(), z);
-            let view = Quat::from_rotation_arc(towards_camera, Vec3::NEG_Z);
-            for p in 0..params.in_plane.max(1) {
-                let angle = std::f32::consts::TAU * p as f32 / params.in_plane.max(1) as f32;
-                rotations.push(Quat::from_rotation_z(angle) * view);
-            }
-        }
+        let rotations = rotation_grid(params.viewpoints, params.in_plane);
         let poses: Vec<Pose> = rotations
             .iter()
             .map(|q| {
@@ -442,115 +428,6 @@ impl Codebook {
     }
 }
 
-/// The codebook as PoseRBPF has it: the autoencoder's code of every bin's template
-/// ([`CropInputs::templates`]), each of unit length, and a particle's score of a bin the
-/// cosine similarity of its observed crop's code with the bin's.
-struct CodeTable {
-    model: Arc<Embedding>,
-    inputs: CropInputs,
-    /// `bins × len` values, each code of unit length (zeros where a code is zero).
-    codes: Vec<f32>,
-    len: usize,
-}
-
-/// Per bin: a particle's score and the share of the bin's template it sees.
-type BinScores = (Vec<f32>, Vec<f32>);
-
-/// `v` scaled to unit length, unchanged where it is zero; the length summed in `f64`, in
-/// order.
-fn unit(v: &mut [f32]) {
-    let norm = v
-        .iter()
-        .map(|&x| f64::from(x) * f64::from(x))
-        .sum::<f64>()
-        .sqrt();
-    if norm > 0.0 {
-        v.iter_mut()
-            .for_each(|x| *x = (f64::from(*x) / norm) as f32);
-    }
-}
-
-impl CodeTable {
-    fn build(
-        mesh: &TriangleMesh,
-        rotations: &[Quat],
-        model: Arc<Embedding>,
-    ) -> Result<Self, String> {
-        let architecture = model.architecture();
-        let inputs = CropInputs::new(mesh, architecture.side_px, model.weights().mode);
-        let templates = inputs
-            .templates(rotations)
-            .map_err(|e| format!("rendering the codebook's templates failed: {e}"))?;
-        let mut codes = model
-            .codes(&templates)
-            .map_err(|e| format!("encoding the codebook's templates failed: {e}"))?;
-        let len = architecture.code_len.max(1);
-        if codes.len() != rotations.len() * len || codes.iter().any(|c| !c.is_finite()) {
-            return Err(format!(
-                "the embedding gave {} code values for {} templates of {len}, or a value that is not finite",
-                codes.len(),
-                rotations.len()
-            ));
-        }
-        codes.chunks_mut(len).for_each(unit);
-        Ok(Self {
-            model,
-            inputs,
-            codes,
-            len,
-        })
-    }
-
-    /// Per particle centred at each of `translations_m`: the cosine similarity of its
-    /// observed crop's code with every bin's, and the visible share (1 with a crop; 0, and
-    /// every score 0, without one).
-    fn scores(
-        &self,
-        frame: &Frame,
-        translations_m: &[Vec3],
-    ) -> Result<Vec<BinScores>, String> {
-        let (observed, has_crop) = self
-            .inputs
-            .observed_around(frame, translations_m)
-            .map_err(|e| e.to_string())?;
-        let mut codes = self
-            .model
-            .codes(&observed)
-            .map_err(|e| format!("the embedding failed: {e}"))?;
-        let len = self.len;
-        if codes.len() != translations_m.len() * len {
-            return Err(format!(
-                "the embedding gave {} code values for {} crops of {len}",
-                codes.len(),
-                translations_m.len()
-            ));
-        }
-        if let Some(i) = codes.iter().position(|c| !c.is_finite()) {
-            return Err(format!(
-                "the embedding's code of particle {}'s crop is not finite (NaN or infinite)",
-                i / len
-            ));
-        }
-        let bins = self.codes.len() / len;
-        Ok(codes
-            .par_chunks_mut(len)
-            .zip(has_crop.par_iter())
-            .map(|(code, &seen)| {
-                if !seen {
-                    return (vec![0.0; bins], vec![0.0; bins]);
-                }
-                unit(code);
-                let score = self
-                    .codes
-                    .chunks(len)
-                    .map(|t| t.iter().zip(code.iter()).map(|(a, b)| a * b).sum::<f32>())
-                    .collect();
-                (score, vec![1.0; bins])
-            })
-            .collect())
-    }
-}
-
 /// The detection-box candidate distribution with rotations from the codebook instead of
 /// uniform: translations as [`BoxCandidate`] draws them, rotation bins drawn in
 /// proportion to how well their templates match the observed depth at the box centre
@@ -705,7 +582,7 @@ pub struct RbpfTracker {
     /// The object's colours, for RGB-only frames.
     colours: Option<ColourModel>,
     /// The embedding's codebook, which replaces the templates' depth and colour scores.
-    code_table: Option<Arc<CodeTable>>,
+    code_table: Option<Arc<ViewCodebook>>,
 }
 
 impl std::fmt::Debug for RbpfTracker {
@@ -793,13 +670,12 @@ impl RbpfTracker {
         mesh: &TriangleMesh,
         embedding: Arc<Embedding>,
     ) -> Result<Self, RbpfError> {
-        let table =
-            CodeTable::build(mesh, &self.codebook.rotations, embedding).map_err(|message| {
-                RbpfError::Embedding {
-                    frame: None,
-                    message,
-                }
-            })?;
+        let table = ViewCodebook::build(mesh, self.codebook.rotations.clone(), embedding).map_err(
+            |message| RbpfError::Embedding {
+                frame: None,
+                message,
+            },
+        )?;
         self.code_table = Some(Arc::new(table));
         Ok(self)
     }
@@ -878,7 +754,7 @@ impl RbpfTracker {
         let start = Instant::now();
         let observation = match (&frame.depth, &frame.rgb, self.colours.clone()) {
             _ if self.code_table.is_some() => Observation::Codes(
-                match self.code_table.as_ref().map(|t| t.model.weights().mode) {
+                match self.code_table.as_ref().map(|t| t.model().weights().mode) {
                     Some(Mode::Rgbd) => frame.depth.as_ref(),
                     _ => None,
                 },
@@ -966,12 +842,20 @@ impl RbpfTracker {
             (Observation::Codes(_), Some(table)) => {
                 let translations: Vec<Vec3> =
                     self.particles.iter().map(|p| p.translation_m).collect();
+                let bins = table.bins();
                 table
-                    .scores(frame, &translations)
+                    .cosines_around(frame, &translations)
                     .map_err(|message| RbpfError::Embedding {
                         frame: Some(frame.index),
                         message,
                     })?
+                    .into_iter()
+                    .map(|cos| match cos {
+                        // The embedding sees no occlusion: the whole view is seen.
+                        Some(cos) => (cos, vec![1.0; bins]),
+                        None => (vec![0.0; bins], vec![0.0; bins]),
+                    })
+                    .collect()
             }
             _ => self
                 .particles
@@ -1199,9 +1083,10 @@ mod tests {
         };
         let mesh = banana_frame(Pose::IDENTITY).1;
         let codebook = Codebook::build(&mesh, &params);
-        let table = CodeTable::build(&mesh, &codebook.rotations, embedding.clone()).unwrap();
+        let table =
+            ViewCodebook::build(&mesh, codebook.rotations.clone(), embedding.clone()).unwrap();
         let side = embedding.architecture().side_px;
-        let inputs = CropInputs::new(&mesh, side, Mode::Rgbd);
+        let inputs = crate::learn::input::CropInputs::new(&mesh, side, Mode::Rgbd);
         let (center, _) = mesh.bounding_sphere();
         let mut ranks = Vec::new();
         for (k, t) in [
@@ -1213,8 +1098,14 @@ mod tests {
             let truth = codebook.rotation_at(k, t);
             let pose = Pose::new(truth, t - truth * center);
             let frame = banana_frame(pose).0;
-            let (score, visible) = table.scores(&frame, &[t]).unwrap().remove(0);
-            assert_eq!(visible, vec![1.0; codebook.bins()]);
+            let score = table
+                .cosines_around(&frame, &[t])
+                .unwrap()
+                .remove(0)
+                .unwrap();
+            assert_eq!(score.len(), codebook.bins());
+            // The view's bin is the bin of the object seen along the ray.
+            assert_eq!(table.bin_of(truth, t), k);
             // The same crop as the learned evidence cuts for the hypothesis at the truth.
             let batch = inputs.build(&frame, &[pose]).unwrap();
             let observed = embedding.codes(&batch.observed).unwrap();

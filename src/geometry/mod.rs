@@ -18,4 +18,4 @@ pub use camera::{BoxPx, PinholeCamera};
 pub(crate) use linalg::symmetric_eigen;
 pub use normal::{NormalSampler, standard_normal, standard_normal_pair, standard_normal6};
 pub use pose::{Pose, average_poses, heaviest_cluster_mean};
-pub use so3::{gaussian_rotation, so3_exp, so3_log, uniform_rotation};
+pub use so3::{gaussian_rotation, rotation_grid, so3_exp, so3_log, uniform_rotation};

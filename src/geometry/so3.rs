@@ -60,6 +60,30 @@ pub fn gaussian_rotation<R: Rng + ?Sized>(sigma_rad: f32, rng: &mut R) -> Quat {
     so3_exp(Vec3::new(a, b, c) * sigma_rad)
 }
 
+/// A grid of `viewpoints × in_plane` rotations, as PoseRBPF's codebook has them: viewing
+/// directions on a Fibonacci sphere, each with `in_plane` turns about the optical axis.
+/// Each rotation takes the object frame to a camera frame looking along `+z` at it; they
+/// are listed viewpoint by viewpoint.
+pub fn rotation_grid(viewpoints: usize, in_plane: usize) -> Vec<Quat> {
+    let m = viewpoints.max(1);
+    let turns = in_plane.max(1);
+    let golden = std::f32::consts::PI * (3.0 - 5f32.sqrt());
+    let mut rotations = Vec::with_capacity(m * turns);
+    for j in 0..m {
+        let z = 1.0 - 2.0 * (j as f32 + 0.5) / m as f32;
+        let r = (1.0 - z * z).max(0.0).sqrt();
+        let phi = golden * j as f32;
+        // The direction from the object towards the camera, in the object frame.
+        let towards_camera = Vec3::new(r * phi.cos(), r * phi.sin(), z);
+        let view = Quat::from_rotation_arc(towards_camera, Vec3::NEG_Z);
+        for p in 0..turns {
+            let angle = std::f32::consts::TAU * p as f32 / turns as f32;
+            rotations.push(Quat::from_rotation_z(angle) * view);
+        }
+    }
+    rotations
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

@@ -79,6 +79,11 @@ impl CropInputs {
         self.crops.side()
     }
 
+    /// The centre of a hypothesis' bounding sphere, camera frame.
+    pub(crate) fn centre_of(&self, hypothesis: &Pose) -> glam::Vec3 {
+        hypothesis.transform_point(self.crops.sphere().0)
+    }
+
     /// The crop box of a hypothesis in `frame`.
     pub(crate) fn crop_box(&self, frame: &Frame, hypothesis: &Pose) -> Option<BoxPx> {
         self.crops.crop_box(&frame.camera, hypothesis)

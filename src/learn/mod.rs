@@ -12,11 +12,13 @@
 //! - [`DoubtClassifier`]: batched inference on the CPU backend;
 //! - [`EmbedNet`] and [`Embedding`]: the augmented autoencoder whose codes give the
 //!   embedding likelihood (PoseRBPF's), its training on the same scenes, and inference;
+//! - [`mod@codebook`]: the codes of a rotation grid's views, PoseRBPF's codebook;
 //! - [`mod@unary`]: the articulated trackers' learned three-head unary (§5.3), its
 //!   training on `builtin:lumber-train` and inference ([`LearnedUnary`]).
 //!
 //! Networks run on burn's pure-Rust CPU backend (`flex`).
 
+pub(crate) mod codebook;
 pub mod data;
 mod embed;
 pub mod input;

@@ -117,7 +117,8 @@ impl DetectorSource {
 /// line: `depth`, `rgb`, `learned` (the shipped classifier of the run's mode),
 /// `learned:FILE` (a weights file made by `beliefscope train`), `embedding` or
 /// `embedding:FILE` (the same doubt with the embedding likelihood: the shipped
-/// autoencoder of the mode, or this one).
+/// autoencoder of the mode, or this one), `embedding-codebook` or
+/// `embedding-codebook:FILE` (that likelihood read from a codebook of the grid's views).
 #[derive(Debug, Clone, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(try_from = "String", into = "String")]
 pub enum EvidenceChoice {
@@ -133,6 +134,10 @@ pub enum EvidenceChoice {
     /// (PoseRBPF's kind: [`crate::evidence::LearnedEvidence::with_embedding`]): the
     /// shipped autoencoder of the mode, or this one.
     Embedding(Option<PathBuf>),
+    /// As [`Self::Embedding`], the embedding read from its codebook over the PoseRBPF
+    /// baselines' default rotation grid (80 × 12 bins), as PoseRBPF reads it
+    /// ([`crate::evidence::LearnedEvidence::with_embedding_codebook`]).
+    EmbeddingCodebook(Option<PathBuf>),
 }
 
 impl TryFrom<String> for EvidenceChoice {
@@ -149,8 +154,8 @@ impl From<EvidenceChoice> for String {
 }
 
 impl EvidenceChoice {
-    /// Parses `depth`, `rgb`, `learned`, `learned:FILE`, `embedding` or
-    /// `embedding:FILE`.
+    /// Parses `depth`, `rgb`, `learned`, `learned:FILE`, `embedding`, `embedding:FILE`,
+    /// `embedding-codebook` or `embedding-codebook:FILE`.
     pub fn parse(s: &str) -> Result<Self, SpecError> {
         let file = |prefix: &str| {
             s.strip_prefix(prefix)
@@ -162,14 +167,17 @@ impl EvidenceChoice {
             "rgb" => Ok(Self::Rgb),
             "learned" => Ok(Self::Learned(None)),
             "embedding" => Ok(Self::Embedding(None)),
+            "embedding-codebook" => Ok(Self::EmbeddingCodebook(None)),
             other => {
                 if let Some(f) = file("learned:") {
                     Ok(Self::Learned(Some(f)))
                 } else if let Some(f) = file("embedding:") {
                     Ok(Self::Embedding(Some(f)))
+                } else if let Some(f) = file("embedding-codebook:") {
+                    Ok(Self::EmbeddingCodebook(Some(f)))
                 } else {
                     Err(invalid(format!(
-                        "--evidence `{other}`: expected depth, rgb, learned, learned:FILE, embedding or embedding:FILE"
+                        "--evidence `{other}`: expected depth, rgb, learned, learned:FILE, embedding, embedding:FILE, embedding-codebook or embedding-codebook:FILE"
                     )))
                 }
             }
@@ -193,12 +201,19 @@ impl EvidenceChoice {
             Self::Learned(Some(file)) => format!("learned:{}", file.display()),
             Self::Embedding(None) => "embedding".into(),
             Self::Embedding(Some(file)) => format!("embedding:{}", file.display()),
+            Self::EmbeddingCodebook(None) => "embedding-codebook".into(),
+            Self::EmbeddingCodebook(Some(file)) => {
+                format!("embedding-codebook:{}", file.display())
+            }
         }
     }
 
     /// True for the learned evidence (with either likelihood).
     pub fn is_learned(&self) -> bool {
-        matches!(self, Self::Learned(_) | Self::Embedding(_))
+        matches!(
+            self,
+            Self::Learned(_) | Self::Embedding(_) | Self::EmbeddingCodebook(_)
+        )
     }
 }
 
@@ -862,7 +877,7 @@ impl RunSpec {
                 let learned = Arc::new(learned);
                 (learned.clone() as Arc<dyn EvidenceModel>, Some(learned))
             }
-            EvidenceChoice::Embedding(file) => {
+            EvidenceChoice::Embedding(file) | EvidenceChoice::EmbeddingCodebook(file) => {
                 let learned =
                     learned_evidence(evidence, evidence_colours.is_some(), &mesh, None, self.mode)?;
                 let embedding = match file {
@@ -872,7 +887,16 @@ impl RunSpec {
                 .map_err(|e| invalid(e.to_string()))?;
                 let embedding = Arc::new(embedding);
                 rbpf_embedding = Some(embedding.clone());
-                let learned = Arc::new(learned.with_embedding(&mesh, embedding));
+                let learned = if matches!(evidence_kind, EvidenceChoice::EmbeddingCodebook(_)) {
+                    let grid = RbpfParams::default();
+                    let rotations = crate::geometry::rotation_grid(grid.viewpoints, grid.in_plane);
+                    learned
+                        .with_embedding_codebook(&mesh, embedding, rotations)
+                        .map_err(|e| invalid(format!("the embedding's codebook: {e}")))?
+                } else {
+                    learned.with_embedding(&mesh, embedding)
+                };
+                let learned = Arc::new(learned);
                 (learned.clone() as Arc<dyn EvidenceModel>, Some(learned))
             }
             _ => (evidence, None),
