@@ -589,3 +589,21 @@ fn every_evidence_name_parses_back_to_itself() {
         "{err}"
     );
 }
+
+#[test]
+fn the_codebooks_give_the_same_runs_at_any_thread_count() {
+    // The PoseRBPF baseline on the embedding's codebook and CH-PF with L read from it.
+    for (tracker, evidence) in [("rbpf++", "embedding"), ("chpf", "embedding-codebook")] {
+        let runs: Vec<Vec<(f64, f64)>> = [1, 3]
+            .iter()
+            .map(|&threads| {
+                rayon::ThreadPoolBuilder::new()
+                    .num_threads(threads)
+                    .build()
+                    .unwrap()
+                    .install(|| rbpf_errors("builtin:bench-05", tracker, "rgbd", Some(evidence)))
+            })
+            .collect();
+        assert_eq!(runs[0], runs[1], "{tracker} with {evidence}");
+    }
+}

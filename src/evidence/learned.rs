@@ -367,11 +367,15 @@ mod tests {
             let observed = embedding
                 .codes(&batch.observed[i * image..(i + 1) * image])
                 .unwrap();
-            let want = embedding.likelihood(crate::learn::cosine(&observed, &view));
+            let want = crate::learn::cosine(&observed, &view);
+            // The cosine behind L (which is 1 − σ √(−2 ln L), since cos ≤ 1), so that
+            // hypotheses far from their view, whose L is near 0, are checked too.
+            let l = out[i].likelihood;
+            assert!(l > 0.0, "hypothesis {i}: L {l}");
+            let cos = 1.0 - embedding.sigma() * (-2.0 * l.ln()).sqrt();
             assert!(
-                (out[i].likelihood - want).abs() < 1e-4,
-                "hypothesis {i}: L {} against {want} (bin {k})",
-                out[i].likelihood
+                (cos - f64::from(want)).abs() < 1e-3,
+                "hypothesis {i}: L {l} is that of cos {cos}, its bin's view gives {want} (bin {k})"
             );
         }
     }

@@ -22,7 +22,7 @@
 //! rendered crop of the object at the bin's rotation on the optical axis), each of unit
 //! length, and the score of bin `k` for a particle the cosine similarity of its observed
 //! crop's code (the crop around its translation, sized by its distance, depth relative
-//! to it) with bin `k`'s; the likelihood then as above, `exp(−(1 − s/s_max)² / 2σ²)`,
+//! to it) with bin `k`'s (−1 off the image); the likelihood then as above, `exp(−(1 − s/s_max)² / 2σ²)`,
 //! which is PoseRBPF's normalisation of the cosine. The embedding sees no occlusion, so
 //! each particle's visible share is 1 (0 off the image), and in RGB it replaces the colour
 //! model.
@@ -853,7 +853,8 @@ impl RbpfTracker {
                     .map(|cos| match cos {
                         // The embedding sees no occlusion: the whole view is seen.
                         Some(cos) => (cos, vec![1.0; bins]),
-                        None => (vec![0.0; bins], vec![0.0; bins]),
+                        // Nothing seen: the least alike codes, as the evidence has it.
+                        None => (vec![-1.0; bins], vec![0.0; bins]),
                     })
                     .collect()
             }
@@ -1094,6 +1095,9 @@ mod tests {
             (37, Vec3::new(0.05, -0.03, 0.7)),
             (64, Vec3::new(-0.1, 0.04, 0.65)),
             (101, Vec3::new(0.0, 0.08, 0.55)),
+            // About 32° off the axis: the bin is the view turned onto the ray.
+            (77, Vec3::new(200.5 / 400.0, 150.5 / 400.0, 1.0) * 0.6),
+            (15, Vec3::new(-220.0 / 400.0, 160.0 / 400.0, 1.0) * 0.65),
         ] {
             let truth = codebook.rotation_at(k, t);
             let pose = Pose::new(truth, t - truth * center);
@@ -1118,14 +1122,18 @@ mod tests {
                 score[k]
             );
             // The bin's template is the view the hypothesis' own crop renders: the same
-            // silhouette, up to the ray's perspective.
+            // silhouette, up to the ray's perspective (off the axis the image stretches
+            // the object along the ray's direction by about 1 / cos, 1.2 at 33°, so for a
+            // thin banana a third of its pixels may differ).
+            let off_axis = t.angle_between(Vec3::Z) > 0.3;
+            let share = if off_axis { 2 } else { 10 };
             let plane = (side * side) as usize;
             let differ = (0..plane)
                 .filter(|&i| (template[i] > 0.0) != (batch.rendered[i] > 0.0))
                 .count();
             let on = (0..plane).filter(|&i| template[i] > 0.0).count();
             assert!(
-                on > plane / 20 && differ * 10 < on,
+                on > plane / 20 && differ * share < on,
                 "bin {k}: {differ} of {on} pixels differ"
             );
             // And the same depths relative to the centre, where both show the object.
@@ -1135,8 +1143,11 @@ mod tests {
                 .map(|i| (template[depth + i] - batch.rendered[depth + i]).abs())
                 .collect();
             let mean = both.iter().sum::<f32>() / both.len().max(1) as f32;
+            // (Off the axis depth is along the optical axis, not the ray, in both crops'
+            // inputs, the observed ones too.)
+            let tolerance = if off_axis { 0.15 } else { 0.05 };
             assert!(
-                mean < 0.05,
+                mean < tolerance,
                 "bin {k}: relative depths differ by {mean} on average"
             );
             let own = embedding.codes(&batch.rendered).unwrap();

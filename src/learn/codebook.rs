@@ -64,6 +64,18 @@ impl ViewCodebook {
         rotations: Vec<Quat>,
         model: Arc<Embedding>,
     ) -> Result<Self, String> {
+        if rotations.is_empty() {
+            return Err("a codebook needs at least one rotation".into());
+        }
+        if let Some((k, q)) = rotations
+            .iter()
+            .enumerate()
+            .find(|(_, q)| !(q.is_finite() && (q.length() - 1.0).abs() < 1e-3))
+        {
+            return Err(format!(
+                "rotation {k} of the codebook is not a unit quaternion ({q})"
+            ));
+        }
         let architecture = model.architecture();
         let inputs = CropInputs::new(mesh, architecture.side_px, model.weights().mode);
         let len = architecture.code_len.max(1);
@@ -78,8 +90,8 @@ impl ViewCodebook {
             len,
         };
         table.codes = table
-            .unit_codes(&templates, table.rotations.len())
-            .map_err(|e| format!("encoding the codebook's views: {e}"))?;
+            .checked_unit_codes(&templates, table.rotations.len())
+            .map_err(|e| format!("encoding the codebook's views (crop i is bin i): {e}"))?;
         Ok(table)
     }
 
@@ -93,8 +105,8 @@ impl ViewCodebook {
         &self.model
     }
 
-    /// The unit codes of `n` crops (`[n, INPUT_CHANNELS, side, side]`, flattened); an
-    /// error naming the first crop whose code is not finite.
+    /// The unit codes of `n` crops (`[n, INPUT_CHANNELS, side, side]`, flattened); a NaN
+    /// in a code passes on (to its cosines).
     pub(crate) fn unit_codes(&self, images: &[f32], n: usize) -> Result<Vec<f32>, String> {
         let len = self.len;
         let mut codes = self
@@ -107,14 +119,21 @@ impl ViewCodebook {
                 codes.len()
             ));
         }
-        if let Some(i) = codes.iter().position(|c| !c.is_finite()) {
-            return Err(format!(
-                "the embedding's code of crop {} is not finite (NaN or infinite)",
-                i / len
-            ));
-        }
         codes.par_chunks_mut(len).for_each(unit);
         Ok(codes)
+    }
+
+    /// As [`unit_codes`](Self::unit_codes), an error naming the first crop whose code is
+    /// not finite.
+    pub(crate) fn checked_unit_codes(&self, images: &[f32], n: usize) -> Result<Vec<f32>, String> {
+        let codes = self.unit_codes(images, n)?;
+        match codes.iter().position(|c| !c.is_finite()) {
+            Some(i) => Err(format!(
+                "the embedding's code of crop {} is not finite (NaN or infinite)",
+                i / self.len
+            )),
+            None => Ok(codes),
+        }
     }
 
     /// The cosine of the unit `code` with bin `k`'s.
@@ -139,7 +158,8 @@ impl ViewCodebook {
     }
 
     /// Per object centred at each of `translations_m` (camera frame): the cosine of its
-    /// observed crop's code with every bin's, `None` without a crop.
+    /// observed crop's code with every bin's, `None` without a crop; an error naming the
+    /// crop whose code is not finite.
     pub(crate) fn cosines_around(
         &self,
         frame: &Frame,
@@ -149,7 +169,7 @@ impl ViewCodebook {
             .inputs
             .observed_around(frame, translations_m)
             .map_err(|e| e.to_string())?;
-        let codes = self.unit_codes(&observed, translations_m.len())?;
+        let codes = self.checked_unit_codes(&observed, translations_m.len())?;
         Ok(codes
             .par_chunks(self.len)
             .zip(has_crop.par_iter())

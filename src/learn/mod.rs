@@ -12,7 +12,7 @@
 //! - [`DoubtClassifier`]: batched inference on the CPU backend;
 //! - [`EmbedNet`] and [`Embedding`]: the augmented autoencoder whose codes give the
 //!   embedding likelihood (PoseRBPF's), its training on the same scenes, and inference;
-//! - [`mod@codebook`]: the codes of a rotation grid's views, PoseRBPF's codebook;
+//! - `codebook`: the codes of a rotation grid's views, PoseRBPF's codebook;
 //! - [`mod@unary`]: the articulated trackers' learned three-head unary (§5.3), its
 //!   training on `builtin:lumber-train` and inference ([`LearnedUnary`]).
 //!
