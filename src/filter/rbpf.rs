@@ -1039,24 +1039,11 @@ mod tests {
     /// The depth image of the banana alone at `camera_from_object`, seen by a wide
     /// camera (f = 400 px at 640×480).
     fn banana_depth(camera_from_object: Pose) -> (PinholeCamera, DepthImage, TriangleMesh) {
-        let mut scenario = SynthScenario::named("banana-flip").unwrap();
-        scenario.camera = PinholeCamera {
-            fx: 400.0,
-            fy: 400.0,
-            cx: 319.5,
-            cy: 239.5,
-            width: 640,
-            height: 480,
-        };
-        scenario.occluders.clear();
-        scenario.objects[0].trajectory = Trajectory::fixed(camera_from_object);
-        let sequence = SynthSequence::new(scenario).unwrap();
-        let frame = sequence.frame(0).unwrap();
-        let mesh = sequence.mesh("banana").unwrap().clone();
+        let (frame, mesh) = banana_frame(camera_from_object);
         (frame.camera, frame.depth.unwrap(), mesh)
     }
 
-    /// The frame of the banana alone at `camera_from_object` (as [`banana_depth`]).
+    /// The frame of the banana alone at `camera_from_object`, seen by the same camera.
     fn banana_frame(camera_from_object: Pose) -> (Frame, TriangleMesh) {
         let mut scenario = SynthScenario::named("banana-flip").unwrap();
         scenario.camera = PinholeCamera {
