@@ -680,11 +680,6 @@ impl RbpfTracker {
         Ok(self)
     }
 
-    /// Whether the likelihood is the embedding's ([`Self::with_embedding`]).
-    pub fn uses_embedding(&self) -> bool {
-        self.code_table.is_some()
-    }
-
     /// The tracker's name.
     pub fn name(&self) -> &str {
         &self.name
