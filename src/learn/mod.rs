@@ -16,7 +16,9 @@
 //! - [`mod@unary`]: the articulated trackers' learned three-head unary (§5.3), its
 //!   training on `builtin:lumber-train` and inference ([`LearnedUnary`]).
 //!
-//! Networks run on burn's pure-Rust CPU backend (`flex`).
+//! Networks run on burn's pure-Rust CPU backend (`flex`) unless told otherwise: with the
+//! `learn-wgpu` feature, inference can run on burn's wgpu backend ([`NetworkDevice`]).
+//! Training always runs on the CPU, so that a model is a function of its seed.
 
 pub(crate) mod codebook;
 pub mod data;
@@ -120,7 +122,87 @@ pub enum LearnError {
     Data(String),
 }
 
-/// The doubt classifier ready for inference on the CPU backend.
+/// Where the networks' inference runs: the same names in TOML (`network_device`) and on
+/// the command line (`--network-device`).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum NetworkDevice {
+    /// burn's pure-Rust CPU backend (`flex`): the results are the same, bit for bit, at
+    /// any thread count.
+    #[default]
+    Cpu,
+    /// burn's wgpu backend on the adapter wgpu picks (a build with the `learn-wgpu`
+    /// feature). Its outputs agree with the CPU's to within float rounding, not bit for
+    /// bit, so a run on it is not the CPU run's twin.
+    Wgpu,
+}
+
+impl NetworkDevice {
+    /// Both, in the order of their names.
+    pub const ALL: [NetworkDevice; 2] = [NetworkDevice::Cpu, NetworkDevice::Wgpu];
+
+    /// The name in TOML and on the command line.
+    pub fn name(self) -> &'static str {
+        match self {
+            NetworkDevice::Cpu => "cpu",
+            NetworkDevice::Wgpu => "wgpu",
+        }
+    }
+
+    /// The burn device: for wgpu, the runtime initialised once per process on the
+    /// adapter wgpu picks; an error where the build has no wgpu backend or the machine
+    /// no adapter.
+    pub fn device(self) -> Result<Device, LearnError> {
+        match self {
+            NetworkDevice::Cpu => Ok(cpu_device()),
+            NetworkDevice::Wgpu => wgpu_device(),
+        }
+    }
+}
+
+impl std::fmt::Display for NetworkDevice {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(self.name())
+    }
+}
+
+impl std::str::FromStr for NetworkDevice {
+    type Err = String;
+
+    fn from_str(s: &str) -> Result<Self, String> {
+        Self::ALL
+            .into_iter()
+            .find(|d| d.name() == s)
+            .ok_or_else(|| format!("`{s}` is not a network device (cpu or wgpu)"))
+    }
+}
+
+/// burn's CPU device, named explicitly: `Device::default()` would follow the
+/// `BURN_DEVICE` environment variable and prefer any GPU backend compiled in.
+pub(crate) fn cpu_device() -> Device {
+    Device::flex()
+}
+
+#[cfg(feature = "learn-wgpu")]
+fn wgpu_device() -> Result<Device, LearnError> {
+    // burn's wgpu runtime is initialised once per process; later calls reuse it.
+    static DEVICE: std::sync::OnceLock<Result<Device, String>> = std::sync::OnceLock::new();
+    DEVICE
+        .get_or_init(|| Device::wgpu_options().init().map_err(|e| format!("{e}")))
+        .clone()
+        .map_err(|e| LearnError::Backend(format!("no wgpu adapter for the networks: {e}")))
+}
+
+#[cfg(not(feature = "learn-wgpu"))]
+fn wgpu_device() -> Result<Device, LearnError> {
+    Err(LearnError::Backend(
+        "this build has no wgpu backend for the networks: build with `--features learn-wgpu`"
+            .into(),
+    ))
+}
+
+/// The doubt classifier ready for inference (on the CPU unless moved with
+/// [`DoubtClassifier::on`]).
 #[derive(Debug)]
 pub struct DoubtClassifier {
     weights: Weights,
@@ -140,7 +222,7 @@ impl DoubtClassifier {
                 weights.kind.name()
             )));
         }
-        let device = Device::default();
+        let device = cpu_device();
         let net = DoubtNet::from_weights(&weights, &device)?;
         Ok(Self {
             weights,
@@ -152,6 +234,17 @@ impl DoubtClassifier {
     /// Loads a doubt classifier for `mode` from `path`.
     pub fn load(path: &std::path::Path, mode: crate::session::Mode) -> Result<Self, LearnError> {
         Self::new(Weights::load(path, ModelKind::ChpfDoubt, mode)?)
+    }
+
+    /// The same classifier with its inference on `device`.
+    pub fn on(self, device: NetworkDevice) -> Result<Self, LearnError> {
+        let device = device.device()?;
+        let net = DoubtNet::from_weights(&self.weights, &device)?;
+        Ok(Self {
+            weights: self.weights,
+            net,
+            device,
+        })
     }
 
     /// Its weights.
@@ -244,8 +337,9 @@ impl DoubtClassifier {
     }
 }
 
-/// The augmented autoencoder ready for inference on the CPU backend: codes of crops, and
-/// how alike an observed crop's code is to its hypothesis' rendering's.
+/// The augmented autoencoder ready for inference (on the CPU unless moved with
+/// [`Embedding::on`]): codes of crops, and how alike an observed crop's code is to its
+/// hypothesis' rendering's.
 #[derive(Debug)]
 pub struct Embedding {
     weights: Weights,
@@ -274,13 +368,25 @@ impl Embedding {
                 "likelihood width {sigma} is not a positive number"
             )));
         }
-        let device = Device::default();
+        let device = cpu_device();
         let net = EmbedNet::from_weights(&weights, &device)?;
         Ok(Self {
             weights,
             net,
             device,
             sigma,
+        })
+    }
+
+    /// The same autoencoder with its inference on `device`.
+    pub fn on(self, device: NetworkDevice) -> Result<Self, LearnError> {
+        let device = device.device()?;
+        let net = EmbedNet::from_weights(&self.weights, &device)?;
+        Ok(Self {
+            weights: self.weights,
+            net,
+            device,
+            sigma: self.sigma,
         })
     }
 

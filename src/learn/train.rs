@@ -406,7 +406,7 @@ pub fn evaluate_embedding(
     let auroc = auroc(&scores, &negatives);
     let side = weights.architecture.side_px as usize;
     let image = INPUT_CHANNELS * side * side;
-    let device = Device::default();
+    let device = super::cpu_device();
     let net = EmbedNet::from_weights(weights, &device)?;
     let n = truths.has_crop.len();
     let (mut sum, mut count) = (0.0f64, 0usize);
@@ -521,7 +521,7 @@ pub fn train(
         ModelKind::Embedding => evaluate_embedding(weights, &val_inputs, &val_labels, &val_truths),
     };
 
-    let device = Device::default().autodiff();
+    let device = super::cpu_device().autodiff();
     let ckpt = checkpoint_dir(out);
     let resumed = resume::<CheckpointState>(&ckpt, spec.kind, spec.mode, |s| s.spec == *spec)?;
     let (mut params, mut adam, mut step, mut log, mut since) = match resumed {

@@ -172,7 +172,8 @@ impl UnaryBatch {
     }
 }
 
-/// The learned unary ready for inference on the CPU backend.
+/// The learned unary ready for inference (on the CPU unless moved with
+/// [`LearnedUnary::on`]).
 #[derive(Debug)]
 pub struct LearnedUnary {
     weights: Weights,
@@ -189,10 +190,21 @@ impl LearnedUnary {
                 weights.kind.name()
             )));
         }
-        let device = Device::default();
+        let device = super::cpu_device();
         let net = DoubtNet::from_weights(&weights, &device)?;
         Ok(Self {
             weights,
+            net,
+            device,
+        })
+    }
+
+    /// The same unary with its inference on `device`.
+    pub fn on(self, device: super::NetworkDevice) -> Result<Self, LearnError> {
+        let device = device.device()?;
+        let net = DoubtNet::from_weights(&self.weights, &device)?;
+        Ok(Self {
+            weights: self.weights,
             net,
             device,
         })
@@ -979,7 +991,7 @@ pub fn train(
         robot: Some(robot.fingerprint()),
         point: Some(spec.point),
     };
-    let device = Device::default().autodiff();
+    let device = super::cpu_device().autodiff();
     let ckpt = checkpoint_dir(out);
     let fingerprint = robot.fingerprint();
     let resumed = resume::<UnaryCheckpoint>(&ckpt, ModelKind::DnbpUnary, Mode::Rgbd, |s| {
@@ -1144,7 +1156,7 @@ mod tests {
         let logits: Vec<[f32; HEADS]> = (0..24)
             .map(|_| [(); HEADS].map(|_| rng.random_range(-4.0f32..4.0)))
             .collect();
-        let device = Device::default();
+        let device = crate::learn::cpu_device();
         let flat: Vec<f32> = logits.iter().flatten().copied().collect();
         let tensor = Tensor::<2>::from_data(TensorData::new(flat, [24, HEADS]), &device);
         let trained = f64::from(scalar(loss_tensor(tensor, &groups, &spec, &device)).unwrap());
