@@ -663,7 +663,7 @@ fn unary_seconds(spec: &RunSpec, particles: usize) -> Result<f64> {
         })
         .collect();
     let camera = frame.camera;
-    match spec.unary.load(&robot, spec.point)? {
+    match spec.unary.load(&robot, spec.point, spec.network_device)? {
         Some(unary) => median_time(0.3, || {
             for (s, xs) in hypotheses.iter().enumerate() {
                 std::hint::black_box(unary.score(&camera, depth.depth_m(), s, xs)?);

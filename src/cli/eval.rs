@@ -76,9 +76,13 @@ pub(crate) struct SweepFlags {
     /// `run --unary`).
     #[arg(long, default_value = "shape")]
     unary: String,
+    /// Where the learned models' networks run, `cpu` or `wgpu` (as for `run
+    /// --network-device`).
+    #[arg(long, default_value = "cpu")]
+    network_device: beliefscope::learn::NetworkDevice,
     /// Read the sweep from a TOML spec (the same names as these flags, `modes` a list)
     /// instead of the flags.
-    #[arg(long, value_name = "FILE.toml", conflicts_with_all = ["sequences", "object", "models", "config", "evidence", "crop_px", "frames", "potentials", "point", "robot", "unary"])]
+    #[arg(long, value_name = "FILE.toml", conflicts_with_all = ["sequences", "object", "models", "config", "evidence", "crop_px", "frames", "potentials", "point", "robot", "unary", "network_device"])]
     spec: Option<PathBuf>,
 }
 
@@ -140,6 +144,7 @@ impl SweepFlags {
             point: self.point,
             robot: self.robot.clone(),
             unary: beliefscope::run::UnaryChoice::parse(&self.unary)?,
+            network_device: self.network_device,
         })
     }
 }

@@ -18,6 +18,7 @@ use std::process::ExitCode;
 use anyhow::{Context, Result};
 use beliefscope::TrackerConfig;
 use beliefscope::filter::{ResamplingScheme, RuleConfig};
+use beliefscope::learn::NetworkDevice;
 use beliefscope::robot::LinkPoint;
 use beliefscope::run::{
     DetectorSource, EvidenceChoice, RunSpec, TrackerOptions, TrackerSpec, UnaryChoice,
@@ -181,11 +182,17 @@ pub(crate) struct SpecArgs {
     /// --kind dnbp-unary`).
     #[arg(long, default_value = "shape")]
     unary: String,
+    /// Where the learned models' networks run: `cpu` (burn's CPU backend) or `wgpu`
+    /// (burn's wgpu backend on the adapter wgpu picks; a build with the `learn-wgpu`
+    /// feature).
+    #[arg(long, default_value = "cpu")]
+    network_device: NetworkDevice,
     /// Read the whole run from a TOML spec (as `run --write-spec` writes it, and a sweep's
     /// jobs hold it) instead of the flags above.
     #[arg(long, value_name = "FILE.toml", conflicts_with_all = [
         "sequence", "object", "models", "evidence", "crop_px", "tracker", "config",
         "particles", "resampling", "frames", "potentials", "point", "robot", "unary",
+        "network_device",
     ])]
     spec: Option<PathBuf>,
 }
@@ -271,6 +278,7 @@ impl SpecArgs {
             point: self.point,
             robot: self.robot.clone(),
             unary: UnaryChoice::parse(&self.unary)?,
+            network_device: self.network_device,
         })
     }
 }

@@ -27,7 +27,8 @@ pub(crate) struct ViewArgs {
     /// run the flags describe.
     #[arg(long, value_name = "JOB.json", conflicts_with_all = [
         "sequence", "object", "models", "evidence", "crop_px", "tracker", "config",
-        "particles", "resampling", "frames", "potentials", "point", "robot", "unary", "spec",
+        "particles", "resampling", "frames", "potentials", "point", "robot", "unary",
+        "network_device", "spec",
     ])]
     job: Option<PathBuf>,
 }

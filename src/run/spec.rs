@@ -20,6 +20,7 @@ use crate::filter::{
     CodebookCandidate, DepthSource, GaussianCandidate, GaussianParams, ParticleFilter, RbpfParams,
     RbpfTracker, ResamplingScheme, RotationSource, StepReport,
 };
+use crate::learn::NetworkDevice;
 use crate::mesh::TriangleMesh;
 use crate::robot::{LinkPoint, Robot};
 use crate::session::{Mode, SessionError, evidence_model, learn_colours, open_sequence};
@@ -270,11 +271,12 @@ impl UnaryChoice {
     }
 
     /// The learned unary this choice names for `robot`'s links' `point` (`None` for the
-    /// shape cue).
+    /// shape cue), its inference on `device`.
     pub fn load(
         &self,
         robot: &Robot,
         point: LinkPoint,
+        device: NetworkDevice,
     ) -> Result<Option<Arc<crate::learn::LearnedUnary>>, SpecError> {
         use crate::learn::LearnedUnary;
         let unary = match self {
@@ -300,6 +302,9 @@ impl UnaryChoice {
                 unary
             }
         };
+        let unary = unary
+            .on(device)
+            .map_err(|e| invalid(format!("--network-device {device}: {e}")))?;
         Ok(Some(Arc::new(unary)))
     }
 }
@@ -562,6 +567,9 @@ pub struct RunSpec {
     pub robot: Option<PathBuf>,
     /// The articulated trackers' unary: the shape cue or the learned one (§5.3).
     pub unary: UnaryChoice,
+    /// Where the learned models' networks run (the doubt classifier, the embedding, the
+    /// learned unary): `cpu`, or `wgpu` in a build with the `learn-wgpu` feature.
+    pub network_device: NetworkDevice,
 }
 
 impl Default for RunSpec {
@@ -586,6 +594,7 @@ impl Default for RunSpec {
             point: LinkPoint::default(),
             robot: None,
             unary: UnaryChoice::Shape,
+            network_device: NetworkDevice::Cpu,
         }
     }
 }
@@ -873,18 +882,27 @@ impl RunSpec {
                     &mesh,
                     file.as_deref(),
                     self.mode,
+                    self.network_device,
                 )?;
                 let learned = Arc::new(learned);
                 (learned.clone() as Arc<dyn EvidenceModel>, Some(learned))
             }
             EvidenceChoice::Embedding(file) | EvidenceChoice::EmbeddingCodebook(file) => {
-                let learned =
-                    learned_evidence(evidence, evidence_colours.is_some(), &mesh, None, self.mode)?;
+                let learned = learned_evidence(
+                    evidence,
+                    evidence_colours.is_some(),
+                    &mesh,
+                    None,
+                    self.mode,
+                    self.network_device,
+                )?;
                 let embedding = match file {
                     Some(path) => crate::learn::Embedding::load(path, self.mode),
                     None => crate::learn::shipped_embedding(self.mode),
                 }
-                .map_err(|e| invalid(e.to_string()))?;
+                .map_err(|e| invalid(e.to_string()))?
+                .on(self.network_device)
+                .map_err(|e| invalid(format!("--network-device {}: {e}", self.network_device)))?;
                 let embedding = Arc::new(embedding);
                 rbpf_embedding = Some(embedding.clone());
                 let learned = if matches!(evidence_kind, EvidenceChoice::EmbeddingCodebook(_)) {
@@ -1157,7 +1175,7 @@ impl RunSpec {
             ));
         }
         let robot = self.load_robot()?;
-        let unary = self.unary.load(&robot, self.point)?;
+        let unary = self.unary.load(&robot, self.point, self.network_device)?;
         let mut notes = Vec::new();
         if unary.is_some() {
             notes.push(format!(
@@ -1257,12 +1275,15 @@ fn learned_evidence(
     mesh: &TriangleMesh,
     file: Option<&Path>,
     mode: Mode,
+    device: NetworkDevice,
 ) -> Result<crate::evidence::LearnedEvidence, SpecError> {
     let classifier = match file {
         Some(path) => crate::learn::DoubtClassifier::load(path, mode),
         None => crate::learn::shipped_doubt_classifier(mode),
     }
-    .map_err(|e| invalid(e.to_string()))?;
+    .map_err(|e| invalid(e.to_string()))?
+    .on(device)
+    .map_err(|e| invalid(format!("--network-device {device}: {e}")))?;
     let sigma = if colour_base {
         crate::evidence::RgbEvidenceParams::default().support_sigma
     } else {

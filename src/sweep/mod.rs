@@ -47,6 +47,7 @@ use crate::config::TrackerConfig;
 use crate::dataset::lumber::LumberScenario;
 use crate::dataset::synth::SynthScenario;
 use crate::filter::ResamplingScheme;
+use crate::learn::NetworkDevice;
 use crate::robot::LinkPoint;
 use crate::run::{
     AnyRun, BpMetrics, DetectorSource, EvidenceChoice, LinkMetrics, ObjectMetrics, Observer,
@@ -143,6 +144,8 @@ pub struct SweepSpec {
     pub robot: Option<PathBuf>,
     /// The articulated trackers' unary (as for `run --unary`); its articulated jobs only.
     pub unary: UnaryChoice,
+    /// Where the learned models' networks run (as for `run --network-device`).
+    pub network_device: NetworkDevice,
 }
 
 impl Default for SweepSpec {
@@ -168,6 +171,7 @@ impl Default for SweepSpec {
             point: LinkPoint::default(),
             robot: None,
             unary: UnaryChoice::Shape,
+            network_device: NetworkDevice::Cpu,
         }
     }
 }
@@ -296,6 +300,7 @@ impl SweepSpec {
                 } else {
                     UnaryChoice::Shape
                 },
+                network_device: self.network_device,
                 ..RunSpec::default()
             };
             if articulated_sequence(sequence) {
