@@ -337,13 +337,16 @@ fn bench_prints_computed_figures_as_json() {
     }
     let track = json["track"].as_array().expect("tracking figures");
     // CH-PF at N = 50 and 200, with the depth model, with the colour model in RGB mode,
-    // with the learned doubt, and with the learned doubt and the embedding likelihood.
-    assert_eq!(track.len(), 8);
+    // with the learned doubt, and with the learned doubt and the embedding likelihood
+    // (from each hypothesis' rendering and from the codebook), the networks on the CPU
+    // (this test's build has no wgpu backend for them).
+    assert_eq!(track.len(), 10);
     for (mode, evidence) in [
         ("rgbd", "depth"),
         ("rgb", "rgb"),
         ("rgbd", "learned"),
         ("rgbd", "embedding"),
+        ("rgbd", "embedding-codebook"),
     ] {
         assert_eq!(
             track
@@ -354,8 +357,16 @@ fn bench_prints_computed_figures_as_json() {
             "{evidence}"
         );
     }
+    assert!(track.iter().all(|t| t["network_device"] == "cpu"));
     for t in track {
-        for key in ["tracker", "particles", "mode", "evidence", "fps"] {
+        for key in [
+            "tracker",
+            "particles",
+            "mode",
+            "evidence",
+            "network_device",
+            "fps",
+        ] {
             assert!(!t[key].is_null(), "no `{key}` in {t}");
         }
         assert!(t["fps"].as_f64().expect("number") > 0.0);

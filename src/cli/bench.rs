@@ -9,6 +9,7 @@ use anyhow::Result;
 use beliefscope::dataset::Frame;
 use beliefscope::dataset::analytic::{AnalyticScenario, AnalyticScenarioParams};
 use beliefscope::filter::{GaussianCandidate, GaussianParams, RuleConfig};
+use beliefscope::learn::NetworkDevice;
 #[cfg(feature = "record")]
 use beliefscope::record::{RecordTarget, Recorder};
 #[cfg(feature = "gpu")]
@@ -57,8 +58,12 @@ struct TrackFigure {
     tracker: String,
     particles: usize,
     mode: String,
-    /// `depth`, or `learned` (the depth model's `L` and the shipped classifier's `C`).
+    /// `depth`, `rgb`, `learned` (the depth model's `L` and the shipped classifier's
+    /// `C`), `embedding` or `embedding-codebook` (the autoencoder's `L`, from the
+    /// hypothesis' own rendering or from the codebook, and the same `C`).
     evidence: String,
+    /// Where the networks ran, `cpu` or `wgpu` (`cpu` for the models without one).
+    network_device: String,
     crop: u32,
     /// Where the frame came from.
     frame: String,
@@ -301,17 +306,34 @@ fn clocked(
 
 /// Whole CH-PF steps (scoring included) at N = 50 and N = 200 with the depth evidence
 /// (128 × 128 crops), the colour evidence in RGB mode, the learned doubt on the depth
-/// model's `L`, and the learned doubt with the embedding likelihood: frames per second
+/// model's `L`, and the learned doubt with the embedding likelihood (from each
+/// hypothesis' rendering, and from the codebook), the networks on the CPU and, in a
+/// build with `learn-wgpu` where an adapter exists, on wgpu: frames per second
 /// (the median step of a bare run loop over the tracking sequence's frames after the
 /// first ten) and, from a second run of the same spec, the medians of the step's parts.
 fn track_figures() -> Result<Vec<TrackFigure>> {
     let mut out = Vec::new();
-    for (mode, evidence) in [
-        (Mode::Rgbd, EvidenceChoice::Depth),
-        (Mode::Rgb, EvidenceChoice::Rgb),
-        (Mode::Rgbd, EvidenceChoice::Learned(None)),
-        (Mode::Rgbd, EvidenceChoice::Embedding(None)),
-    ] {
+    let cpu = NetworkDevice::Cpu;
+    let mut rows = vec![
+        (Mode::Rgbd, EvidenceChoice::Depth, cpu),
+        (Mode::Rgb, EvidenceChoice::Rgb, cpu),
+    ];
+    // The networks on the CPU, and on wgpu where the build has it and an adapter exists.
+    let mut devices = vec![cpu];
+    if cfg!(feature = "learn-wgpu") {
+        match NetworkDevice::Wgpu.device() {
+            Ok(_) => devices.push(NetworkDevice::Wgpu),
+            Err(e) => eprintln!("bench: no wgpu rows for the networks: {e}"),
+        }
+    }
+    for device in devices {
+        rows.extend([
+            (Mode::Rgbd, EvidenceChoice::Learned(None), device),
+            (Mode::Rgbd, EvidenceChoice::Embedding(None), device),
+            (Mode::Rgbd, EvidenceChoice::EmbeddingCodebook(None), device),
+        ]);
+    }
+    for (mode, evidence, device) in rows {
         for n in [50usize, 200] {
             let mut spec = tracking_spec(TrackerSpec::from_names(
                 "chpf",
@@ -319,6 +341,7 @@ fn track_figures() -> Result<Vec<TrackFigure>> {
             )?);
             spec.mode = mode;
             spec.evidence = Some(evidence.clone());
+            spec.network_device = device;
             // The frame rate from a run with nothing else in the loop; the breakdown from a
             // second run of the same spec (the same particles), which renders each step's
             // hypotheses again after it.
@@ -344,6 +367,7 @@ fn track_figures() -> Result<Vec<TrackFigure>> {
                 particles: n,
                 mode: mode.name().into(),
                 evidence: evidence.name(),
+                network_device: device.name().into(),
                 crop: 128,
                 frame,
                 fps: 1e3 / median(steps).max(1e-9),
@@ -1146,7 +1170,7 @@ pub(crate) fn run(json: bool, seconds: f64, out: &mut impl Write) -> Result<()> 
     if let Some(first) = figures.track.first() {
         writeln!(
             out,
-            "tracking (whole steps; depth evidence on {0}×{0} crops, rgb: the colour evidence on the same crops in RGB mode, learned: its L and the classifier's C on {2}×{2}, embedding: the autoencoder's L and the same C) on {1}",
+            "tracking (whole steps; depth evidence on {0}×{0} crops, rgb: the colour evidence on the same crops in RGB mode, learned: its L and the classifier's C on {2}×{2}, embedding: the autoencoder's L and the same C, embedding-codebook: that L read from the codebook; nets: where the networks ran) on {1}",
             first.crop,
             first.frame,
             beliefscope::learn::Architecture::default().side_px
@@ -1154,11 +1178,12 @@ pub(crate) fn run(json: bool, seconds: f64, out: &mut impl Write) -> Result<()> 
     }
     writeln!(
         out,
-        "{:<8} {:>9} {:>6} {:>8} {:>10} {:>8} {:>9} {:>11} {:>13} {:>14} {:>13}",
+        "{:<8} {:>9} {:>6} {:>18} {:>5} {:>10} {:>8} {:>9} {:>11} {:>13} {:>14} {:>13}",
         "tracker",
         "particles",
         "mode",
         "evidence",
+        "nets",
         "frames/s",
         "step_ms",
         "render_ms",
@@ -1170,11 +1195,12 @@ pub(crate) fn run(json: bool, seconds: f64, out: &mut impl Write) -> Result<()> 
     for t in &figures.track {
         writeln!(
             out,
-            "{:<8} {:>9} {:>6} {:>8} {:>10.1} {:>8.2} {:>9.2} {:>11.2} {:>13.2} {:>14.3} {:>13.2}",
+            "{:<8} {:>9} {:>6} {:>18} {:>5} {:>10.1} {:>8.2} {:>9.2} {:>11.2} {:>13.2} {:>14.3} {:>13.2}",
             t.tracker,
             t.particles,
             t.mode,
             t.evidence,
+            t.network_device,
             t.fps,
             t.step_ms,
             t.render_ms,

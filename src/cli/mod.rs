@@ -62,7 +62,8 @@ enum Command {
         /// Print JSON: `{"render": [{"backend", "crop", "particles", "triangles",
         /// "hypotheses_per_s"}, …], "filter": [{"rule", "particles", "bookkeeping_us",
         /// "rule_us", "resample_us", "candidates_us", "motion_us", "weigh_us"}, …],
-        /// "track": [{"tracker", "particles", "mode", "evidence", "fps"}, …], …}`.
+        /// "track": [{"tracker", "particles", "mode", "evidence", "network_device", "fps"},
+        /// …], …}`.
         #[arg(long)]
         json: bool,
         /// Seconds spent measuring each configuration.
