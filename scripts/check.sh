@@ -23,6 +23,14 @@ step "cargo clippy and cargo test without the front ends (--no-default-features)
 cargo clippy --no-default-features --all-targets --locked -- -D warnings
 cargo test --no-default-features --all-targets --locked
 
+# The networks on burn's wgpu backend, a feature of its own (it adds burn's GPU runtime to
+# the build): the library and binary linted with it, and its outputs compared with the
+# CPU's (on Mesa's lavapipe in CI). Without the front ends, which it would otherwise
+# rebuild with other wgpu features.
+step "cargo clippy and the network-device tests with --features learn-wgpu"
+cargo clippy --no-default-features --features learn-wgpu --lib --bins --test network_device --locked -- -D warnings
+cargo test --no-default-features --features learn-wgpu --test network_device --locked
+
 step "cargo doc (warnings denied)"
 RUSTDOCFLAGS="-D warnings" cargo doc --no-deps --locked
 
