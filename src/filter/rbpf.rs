@@ -1174,6 +1174,29 @@ mod tests {
     }
 
     #[test]
+    fn an_embedding_error_names_its_frame_once() {
+        // The RGB-D embedding on a frame without a depth image: the error names the
+        // frame once, not once more from the crop builder's own error.
+        let embedding = Arc::new(crate::learn::shipped_embedding(Mode::Rgbd).unwrap());
+        let (mut frame, mesh) = banana_frame(Pose::new(Quat::IDENTITY, Vec3::new(0.0, 0.0, 0.6)));
+        let params = RbpfParams {
+            particles: 8,
+            viewpoints: 4,
+            in_plane: 2,
+            ..RbpfParams::default()
+        };
+        let mut tracker = RbpfTracker::new("rbpf", "banana", &mesh, params, 0)
+            .with_embedding(&mesh, embedding)
+            .unwrap();
+        tracker.step(&frame).unwrap();
+        frame.index = 1;
+        frame.depth = None;
+        let err = tracker.step(&frame).unwrap_err().to_string();
+        assert!(err.contains("depth image"), "{err}");
+        assert_eq!(err.matches("frame 1").count(), 1, "{err}");
+    }
+
+    #[test]
     fn a_bin_seen_off_the_axis_scores_best_at_its_own_bin() {
         // The object at a bin's rotation turned onto the viewing ray, on the axis and 32°
         // off it: the observed crop, measured along the ray, matches that bin's template.

@@ -165,10 +165,14 @@ impl ViewCodebook {
         frame: &Frame,
         translations_m: &[Vec3],
     ) -> Result<Vec<Option<Vec<f32>>>, String> {
-        let (observed, has_crop) = self
-            .inputs
-            .observed_around(frame, translations_m)
-            .map_err(|e| e.to_string())?;
+        let (observed, has_crop) =
+            self.inputs
+                .observed_around(frame, translations_m)
+                .map_err(|e| match e {
+                    // The caller names the frame.
+                    crate::evidence::EvidenceError::MissingInput { what, .. } => what,
+                    e => e.to_string(),
+                })?;
         let codes = self.checked_unit_codes(&observed, translations_m.len())?;
         Ok(codes
             .par_chunks(self.len)
