@@ -60,7 +60,7 @@ pub struct LearnedEvidence {
 struct EmbeddingLikelihood {
     model: Arc<Embedding>,
     inputs: Option<CropInputs>,
-    codebook: Option<ViewCodebook>,
+    codebook: Option<Arc<ViewCodebook>>,
 }
 
 impl std::fmt::Debug for LearnedEvidence {
@@ -120,12 +120,22 @@ impl LearnedEvidence {
         embedding: Arc<Embedding>,
         rotations: Vec<glam::Quat>,
     ) -> Result<Self, String> {
-        let codebook = ViewCodebook::build(mesh, rotations, embedding.clone())?;
-        let mut model = self.with_embedding(mesh, embedding);
+        let codebook = ViewCodebook::build(mesh, rotations, embedding)?;
+        Ok(self.with_view_codebook(mesh, Arc::new(codebook)))
+    }
+
+    /// [`with_embedding_codebook`](Self::with_embedding_codebook) with a codebook already
+    /// built (of `mesh`), shared with whoever else reads it.
+    pub(crate) fn with_view_codebook(
+        self,
+        mesh: &TriangleMesh,
+        codebook: Arc<ViewCodebook>,
+    ) -> Self {
+        let mut model = self.with_embedding(mesh, codebook.shared_model().clone());
         if let Some(e) = model.embedding.as_mut() {
             e.codebook = Some(codebook);
         }
-        Ok(model)
+        model
     }
 
     /// The embedding of the embedding likelihood, if `L` is it.

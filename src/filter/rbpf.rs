@@ -666,7 +666,7 @@ impl RbpfTracker {
     /// decides what the frames need: colour, and depth for an RGB-D embedding (which
     /// also gives the first particles their depth); the colour model is then unused.
     pub fn with_embedding(
-        mut self,
+        self,
         mesh: &TriangleMesh,
         embedding: Arc<Embedding>,
     ) -> Result<Self, RbpfError> {
@@ -676,8 +676,33 @@ impl RbpfTracker {
                 message,
             },
         )?;
-        self.code_table = Some(Arc::new(table));
+        self.with_view_codebook(Arc::new(table))
+    }
+
+    /// [`with_embedding`](Self::with_embedding) with the embedding's codebook already
+    /// built (of this tracker's mesh), shared with whoever else reads it; an error if
+    /// its rotations are not this tracker's grid.
+    pub(crate) fn with_view_codebook(
+        mut self,
+        table: Arc<ViewCodebook>,
+    ) -> Result<Self, RbpfError> {
+        if table.rotations() != self.grid_rotations() {
+            return Err(RbpfError::Embedding {
+                frame: None,
+                message: format!(
+                    "its codebook holds {} other rotations than the tracker's grid of {}",
+                    table.bins(),
+                    self.grid_rotations().len()
+                ),
+            });
+        }
+        self.code_table = Some(table);
         Ok(self)
+    }
+
+    /// The rotations of the tracker's grid, one per bin.
+    pub(crate) fn grid_rotations(&self) -> &[Quat] {
+        &self.codebook.rotations
     }
 
     /// The tracker's name.

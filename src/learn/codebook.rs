@@ -105,6 +105,16 @@ impl ViewCodebook {
         &self.model
     }
 
+    /// The embedding, shared.
+    pub(crate) fn shared_model(&self) -> &Arc<Embedding> {
+        &self.model
+    }
+
+    /// The grid's rotations, one per bin.
+    pub(crate) fn rotations(&self) -> &[Quat] {
+        &self.rotations
+    }
+
     /// The unit codes of `n` crops (`[n, INPUT_CHANNELS, side, side]`, flattened); a NaN
     /// in a code passes on (to its cosines).
     pub(crate) fn unit_codes(&self, images: &[f32], n: usize) -> Result<Vec<f32>, String> {

@@ -872,8 +872,10 @@ impl RunSpec {
             return Err(invalid("--crop-px must be in [8, 512]"));
         }
         let (evidence, depth_evidence) = evidence_model(&mesh, evidence_colours, self.crop_px);
-        // The autoencoder of `--evidence embedding`, which the PoseRBPF baselines use too.
+        // The autoencoder of `--evidence embedding`, which the PoseRBPF baselines use too,
+        // and its codebooks, one per grid, shared by the evidence and the baselines.
         let mut rbpf_embedding: Option<Arc<crate::learn::Embedding>> = None;
+        let mut view_codebooks = ViewCodebooks::default();
         let (evidence, learned) = match &evidence_kind {
             EvidenceChoice::Learned(file) => {
                 let learned = learned_evidence(
@@ -908,9 +910,10 @@ impl RunSpec {
                 let learned = if matches!(evidence_kind, EvidenceChoice::EmbeddingCodebook(_)) {
                     let grid = RbpfParams::default();
                     let rotations = crate::geometry::rotation_grid(grid.viewpoints, grid.in_plane);
-                    learned
-                        .with_embedding_codebook(&mesh, embedding, rotations)
-                        .map_err(|e| invalid(format!("the embedding's codebook: {e}")))?
+                    let codebook = view_codebooks
+                        .get(&mesh, &embedding, &rotations)
+                        .map_err(|e| invalid(format!("the embedding's codebook: {e}")))?;
+                    learned.with_view_codebook(&mesh, codebook)
                 } else {
                     learned.with_embedding(&mesh, embedding)
                 };
@@ -975,13 +978,18 @@ impl RunSpec {
                     let mut tracker = RbpfTracker::new(name, &object, &mesh, params, self.seed);
                     if let Some(embedding) = &rbpf_embedding {
                         // PoseRBPF's own likelihood: the embedding's codebook.
-                        tracker =
-                            tracker
-                                .with_embedding(&mesh, embedding.clone())
-                                .map_err(|e| SpecError::Tracker {
-                                    tracker: name.clone(),
-                                    message: e.to_string(),
-                                })?;
+                        let failed = |message: String| SpecError::Tracker {
+                            tracker: name.clone(),
+                            message,
+                        };
+                        let table = view_codebooks
+                            .get(&mesh, embedding, tracker.grid_rotations())
+                            .map_err(|e| {
+                                failed(format!("the PoseRBPF baseline's embedding: {e}"))
+                            })?;
+                        tracker = tracker
+                            .with_view_codebook(table)
+                            .map_err(|e| failed(e.to_string()))?;
                     } else if self.mode == Mode::Rgb
                         && let Some(colours) = &colours
                     {
@@ -1269,6 +1277,32 @@ fn open_lumber(spec: &str, robot: &Robot) -> Result<Box<dyn Sequence>, SpecError
 /// The learned evidence on `base` (the colour model when `colour_base`, else the depth
 /// model, both at their default σ), with the classifier in `file` or the shipped one of
 /// `mode`.
+/// The embedding's codebooks of one run (one mesh, one embedding), one per rotation grid,
+/// each built once: the views' renderings and codes are the same for every reader.
+#[derive(Default)]
+struct ViewCodebooks(Vec<Arc<crate::learn::codebook::ViewCodebook>>);
+
+impl ViewCodebooks {
+    /// The codebook over `rotations`, built on first use.
+    fn get(
+        &mut self,
+        mesh: &TriangleMesh,
+        embedding: &Arc<crate::learn::Embedding>,
+        rotations: &[glam::Quat],
+    ) -> Result<Arc<crate::learn::codebook::ViewCodebook>, String> {
+        if let Some(table) = self.0.iter().find(|t| t.rotations() == rotations) {
+            return Ok(table.clone());
+        }
+        let table = Arc::new(crate::learn::codebook::ViewCodebook::build(
+            mesh,
+            rotations.to_vec(),
+            embedding.clone(),
+        )?);
+        self.0.push(table.clone());
+        Ok(table)
+    }
+}
+
 fn learned_evidence(
     base: Arc<dyn EvidenceModel>,
     colour_base: bool,
@@ -1297,4 +1331,42 @@ fn learned_evidence(
         Arc::new(classifier),
         mode,
     ))
+}
+
+#[cfg(test)]
+mod tests {
+    #![allow(clippy::unwrap_used, clippy::expect_used)]
+
+    use super::*;
+
+    #[test]
+    fn a_runs_embedding_codebooks_are_built_once_per_grid() {
+        let mesh = crate::mesh::builtin::cuboid(glam::Vec3::new(0.1, 0.06, 0.04));
+        let embedding = Arc::new(crate::learn::shipped_embedding(Mode::Rgbd).unwrap());
+        let (coarse, other) = (
+            crate::geometry::rotation_grid(4, 2),
+            crate::geometry::rotation_grid(2, 3),
+        );
+        let mut books = ViewCodebooks::default();
+        let a = books.get(&mesh, &embedding, &coarse).unwrap();
+        let b = books.get(&mesh, &embedding, &coarse).unwrap();
+        let c = books.get(&mesh, &embedding, &other).unwrap();
+        assert!(Arc::ptr_eq(&a, &b), "the same grid is built twice");
+        assert!(!Arc::ptr_eq(&a, &c));
+        assert_eq!(c.rotations(), other.as_slice());
+        assert_eq!(books.0.len(), 2);
+        // A shared codebook of another grid is refused by a baseline.
+        let params = RbpfParams {
+            viewpoints: 4,
+            in_plane: 2,
+            ..RbpfParams::default()
+        };
+        let tracker = RbpfTracker::new("rbpf", "box", &mesh, params.clone(), 0);
+        assert_eq!(tracker.grid_rotations(), coarse.as_slice());
+        let err = RbpfTracker::new("rbpf", "box", &mesh, params, 0)
+            .with_view_codebook(c)
+            .unwrap_err();
+        assert!(err.to_string().contains("other rotations"), "{err}");
+        assert!(tracker.with_view_codebook(a).is_ok());
+    }
 }
