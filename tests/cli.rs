@@ -338,9 +338,21 @@ fn bench_prints_computed_figures_as_json() {
     let track = json["track"].as_array().expect("tracking figures");
     // CH-PF at N = 50 and 200, with the depth model, with the colour model in RGB mode,
     // with the learned doubt, and with the learned doubt and the embedding likelihood
-    // (from each hypothesis' rendering and from the codebook), the networks on the CPU
-    // (this test's build has no wgpu backend for them).
-    assert_eq!(track.len(), 10);
+    // (from each hypothesis' rendering and from the codebook), the networks on the CPU;
+    // in a build with `learn-wgpu` where an adapter exists, the six learned rows again
+    // on wgpu.
+    let on_cpu: Vec<_> = track
+        .iter()
+        .filter(|t| t["network_device"] == "cpu")
+        .cloned()
+        .collect();
+    assert_eq!(on_cpu.len(), 10);
+    assert!(
+        track.len() == 10 || track.len() == 16,
+        "{} rows",
+        track.len()
+    );
+    let track = &on_cpu;
     for (mode, evidence) in [
         ("rgbd", "depth"),
         ("rgb", "rgb"),
@@ -357,7 +369,6 @@ fn bench_prints_computed_figures_as_json() {
             "{evidence}"
         );
     }
-    assert!(track.iter().all(|t| t["network_device"] == "cpu"));
     for t in track {
         for key in [
             "tracker",

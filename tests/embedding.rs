@@ -46,7 +46,7 @@ fn tiny() -> TrainSpec {
 /// The mean squared error of `weights`' reconstructions of `batch`'s observed crops
 /// against its rendered crops, summed here element by element.
 fn reconstruction_error(weights: &Weights, batch: &InputBatch) -> f64 {
-    let device = Device::default();
+    let device = Device::flex();
     let net = EmbedNet::from_weights(weights, &device).unwrap();
     let side = weights.architecture.side_px as usize;
     let n = batch.has_crop.len();
@@ -87,7 +87,7 @@ fn a_short_embedding_training_run_lowers_the_reconstruction_error_the_same_way_t
         kind: ModelKind::Embedding,
         mode: Mode::Rgbd,
         architecture: spec.architecture.clone(),
-        tensors: EmbedNet::init(&spec.architecture, spec.seed, &Device::default())
+        tensors: EmbedNet::init(&spec.architecture, spec.seed, &Device::flex())
             .unwrap()
             .tensors(&spec.architecture)
             .unwrap(),
@@ -400,7 +400,7 @@ fn a_weights_file_that_is_not_an_embedding_is_a_clear_error() {
         kind: ModelKind::Embedding,
         mode: Mode::Rgbd,
         architecture: spec.architecture.clone(),
-        tensors: EmbedNet::init(&spec.architecture, 3, &Device::default())
+        tensors: EmbedNet::init(&spec.architecture, 3, &Device::flex())
             .unwrap()
             .tensors(&spec.architecture)
             .unwrap(),

@@ -2,12 +2,13 @@
 //! error of a build without the wgpu backend, and, in a build with `learn-wgpu`, the
 //! wgpu backend's outputs against the CPU's.
 //!
-//! The wgpu tests skip where no adapter exists, except where `BELIEFSCOPE_REQUIRE_GPU` is
-//! set (CI, with Mesa's lavapipe), where they fail instead.
+//! The wgpu tests skip where no adapter exists, except where `BELIEFSCOPE_REQUIRE_GPU=1`
+//! (CI, with Mesa's lavapipe), where they fail instead.
 #![allow(clippy::unwrap_used, clippy::expect_used)] // test code: a failed expectation is the failure
 
 use beliefscope::learn::NetworkDevice;
 use beliefscope::run::{DetectorSource, EvidenceChoice, RunSpec, TrackerOptions, TrackerSpec};
+use beliefscope::sweep::SweepSpec;
 
 #[test]
 fn every_network_device_parses_back_to_itself() {
@@ -61,7 +62,42 @@ fn without_the_wgpu_backend_asking_for_it_is_a_clear_error() {
         evidence: Some(EvidenceChoice::Depth),
         ..learned_spec(NetworkDevice::Wgpu)
     };
+    assert!(!spec.uses_networks());
     assert!(spec.open_object().is_ok());
+    // The learned unary is moved too.
+    use beliefscope::robot::LinkPoint;
+    use beliefscope::run::UnaryChoice;
+    let robot = beliefscope::robot::humanoid().unwrap();
+    let err = UnaryChoice::Learned(None)
+        .load(&robot, LinkPoint::Centre, NetworkDevice::Wgpu)
+        .expect_err("the unary cannot move to wgpu in this build");
+    assert!(err.to_string().contains("learn-wgpu"), "{err}");
+    assert!(
+        UnaryChoice::Learned(None)
+            .load(&robot, LinkPoint::Centre, NetworkDevice::Cpu)
+            .unwrap()
+            .is_some()
+    );
+}
+
+#[test]
+fn a_sweeps_jobs_carry_its_network_device() {
+    for device in NetworkDevice::ALL {
+        let plan = SweepSpec {
+            sequences: vec![
+                "builtin:bench-00".into(),
+                "builtin:lumber/unoccluded/torso-arms".into(),
+            ],
+            trackers: vec!["chpf".into(), "wager".into()],
+            seeds: 2,
+            network_device: device,
+            ..SweepSpec::default()
+        }
+        .plan()
+        .unwrap();
+        assert!(plan.jobs.len() >= 4);
+        assert!(plan.jobs.iter().all(|j| j.run.network_device == device));
+    }
 }
 
 #[cfg(not(feature = "learn-wgpu"))]
@@ -93,6 +129,7 @@ fn the_command_line_names_the_device_and_its_errors() {
     };
     let (ok, err) = run("cpu");
     assert!(ok, "{err}");
+    assert!(!err.contains("no effect"), "{err}");
     let (ok, err) = run("wgpu");
     assert!(!ok && err.contains("learn-wgpu"), "{err}");
     let (ok, err) = run("tpu");
@@ -100,6 +137,28 @@ fn the_command_line_names_the_device_and_its_errors() {
         !ok && err.contains("`tpu` is not a network device"),
         "{err}"
     );
+    // Without a learned model the device does nothing, and the command line says so.
+    let out = std::process::Command::new(env!("CARGO_BIN_EXE_beliefscope"))
+        .args([
+            "run",
+            "--sequence",
+            "builtin:bench-00",
+            "--frames",
+            "1",
+            "--tracker",
+            "chpf",
+            "--particles",
+            "5",
+            "--evidence",
+            "depth",
+            "--network-device",
+            "wgpu",
+        ])
+        .output()
+        .expect("the binary runs");
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(out.status.success(), "{err}");
+    assert!(err.contains("--network-device wgpu has no effect"), "{err}");
 }
 
 #[cfg(feature = "learn-wgpu")]
@@ -121,7 +180,7 @@ mod wgpu {
             Ok(_) => true,
             Err(e) => {
                 assert!(
-                    std::env::var_os("BELIEFSCOPE_REQUIRE_GPU").is_none(),
+                    std::env::var("BELIEFSCOPE_REQUIRE_GPU").as_deref() != Ok("1"),
                     "BELIEFSCOPE_REQUIRE_GPU is set but wgpu did not come up: {e}"
                 );
                 eprintln!("skipped: {e}");
@@ -208,14 +267,70 @@ mod wgpu {
             );
             assert!(max_abs_diff(&a, &b) < 1e-4);
         }
-        // The learned unary's weights move too (its outputs need a depth image: the
-        // articulated tests run it).
-        assert!(
-            LearnedUnary::shipped(LinkPoint::Centre)
-                .unwrap()
-                .on(NetworkDevice::Wgpu)
-                .is_ok()
-        );
+    }
+
+    #[test]
+    fn the_learned_unary_on_wgpu_gives_the_cpus_scores() {
+        if !wgpu_available() {
+            return;
+        }
+        // A depth image of a wall 1.5 m away with a box 1.2 m away in its middle, and link
+        // hypotheses in and around it.
+        let camera = beliefscope::PinholeCamera {
+            fx: 300.0,
+            fy: 300.0,
+            cx: 159.5,
+            cy: 119.5,
+            width: 320,
+            height: 240,
+        };
+        let depth_m: Vec<f32> = (0..240 * 320)
+            .map(|i| {
+                let (u, v) = (i % 320, i / 320);
+                if (120..200).contains(&u) && (80..160).contains(&v) {
+                    1.2
+                } else {
+                    1.5
+                }
+            })
+            .collect();
+        let mut rng = rand_xoshiro::Xoshiro256PlusPlus::seed_from_u64(5);
+        let xs: Vec<Vec3> = (0..30)
+            .map(|_| {
+                Vec3::new(
+                    rng.random_range(-0.3..0.3),
+                    rng.random_range(-0.2..0.2),
+                    rng.random_range(1.0..1.6),
+                )
+            })
+            .collect();
+        let cpu = LearnedUnary::shipped(LinkPoint::Centre).unwrap();
+        let gpu = LearnedUnary::shipped(LinkPoint::Centre)
+            .unwrap()
+            .on(NetworkDevice::Wgpu)
+            .unwrap();
+        let mut worst = 0.0f64;
+        for link in [0, 5, 17] {
+            let a = cpu.score(&camera, &depth_m, link, &xs).unwrap();
+            let b = gpu.score(&camera, &depth_m, link, &xs).unwrap();
+            for (x, y) in a.iter().zip(&b) {
+                for (p, q) in [
+                    (x.likelihood, y.likelihood),
+                    (x.doubt, y.doubt),
+                    (x.ambiguity, y.ambiguity),
+                ] {
+                    worst = worst.max((p - q).abs());
+                }
+            }
+            let spread = a.iter().map(|e| e.doubt).fold(0.0f64, f64::max)
+                - a.iter().map(|e| e.doubt).fold(1.0f64, f64::min);
+            assert!(
+                spread > 0.01,
+                "link {link}: the doubts are all alike: a weak test"
+            );
+        }
+        println!("the unary's triples differ by {worst:e} at most");
+        assert!(worst < 1e-4, "{worst}");
     }
 
     /// The triples `spec`'s run's own evidence model gives hypotheses around the truth of

@@ -260,7 +260,7 @@ impl SpecArgs {
             particles: self.particles,
             resampling,
         };
-        Ok(RunSpec {
+        let spec = RunSpec {
             sequence,
             object: self.object.clone(),
             models: self.models.clone(),
@@ -280,7 +280,15 @@ impl SpecArgs {
             robot: self.robot.clone(),
             unary: UnaryChoice::parse(&self.unary)?,
             network_device: self.network_device,
-        })
+        };
+        if spec.network_device != NetworkDevice::default() && !spec.uses_networks() {
+            writeln!(
+                warn,
+                "warning: --network-device {} has no effect: this run has no learned model (--evidence learned|embedding|embedding-codebook, --unary learned)",
+                spec.network_device
+            )?;
+        }
+        Ok(spec)
     }
 }
 

@@ -690,7 +690,7 @@ impl RbpfTracker {
             return Err(RbpfError::Embedding {
                 frame: None,
                 message: format!(
-                    "its codebook holds {} other rotations than the tracker's grid of {}",
+                    "its codebook's {} rotations are not the tracker's grid of {} rotations",
                     table.bins(),
                     self.grid_rotations().len()
                 ),

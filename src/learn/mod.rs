@@ -9,7 +9,7 @@
 //! - [`mod@train`]: binary cross-entropy with Adam, checkpoints, resumption, validation AUROC,
 //!   a JSON card beside the weights;
 //! - [`Weights`]: the file format, checked on load against kind, modality and shape;
-//! - [`DoubtClassifier`]: batched inference on the CPU backend;
+//! - [`DoubtClassifier`]: batched inference (on the CPU, or where [`NetworkDevice`] says);
 //! - [`EmbedNet`] and [`Embedding`]: the augmented autoencoder whose codes give the
 //!   embedding likelihood (PoseRBPF's), its training on the same scenes, and inference;
 //! - `codebook`: the codes of a rotation grid's views, PoseRBPF's codebook;

@@ -677,6 +677,15 @@ impl Sequence for Frames {
 }
 
 impl RunSpec {
+    /// Whether the run has a learned model, whose networks run on
+    /// [`network_device`](Self::network_device): learned evidence, or the learned unary.
+    pub fn uses_networks(&self) -> bool {
+        self.evidence
+            .as_ref()
+            .is_some_and(EvidenceChoice::is_learned)
+            || !matches!(self.unary, UnaryChoice::Shape)
+    }
+
     /// Where the articulated trackers' potentials of the links' centres are cached by
     /// default.
     pub const DEFAULT_POTENTIALS: &'static str = "potentials/lumber-train.json";
@@ -1274,9 +1283,6 @@ fn open_lumber(spec: &str, robot: &Robot) -> Result<Box<dyn Sequence>, SpecError
     Ok(Box::new(LumberSequence::open(dir, robot, camera, 15.0)?))
 }
 
-/// The learned evidence on `base` (the colour model when `colour_base`, else the depth
-/// model, both at their default σ), with the classifier in `file` or the shipped one of
-/// `mode`.
 /// The embedding's codebooks of one run (one mesh, one embedding), one per rotation grid,
 /// each built once: the views' renderings and codes are the same for every reader.
 #[derive(Default)]
@@ -1303,6 +1309,9 @@ impl ViewCodebooks {
     }
 }
 
+/// The learned evidence on `base` (the colour model when `colour_base`, else the depth
+/// model, both at their default σ), with the classifier in `file` or the shipped one of
+/// `mode`, its inference on `device`.
 fn learned_evidence(
     base: Arc<dyn EvidenceModel>,
     colour_base: bool,
@@ -1366,7 +1375,7 @@ mod tests {
         let err = RbpfTracker::new("rbpf", "box", &mesh, params, 0)
             .with_view_codebook(c)
             .unwrap_err();
-        assert!(err.to_string().contains("other rotations"), "{err}");
+        assert!(err.to_string().contains("not the tracker's grid"), "{err}");
         assert!(tracker.with_view_codebook(a).is_ok());
     }
 }
