@@ -103,7 +103,8 @@ fn a_sweeps_jobs_carry_its_network_device() {
 #[cfg(not(feature = "learn-wgpu"))]
 #[test]
 fn the_command_line_names_the_device_and_its_errors() {
-    let run = |device: &str| {
+    // One frame of CH-PF with `evidence`, its networks on `device`: success and stderr.
+    let run = |evidence: &str, device: &str| {
         let out = std::process::Command::new(env!("CARGO_BIN_EXE_beliefscope"))
             .args([
                 "run",
@@ -116,7 +117,7 @@ fn the_command_line_names_the_device_and_its_errors() {
                 "--particles",
                 "5",
                 "--evidence",
-                "learned",
+                evidence,
                 "--network-device",
                 device,
             ])
@@ -127,37 +128,19 @@ fn the_command_line_names_the_device_and_its_errors() {
             String::from_utf8_lossy(&out.stderr).into_owned(),
         )
     };
-    let (ok, err) = run("cpu");
+    let (ok, err) = run("learned", "cpu");
     assert!(ok, "{err}");
     assert!(!err.contains("no effect"), "{err}");
-    let (ok, err) = run("wgpu");
+    let (ok, err) = run("learned", "wgpu");
     assert!(!ok && err.contains("learn-wgpu"), "{err}");
-    let (ok, err) = run("tpu");
+    let (ok, err) = run("learned", "tpu");
     assert!(
         !ok && err.contains("`tpu` is not a network device"),
         "{err}"
     );
     // Without a learned model the device does nothing, and the command line says so.
-    let out = std::process::Command::new(env!("CARGO_BIN_EXE_beliefscope"))
-        .args([
-            "run",
-            "--sequence",
-            "builtin:bench-00",
-            "--frames",
-            "1",
-            "--tracker",
-            "chpf",
-            "--particles",
-            "5",
-            "--evidence",
-            "depth",
-            "--network-device",
-            "wgpu",
-        ])
-        .output()
-        .expect("the binary runs");
-    let err = String::from_utf8_lossy(&out.stderr);
-    assert!(out.status.success(), "{err}");
+    let (ok, err) = run("depth", "wgpu");
+    assert!(ok, "{err}");
     assert!(err.contains("--network-device wgpu has no effect"), "{err}");
 }
 
