@@ -208,6 +208,8 @@ pub struct DoubtClassifier {
     weights: Weights,
     net: DoubtNet,
     device: Device,
+    /// Where `device` is.
+    on: NetworkDevice,
 }
 
 /// Hypotheses per network call: bounds the activations held at once.
@@ -228,6 +230,7 @@ impl DoubtClassifier {
             weights,
             net,
             device,
+            on: NetworkDevice::Cpu,
         })
     }
 
@@ -236,14 +239,20 @@ impl DoubtClassifier {
         Self::new(Weights::load(path, ModelKind::ChpfDoubt, mode)?)
     }
 
-    /// The same classifier with its inference on `device`.
+    /// The same classifier with its inference on `device` (itself where it is already
+    /// there).
     pub fn on(self, device: NetworkDevice) -> Result<Self, LearnError> {
+        if device == self.on {
+            return Ok(self);
+        }
+        let on = device;
         let device = device.device()?;
         let net = DoubtNet::from_weights(&self.weights, &device)?;
         Ok(Self {
             weights: self.weights,
             net,
             device,
+            on,
         })
     }
 
@@ -345,6 +354,8 @@ pub struct Embedding {
     weights: Weights,
     net: EmbedNet,
     device: Device,
+    /// Where `device` is.
+    on: NetworkDevice,
     sigma: f64,
 }
 
@@ -374,18 +385,25 @@ impl Embedding {
             weights,
             net,
             device,
+            on: NetworkDevice::Cpu,
             sigma,
         })
     }
 
-    /// The same autoencoder with its inference on `device`.
+    /// The same autoencoder with its inference on `device` (itself where it is already
+    /// there).
     pub fn on(self, device: NetworkDevice) -> Result<Self, LearnError> {
+        if device == self.on {
+            return Ok(self);
+        }
+        let on = device;
         let device = device.device()?;
         let net = EmbedNet::from_weights(&self.weights, &device)?;
         Ok(Self {
             weights: self.weights,
             net,
             device,
+            on,
             sigma: self.sigma,
         })
     }

@@ -179,6 +179,8 @@ pub struct LearnedUnary {
     weights: Weights,
     net: DoubtNet,
     device: Device,
+    /// Where `device` is.
+    on: super::NetworkDevice,
 }
 
 impl LearnedUnary {
@@ -196,17 +198,23 @@ impl LearnedUnary {
             weights,
             net,
             device,
+            on: super::NetworkDevice::Cpu,
         })
     }
 
-    /// The same unary with its inference on `device`.
+    /// The same unary with its inference on `device` (itself where it is already there).
     pub fn on(self, device: super::NetworkDevice) -> Result<Self, LearnError> {
+        if device == self.on {
+            return Ok(self);
+        }
+        let on = device;
         let device = device.device()?;
         let net = DoubtNet::from_weights(&self.weights, &device)?;
         Ok(Self {
             weights: self.weights,
             net,
             device,
+            on,
         })
     }
 
