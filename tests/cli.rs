@@ -1172,3 +1172,33 @@ fn the_learned_unary_is_chosen_on_the_command_line() {
     );
     let _ = std::fs::remove_dir_all(dir);
 }
+
+/// A run read from a spec takes every setting from it: a flag that would change the run
+/// beside `--spec` is refused by name, not silently ignored. Flags with
+/// defaults (`--mode`, `--seed`, `--detector`) are among them.
+#[test]
+fn flags_beside_a_spec_are_refused_not_ignored() {
+    let cases = [
+        ("run", "--mode", "rgb"),
+        ("run", "--seed", "3"),
+        ("run", "--detector", "sim"),
+        ("run", "--particles", "10"),
+        ("eval", "--seeds", "2"),
+        ("eval", "--mode", "rgb"),
+        ("eval", "--trackers", "chpf"),
+        ("eval", "--particles", "10"),
+        ("eval", "--detector", "sim"),
+    ];
+    for (command, flag, value) in cases {
+        let mut args = vec![command, "--spec", "s.toml", flag, value];
+        if command == "eval" {
+            args.extend(["--out", "o"]);
+        }
+        let (ok, _, err) = beliefscope(&args);
+        assert!(!ok, "{args:?} was accepted");
+        assert!(
+            err.contains("cannot be used with") && err.contains(flag),
+            "{args:?}: {err}"
+        );
+    }
+}

@@ -82,7 +82,11 @@ pub(crate) struct SweepFlags {
     network_device: beliefscope::learn::NetworkDevice,
     /// Read the sweep from a TOML spec (the same names as these flags, `modes` a list)
     /// instead of the flags.
-    #[arg(long, value_name = "FILE.toml", conflicts_with_all = ["sequences", "object", "models", "config", "evidence", "crop_px", "frames", "potentials", "point", "robot", "unary", "network_device"])]
+    #[arg(long, value_name = "FILE.toml", conflicts_with_all = [
+        "sequences", "trackers", "seeds", "mode", "particles", "frames", "object", "models",
+        "config", "detector", "evidence", "crop_px", "potentials", "point", "robot", "unary",
+        "network_device",
+    ])]
     spec: Option<PathBuf>,
 }
 

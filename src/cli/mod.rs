@@ -191,9 +191,9 @@ pub(crate) struct SpecArgs {
     /// Read the whole run from a TOML spec (as `run --write-spec` writes it, and a sweep's
     /// jobs hold it) instead of the flags above.
     #[arg(long, value_name = "FILE.toml", conflicts_with_all = [
-        "sequence", "object", "models", "evidence", "crop_px", "tracker", "config",
-        "particles", "resampling", "frames", "potentials", "point", "robot", "unary",
-        "network_device",
+        "sequence", "object", "models", "mode", "detector", "evidence", "crop_px",
+        "tracker", "config", "particles", "resampling", "seed", "frames", "potentials",
+        "point", "robot", "unary", "network_device",
     ])]
     spec: Option<PathBuf>,
 }

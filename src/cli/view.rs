@@ -26,9 +26,9 @@ pub(crate) struct ViewArgs {
     /// Open a sweep job's run (`DIR/jobs/NNNNNN.json`) at its worst frame, instead of the
     /// run the flags describe.
     #[arg(long, value_name = "JOB.json", conflicts_with_all = [
-        "sequence", "object", "models", "evidence", "crop_px", "tracker", "config",
-        "particles", "resampling", "frames", "potentials", "point", "robot", "unary",
-        "network_device", "spec",
+        "sequence", "object", "models", "mode", "detector", "evidence", "crop_px",
+        "tracker", "config", "particles", "resampling", "seed", "frames", "potentials",
+        "point", "robot", "unary", "network_device", "spec",
     ])]
     job: Option<PathBuf>,
 }
