@@ -7,6 +7,7 @@
 //! [rule]
 //! name = "chpf"                  # none | fixed | srl | augmcl | anneal | e2e | chpf
 //! no_evidence_rate = 0.0
+//! belief_weighted = false
 //!
 //! [motion]
 //! kind = "random_walk"           # random_walk | constant_velocity

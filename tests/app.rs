@@ -440,7 +440,7 @@ fn snapshot_plots() {
 
 #[test]
 fn snapshot_rules() {
-    snapshot_of(Panel::Rules, [280.0, 620.0], "rules");
+    snapshot_of(Panel::Rules, [280.0, 680.0], "rules");
 }
 
 #[test]

@@ -92,3 +92,46 @@ fn chpf_rate_stays_low_when_the_truth_is_well_represented() {
         assert!(kept > 150, "seed {seed}: only {kept} particles kept");
     }
 }
+
+#[test]
+fn belief_weighted_chpf_reads_the_previous_sets_weights() {
+    use beliefscope::TrackerConfig;
+    use beliefscope::filter::{ChpfParams, RuleConfig};
+    let scenario = common::scenario("flip", 30, 2);
+    let config = TrackerConfig {
+        particles: 200,
+        ..TrackerConfig::with_rule(RuleConfig::Chpf(ChpfParams {
+            belief_weighted: true,
+            ..ChpfParams::default()
+        }))
+    };
+    let model: std::sync::Arc<dyn beliefscope::EvidenceModel> =
+        std::sync::Arc::new(scenario.evidence.clone());
+    let mut filter =
+        beliefscope::ParticleFilter::new("chpf", config, &scenario.params.object, model, 2)
+            .unwrap();
+    let reports = common::run(&mut filter, &scenario);
+    let mut apart = 0;
+    for pair in reports.windows(2) {
+        let (before, now) = (&pair[0], &pair[1]);
+        let (mut wl, mut wc, mut l, mut c) = (0.0, 0.0, 0.0, 0.0);
+        for (e, w) in before.evidence.iter().zip(&before.weights) {
+            wl += w * e.likelihood;
+            wc += w * e.doubt;
+            l += e.likelihood;
+            c += e.doubt;
+        }
+        let expected = (1.0 - wl / (wl + wc)).clamp(0.0, 1.0);
+        assert!(
+            (now.plan.rate - expected).abs() < 1e-9,
+            "frame {}: rate {} vs {expected}",
+            now.frame,
+            now.plan.rate
+        );
+        if (expected - c / (l + c)).abs() > 0.05 {
+            apart += 1;
+        }
+    }
+    // The weights matter: on most frames the rate is not the set's (eq. 3.8).
+    assert!(apart > reports.len() / 2, "{apart} of {}", reports.len());
+}

@@ -39,6 +39,7 @@ fn chpf_rate_is_equation_3_8() {
     let sum_c = 0.1 + 0.7 + 0.5 + 0.4;
     let plan = CounterHypothetical {
         no_evidence_rate: 0.0,
+        belief_weighted: false,
     }
     .plan(&e)
     .expect("valid");
@@ -59,6 +60,7 @@ fn chpf_rate_is_equation_3_8() {
 fn chpf_edge_cases() {
     let mut rule = CounterHypothetical {
         no_evidence_rate: 0.0,
+        belief_weighted: false,
     };
     // All likelihoods zero: nothing supports the set, reinvigorate everything.
     assert_eq!(
@@ -79,6 +81,7 @@ fn chpf_edge_cases() {
     assert_eq!(rule.plan(&none).expect("valid").rate, 0.0);
     let mut eager = CounterHypothetical {
         no_evidence_rate: 0.25,
+        belief_weighted: false,
     };
     assert_eq!(eager.plan(&none).expect("valid").rate, 0.25);
     // N = 1.
@@ -294,5 +297,80 @@ fn rule_names_round_trip_through_configs() {
         assert_eq!(rule.build().name(), rule.name());
         assert_eq!(RuleConfig::default_for(rule.name()), Some(rule.clone()));
         assert!(rule.validate().is_ok(), "{} defaults invalid", rule.name());
+    }
+}
+
+#[test]
+fn belief_weighted_chpf_sums_over_the_weights() {
+    let e = sample();
+    let w = [0.6, 0.1, 0.05, 0.25];
+    let wl = 0.6 * 0.9 + 0.1 * 0.2 + 0.05 * 0.0 + 0.25 * 0.4;
+    let wc = 0.6 * 0.1 + 0.1 * 0.7 + 0.05 * 0.5 + 0.25 * 0.4;
+    let mut weighted = CounterHypothetical {
+        no_evidence_rate: 0.0,
+        belief_weighted: true,
+    };
+    let plan = weighted.plan_weighted(&e, &w).expect("valid");
+    let expected = 1.0 - wl / (wc + wl);
+    assert!(
+        (plan.rate - expected).abs() < 1e-12,
+        "{} vs {expected}",
+        plan.rate
+    );
+    let (sum_l, sum_c) = (0.9 + 0.2 + 0.0 + 0.4, 0.1 + 0.7 + 0.5 + 0.4);
+    assert_eq!(
+        plan.diagnostics,
+        vec![
+            ("sum_likelihood", sum_l),
+            ("sum_doubt", sum_c),
+            ("belief_likelihood", wl),
+            ("belief_doubt", wc),
+        ]
+    );
+    // The same set counted alike (eq. 3.8) is more doubted: its heaviest particle fits
+    // best and is least doubted.
+    let set_rate = 1.0 - sum_l / (sum_c + sum_l);
+    assert!(set_rate > expected + 0.2, "{set_rate} vs {expected}");
+    // Uniform weights give eq. 3.8 itself.
+    let uniform = weighted.plan_weighted(&e, &[0.25; 4]).expect("valid");
+    assert!((uniform.rate - set_rate).abs() < 1e-12);
+    // Neither support nor doubt where the weight is: the documented fallback.
+    let hidden = set(&[(0.0, 0.0, 1.0), (0.5, 0.5, 0.0)]);
+    let mut eager = CounterHypothetical {
+        no_evidence_rate: 0.25,
+        belief_weighted: true,
+    };
+    assert_eq!(
+        eager
+            .plan_weighted(&hidden, &[1.0, 0.0])
+            .expect("valid")
+            .rate,
+        0.25
+    );
+    // Weights that do not fit the set are an error, and bad evidence stays one.
+    for bad in [
+        &[0.5, 0.5][..],
+        &[0.25, 0.25, f64::NAN, 0.5],
+        &[0.5, 0.5, 0.5, -0.5],
+    ] {
+        let err = weighted.plan_weighted(&e, bad).expect_err("bad weights");
+        assert!(matches!(err, RuleError::InvalidWeights { .. }), "{err}");
+    }
+    let mut nan = sample();
+    nan[1].doubt = f64::NAN;
+    assert!(matches!(
+        weighted.plan_weighted(&nan, &w),
+        Err(RuleError::InvalidEvidence { particle: 1, .. })
+    ));
+}
+
+#[test]
+fn every_other_rule_ignores_the_weights() {
+    let e = sample();
+    let w = [0.7, 0.1, 0.1, 0.1];
+    for (mut a, mut b) in every_rule().into_iter().zip(every_rule()) {
+        let name = a.name();
+        let (with, without) = (a.plan_weighted(&e, &w).unwrap(), b.plan(&e).unwrap());
+        assert_eq!(with, without, "{name}");
     }
 }

@@ -97,10 +97,19 @@ pub enum RuleError {
     /// The previous set is empty.
     #[error("the previous particle set is empty")]
     EmptySet,
+    /// The weights handed to a rule that reads them do not fit the set.
+    #[error("{got} weights for a set of {expected} particles, or a weight not a finite number ≥ 0")]
+    InvalidWeights {
+        /// The set's size.
+        expected: usize,
+        /// How many weights came.
+        got: usize,
+    },
 }
 
-/// A reinvigoration rule. `start` begins a run (and resets any state); `plan` is called
-/// once per later frame with the evidence of the previous frame's set.
+/// A reinvigoration rule. `start` begins a run (and resets any state); `plan_weighted`
+/// (by default `plan`) is called once per later frame with the evidence of the previous
+/// frame's set and its weights.
 pub trait Reinvigoration: Send {
     /// The rule's name, as in configs.
     fn name(&self) -> &'static str;
@@ -113,6 +122,15 @@ pub trait Reinvigoration: Send {
     /// The plan for the next frame, from the evidence of the previous frame's set (one
     /// triple per particle, in the set's order).
     fn plan(&mut self, previous: &[Evidence]) -> Result<Plan, RuleError>;
+
+    /// The plan for the next frame from the previous set's evidence and its normalised
+    /// importance weights (those its resampling draws from, in the same order). The
+    /// filter calls this one. Every rule but `chpf` with `belief_weighted` reads the
+    /// evidence alone, and the default ignores the weights.
+    fn plan_weighted(&mut self, previous: &[Evidence], weights: &[f64]) -> Result<Plan, RuleError> {
+        let _ = weights;
+        self.plan(previous)
+    }
 
     /// The rule's running state as numbers (empty for a rule without state), so that a
     /// filter can be checkpointed and a rule rebuilt with new parameters can go on from
@@ -393,10 +411,30 @@ impl Reinvigoration for EstimateProposal {
 /// When the set has neither support nor doubt (`ΣL = ΣC = 0`, e.g. the object fully
 /// hidden, every particle ambiguous) the rate is `no_evidence_rate`: nothing refutes the
 /// belief, so the default keeps it (0).
+///
+/// With `belief_weighted` (not the dissertation's: an option) the sums are taken over the
+/// belief instead of the set, each particle counted by its normalised weight:
+/// `α = 1 − Σ wL / (Σ wC + Σ wL)`. Eq. 3.8 counts every particle alike, so a set that is
+/// mostly fresh candidates is mostly doubted however well its best particles fit; the
+/// weighted form asks how much the particles that carry the belief are doubted.
 #[derive(Debug, Clone, Copy)]
 pub struct CounterHypothetical {
     /// The rate used when `ΣL + ΣC = 0`.
     pub no_evidence_rate: f64,
+    /// Sum over the belief (weights) instead of the set.
+    pub belief_weighted: bool,
+}
+
+impl CounterHypothetical {
+    /// The rate from support and doubt totals.
+    fn rate(&self, likelihood: f64, doubt: f64) -> f64 {
+        let denominator = doubt + likelihood;
+        if denominator > 0.0 {
+            (1.0 - likelihood / denominator).clamp(0.0, 1.0)
+        } else {
+            self.no_evidence_rate.clamp(0.0, 1.0)
+        }
+    }
 }
 
 impl Reinvigoration for CounterHypothetical {
@@ -405,15 +443,33 @@ impl Reinvigoration for CounterHypothetical {
     }
     fn plan(&mut self, previous: &[Evidence]) -> Result<Plan, RuleError> {
         let t = EvidenceTotals::of(previous)?;
-        let denominator = t.doubt + t.likelihood;
-        let rate = if denominator > 0.0 {
-            (1.0 - t.likelihood / denominator).clamp(0.0, 1.0)
-        } else {
-            self.no_evidence_rate.clamp(0.0, 1.0)
-        };
-        Ok(Plan::with_rate(rate)
+        Ok(Plan::with_rate(self.rate(t.likelihood, t.doubt))
             .diagnostic("sum_likelihood", t.likelihood)
             .diagnostic("sum_doubt", t.doubt))
+    }
+
+    fn plan_weighted(&mut self, previous: &[Evidence], weights: &[f64]) -> Result<Plan, RuleError> {
+        if !self.belief_weighted {
+            return self.plan(previous);
+        }
+        let t = EvidenceTotals::of(previous)?;
+        if weights.len() != previous.len() || !weights.iter().all(|w| w.is_finite() && *w >= 0.0) {
+            return Err(RuleError::InvalidWeights {
+                expected: previous.len(),
+                got: weights.len(),
+            });
+        }
+        let (likelihood, doubt) = previous
+            .iter()
+            .zip(weights)
+            .fold((0.0, 0.0), |(l, c), (e, w)| {
+                (l + w * e.likelihood, c + w * e.doubt)
+            });
+        Ok(Plan::with_rate(self.rate(likelihood, doubt))
+            .diagnostic("sum_likelihood", t.likelihood)
+            .diagnostic("sum_doubt", t.doubt)
+            .diagnostic("belief_likelihood", likelihood)
+            .diagnostic("belief_doubt", doubt))
     }
 }
 
@@ -540,6 +596,10 @@ impl Default for E2eParams {
 pub struct ChpfParams {
     /// Rate when the previous set has neither support nor doubt.
     pub no_evidence_rate: f64,
+    /// Take eq. 3.8's sums over the belief, each particle counted by its normalised
+    /// weight, instead of over the set (an option beyond the dissertation; see
+    /// [`CounterHypothetical`]).
+    pub belief_weighted: bool,
 }
 
 impl RuleConfig {
@@ -613,7 +673,7 @@ impl RuleConfig {
             RuleConfig::Augmcl(_) => &["alpha_slow", "alpha_fast", "reset_on_injection"],
             RuleConfig::Anneal(_) => &["max_temperature", "period_frames"],
             RuleConfig::E2e(_) => &["rate", "translation_sigma_m", "rotation_sigma_rad"],
-            RuleConfig::Chpf(_) => &["no_evidence_rate"],
+            RuleConfig::Chpf(_) => &["no_evidence_rate", "belief_weighted"],
         };
         order
             .iter()
@@ -684,6 +744,7 @@ impl RuleConfig {
             RuleConfig::E2e(p) => Box::new(EstimateProposal { rate: p.rate }),
             RuleConfig::Chpf(p) => Box::new(CounterHypothetical {
                 no_evidence_rate: p.no_evidence_rate,
+                belief_weighted: p.belief_weighted,
             }),
         }
     }

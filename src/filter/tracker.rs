@@ -487,7 +487,7 @@ impl ParticleFilter {
             self.rule.start()
         } else {
             self.rule
-                .plan(&self.evidence)
+                .plan_weighted(&self.evidence, &self.weights)
                 .map_err(|source| FilterError::Rule {
                     frame: frame.index,
                     rule: self.rule.name(),
