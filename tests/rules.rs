@@ -348,13 +348,23 @@ fn belief_weighted_chpf_sums_over_the_weights() {
         0.25
     );
     // Weights that do not fit the set are an error, and bad evidence stays one.
-    for bad in [
-        &[0.5, 0.5][..],
-        &[0.25, 0.25, f64::NAN, 0.5],
-        &[0.5, 0.5, 0.5, -0.5],
+    assert!(matches!(
+        weighted.plan_weighted(&e, &[0.5, 0.5]),
+        Err(RuleError::WeightCount {
+            expected: 4,
+            got: 2
+        })
+    ));
+    for (bad, at) in [
+        ([0.25, 0.25, f64::NAN, 0.5], 2),
+        ([0.5, 0.5, 0.5, -0.5], 3),
+        ([0.5, f64::INFINITY, 0.0, 0.0], 1),
     ] {
-        let err = weighted.plan_weighted(&e, bad).expect_err("bad weights");
-        assert!(matches!(err, RuleError::InvalidWeights { .. }), "{err}");
+        let err = weighted.plan_weighted(&e, &bad).expect_err("bad weights");
+        assert!(
+            matches!(err, RuleError::InvalidWeight { particle, .. } if particle == at),
+            "{err}"
+        );
     }
     let mut nan = sample();
     nan[1].doubt = f64::NAN;

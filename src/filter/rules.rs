@@ -97,13 +97,21 @@ pub enum RuleError {
     /// The previous set is empty.
     #[error("the previous particle set is empty")]
     EmptySet,
-    /// The weights handed to a rule that reads them do not fit the set.
-    #[error("{got} weights for a set of {expected} particles, or a weight not a finite number ≥ 0")]
-    InvalidWeights {
+    /// A rule that reads the weights got a different number of them than the set has.
+    #[error("{got} weights for a set of {expected} particles")]
+    WeightCount {
         /// The set's size.
         expected: usize,
         /// How many weights came.
         got: usize,
+    },
+    /// A weight handed to a rule that reads them is negative, `NaN` or infinite.
+    #[error("particle {particle}: its weight is {value}, not a finite number ≥ 0")]
+    InvalidWeight {
+        /// Index of the particle in the set.
+        particle: usize,
+        /// Its weight.
+        value: f64,
     },
 }
 
@@ -453,11 +461,18 @@ impl Reinvigoration for CounterHypothetical {
             return self.plan(previous);
         }
         let t = EvidenceTotals::of(previous)?;
-        if weights.len() != previous.len() || !weights.iter().all(|w| w.is_finite() && *w >= 0.0) {
-            return Err(RuleError::InvalidWeights {
+        if weights.len() != previous.len() {
+            return Err(RuleError::WeightCount {
                 expected: previous.len(),
                 got: weights.len(),
             });
+        }
+        if let Some((particle, &value)) = weights
+            .iter()
+            .enumerate()
+            .find(|(_, w)| !(w.is_finite() && **w >= 0.0))
+        {
+            return Err(RuleError::InvalidWeight { particle, value });
         }
         let (likelihood, doubt) = previous
             .iter()
@@ -653,6 +668,9 @@ impl RuleConfig {
                 "annealing: no injection; weights L^(1/T), T falling from max_temperature to 1 each cycle"
             }
             RuleConfig::E2e(_) => "MCL+E2E: a fixed share drawn around the per-frame pose estimate",
+            RuleConfig::Chpf(p) if p.belief_weighted => {
+                "counter-hypothetical PF, eq. 3.8 over the belief (belief_weighted): rate = 1 - sum(wL) / (sum(wC) + sum(wL)), w the weights"
+            }
             RuleConfig::Chpf(_) => {
                 "counter-hypothetical PF, eq. 3.8: rate = 1 - sum(L) / (sum(C) + sum(L))"
             }
