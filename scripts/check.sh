@@ -18,10 +18,15 @@ cargo test --all-targets --locked
 cargo test --doc --locked
 
 # A cluster node builds the library and `run`/`eval`/`sweep` without the front ends: no
-# eframe/egui/kittest, no wgpu, no Rerun.
+# eframe/egui/kittest, no wgpu, no Rerun. Clippy builds every target that way; the tests
+# run are those whose code differs between the builds (the features are read only in
+# `src/cli/`, `src/lib.rs`, `src/render/mod.rs` and `src/learn/mod.rs`): the library's
+# own, the command line's (which says what this build lacks), the sweeps' and the
+# cluster's. The other suites reach no feature-gated code; they ran above.
 step "cargo clippy and cargo test without the front ends (--no-default-features)"
 cargo clippy --no-default-features --all-targets --locked -- -D warnings
-cargo test --no-default-features --all-targets --locked
+cargo test --no-default-features --locked --lib --bins \
+    --test cli --test sweep --test slurm --test render_reference --test network_device
 
 # The networks on burn's wgpu backend, a feature of its own (it adds burn's GPU runtime to
 # the build): the library and binary linted with it, and its outputs compared with the
