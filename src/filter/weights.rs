@@ -61,17 +61,25 @@ pub fn normalize_likelihoods(
         weights.resize(n, 1.0 / n as f64);
         return (None, 1.0 / n as f64);
     }
-    let inv_max = 1.0 / max;
+    // A largest likelihood so small that its reciprocal overflows (a subnormal below
+    // about 5.6·10⁻³⁰⁹) would give `∞` and `0 · ∞ = NaN` weights: such a set is first
+    // scaled by an exact power of two. Otherwise the scale is one and changes no bit.
+    let scale = if (1.0 / max).is_finite() {
+        1.0
+    } else {
+        2f64.powi(600)
+    };
+    let inv_max = 1.0 / (max * scale);
     let mut total = 0.0;
     if inv_temperature == 1.0 {
         weights.extend(likelihoods.map(|l| {
-            let w = l * inv_max;
+            let w = l * scale * inv_max;
             total += w;
             w
         }));
     } else {
         weights.extend(likelihoods.map(|l| {
-            let w = (l * inv_max).powf(inv_temperature);
+            let w = (l * scale * inv_max).powf(inv_temperature);
             total += w;
             w
         }));
@@ -134,6 +142,26 @@ mod tests {
         let (none, _) = normalize_likelihoods([0.0; 3].into_iter(), 1.0, &mut a);
         assert!(none.is_none());
         assert_eq!(a, vec![1.0 / 3.0; 3]);
+    }
+
+    #[test]
+    fn likelihoods_too_small_to_invert_still_give_weights() {
+        // 1 / 1e-310 overflows to ∞; the weights must still be 1 : 3 : 0.
+        assert!((1.0f64 / 1e-310).is_infinite());
+        let mut w = Vec::new();
+        for inv_t in [1.0, 0.5] {
+            let (log_mean, sum_sq) =
+                normalize_likelihoods([1e-310, 3e-310, 0.0].into_iter(), inv_t, &mut w);
+            let expected: Vec<f64> = [1.0f64, 3.0, 0.0].map(|x| x.powf(inv_t)).to_vec();
+            let total: f64 = expected.iter().sum();
+            for (a, e) in w.iter().zip(&expected) {
+                assert!((a - e / total).abs() < 1e-12, "{w:?}");
+            }
+            assert!(sum_sq.is_finite() && log_mean.is_some_and(f64::is_finite));
+        }
+        // The smallest subnormal alone.
+        let (_, sum_sq) = normalize_likelihoods([f64::from_bits(1), 0.0].into_iter(), 1.0, &mut w);
+        assert_eq!((w.clone(), sum_sq), (vec![1.0, 0.0], 1.0));
     }
 
     #[test]
