@@ -44,7 +44,9 @@ pub(crate) fn exp_neg(t: f32) -> f32 {
     let x = if t < 80.0 { -t } else { -80.0 };
     let shifted = x * LOG2E + SHIFT;
     let k = shifted - SHIFT;
-    let ki = shifted.to_bits() as i32 - SHIFT.to_bits() as i32;
+    // Wrapping integer arithmetic: it cannot wrap here (`ki` lies in [−116, 0]), and the
+    // checked form of the tests' build would keep the lanes from being vectorised.
+    let ki = (shifted.to_bits() as i32).wrapping_sub(SHIFT.to_bits() as i32);
     let r = (x - k * LN2_HI) - k * LN2_LO;
     let p = 1.0
         + r * (1.0
@@ -53,7 +55,7 @@ pub(crate) fn exp_neg(t: f32) -> f32 {
                     + r * (1.0 / 24.0
                         + r * (1.0 / 120.0 + r * (1.0 / 720.0 + r * (1.0 / 5040.0)))))));
     // 2^k, k in [−116, 0]: a normal number.
-    let scale = f32::from_bits(((ki + 127) << 23) as u32);
+    let scale = f32::from_bits((ki.wrapping_add(127) << 23) as u32);
     p * scale
 }
 
