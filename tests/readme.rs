@@ -11,11 +11,21 @@
 //! sweep) are their own tests, so that they run beside the others. They run in the
 //! default build only: these commands print the same without the front ends, and the
 //! sweeps are the longest part of the check.
+//!
+//! A sweep whose `--out` folder names a digest in `tests/readme-sweeps/` (the
+//! `results.csv` and `pooled.csv` that the whole sweep wrote) is checked on a sample, as
+//! the whole benchmark would take most of CI's time: its tables are recomputed here from
+//! the digest, the digest is checked to be of the plan this build makes, and a sample of
+//! its jobs, run by this build, must give the digest's rows digit for digit.
+//! `BELIEFSCOPE_README_SWEEPS=full` runs such sweeps whole instead and compares the
+//! digest with what they write, byte for byte (after a change that moves the figures:
+//! run that, copy the two files over, mend the README).
 #![cfg(feature = "app")]
 #![allow(clippy::unwrap_used, clippy::expect_used)] // test code: a failed expectation is the failure
 
 mod common;
 
+use std::collections::{BTreeMap, BTreeSet};
 use std::process::Command;
 
 /// A marked block: the arguments, the masked columns, whether it is part of the output,
@@ -158,11 +168,31 @@ fn check(pick: impl Fn(&Block) -> bool) {
         {
             continue;
         }
+        // A sweep with a digest is checked on a sample of its jobs, unless asked whole.
+        let sweep = b
+            .args
+            .iter()
+            .position(|a| a == "--out")
+            .map(|k| b.args[k + 1].trim_end_matches('/').to_string())
+            .filter(|name| root.join(DIGESTS).join(name).is_dir());
+        let full = std::env::var(FULL_SWEEPS).is_ok_and(|v| v == "full");
+        if let Some(name) = sweep.as_deref().filter(|_| !full) {
+            if let Err(e) = sampled_sweep(root, b, name) {
+                failures.push(format!(
+                    "README line {}: `beliefscope {}` (sampled): {e}",
+                    b.line,
+                    b.args.join(" ")
+                ));
+            }
+            continue;
+        }
         // A sweep writes into a fresh folder, so that no earlier build's jobs are merged.
         let mut args = b.args.clone();
+        let mut out_dir = None;
         if let Some(k) = args.iter().position(|a| a == "--out") {
             let dir = common::scratch(&format!("readme-{}", b.line));
             args[k + 1] = dir.to_string_lossy().into_owned();
+            out_dir = Some(dir);
         }
         let out = Command::new(env!("CARGO_BIN_EXE_beliefscope"))
             .args(&args)
@@ -195,8 +225,380 @@ fn check(pick: impl Fn(&Block) -> bool) {
                 printed.join("\n")
             ));
         }
+        // A whole sweep also checks its digest, byte for byte.
+        if let (Some(name), Some(dir)) = (&sweep, &out_dir) {
+            for file in ["results.csv", "pooled.csv"] {
+                let digest = root.join(DIGESTS).join(name).join(file);
+                if std::fs::read(dir.join(file)).ok() != std::fs::read(&digest).ok() {
+                    failures.push(format!(
+                        "README line {}: {} differs from {}; if the change is meant, copy it there",
+                        b.line,
+                        dir.join(file).display(),
+                        digest.display()
+                    ));
+                }
+            }
+        }
     }
     assert!(failures.is_empty(), "{}", failures.join("\n\n"));
+}
+
+/// Where the README's benchmark sweeps keep what the whole sweep wrote: for each sweep
+/// (named by its `--out` folder) its `results.csv` (one row per job) and `pooled.csv`
+/// (each object's AUC pooled over its frames), from which every number of its tables
+/// follows.
+const DIGESTS: &str = "tests/readme-sweeps";
+
+/// Set to `full` to run the README's sweeps whole (the tables printed, and the digests
+/// compared with what the sweep writes, byte for byte) instead of a sample of their jobs.
+const FULL_SWEEPS: &str = "BELIEFSCOPE_README_SWEEPS";
+
+/// A CSV file of the sweeps' (no quoted fields: names and numbers only).
+struct Csv {
+    header: Vec<String>,
+    rows: Vec<Vec<String>>,
+}
+
+impl Csv {
+    fn read(path: &std::path::Path) -> Result<Csv, String> {
+        let text = std::fs::read_to_string(path).map_err(|e| format!("{}: {e}", path.display()))?;
+        let mut lines = text
+            .lines()
+            .map(|l| l.split(',').map(String::from).collect::<Vec<_>>());
+        let header = lines.next().ok_or(format!("{}: empty", path.display()))?;
+        Ok(Csv {
+            rows: lines.collect(),
+            header,
+        })
+    }
+
+    fn col(&self, name: &str) -> usize {
+        self.header
+            .iter()
+            .position(|h| h == name)
+            .unwrap_or_else(|| panic!("no column `{name}` in {:?}", self.header))
+    }
+
+    fn num(&self, row: &[String], name: &str) -> f64 {
+        row[self.col(name)].parse().unwrap()
+    }
+}
+
+/// The group of a `results.csv` row, as `table.md` names it.
+fn group_of(occluded: &str) -> &'static str {
+    match occluded {
+        "true" => "occluded",
+        "false" => "unoccluded",
+        _ => "recorded",
+    }
+}
+
+/// Mean and sample standard deviation, as the tables give them.
+fn mean_std(values: &[f64]) -> (f64, f64) {
+    let n = values.len() as f64;
+    let mean = values.iter().sum::<f64>() / n;
+    let var = if values.len() > 1 {
+        values.iter().map(|v| (v - mean).powi(2)).sum::<f64>() / (n - 1.0)
+    } else {
+        0.0
+    };
+    (mean, var.sqrt())
+}
+
+/// Whether `value` is shown as `shown` to three decimals. The digests keep six, so a
+/// value within 2·10⁻⁶ of a rounding boundary may be shown either way.
+fn shows_as(value: f64, shown: &str) -> bool {
+    if format!("{value:.3}") == shown {
+        return true;
+    }
+    let near_boundary = ((value * 1000.0).fract().abs() - 0.5).abs() < 2e-3;
+    near_boundary && shown.parse::<f64>().is_ok_and(|s| (s - value).abs() < 6e-4)
+}
+
+/// The README block's tables against the numbers recomputed here from the digest: per
+/// section (mode, group), per tracker, the mean ± std over seeds of each seed's mean
+/// over the sequences (`results.csv`) and of each seed's mean over the objects of the
+/// pooled AUC (`pooled.csv`), and the section's count of sequences.
+fn tables_follow_from(b: &Block, results: &Csv, pooled: &Csv) -> Result<(), String> {
+    let mut section: Option<(String, String)> = None;
+    let mut rows_checked = 0;
+    for line in &b.expected {
+        if let Some(title) = line.strip_prefix("## ") {
+            let (mode, rest) = title.split_once(", ").ok_or(format!("heading `{line}`"))?;
+            let mode = match mode {
+                "RGB-D" => "rgbd",
+                "RGB" => "rgb",
+                m => return Err(format!("heading `{line}`: mode `{m}`")),
+            };
+            let (group, count) = rest.split_once(" (").ok_or(format!("heading `{line}`"))?;
+            let sequences: BTreeSet<&str> = results
+                .rows
+                .iter()
+                .filter(|r| r[results.col("mode")] == mode)
+                .filter(|r| group == "all" || group_of(&r[results.col("occluded")]) == group)
+                .map(|r| r[results.col("sequence")].as_str())
+                .collect();
+            if count != format!("{} sequences)", sequences.len()) {
+                return Err(format!(
+                    "`{line}`: the digest has {} sequences",
+                    sequences.len()
+                ));
+            }
+            section = Some((mode.to_string(), group.to_string()));
+            continue;
+        }
+        let cells: Vec<&str> = line.trim_matches('|').split('|').map(str::trim).collect();
+        if cells.len() != 5 || cells[0] == "tracker" || cells[0].starts_with("---") {
+            continue;
+        }
+        let (mode, group) = section
+            .as_ref()
+            .ok_or(format!("`{line}` before a heading"))?;
+        let tracker = cells[0];
+        let in_cell = |csv: &Csv, r: &[String], pooled_rows: bool| {
+            r[csv.col("mode")] == *mode
+                && r[csv.col("tracker")] == tracker
+                && if pooled_rows {
+                    r[csv.col("group")] == *group
+                } else {
+                    group == "all" || group_of(&r[csv.col("occluded")]) == group
+                }
+        };
+        let seeds: BTreeSet<u64> = results
+            .rows
+            .iter()
+            .filter(|r| in_cell(results, r, false))
+            .map(|r| r[results.col("seed")].parse().unwrap())
+            .collect();
+        if seeds.is_empty() {
+            return Err(format!("`{line}`: no such runs in the digest"));
+        }
+        let per_seed = |csv: &Csv, pooled_rows: bool, column: &str| -> Vec<f64> {
+            seeds
+                .iter()
+                .map(|s| {
+                    let v: Vec<f64> = csv
+                        .rows
+                        .iter()
+                        .filter(|r| {
+                            in_cell(csv, r, pooled_rows) && r[csv.col("seed")] == s.to_string()
+                        })
+                        .map(|r| csv.num(r, column))
+                        .collect();
+                    mean_std(&v).0
+                })
+                .collect()
+        };
+        let expected = [
+            mean_std(&per_seed(results, false, "auc_add")),
+            mean_std(&per_seed(results, false, "auc_add_s")),
+            mean_std(&per_seed(pooled, true, "auc_add")),
+            mean_std(&per_seed(pooled, true, "auc_add_s")),
+        ];
+        for (cell, (mean, std)) in cells[1..].iter().zip(expected) {
+            let (m, s) = cell
+                .split_once(" ± ")
+                .ok_or(format!("`{line}`: cell `{cell}`"))?;
+            if !shows_as(mean, m) || !shows_as(std, s) {
+                return Err(format!(
+                    "`{line}`: the digest gives {mean:.6} ± {std:.6} where the README says {cell}"
+                ));
+            }
+        }
+        rows_checked += 1;
+    }
+    if rows_checked == 0 {
+        return Err("no table rows in the block".into());
+    }
+    Ok(())
+}
+
+/// One sweep of the README checked on a sample: its tables follow from its digest, the
+/// digest is of the plan this build makes from the block's arguments (every job's
+/// sequence, tracker, mode, seed and group), and a sample of whole pools (for each mode
+/// and tracker, two objects' runs under a seed in each occlusion group) run by this
+/// build give the digest's rows for their jobs and pools, digit for digit. A change to a
+/// tracker, the evidence, the data or the metrics changes every run it touches, so the
+/// sample catches it; `BELIEFSCOPE_README_SWEEPS=full` runs the sweep whole.
+fn sampled_sweep(root: &std::path::Path, b: &Block, name: &str) -> Result<(), String> {
+    let digest = root.join(DIGESTS).join(name);
+    let results = Csv::read(&digest.join("results.csv"))?;
+    let pooled = Csv::read(&digest.join("pooled.csv"))?;
+    tables_follow_from(b, &results, &pooled)?;
+
+    let dir = common::scratch(&format!("readme-sample-{}", b.line));
+    let mut plan_args = vec!["sweep".to_string(), "plan".to_string()];
+    plan_args.extend(b.args[1..].iter().cloned());
+    let k = plan_args.iter().position(|a| a == "--out").unwrap();
+    plan_args[k + 1] = dir.to_string_lossy().into_owned();
+    let beliefscope = |args: &[String]| {
+        let out = Command::new(env!("CARGO_BIN_EXE_beliefscope"))
+            .args(args)
+            .current_dir(root)
+            .output()
+            .unwrap();
+        (
+            out.status.success(),
+            String::from_utf8_lossy(&out.stderr).into_owned(),
+        )
+    };
+    let (ok, err) = beliefscope(&plan_args);
+    if !ok {
+        return Err(format!(
+            "`beliefscope {}` failed: {err}",
+            plan_args.join(" ")
+        ));
+    }
+    let plan: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(dir.join("plan.json")).unwrap()).unwrap();
+    let jobs = plan["jobs"].as_array().unwrap();
+    if jobs.len() != results.rows.len() {
+        return Err(format!(
+            "the plan has {} jobs, the digest {} rows",
+            jobs.len(),
+            results.rows.len()
+        ));
+    }
+    let by_job: BTreeMap<String, &Vec<String>> = results
+        .rows
+        .iter()
+        .map(|r| (r[results.col("job")].clone(), r))
+        .collect();
+    for job in jobs {
+        let id = job["id"].to_string();
+        let row = by_job
+            .get(&id)
+            .ok_or(format!("job {id} is not in the digest"))?;
+        let run = &job["run"];
+        let planned = [
+            ("sequence", run["sequence"].as_str().unwrap().to_string()),
+            (
+                "tracker",
+                run["trackers"][0]["name"].as_str().unwrap().to_string(),
+            ),
+            ("mode", run["mode"].as_str().unwrap().to_string()),
+            ("seed", run["seed"].to_string()),
+            (
+                "occluded",
+                job["occluded"]
+                    .as_bool()
+                    .map_or(String::new(), |o| o.to_string()),
+            ),
+        ];
+        for (column, value) in planned {
+            if row[results.col(column)] != value {
+                return Err(format!(
+                    "job {id}: the plan's {column} is `{value}`, the digest's `{}`",
+                    row[results.col(column)]
+                ));
+            }
+        }
+    }
+
+    // The sample: whole pools, so that their pooled rows are recomputed too.
+    type Pool = (String, String, String, String, String); // mode, group, object, tracker, seed
+    let pool_of = |r: &Vec<String>| -> Pool {
+        (
+            r[results.col("mode")].clone(),
+            group_of(&r[results.col("occluded")]).to_string(),
+            r[results.col("object")].clone(),
+            r[results.col("tracker")].clone(),
+            r[results.col("seed")].clone(),
+        )
+    };
+    let trackers: BTreeSet<(String, String)> = results
+        .rows
+        .iter()
+        .map(|r| {
+            (
+                r[results.col("mode")].clone(),
+                r[results.col("tracker")].clone(),
+            )
+        })
+        .collect();
+    let mut sample: BTreeSet<Pool> = BTreeSet::new();
+    for (k, (mode, tracker)) in trackers.iter().enumerate() {
+        for group in ["occluded", "unoccluded"] {
+            let pools: Vec<Pool> = results
+                .rows
+                .iter()
+                .map(pool_of)
+                .filter(|p| p.0 == *mode && p.1 == group && p.3 == *tracker)
+                .collect::<BTreeSet<_>>()
+                .into_iter()
+                .collect();
+            if pools.is_empty() {
+                continue;
+            }
+            sample.insert(pools[(3 * k) % pools.len()].clone());
+            sample.insert(pools[(3 * k + pools.len() / 2) % pools.len()].clone());
+        }
+    }
+    let ids: Vec<String> = results
+        .rows
+        .iter()
+        .filter(|r| sample.contains(&pool_of(r)))
+        .map(|r| r[results.col("job")].clone())
+        .collect();
+    let (ok, err) = beliefscope(&[
+        "sweep".into(),
+        "run".into(),
+        dir.to_string_lossy().into_owned(),
+        "--jobs".into(),
+        ids.join(","),
+    ]);
+    if !ok {
+        return Err(format!("running jobs {} failed: {err}", ids.join(",")));
+    }
+    // The merge says that the other jobs are missing; it writes what it has.
+    beliefscope(&[
+        "sweep".into(),
+        "merge".into(),
+        dir.to_string_lossy().into_owned(),
+    ]);
+    let ran = Csv::read(&dir.join("results.csv"))?;
+    if ran.rows.len() != ids.len() || ran.header != results.header {
+        return Err(format!(
+            "{} of the {} sampled jobs merged (columns {:?})",
+            ran.rows.len(),
+            ids.len(),
+            ran.header
+        ));
+    }
+    for row in &ran.rows {
+        let id = &row[ran.col("job")];
+        if *by_job[id] != *row {
+            return Err(format!(
+                "job {id} gives\n  {}\nwhere the digest has\n  {}",
+                row.join(","),
+                by_job[id].join(",")
+            ));
+        }
+    }
+    let ran_pooled = Csv::read(&dir.join("pooled.csv"))?;
+    let key = |csv: &Csv, r: &Vec<String>| -> Pool {
+        let c = |n: &str| r[csv.col(n)].clone();
+        (c("mode"), c("group"), c("object"), c("tracker"), c("seed"))
+    };
+    for pool in &sample {
+        let find = |csv: &Csv| csv.rows.iter().find(|r| key(csv, r) == *pool).cloned();
+        match (find(&ran_pooled), find(&pooled)) {
+            (Some(a), Some(e)) if a == e => {}
+            (a, e) => {
+                return Err(format!(
+                    "pool {pool:?} gives {a:?} where the digest has {e:?}"
+                ));
+            }
+        }
+    }
+    println!(
+        "README line {}: {} of {} jobs run ({} pools) against {DIGESTS}/{name}",
+        b.line,
+        ids.len(),
+        jobs.len(),
+        sample.len(),
+    );
+    Ok(())
 }
 
 #[test]
@@ -231,4 +633,60 @@ fn the_comparison_catches_a_changed_digit_and_ignores_masked_columns() {
         .to_vec();
     assert!(part_of(&e, &longer, &masked).is_ok());
     assert!(part_of(&digit, &longer, &masked).is_err());
+}
+
+#[test]
+fn the_tables_recomputed_from_a_digest_catch_a_changed_digit() {
+    let csv = |text: &str| {
+        let mut lines = text
+            .lines()
+            .map(|l| l.split(',').map(String::from).collect::<Vec<_>>());
+        let header = lines.next().unwrap();
+        Csv {
+            header,
+            rows: lines.collect(),
+        }
+    };
+    let results = csv(
+        "sequence,object,tracker,mode,seed,occluded,auc_add,auc_add_s,mean_rate,frames,job
+s0,box,chpf,rgbd,0,true,0.100000,0.600000,0.5,10,0
+s1,can,chpf,rgbd,0,true,0.300000,0.800000,0.5,10,1
+s0,box,chpf,rgbd,1,true,0.200000,0.700000,0.5,10,2
+s1,can,chpf,rgbd,1,true,0.400000,0.900000,0.5,10,3",
+    );
+    let pooled = csv("mode,group,object,tracker,seed,frames,auc_add,auc_add_s
+rgbd,occluded,box,chpf,0,10,0.110000,0.610000
+rgbd,occluded,can,chpf,0,10,0.310000,0.810000
+rgbd,occluded,box,chpf,1,10,0.210000,0.710000
+rgbd,occluded,can,chpf,1,10,0.410000,0.910000");
+    // Seeds' means 0.2 and 0.3: 0.250 ± 0.071 (sample std); pooled 0.260 ± 0.071.
+    let block = |row: &str, count: usize| Block {
+        args: Vec::new(),
+        masked: Vec::new(),
+        part: true,
+        expected: [
+            format!("## RGB-D, occluded ({count} sequences)"),
+            String::new(),
+            "| tracker | AUC ADD | AUC ADD-S | pooled ADD | pooled ADD-S |".into(),
+            "|---|---|---|---|---|".into(),
+            row.into(),
+        ]
+        .to_vec(),
+        line: 1,
+    };
+    let right = "| chpf | 0.250 ± 0.071 | 0.750 ± 0.071 | 0.260 ± 0.071 | 0.760 ± 0.071 |";
+    assert_eq!(
+        tables_follow_from(&block(right, 2), &results, &pooled),
+        Ok(())
+    );
+    let digit = "| chpf | 0.250 ± 0.071 | 0.750 ± 0.071 | 0.261 ± 0.071 | 0.760 ± 0.071 |";
+    assert!(tables_follow_from(&block(digit, 2), &results, &pooled).is_err());
+    let spread = "| chpf | 0.250 ± 0.070 | 0.750 ± 0.071 | 0.260 ± 0.071 | 0.760 ± 0.071 |";
+    assert!(tables_follow_from(&block(spread, 2), &results, &pooled).is_err());
+    assert!(tables_follow_from(&block(right, 3), &results, &pooled).is_err());
+    let other = "| srl | 0.250 ± 0.071 | 0.750 ± 0.071 | 0.260 ± 0.071 | 0.760 ± 0.071 |";
+    assert!(tables_follow_from(&block(other, 2), &results, &pooled).is_err());
+    // Six decimals kept: a value on a rounding boundary may be shown either way.
+    assert!(shows_as(0.2345, "0.234") && shows_as(0.2345, "0.235"));
+    assert!(!shows_as(0.2341, "0.235"));
 }
