@@ -95,21 +95,13 @@ fn chpf_rate_stays_low_when_the_truth_is_well_represented() {
 
 #[test]
 fn belief_weighted_chpf_reads_the_previous_sets_weights() {
-    use beliefscope::TrackerConfig;
     use beliefscope::filter::{ChpfParams, RuleConfig};
     let scenario = common::scenario("flip", 30, 2);
-    let config = TrackerConfig {
-        particles: 200,
-        ..TrackerConfig::with_rule(RuleConfig::Chpf(ChpfParams {
-            belief_weighted: true,
-            ..ChpfParams::default()
-        }))
+    let params = ChpfParams {
+        belief_weighted: true,
+        ..ChpfParams::default()
     };
-    let model: std::sync::Arc<dyn beliefscope::EvidenceModel> =
-        std::sync::Arc::new(scenario.evidence.clone());
-    let mut filter =
-        beliefscope::ParticleFilter::new("chpf", config, &scenario.params.object, model, 2)
-            .unwrap();
+    let mut filter = common::filter_with(&scenario, RuleConfig::Chpf(params), 200, 2);
     let reports = common::run(&mut filter, &scenario);
     let mut apart = 0;
     for pair in reports.windows(2) {
@@ -121,7 +113,13 @@ fn belief_weighted_chpf_reads_the_previous_sets_weights() {
             l += e.likelihood;
             c += e.doubt;
         }
-        let expected = (1.0 - wl / (wl + wc)).clamp(0.0, 1.0);
+        // Eq. 3.8 over the weights, or the rule's rate for a set with neither support
+        // nor doubt.
+        let expected = if wl + wc > 0.0 {
+            (1.0 - wl / (wl + wc)).clamp(0.0, 1.0)
+        } else {
+            params.no_evidence_rate
+        };
         assert!(
             (now.plan.rate - expected).abs() < 1e-9,
             "frame {}: rate {} vs {expected}",

@@ -16,12 +16,24 @@ pub fn filter_for(
     particles: usize,
     seed: u64,
 ) -> ParticleFilter {
+    let rule = RuleConfig::default_for(rule).expect("known rule");
+    filter_with(scenario, rule, particles, seed)
+}
+
+/// The same with the rule's parameters given.
+pub fn filter_with(
+    scenario: &AnalyticScenario,
+    rule: RuleConfig,
+    particles: usize,
+    seed: u64,
+) -> ParticleFilter {
+    let name = rule.name();
     let config = TrackerConfig {
         particles,
-        ..TrackerConfig::with_rule(RuleConfig::default_for(rule).expect("known rule"))
+        ..TrackerConfig::with_rule(rule)
     };
     let model: Arc<dyn EvidenceModel> = Arc::new(scenario.evidence.clone());
-    let filter = ParticleFilter::new(rule, config, &scenario.params.object, model, seed)
+    let filter = ParticleFilter::new(name, config, &scenario.params.object, model, seed)
         .expect("valid config");
     match scenario.initial_guess {
         Some(mean) => filter.with_initial(Box::new(GaussianCandidate {
