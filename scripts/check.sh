@@ -22,7 +22,8 @@ cargo test --doc --locked
 # run are those whose code differs between the builds (the features are read only in
 # `src/cli/`, `src/lib.rs`, `src/render/mod.rs` and `src/learn/mod.rs`): the library's
 # own, the command line's (which says what this build lacks), the sweeps' and the
-# cluster's. The other suites reach no feature-gated code; they ran above.
+# cluster's. The other suites reach gated code only in `run`'s recording branches, which
+# do nothing without `--save`/`--spawn`/`--connect`/`--serve`; they ran above.
 step "cargo clippy and cargo test without the front ends (--no-default-features)"
 cargo clippy --no-default-features --all-targets --locked -- -D warnings
 cargo test --no-default-features --locked --lib --bins \

@@ -320,10 +320,53 @@ fn shows_as(value: f64, shown: &str) -> bool {
 /// over the sequences (`results.csv`) and of each seed's mean over the objects of the
 /// pooled AUC (`pooled.csv`), and the section's count of sequences.
 fn tables_follow_from(b: &Block, results: &Csv, pooled: &Csv) -> Result<(), String> {
+    const HEADER: &str = "| tracker | AUC ADD | AUC ADD-S | pooled ADD | pooled ADD-S |";
+    const RULE: &str = "|---|---|---|---|---|";
+    // The trackers in the order `table.md` lists them (first seen in job order); a
+    // section has a row for each one with runs in it, in that order.
+    let mut order: Vec<&str> = Vec::new();
+    for r in &results.rows {
+        if !order.contains(&r[results.col("tracker")].as_str()) {
+            order.push(&r[results.col("tracker")]);
+        }
+    }
+    let in_section = |mode: &str, group: &str, r: &[String]| {
+        r[results.col("mode")] == mode
+            && (group == "all" || group_of(&r[results.col("occluded")]) == group)
+    };
+    let section_trackers = |mode: &str, group: &str| -> Vec<String> {
+        order
+            .iter()
+            .filter(|t| {
+                results
+                    .rows
+                    .iter()
+                    .any(|r| in_section(mode, group, r) && r[results.col("tracker")] == **t)
+            })
+            .map(|t| t.to_string())
+            .collect()
+    };
     let mut section: Option<(String, String)> = None;
+    let mut rows_seen: Vec<String> = Vec::new();
+    let finish = |section: &Option<(String, String)>, seen: &[String]| -> Result<(), String> {
+        match section {
+            Some((mode, group)) if seen != section_trackers(mode, group).as_slice() => {
+                Err(format!(
+                    "the {mode} {group} section lists {seen:?}, the digest has {:?}",
+                    section_trackers(mode, group)
+                ))
+            }
+            _ => Ok(()),
+        }
+    };
     let mut rows_checked = 0;
     for line in &b.expected {
+        if line.trim().is_empty() || line == HEADER || line == RULE {
+            continue;
+        }
         if let Some(title) = line.strip_prefix("## ") {
+            finish(&section, &rows_seen)?;
+            rows_seen.clear();
             let (mode, rest) = title.split_once(", ").ok_or(format!("heading `{line}`"))?;
             let mode = match mode {
                 "RGB-D" => "rgbd",
@@ -334,8 +377,7 @@ fn tables_follow_from(b: &Block, results: &Csv, pooled: &Csv) -> Result<(), Stri
             let sequences: BTreeSet<&str> = results
                 .rows
                 .iter()
-                .filter(|r| r[results.col("mode")] == mode)
-                .filter(|r| group == "all" || group_of(&r[results.col("occluded")]) == group)
+                .filter(|r| in_section(mode, group, r))
                 .map(|r| r[results.col("sequence")].as_str())
                 .collect();
             if count != format!("{} sequences)", sequences.len()) {
@@ -348,9 +390,12 @@ fn tables_follow_from(b: &Block, results: &Csv, pooled: &Csv) -> Result<(), Stri
             continue;
         }
         let cells: Vec<&str> = line.trim_matches('|').split('|').map(str::trim).collect();
-        if cells.len() != 5 || cells[0] == "tracker" || cells[0].starts_with("---") {
-            continue;
+        if !line.starts_with('|') || cells.len() != 5 {
+            return Err(format!(
+                "`{line}` is neither a heading nor a row of a table"
+            ));
         }
+        rows_seen.push(cells[0].to_string());
         let (mode, group) = section
             .as_ref()
             .ok_or(format!("`{line}` before a heading"))?;
@@ -407,6 +452,7 @@ fn tables_follow_from(b: &Block, results: &Csv, pooled: &Csv) -> Result<(), Stri
         }
         rows_checked += 1;
     }
+    finish(&section, &rows_seen)?;
     if rows_checked == 0 {
         return Err("no table rows in the block".into());
     }
@@ -567,11 +613,14 @@ fn sampled_sweep(root: &std::path::Path, b: &Block, name: &str) -> Result<(), St
     }
     for row in &ran.rows {
         let id = &row[ran.col("job")];
-        if *by_job[id] != *row {
+        let kept = by_job
+            .get(id)
+            .ok_or(format!("job {id} is not in the digest"))?;
+        if *kept != row {
             return Err(format!(
                 "job {id} gives\n  {}\nwhere the digest has\n  {}",
                 row.join(","),
-                by_job[id].join(",")
+                kept.join(",")
             ));
         }
     }
@@ -580,7 +629,37 @@ fn sampled_sweep(root: &std::path::Path, b: &Block, name: &str) -> Result<(), St
         let c = |n: &str| r[csv.col(n)].clone();
         (c("mode"), c("group"), c("object"), c("tracker"), c("seed"))
     };
-    for pool in &sample {
+    // The group "all" pools an object's runs of both groups: where the sample holds
+    // them all (the same object and seed drawn in both), its row is compared as well.
+    let mut whole: Vec<Pool> = sample.iter().cloned().collect();
+    for r in ran_pooled
+        .rows
+        .iter()
+        .filter(|r| r[ran_pooled.col("group")] == "all")
+    {
+        let (mode, _, object, tracker, seed) = key(&ran_pooled, r);
+        let all_ran = results
+            .rows
+            .iter()
+            .filter(|j| {
+                let p = pool_of(j);
+                (p.0.as_str(), p.2.as_str(), p.3.as_str(), p.4.as_str())
+                    == (
+                        mode.as_str(),
+                        object.as_str(),
+                        tracker.as_str(),
+                        seed.as_str(),
+                    )
+            })
+            .all(|j| ids.contains(&j[results.col("job")]));
+        if all_ran {
+            whole.push((mode, "all".into(), object, tracker, seed));
+        }
+    }
+    if whole.len() == sample.len() {
+        return Err("the sample holds no object's runs of both groups".into());
+    }
+    for pool in &whole {
         let find = |csv: &Csv| csv.rows.iter().find(|r| key(csv, r) == *pool).cloned();
         match (find(&ran_pooled), find(&pooled)) {
             (Some(a), Some(e)) if a == e => {}
@@ -596,7 +675,7 @@ fn sampled_sweep(root: &std::path::Path, b: &Block, name: &str) -> Result<(), St
         b.line,
         ids.len(),
         jobs.len(),
-        sample.len(),
+        whole.len(),
     );
     Ok(())
 }
@@ -686,6 +765,16 @@ rgbd,occluded,can,chpf,1,10,0.410000,0.910000");
     assert!(tables_follow_from(&block(right, 3), &results, &pooled).is_err());
     let other = "| srl | 0.250 ± 0.071 | 0.750 ± 0.071 | 0.260 ± 0.071 | 0.760 ± 0.071 |";
     assert!(tables_follow_from(&block(other, 2), &results, &pooled).is_err());
+    // Every line is a heading, the header, the rule or a row; no tracker row is missing.
+    let mut prose = block(right, 2);
+    prose.expected.push("a line that is no table's".into());
+    assert!(tables_follow_from(&prose, &results, &pooled).is_err());
+    let mut swapped = block(right, 2);
+    swapped.expected[2] = "| tracker | AUC ADD-S | AUC ADD | pooled ADD | pooled ADD-S |".into();
+    assert!(tables_follow_from(&swapped, &results, &pooled).is_err());
+    let mut missing = block(right, 2);
+    missing.expected.push("## RGB-D, all (2 sequences)".into());
+    assert!(tables_follow_from(&missing, &results, &pooled).is_err());
     // Six decimals kept: a value on a rounding boundary may be shown either way.
     assert!(shows_as(0.2345, "0.234") && shows_as(0.2345, "0.235"));
     assert!(!shows_as(0.2341, "0.235"));
