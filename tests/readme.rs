@@ -477,16 +477,11 @@ fn sampled_sweep(root: &std::path::Path, b: &Block, name: &str) -> Result<(), St
     plan_args.extend(b.args[1..].iter().cloned());
     let k = plan_args.iter().position(|a| a == "--out").unwrap();
     plan_args[k + 1] = dir.to_string_lossy().into_owned();
+    // Integration tests run in the repository root, as the README's commands do.
     let beliefscope = |args: &[String]| {
-        let out = Command::new(env!("CARGO_BIN_EXE_beliefscope"))
-            .args(args)
-            .current_dir(root)
-            .output()
-            .unwrap();
-        (
-            out.status.success(),
-            String::from_utf8_lossy(&out.stderr).into_owned(),
-        )
+        let (ok, _, err) =
+            common::beliefscope(&args.iter().map(String::as_str).collect::<Vec<_>>());
+        (ok, err)
     };
     let (ok, err) = beliefscope(&plan_args);
     if !ok {
