@@ -39,9 +39,10 @@ impl Isa {
         all
     }
 
-    /// The widest set this CPU supports.
+    /// The widest set this CPU supports (detected once per process).
     pub(crate) fn detect() -> Self {
-        Self::supported()[0]
+        static WIDEST: std::sync::OnceLock<Isa> = std::sync::OnceLock::new();
+        *WIDEST.get_or_init(|| Self::supported()[0])
     }
 
     /// Its name in reports: `baseline`, `avx2` or `avx512`.

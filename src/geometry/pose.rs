@@ -234,25 +234,25 @@ pub fn heaviest_cluster_mean(
     average_poses(&p, &w)
 }
 
-/// The weighted mean of poses on SE(3): the weighted mean of translations, and for the
-/// rotation the eigenvector of `Σ wᵢ qᵢ qᵢᵀ` with the largest eigenvalue (Markley et al.,
-/// "Averaging quaternions", 2007), which is sign-invariant and exact for any spread.
+/// The sums behind [`average_poses`], `(Σ w, Σ w t, the upper triangle of Σ w q qᵀ row by
+/// row with q = (x, y, z, w))`, each accumulated in the poses' order.
 ///
-/// `weights` need not be normalised; non-positive and non-finite weights are ignored.
-/// Returns `None` when no weight is positive.
-pub fn average_poses(poses: &[Pose], weights: &[f64]) -> Option<Pose> {
-    let mut total = 0.0f64;
-    let mut t = [0.0f64; 3];
-    // The upper triangle of Σ w q qᵀ, row by row (q = x, y, z, w).
-    let mut u = [0.0f64; 10];
+/// Fourteen independent sums: they are kept in four vectors of four lanes, each lane one
+/// sum with its own products (the total as `w · 1`, which is `w`), so that a vector
+/// instruction set adds several at once with the bits of one at a time. The loop is
+/// compiled for each [`Isa`](crate::simd::Isa); the variants give the same bits.
+struct PoseSums;
+
+type Sums = (f64, [f64; 3], [f64; 10]);
+
+#[inline(always)]
+fn pose_sums_with(poses: &[Pose], weights: &[f64]) -> Sums {
+    // Lanes: [u0 u1 u2 u3], [u4 u5 u6 u9], [u7 u8 t0 t1], [t2 total 0 0].
+    let mut acc = [[0.0f64; 4]; 4];
     for (pose, &w) in poses.iter().zip(weights) {
         if !(w > 0.0 && w.is_finite()) {
             continue;
         }
-        total += w;
-        t[0] += w * f64::from(pose.translation.x);
-        t[1] += w * f64::from(pose.translation.y);
-        t[2] += w * f64::from(pose.translation.z);
         let q = pose.rotation;
         let (x, y, z, s) = (
             f64::from(q.x),
@@ -260,18 +260,80 @@ pub fn average_poses(poses: &[Pose], weights: &[f64]) -> Option<Pose> {
             f64::from(q.z),
             f64::from(q.w),
         );
+        let (tx, ty, tz) = (
+            f64::from(pose.translation.x),
+            f64::from(pose.translation.y),
+            f64::from(pose.translation.z),
+        );
         let (wx, wy, wz, ws) = (w * x, w * y, w * z, w * s);
-        u[0] += wx * x;
-        u[1] += wx * y;
-        u[2] += wx * z;
-        u[3] += wx * s;
-        u[4] += wy * y;
-        u[5] += wy * z;
-        u[6] += wy * s;
-        u[7] += wz * z;
-        u[8] += wz * s;
-        u[9] += ws * s;
+        let left = [
+            [wx, wx, wx, wx],
+            [wy, wy, wy, ws],
+            [wz, wz, w, w],
+            [w, w, 0.0, 0.0],
+        ];
+        let right = [
+            [x, y, z, s],
+            [y, z, s, s],
+            [z, s, tx, ty],
+            [tz, 1.0, 0.0, 0.0],
+        ];
+        for ((a, l), r) in acc.iter_mut().zip(&left).zip(&right) {
+            for k in 0..4 {
+                a[k] += l[k] * r[k];
+            }
+        }
     }
+    let [a, b, c, d] = acc;
+    (
+        d[1],
+        [c[2], c[3], d[0]],
+        [a[0], a[1], a[2], a[3], b[0], b[1], b[2], c[0], c[1], b[3]],
+    )
+}
+
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2")]
+fn pose_sums_avx2(poses: &[Pose], weights: &[f64]) -> Sums {
+    pose_sums_with(poses, weights)
+}
+
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2,avx512f,avx512bw,avx512dq,avx512vl")]
+fn pose_sums_avx512(poses: &[Pose], weights: &[f64]) -> Sums {
+    pose_sums_with(poses, weights)
+}
+
+impl PoseSums {
+    fn of(poses: &[Pose], weights: &[f64]) -> Sums {
+        Self::on(crate::simd::Isa::detect(), poses, weights)
+    }
+
+    #[allow(unsafe_code)] // Calls of functions compiled for instructions the CPU was checked for.
+    fn on(isa: crate::simd::Isa, poses: &[Pose], weights: &[f64]) -> Sums {
+        use crate::simd::Isa;
+        match isa {
+            Isa::Baseline => pose_sums_with(poses, weights),
+            // SAFETY: `Isa::Avx2` is only chosen from `Isa::supported`, where the CPU has
+            // AVX2.
+            #[cfg(target_arch = "x86_64")]
+            Isa::Avx2 => unsafe { pose_sums_avx2(poses, weights) },
+            // SAFETY: `Isa::Avx512` is only chosen from `Isa::supported`, where the CPU
+            // has AVX2 and the AVX-512 subsets enabled.
+            #[cfg(target_arch = "x86_64")]
+            Isa::Avx512 => unsafe { pose_sums_avx512(poses, weights) },
+        }
+    }
+}
+
+/// The weighted mean of poses on SE(3): the weighted mean of translations, and for the
+/// rotation the eigenvector of `Σ wᵢ qᵢ qᵢᵀ` with the largest eigenvalue (Markley et al.,
+/// "Averaging quaternions", 2007), which is sign-invariant and exact for any spread.
+///
+/// `weights` need not be normalised; non-positive and non-finite weights are ignored.
+/// Returns `None` when no weight is positive.
+pub fn average_poses(poses: &[Pose], weights: &[f64]) -> Option<Pose> {
+    let (total, t, u) = PoseSums::of(poses, weights);
     if total <= 0.0 {
         return None;
     }
@@ -321,6 +383,70 @@ fn dominant_eigenvector_sym4(a: [[f64; 4]; 4]) -> [f64; 4] {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// The sums of [`average_poses`] one at a time, as they were written before the lanes.
+    fn scalar_sums(poses: &[Pose], weights: &[f64]) -> Sums {
+        let mut total = 0.0f64;
+        let mut t = [0.0f64; 3];
+        let mut u = [0.0f64; 10];
+        for (pose, &w) in poses.iter().zip(weights) {
+            if !(w > 0.0 && w.is_finite()) {
+                continue;
+            }
+            total += w;
+            t[0] += w * f64::from(pose.translation.x);
+            t[1] += w * f64::from(pose.translation.y);
+            t[2] += w * f64::from(pose.translation.z);
+            let q = pose.rotation;
+            let (x, y, z, s) = (
+                f64::from(q.x),
+                f64::from(q.y),
+                f64::from(q.z),
+                f64::from(q.w),
+            );
+            let (wx, wy, wz, ws) = (w * x, w * y, w * z, w * s);
+            u[0] += wx * x;
+            u[1] += wx * y;
+            u[2] += wx * z;
+            u[3] += wx * s;
+            u[4] += wy * y;
+            u[5] += wy * z;
+            u[6] += wy * s;
+            u[7] += wz * z;
+            u[8] += wz * s;
+            u[9] += ws * s;
+        }
+        (total, t, u)
+    }
+
+    #[test]
+    fn the_pose_sums_in_lanes_are_the_scalar_sums_bit_for_bit() {
+        use rand::SeedableRng;
+        let mut rng = rand_xoshiro::Xoshiro256PlusPlus::seed_from_u64(9);
+        let poses: Vec<Pose> = (0..1003)
+            .map(|i| {
+                Pose::new(
+                    crate::geometry::uniform_rotation(&mut rng),
+                    Vec3::new(i as f32 * 1e-3, -0.3 + (i % 7) as f32 * 0.1, 0.8),
+                )
+            })
+            .collect();
+        let mut weights: Vec<f64> = (0..1003).map(|i| 1.0 / (1.0 + (i % 13) as f64)).collect();
+        weights[5] = 0.0;
+        weights[6] = f64::NAN;
+        weights[7] = -1.0;
+        weights[8] = f64::INFINITY;
+        let bits =
+            |(total, t, u): Sums| (total.to_bits(), t.map(f64::to_bits), u.map(f64::to_bits));
+        let expected = bits(scalar_sums(&poses, &weights));
+        for isa in crate::simd::Isa::supported() {
+            assert_eq!(
+                bits(PoseSums::on(isa, &poses, &weights)),
+                expected,
+                "{isa:?}"
+            );
+        }
+    }
 
     #[test]
     fn compose_with_inverse_is_identity() {
