@@ -65,6 +65,23 @@ impl Evidence {
         ok(self.likelihood) & ok(self.doubt) & ok(self.ambiguity)
     }
 
+    /// True when every triple of `set` is [valid](Evidence::is_valid): the same answer,
+    /// from the values' bits without a branch per value, so that the check vectorises
+    /// (a value is a finite number ≥ 0 when its bits lie below those of `+∞`, or it is
+    /// `−0`).
+    #[inline]
+    pub fn all_valid(set: &[Evidence]) -> bool {
+        const INFINITY: u64 = 0x7ff0_0000_0000_0000;
+        const NEGATIVE_ZERO: u64 = 0x8000_0000_0000_0000;
+        let bad = |v: f64| {
+            let b = v.to_bits();
+            u64::from(b >= INFINITY) & u64::from(b != NEGATIVE_ZERO)
+        };
+        set.iter().fold(0u64, |any, e| {
+            any | bad(e.likelihood) | bad(e.doubt) | bad(e.ambiguity)
+        }) == 0
+    }
+
     /// The first component that is not a finite non-negative number, as
     /// `(field name, value)`.
     pub fn invalid_field(&self) -> Option<(&'static str, f64)> {
@@ -136,5 +153,38 @@ pub trait EvidenceModel: Send + Sync {
     fn render_only(&self, frame: &Frame, hypotheses: &[Pose]) -> Result<bool, EvidenceError> {
         let _ = (frame, hypotheses);
         Ok(false)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn a_set_is_valid_exactly_when_each_triple_is() {
+        let values = [
+            0.0,
+            -0.0,
+            f64::MIN_POSITIVE,
+            5e-324,
+            1.0,
+            f64::MAX,
+            f64::INFINITY,
+            f64::NEG_INFINITY,
+            f64::NAN,
+            -f64::NAN,
+            -5e-324,
+            -1.0,
+        ];
+        for &a in &values {
+            for &b in &values {
+                for &c in &values {
+                    let e = Evidence::new(a, b, c);
+                    let set = [Evidence::new(1.0, 0.5, 0.0), e, Evidence::default()];
+                    assert_eq!(Evidence::all_valid(&set), e.is_valid(), "{e:?}");
+                }
+            }
+        }
+        assert!(Evidence::all_valid(&[]));
     }
 }

@@ -179,14 +179,12 @@ impl EvidenceTotals {
             doubt: 0.0,
             ambiguity: 0.0,
         };
-        let mut valid = true;
         for e in evidence {
-            valid &= e.is_valid();
             t.likelihood += e.likelihood;
             t.doubt += e.doubt;
             t.ambiguity += e.ambiguity;
         }
-        if !valid
+        if !Evidence::all_valid(evidence)
             && let Some((particle, (field, value))) = evidence
                 .iter()
                 .enumerate()

@@ -584,7 +584,7 @@ impl ParticleFilter {
                 got: evidence.len(),
             });
         }
-        if !evidence.iter().all(Evidence::is_valid) {
+        if !Evidence::all_valid(evidence) {
             let (particle, (field, value)) = evidence
                 .iter()
                 .enumerate()
