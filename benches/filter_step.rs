@@ -51,7 +51,7 @@ fn warmed_filter(rule: &str, scenario: &AnalyticScenario) -> (ParticleFilter, Ve
     for frame in &scenario.frames[..scenario.frames.len() - 1] {
         last = Some(filter.step(frame).expect("step"));
     }
-    let evidence = last.expect("a step").evidence;
+    let evidence = last.expect("a step").evidence.to_vec();
     (filter, evidence)
 }
 

@@ -5,6 +5,8 @@
 
 mod common;
 
+use std::sync::Arc;
+
 use beliefscope::StepReport;
 use beliefscope::filter::{AugMclParams, RuleConfig};
 
@@ -126,7 +128,7 @@ fn a_checkpoint_beside_its_report_leaves_the_set_out_and_restores_with_it() {
     // Nor with a report of the same frame holding another set: one weight one ulp off,
     // or another tracker's.
     let mut nudged = reports[6].clone();
-    nudged.weights[3] = f64::from_bits(nudged.weights[3].to_bits() + 1);
+    Arc::make_mut(&mut nudged.weights)[3] = f64::from_bits(nudged.weights[3].to_bits() + 1);
     let err = restored
         .restore_beside(&checkpoint, &nudged)
         .expect_err("another set");
@@ -155,10 +157,11 @@ fn a_checkpoint_beside_its_report_leaves_the_set_out_and_restores_with_it() {
     let last = reports.last().expect("reports").clone();
     assert!(!filter.checkpoint_beside(&last).holds_the_set());
     let mut nudged = last.clone();
-    nudged.evidence[0].doubt = f64::from_bits(nudged.evidence[0].doubt.to_bits() ^ 1);
+    Arc::make_mut(&mut nudged.evidence)[0].doubt =
+        f64::from_bits(nudged.evidence[0].doubt.to_bits() ^ 1);
     assert!(filter.checkpoint_beside(&nudged).holds_the_set());
     let mut nudged = last;
     let w = nudged.weights.len() - 1;
-    nudged.weights[w] = f64::from_bits(nudged.weights[w].to_bits() ^ 1);
+    Arc::make_mut(&mut nudged.weights)[w] = f64::from_bits(nudged.weights[w].to_bits() ^ 1);
     assert!(filter.checkpoint_beside(&nudged).holds_the_set());
 }

@@ -196,7 +196,7 @@ fn same_seed_gives_identical_reports_on_one_and_two_threads() {
         assert_eq!(b, c, "{rule}: two runs on 2 threads differ");
         // Bit for bit, not merely equal as floats.
         for (ra, rb) in a.iter().zip(&b) {
-            for (wa, wb) in ra.weights.iter().zip(&rb.weights) {
+            for (wa, wb) in ra.weights.iter().zip(rb.weights.iter()) {
                 assert_eq!(wa.to_bits(), wb.to_bits());
             }
         }

@@ -92,7 +92,7 @@ fn weights_are_normalised_likelihoods_and_the_estimate_their_mean() {
         let total: f64 = r.weights.iter().sum();
         assert!((total - 1.0).abs() < 1e-9);
         let sum_l: f64 = r.evidence.iter().map(|e| e.likelihood).sum();
-        for (w, e) in r.weights.iter().zip(&r.evidence) {
+        for (w, e) in r.weights.iter().zip(r.evidence.iter()) {
             assert!((w - e.likelihood / sum_l).abs() < 1e-9);
         }
         let ess = 1.0 / r.weights.iter().map(|w| w * w).sum::<f64>();
@@ -102,7 +102,7 @@ fn weights_are_normalised_likelihoods_and_the_estimate_their_mean() {
         let mean_t: Vec3 = r
             .particles
             .iter()
-            .zip(&r.weights)
+            .zip(r.weights.iter())
             .map(|(p, &w)| p.camera_from_object.translation * w as f32)
             .sum();
         assert!((r.estimate.translation - mean_t).length() < 1e-5);
@@ -202,7 +202,7 @@ fn e2e_draws_its_share_around_the_pose_estimate() {
     let estimate = scenario.frames[1]
         .pose_estimate("banana")
         .expect("estimate");
-    for (p, o) in r.particles.iter().zip(&r.origins) {
+    for (p, o) in r.particles.iter().zip(r.origins.iter()) {
         if *o == Origin::Estimate {
             assert!(p.camera_from_object.translation_distance_to(estimate) < 0.12);
             assert!(p.camera_from_object.rotation_angle_to(estimate) < 1.2);
@@ -333,4 +333,38 @@ fn the_timings_parts_add_up_to_the_step() {
         let bookkeeping = t.rule_us + (t.draw_us - t.candidates_us) + t.motion_us + t.weigh_us;
         assert!((t.bookkeeping_us() - bookkeeping).abs() <= 1e-6, "{t:?}");
     }
+}
+
+#[test]
+fn a_report_shares_the_filters_set_and_keeps_it_through_later_steps() {
+    let scenario = common::scenario("track", 8, 0);
+    let mut filter = common::filter_for(&scenario, "chpf", 100, 1);
+    let first = filter.step(&scenario.frames[0]).expect("step");
+    // Shared, not copied.
+    assert!(std::ptr::eq(
+        first.particles.as_ptr(),
+        filter.particles().as_ptr()
+    ));
+    let held = (
+        first.particles.to_vec(),
+        first.origins.to_vec(),
+        first.evidence.to_vec(),
+        first.weights.to_vec(),
+    );
+    let mut buffers = Vec::new();
+    for frame in &scenario.frames[1..] {
+        let report = filter.step(frame).expect("step");
+        buffers.push(report.particles.as_ptr());
+    }
+    // The held report still holds its own set, and later steps wrote elsewhere.
+    assert_eq!(
+        (
+            first.particles.to_vec(),
+            first.origins.to_vec(),
+            first.evidence.to_vec(),
+            first.weights.to_vec(),
+        ),
+        held
+    );
+    assert!(buffers.iter().all(|&b| b != first.particles.as_ptr()));
 }

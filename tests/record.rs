@@ -231,7 +231,7 @@ fn a_recording_reads_back_with_the_reports_it_came_from() {
             assert_eq!(got("likelihood"), want(|e| e.likelihood), "{t} frame {f}");
             assert_eq!(got("doubt"), want(|e| e.doubt), "{t} frame {f}");
             assert_eq!(got("ambiguity"), want(|e| e.ambiguity), "{t} frame {f}");
-            assert_eq!(got("weight"), report.weights, "{t} frame {f}");
+            assert_eq!(got("weight"), *report.weights, "{t} frame {f}");
             let positions: Vec<f64> = report
                 .particles
                 .iter()

@@ -107,7 +107,7 @@ fn belief_weighted_chpf_reads_the_previous_sets_weights() {
     for pair in reports.windows(2) {
         let (before, now) = (&pair[0], &pair[1]);
         let (mut wl, mut wc, mut l, mut c) = (0.0, 0.0, 0.0, 0.0);
-        for (e, w) in before.evidence.iter().zip(&before.weights) {
+        for (e, w) in before.evidence.iter().zip(before.weights.iter()) {
             wl += w * e.likelihood;
             wc += w * e.doubt;
             l += e.likelihood;

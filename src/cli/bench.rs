@@ -575,7 +575,7 @@ fn filter_figures(seconds: f64) -> Result<Vec<FilterFigure>> {
             }));
         let mut evidence = Vec::new();
         for frame in &scenario.frames[..20] {
-            evidence = filter.step(frame)?.evidence;
+            evidence = filter.step(frame)?.evidence.to_vec();
         }
         // Everything but scoring: predict and update against a fixed scoring.
         let mut frame = scenario.frames[20].clone();

@@ -1,5 +1,7 @@
 //! `StepReport`: everything one filter step produced, the one thing downstream reads.
 
+use std::sync::Arc;
+
 use serde::Serialize;
 
 use super::{Origin, Particle, Plan};
@@ -46,19 +48,20 @@ pub struct StepReport {
     pub frame: usize,
     /// Sensor time of the frame, seconds.
     pub time_s: f64,
-    /// The particle set after the step.
-    pub particles: Vec<Particle>,
+    /// The particle set after the step (shared with the filter, not copied: the filter
+    /// writes the next set into other buffers).
+    pub particles: Arc<Vec<Particle>>,
     /// PoseRBPF baselines: per particle, the share of its rotation posterior in the bin
     /// its reported rotation comes from (the best one). Empty for particle filters, whose
     /// particles are whole poses.
     #[serde(skip_serializing_if = "Vec::is_empty")]
     pub rotation_mass: Vec<f64>,
     /// Where each particle came from.
-    pub origins: Vec<Origin>,
+    pub origins: Arc<Vec<Origin>>,
     /// Each particle's evidence triple.
-    pub evidence: Vec<Evidence>,
+    pub evidence: Arc<Vec<Evidence>>,
     /// Normalised weights (summing to one).
-    pub weights: Vec<f64>,
+    pub weights: Arc<Vec<f64>>,
     /// The rule's plan for this frame: rate, source, temperature and diagnostics.
     pub plan: Plan,
     /// Particles drawn from the candidate distribution.
@@ -92,7 +95,7 @@ impl StepReport {
     pub fn mean_evidence(&self) -> Evidence {
         let n = self.evidence.len().max(1) as f64;
         let mut m = Evidence::default();
-        for e in &self.evidence {
+        for e in self.evidence.iter() {
             m.likelihood += e.likelihood;
             m.doubt += e.doubt;
             m.ambiguity += e.ambiguity;

@@ -141,12 +141,33 @@ pub struct FilterCheckpoint {
     rule_state: Vec<f64>,
 }
 
-/// A particle set with its evidence and (normalised) weights.
+/// A particle set with its evidence and (normalised) weights, shared with the filter and
+/// its reports (none of them writes a buffer another holds).
 #[derive(Debug, Clone, PartialEq)]
 struct ParticleSet {
-    particles: Vec<Particle>,
-    evidence: Vec<Evidence>,
-    weights: Vec<f64>,
+    particles: Arc<Vec<Particle>>,
+    evidence: Arc<Vec<Evidence>>,
+    weights: Arc<Vec<f64>>,
+}
+
+/// The buffer of `shared` to write, emptied: its own when nothing else holds it, else a
+/// new one (so that a report or checkpoint that shares it keeps what it holds).
+fn writable<T: Clone>(shared: &mut Arc<Vec<T>>) -> &mut Vec<T> {
+    if Arc::get_mut(shared).is_none() {
+        *shared = Arc::new(Vec::with_capacity(shared.len()));
+    }
+    let own = Arc::make_mut(shared);
+    own.clear();
+    own
+}
+
+/// Shares `fresh` as the new `shared`, and hands back the old buffer to fill next when
+/// nothing else holds it (else a new one of the same capacity).
+fn share<T>(shared: &mut Arc<Vec<T>>, fresh: &mut Vec<T>) {
+    let capacity = fresh.capacity();
+    let old = std::mem::replace(shared, Arc::new(std::mem::take(fresh)));
+    *fresh = Arc::try_unwrap(old).unwrap_or_else(|_| Vec::with_capacity(capacity));
+    fresh.clear();
 }
 
 impl FilterCheckpoint {
@@ -246,12 +267,16 @@ pub struct ParticleFilter {
     initial: Option<Box<dyn CandidateDistribution>>,
     evidence_model: Arc<dyn EvidenceModel>,
     rng: FilterRng,
-    particles: Vec<Particle>,
-    evidence: Vec<Evidence>,
-    weights: Vec<f64>,
+    /// The set after the last step, shared with its report.
+    particles: Arc<Vec<Particle>>,
+    evidence: Arc<Vec<Evidence>>,
+    weights: Arc<Vec<f64>>,
+    /// The last report's origins.
+    origins: Arc<Vec<Origin>>,
     previous_time_s: Option<f64>,
+    /// The set being predicted, and where each of its particles came from.
     next: Vec<Particle>,
-    origins: Vec<Origin>,
+    next_origins: Vec<Origin>,
     ancestors: Vec<usize>,
     poses: Vec<Pose>,
     pending: Option<Pending>,
@@ -297,12 +322,13 @@ impl ParticleFilter {
             initial: None,
             evidence_model,
             rng: FilterRng::seed_from_u64(seed),
-            particles: Vec::with_capacity(n),
-            evidence: Vec::with_capacity(n),
-            weights: Vec::with_capacity(n),
+            particles: Arc::new(Vec::with_capacity(n)),
+            evidence: Arc::new(Vec::with_capacity(n)),
+            weights: Arc::new(Vec::with_capacity(n)),
+            origins: Arc::new(Vec::with_capacity(n)),
             previous_time_s: None,
             next: Vec::with_capacity(n),
-            origins: Vec::with_capacity(n),
+            next_origins: Vec::with_capacity(n),
             ancestors: Vec::with_capacity(n),
             poses: Vec::with_capacity(n),
             pending: None,
@@ -341,9 +367,9 @@ impl ParticleFilter {
     /// Forgets every frame and restores the RNG to the seed: the next step is a first frame.
     pub fn reset(&mut self) {
         self.rng = FilterRng::seed_from_u64(self.seed);
-        self.particles.clear();
-        self.evidence.clear();
-        self.weights.clear();
+        writable(&mut self.particles);
+        writable(&mut self.evidence);
+        writable(&mut self.weights);
         self.previous_time_s = None;
         self.pending = None;
         self.rule.start();
@@ -359,9 +385,9 @@ impl ParticleFilter {
         FilterCheckpoint {
             rng: self.rng.clone(),
             set: Some(ParticleSet {
-                particles: self.particles.clone(),
-                evidence: self.evidence.clone(),
-                weights: self.weights.clone(),
+                particles: Arc::clone(&self.particles),
+                evidence: Arc::clone(&self.evidence),
+                weights: Arc::clone(&self.weights),
             }),
             len: self.particles.len(),
             frame: None,
@@ -417,6 +443,7 @@ impl ParticleFilter {
         report: Option<&StepReport>,
     ) -> Result<(), FilterError> {
         let (particles, evidence, weights) = match (&checkpoint.set, report) {
+            // Shared, not copied: the filter writes new buffers while these are held.
             (Some(set), _) => (&set.particles, &set.evidence, &set.weights),
             (None, Some(r))
                 if Some(r.frame) == checkpoint.frame
@@ -433,9 +460,9 @@ impl ParticleFilter {
             }
         };
         self.rng = checkpoint.rng.clone();
-        self.particles.clone_from(particles);
-        self.evidence.clone_from(evidence);
-        self.weights.clone_from(weights);
+        self.particles = Arc::clone(particles);
+        self.evidence = Arc::clone(evidence);
+        self.weights = Arc::clone(weights);
         self.previous_time_s = checkpoint.previous_time_s;
         self.pending = None;
         self.rule.start();
@@ -500,7 +527,7 @@ impl ParticleFilter {
 
         let draw_start = Instant::now();
         self.next.clear();
-        self.origins.clear();
+        self.next_origins.clear();
         match (first, &self.initial, plan.source) {
             (true, Some(initial), _) => initial.sample(frame, n, &mut self.rng, &mut self.next),
             (_, _, CandidateSource::PoseEstimate) => self.estimate_candidate.sample(
@@ -518,7 +545,7 @@ impl ParticleFilter {
             (false, CandidateSource::PoseEstimate) => Origin::Estimate,
             _ => Origin::Candidate,
         };
-        self.origins.resize(from_candidates, origin);
+        self.next_origins.resize(from_candidates, origin);
         if from_belief > 0 {
             self.config.resampling.resample(
                 &self.weights,
@@ -529,7 +556,7 @@ impl ParticleFilter {
             let previous = &self.particles;
             self.next
                 .extend(self.ancestors.iter().map(|&a| previous[a]));
-            self.origins.extend(
+            self.next_origins.extend(
                 self.ancestors
                     .iter()
                     .map(|&a| Origin::Belief { ancestor: a as u32 }),
@@ -602,7 +629,7 @@ impl ParticleFilter {
         let (log_mean_weight, sum_sq) = normalize_likelihoods(
             evidence.iter().map(|e| e.likelihood),
             inv_t,
-            &mut self.weights,
+            writable(&mut self.weights),
         );
         let ess = if sum_sq > 0.0 { 1.0 / sum_sq } else { 0.0 };
         let best_index = self
@@ -619,9 +646,9 @@ impl ParticleFilter {
             .of(&self.poses, &self.weights)
             .unwrap_or(self.poses[best_index]);
 
-        std::mem::swap(&mut self.particles, &mut self.next);
-        self.evidence.clear();
-        self.evidence.extend_from_slice(evidence);
+        share(&mut self.particles, &mut self.next);
+        share(&mut self.origins, &mut self.next_origins);
+        writable(&mut self.evidence).extend_from_slice(evidence);
         self.previous_time_s = Some(pending.time_s);
         let n = self.particles.len();
         let mut timings = pending.timings;
@@ -631,11 +658,11 @@ impl ParticleFilter {
             tracker: self.name.clone(),
             frame: pending.frame,
             time_s: pending.time_s,
-            particles: self.particles.clone(),
+            particles: Arc::clone(&self.particles),
             rotation_mass: Vec::new(),
-            origins: self.origins.clone(),
-            evidence: self.evidence.clone(),
-            weights: self.weights.clone(),
+            origins: Arc::clone(&self.origins),
+            evidence: Arc::clone(&self.evidence),
+            weights: Arc::clone(&self.weights),
             plan: pending.plan,
             from_candidates: pending.from_candidates,
             from_belief: n - pending.from_candidates,
