@@ -1,4 +1,5 @@
-//! The vector instruction sets the hot loops (the rasteriser, BP's kernel sums) are
+//! The vector instruction sets the hot loops (the rasteriser, BP's kernel sums, the pose
+//! mean's sums) are
 //! compiled for, and which of them this CPU has. Each loop is compiled once per set and
 //! the widest supported is chosen at run time; every variant runs the same IEEE operations
 //! (Rust never fuses a multiply and an add on its own), so they all give the same bits.

@@ -13,7 +13,7 @@ use beliefscope::filter::{
     FilterError, FilterRng, MotionModel, Origin, Particle, RuleConfig,
 };
 use beliefscope::geometry::Pose;
-use beliefscope::{Evidence, ParticleFilter, TrackerConfig};
+use beliefscope::{Evidence, ParticleFilter, StepReport, TrackerConfig};
 use glam::{Quat, Vec3};
 use rand::SeedableRng;
 
@@ -172,6 +172,10 @@ fn nan_evidence_is_an_error_naming_the_particle_and_keeps_the_previous_set() {
         other => panic!("expected an invalid-evidence error, got {other:?}"),
     }
     assert_eq!(filter.particles(), first.particles.as_slice());
+    // Its evidence and weights too: a checkpoint beside the first report leaves the set out
+    // only when the filter's set (particles, evidence and weights) is that report's, bit
+    // for bit.
+    assert!(!filter.checkpoint_beside(&first).holds_the_set());
     // The run goes on from the set it had.
     assert!(filter.step(&scenario.frames[2]).is_ok());
 }
@@ -336,35 +340,33 @@ fn the_timings_parts_add_up_to_the_step() {
 }
 
 #[test]
-fn a_report_shares_the_filters_set_and_keeps_it_through_later_steps() {
+fn a_report_shares_the_filters_set_and_reused_buffers_give_the_same_run() {
     let scenario = common::scenario("track", 8, 0);
-    let mut filter = common::filter_for(&scenario, "chpf", 100, 1);
-    let first = filter.step(&scenario.frames[0]).expect("step");
-    // Shared, not copied.
-    assert!(std::ptr::eq(
-        first.particles.as_ptr(),
-        filter.particles().as_ptr()
-    ));
-    let held = (
-        first.particles.to_vec(),
-        first.origins.to_vec(),
-        first.evidence.to_vec(),
-        first.weights.to_vec(),
-    );
-    let mut buffers = Vec::new();
-    for frame in &scenario.frames[1..] {
-        let report = filter.step(frame).expect("step");
-        buffers.push(report.particles.as_ptr());
-    }
-    // The held report still holds its own set, and later steps wrote elsewhere.
-    assert_eq!(
+    let set = |r: &StepReport| {
         (
-            first.particles.to_vec(),
-            first.origins.to_vec(),
-            first.evidence.to_vec(),
-            first.weights.to_vec(),
-        ),
-        held
-    );
-    assert!(buffers.iter().all(|&b| b != first.particles.as_ptr()));
+            r.particles.to_vec(),
+            r.origins.to_vec(),
+            r.evidence.to_vec(),
+            r.weights.to_vec(),
+        )
+    };
+    // One run keeps every report, so the filter writes new buffers each step; the other
+    // drops each report at once, so the filter writes the last step's buffers again.
+    let mut keeping = common::filter_for(&scenario, "chpf", 100, 1);
+    let kept: Vec<StepReport> = scenario
+        .frames
+        .iter()
+        .map(|f| keeping.step(f).expect("step"))
+        .collect();
+    let mut dropping = common::filter_for(&scenario, "chpf", 100, 1);
+    for (frame, kept) in scenario.frames.iter().zip(&kept) {
+        let report = dropping.step(frame).expect("step");
+        // Shared, not copied.
+        assert!(std::ptr::eq(
+            report.particles.as_ptr(),
+            dropping.particles().as_ptr()
+        ));
+        assert_eq!(set(&report), set(kept), "frame {}", frame.index);
+        assert_eq!(report.without_timings(), kept.without_timings());
+    }
 }

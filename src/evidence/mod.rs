@@ -71,11 +71,11 @@ impl Evidence {
     /// `−0`).
     #[inline]
     pub fn all_valid(set: &[Evidence]) -> bool {
-        const INFINITY: u64 = 0x7ff0_0000_0000_0000;
-        const NEGATIVE_ZERO: u64 = 0x8000_0000_0000_0000;
+        const INFINITY_BITS: u64 = 0x7ff0_0000_0000_0000;
+        const NEGATIVE_ZERO_BITS: u64 = 0x8000_0000_0000_0000;
         let bad = |v: f64| {
             let b = v.to_bits();
-            u64::from(b >= INFINITY) & u64::from(b != NEGATIVE_ZERO)
+            u64::from(b >= INFINITY_BITS) & u64::from(b != NEGATIVE_ZERO_BITS)
         };
         set.iter().fold(0u64, |any, e| {
             any | bad(e.likelihood) | bad(e.doubt) | bad(e.ambiguity)

@@ -367,6 +367,7 @@ impl ParticleFilter {
     /// Forgets every frame and restores the RNG to the seed: the next step is a first frame.
     pub fn reset(&mut self) {
         self.rng = FilterRng::seed_from_u64(self.seed);
+        // Emptied (a report or checkpoint that shares them keeps its own).
         writable(&mut self.particles);
         writable(&mut self.evidence);
         writable(&mut self.weights);

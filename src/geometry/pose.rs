@@ -234,17 +234,19 @@ pub fn heaviest_cluster_mean(
     average_poses(&p, &w)
 }
 
-/// The sums behind [`average_poses`], `(Σ w, Σ w t, the upper triangle of Σ w q qᵀ row by
-/// row with q = (x, y, z, w))`, each accumulated in the poses' order.
-///
-/// Fourteen independent sums: they are kept in four vectors of four lanes, each lane one
-/// sum with its own products (the total as `w · 1`, which is `w`), so that a vector
-/// instruction set adds several at once with the bits of one at a time. The loop is
-/// compiled for each [`Isa`](crate::simd::Isa); the variants give the same bits.
-struct PoseSums;
-
+/// The sums behind [`average_poses`]: `(Σ w, Σ w t (metres), the upper triangle of
+/// Σ w q qᵀ row by row with q = (x, y, z, w))`, each accumulated in the poses' order,
+/// over the weights that are finite and positive.
 type Sums = (f64, [f64; 3], [f64; 10]);
 
+/// Computes [`Sums`]. The fourteen sums are independent: they are kept in four vectors of
+/// four lanes, each lane one sum with its own products (the total as `w · 1`, which is
+/// `w`), so that a vector instruction set adds several at once with the bits of one at a
+/// time. The loop is compiled for each [`Isa`](crate::simd::Isa); the variants give the
+/// same bits.
+struct PoseSums;
+
+/// [`Sums`] on the instructions the caller was compiled for.
 #[inline(always)]
 fn pose_sums_with(poses: &[Pose], weights: &[f64]) -> Sums {
     // Lanes: [u0 u1 u2 u3], [u4 u5 u6 u9], [u7 u8 t0 t1], [t2 total 0 0].
@@ -260,7 +262,7 @@ fn pose_sums_with(poses: &[Pose], weights: &[f64]) -> Sums {
             f64::from(q.z),
             f64::from(q.w),
         );
-        let (tx, ty, tz) = (
+        let (tx_m, ty_m, tz_m) = (
             f64::from(pose.translation.x),
             f64::from(pose.translation.y),
             f64::from(pose.translation.z),
@@ -275,8 +277,8 @@ fn pose_sums_with(poses: &[Pose], weights: &[f64]) -> Sums {
         let right = [
             [x, y, z, s],
             [y, z, s, s],
-            [z, s, tx, ty],
-            [tz, 1.0, 0.0, 0.0],
+            [z, s, tx_m, ty_m],
+            [tz_m, 1.0, 0.0, 0.0],
         ];
         for ((a, l), r) in acc.iter_mut().zip(&left).zip(&right) {
             for k in 0..4 {
@@ -284,20 +286,25 @@ fn pose_sums_with(poses: &[Pose], weights: &[f64]) -> Sums {
             }
         }
     }
-    let [a, b, c, d] = acc;
+    let [u0123, u4569, u78_t01, t2_total] = acc;
     (
-        d[1],
-        [c[2], c[3], d[0]],
-        [a[0], a[1], a[2], a[3], b[0], b[1], b[2], c[0], c[1], b[3]],
+        t2_total[1],
+        [u78_t01[2], u78_t01[3], t2_total[0]],
+        [
+            u0123[0], u0123[1], u0123[2], u0123[3], u4569[0], u4569[1], u4569[2], u78_t01[0],
+            u78_t01[1], u4569[3],
+        ],
     )
 }
 
+/// [`pose_sums_with`] compiled for AVX2.
 #[cfg(target_arch = "x86_64")]
 #[target_feature(enable = "avx2")]
 fn pose_sums_avx2(poses: &[Pose], weights: &[f64]) -> Sums {
     pose_sums_with(poses, weights)
 }
 
+/// [`pose_sums_with`] compiled for AVX-512.
 #[cfg(target_arch = "x86_64")]
 #[target_feature(enable = "avx2,avx512f,avx512bw,avx512dq,avx512vl")]
 fn pose_sums_avx512(poses: &[Pose], weights: &[f64]) -> Sums {
@@ -305,13 +312,16 @@ fn pose_sums_avx512(poses: &[Pose], weights: &[f64]) -> Sums {
 }
 
 impl PoseSums {
+    /// The sums on the widest instruction set this CPU has.
     fn of(poses: &[Pose], weights: &[f64]) -> Sums {
         Self::on(crate::simd::Isa::detect(), poses, weights)
     }
 
+    /// The sums on `isa`, which must be one of [`Isa::supported`](crate::simd::Isa).
     #[allow(unsafe_code)] // Calls of functions compiled for instructions the CPU was checked for.
     fn on(isa: crate::simd::Isa, poses: &[Pose], weights: &[f64]) -> Sums {
         use crate::simd::Isa;
+        debug_assert!(Isa::supported().contains(&isa), "{isa:?} not supported");
         match isa {
             Isa::Baseline => pose_sums_with(poses, weights),
             // SAFETY: `Isa::Avx2` is only chosen from `Isa::supported`, where the CPU has
