@@ -11,8 +11,8 @@ use std::sync::Arc;
 use beliefscope::evidence::{DepthEvidence, DepthEvidenceParams, LearnedEvidence};
 use beliefscope::learn::train::{Progress, batch_of, card_path, evaluate};
 use beliefscope::learn::{
-    Architecture, Card, DoubtClassifier, LearnError, ModelKind, PairGenerator, PairSpec, ShapeSet,
-    TrainSpec, Weights, auroc, shipped_doubt_classifier,
+    Architecture, Card, DoubtClassifier, LearnError, ModelKind, PairGenerator, PairSpec,
+    PositiveBand, ShapeSet, TrainSpec, Weights, auroc, shipped_doubt_classifier,
 };
 use beliefscope::session::Mode;
 use beliefscope::{Evidence, EvidenceModel};
@@ -187,6 +187,110 @@ fn the_rgb_doubt_separates_held_out_pairs() {
     let a = auroc(&learned, &negative);
     println!("held-out RGB AUROC: learned C {a:.3}");
     assert!(a >= 0.85, "RGB learned C's AUROC {a}");
+}
+
+/// The positives of the first `n` pairs of `band`: each one's distance from the truth,
+/// metres, and its rotation from the truth, degrees (from the quaternions' dot product).
+fn positive_offsets(band: PositiveBand, n: u64) -> Vec<(f32, f32)> {
+    let generator = PairGenerator::new(PairSpec {
+        seed: 77,
+        frame_px: 32,
+        positive: band,
+        ..PairSpec::default()
+    })
+    .unwrap();
+    (0..n)
+        .map(|i| generator.pair(i).unwrap())
+        .filter(|p| p.negative.is_none())
+        .map(|p| {
+            let dot = p.truth.rotation.dot(p.hypothesis.rotation).abs().min(1.0);
+            (
+                (p.hypothesis.translation - p.truth.translation).length(),
+                2.0 * dot.acos().to_degrees(),
+            )
+        })
+        .collect()
+}
+
+#[test]
+fn positives_stay_within_their_band_and_a_wider_band_reaches_past_the_default() {
+    let default = positive_offsets(PositiveBand::default(), 120);
+    let wide = PositiveBand {
+        translation_m: 0.03,
+        rotation_deg: 15.0,
+    };
+    let widened = positive_offsets(wide, 120);
+    assert!(default.len() >= 40 && widened.len() >= 40);
+    // f32 rounding of the pose and of the angle from the dot product.
+    let within = |(t, r): (f32, f32), band: PositiveBand| {
+        t <= band.translation_m + 1e-5 && r <= band.rotation_deg + 0.1
+    };
+    for &o in &default {
+        assert!(within(o, PositiveBand::default()), "{o:?} outside 1 cm, 5°");
+    }
+    for &o in &widened {
+        assert!(within(o, wide), "{o:?} outside 3 cm, 15°");
+    }
+    let beyond = |v: &[(f32, f32)]| v.iter().filter(|(t, r)| *t > 0.011 || *r > 5.5).count();
+    assert_eq!(beyond(&default), 0);
+    assert!(
+        beyond(&widened) > widened.len() / 2,
+        "the wide band's positives are not wider: {widened:?}"
+    );
+}
+
+#[test]
+fn a_positive_band_that_reaches_the_negatives_is_refused() {
+    for (translation_m, rotation_deg, word) in [
+        (0.05, 5.0, "translation"),
+        (-0.01, 5.0, "translation"),
+        (f32::NAN, 5.0, "translation"),
+        (0.01, 30.0, "rotation"),
+        (0.01, f32::INFINITY, "rotation"),
+    ] {
+        let Err(err) = PairGenerator::new(PairSpec {
+            positive: PositiveBand {
+                translation_m,
+                rotation_deg,
+            },
+            ..PairSpec::default()
+        }) else {
+            panic!("the band ({translation_m} m, {rotation_deg}°) must be refused");
+        };
+        let err = err.to_string();
+        assert!(err.contains(word) && err.contains("negatives"), "{err}");
+    }
+}
+
+#[test]
+fn train_takes_the_band_for_the_classifier_only_and_refuses_one_that_reaches_the_negatives() {
+    let dir = common::scratch("learned-band-flags");
+    let out = dir.join("w.bsw");
+    let out = out.to_str().unwrap();
+    let (ok, _, err) = common::beliefscope(&[
+        "train",
+        "--kind",
+        "embedding",
+        "--positive-rotation-deg",
+        "10",
+        "--out",
+        out,
+    ]);
+    assert!(!ok && err.contains("--kind chpf-doubt"), "{err}");
+    let (ok, _, err) = common::beliefscope(&[
+        "train",
+        "--positive-translation-m",
+        "0.08",
+        "--steps",
+        "1",
+        "--out",
+        out,
+    ]);
+    assert!(
+        !ok && err.contains("translation 0.08 m") && err.contains("negatives"),
+        "{err}"
+    );
+    assert!(!Path::new(out).exists());
 }
 
 fn write_bytes(dir: &Path, name: &str, bytes: &[u8]) -> PathBuf {

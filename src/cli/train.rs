@@ -51,6 +51,14 @@ pub(crate) struct TrainArgs {
     /// Side of the network's crops, pixels.
     #[arg(long)]
     crop_px: Option<u32>,
+    /// `chpf-doubt`: the largest translation of a positive hypothesis from the truth,
+    /// metres (default 0.01; below the negatives' 0.05).
+    #[arg(long, value_name = "METRES")]
+    positive_translation_m: Option<f32>,
+    /// `chpf-doubt`: the largest rotation of a positive from the truth, degrees (default
+    /// 5; below the negatives' 30).
+    #[arg(long, value_name = "DEGREES")]
+    positive_rotation_deg: Option<f32>,
     /// Start from these weights instead of a fresh network: fine-tuning (e.g.
     /// `--init assets/chpf-doubt-rgbd.bsw --objects files,MY_OBJECT.obj`).
     #[arg(long, value_name = "WEIGHTS")]
@@ -75,9 +83,11 @@ impl TrainArgs {
             || self.batch.is_some()
             || self.validation_pairs.is_some()
             || self.init.is_some()
+            || self.positive_translation_m.is_some()
+            || self.positive_rotation_deg.is_some()
         {
             anyhow::bail!(
-                "--kind dnbp-unary reads depth frames of builtin:lumber-train: --mode, --objects, --batch, --validation-pairs and --init do not apply"
+                "--kind dnbp-unary reads depth frames of builtin:lumber-train: --mode, --objects, --batch, --validation-pairs, --init and --positive-* do not apply"
             );
         }
         let mut spec = UnarySpec {
@@ -137,6 +147,16 @@ impl TrainArgs {
             spec.architecture.side_px = side;
         }
         spec.init = self.init.clone();
+        if self.positive_translation_m.is_some() || self.positive_rotation_deg.is_some() {
+            if spec.kind != ModelKind::ChpfDoubt {
+                anyhow::bail!(
+                    "--positive-translation-m and --positive-rotation-deg label the doubt classifier's pairs (--kind chpf-doubt)"
+                );
+            }
+            let band = &mut spec.positive;
+            band.translation_m = self.positive_translation_m.unwrap_or(band.translation_m);
+            band.rotation_deg = self.positive_rotation_deg.unwrap_or(band.rotation_deg);
+        }
         Ok(spec)
     }
 }

@@ -13,7 +13,9 @@
 //! wall and clutter colours are random; depth has the generator's Kinect-like noise.
 //!
 //! **The hypothesis and its label.** Half the pairs (by default) are positives: the truth perturbed by
-//! at most 1 cm (a random direction) and 5° (a random axis). Negatives are of four
+//! at most 1 cm (a random direction) and 5° (a random axis) by default, the
+//! [`PositiveBand`]: a wider band teaches the classifier not to doubt a tracking set's
+//! spread. Negatives are of four
 //! kinds ([`NegativeKind`]): translated 5–15 cm; rotated 30–180°; both; or, as hard
 //! negatives, turned 180° about one of the object's axes (the flips of symmetric-looking
 //! objects). A negative whose ADD-S from the truth is under a tenth of the object's
@@ -74,7 +76,53 @@ pub struct PairSpec {
     /// Share of the pairs that are negatives (the autoencoder's stream has none: it
     /// learns from the truth).
     pub negatives: f64,
+    /// How far from the truth a positive may be.
+    pub positive: PositiveBand,
 }
+
+/// How far from the truth a positive hypothesis may be: moved by up to `translation_m`
+/// (a random direction) and turned by up to `rotation_deg` (a random axis), each amount
+/// uniform. It must stay short of the nearest negatives (5 cm, 30°).
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct PositiveBand {
+    /// The largest translation of a positive, metres.
+    pub translation_m: f32,
+    /// The largest rotation of a positive, degrees.
+    pub rotation_deg: f32,
+}
+
+impl Default for PositiveBand {
+    fn default() -> Self {
+        Self {
+            translation_m: 0.01,
+            rotation_deg: 5.0,
+        }
+    }
+}
+
+impl PositiveBand {
+    /// An error unless the band is a finite, non-negative one short of the negatives.
+    pub fn validate(&self) -> Result<(), LearnError> {
+        let (t, r) = (self.translation_m, self.rotation_deg);
+        if !(t.is_finite() && (0.0..NEAREST_NEGATIVE_M).contains(&t)) {
+            return Err(LearnError::Spec(format!(
+                "the positives' translation {t} m is outside [0, {NEAREST_NEGATIVE_M}) (the negatives start at {NEAREST_NEGATIVE_M} m)"
+            )));
+        }
+        if !(r.is_finite() && (0.0..NEAREST_NEGATIVE_DEG).contains(&r)) {
+            return Err(LearnError::Spec(format!(
+                "the positives' rotation {r}° is outside [0, {NEAREST_NEGATIVE_DEG}) (the negatives start at {NEAREST_NEGATIVE_DEG}°)"
+            )));
+        }
+        Ok(())
+    }
+}
+
+/// The smallest translation of a translated negative, metres.
+const NEAREST_NEGATIVE_M: f32 = 0.05;
+/// The smallest rotation of a rotated negative, degrees.
+const NEAREST_NEGATIVE_DEG: f32 = 30.0;
 
 impl Default for PairSpec {
     fn default() -> Self {
@@ -86,6 +134,7 @@ impl Default for PairSpec {
             frame_px: 64,
             occlusion: 0.6,
             negatives: 0.5,
+            positive: PositiveBand::default(),
         }
     }
 }
@@ -156,6 +205,7 @@ impl PairGenerator {
                 )));
             }
         }
+        spec.positive.validate()?;
         let files = spec
             .mesh_files
             .iter()
@@ -209,7 +259,12 @@ impl PairGenerator {
                     _ => NegativeKind::Flip,
                 });
         let hypothesis = match negative {
-            None => perturb(&truth, 0.01, 5f32.to_radians(), &mut rng),
+            None => perturb(
+                &truth,
+                self.spec.positive.translation_m,
+                self.spec.positive.rotation_deg.to_radians(),
+                &mut rng,
+            ),
             Some(kind) => {
                 let mut kind = kind;
                 let mut h = truth;
@@ -473,9 +528,13 @@ fn perturb(pose: &Pose, max_m: f32, max_rad: f32, rng: &mut Xoshiro256PlusPlus) 
 
 /// A negative of `kind` for `truth`.
 fn negative_of(truth: &Pose, kind: NegativeKind, rng: &mut Xoshiro256PlusPlus) -> Pose {
-    let far_t = |rng: &mut Xoshiro256PlusPlus| direction(rng) * rng.random_range(0.05f32..0.15);
+    let far_t =
+        |rng: &mut Xoshiro256PlusPlus| direction(rng) * rng.random_range(NEAREST_NEGATIVE_M..0.15);
     let far_r = |rng: &mut Xoshiro256PlusPlus| {
-        so3_exp(direction(rng) * rng.random_range(30f32.to_radians()..std::f32::consts::PI))
+        so3_exp(
+            direction(rng)
+                * rng.random_range(NEAREST_NEGATIVE_DEG.to_radians()..std::f32::consts::PI),
+        )
     };
     let near = perturb(truth, 0.01, 0.0, rng);
     match kind {

@@ -35,7 +35,7 @@ use burn::tensor::activation::sigmoid;
 use burn::tensor::{Device, Tensor, TensorData};
 use serde::{Deserialize, Serialize};
 
-pub use data::{NegativeKind, Pair, PairGenerator, PairSpec, ShapeSet};
+pub use data::{NegativeKind, Pair, PairGenerator, PairSpec, PositiveBand, ShapeSet};
 pub use embed::EmbedNet;
 pub use input::{INPUT_CHANNELS, InputBatch};
 pub use net::{Architecture, DoubtNet};

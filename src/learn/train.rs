@@ -24,7 +24,7 @@ use burn::tensor::{Device, Tensor, TensorData};
 use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
 
-use super::data::{Pair, PairGenerator, PairSpec, ShapeSet};
+use super::data::{Pair, PairGenerator, PairSpec, PositiveBand, ShapeSet};
 use super::input::{CropInputs, INPUT_CHANNELS, InputBatch};
 use super::{
     Architecture, DoubtClassifier, DoubtNet, EmbedNet, Embedding, LearnError, ModelKind,
@@ -56,6 +56,9 @@ pub struct TrainSpec {
     pub mesh_files: Vec<PathBuf>,
     /// Side of the observed windows, pixels.
     pub frame_px: u32,
+    /// How far from the truth the doubt classifier's positives may be (its training and
+    /// validation pairs alike).
+    pub positive: PositiveBand,
     /// Pairs of the validation set (seed `seed + 1_000_003`, the same shapes).
     pub validation_pairs: usize,
     /// Steps between validations (and log lines).
@@ -81,6 +84,7 @@ impl Default for TrainSpec {
             shapes: ShapeSet::Training,
             mesh_files: Vec::new(),
             frame_px: 64,
+            positive: PositiveBand::default(),
             validation_pairs: 1000,
             validate_every: 100,
             checkpoint_every: 250,
@@ -99,6 +103,7 @@ impl TrainSpec {
             shapes: self.shapes,
             mesh_files: self.mesh_files.clone(),
             frame_px: self.frame_px,
+            positive: self.positive,
             negatives: match self.kind {
                 ModelKind::ChpfDoubt | ModelKind::DnbpUnary => PairSpec::default().negatives,
                 ModelKind::Embedding => 0.0,
@@ -123,6 +128,7 @@ impl TrainSpec {
             ));
         }
         self.architecture.validate().map_err(LearnError::Spec)?;
+        self.positive.validate()?;
         if self.kind == ModelKind::Embedding {
             super::embed::validate(&self.architecture).map_err(LearnError::Spec)?;
         }
