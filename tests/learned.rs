@@ -81,22 +81,63 @@ fn a_short_training_run_lowers_the_loss_the_same_way_twice_and_resumes_exactly()
     let _ = std::fs::remove_dir_all(&dir);
 }
 
-fn shipped_card(mode: Mode) -> Card {
+fn shipped_card(name: &str) -> Card {
     let path = Path::new(env!("CARGO_MANIFEST_DIR"))
         .join("assets")
-        .join(format!("chpf-doubt-{}.json", mode.name()));
+        .join(format!("{name}.json"));
     serde_json::from_str(&std::fs::read_to_string(&path).expect("card")).expect("card json")
 }
 
 #[test]
 fn the_shipped_weights_reproduce_their_cards_validation_auroc() {
-    for mode in [Mode::Rgbd, Mode::Rgb] {
-        let card = shipped_card(mode);
-        let classifier = shipped_doubt_classifier(mode).expect("shipped weights");
+    // The compiled-in classifiers (`--evidence learned`) and the wide-band ones read as
+    // files (`--evidence learned:assets/chpf-doubt-MODE-wide.bsw`).
+    for (mode, wide) in [
+        (Mode::Rgbd, false),
+        (Mode::Rgb, false),
+        (Mode::Rgbd, true),
+        (Mode::Rgb, true),
+    ] {
+        let name = format!(
+            "chpf-doubt-{}{}",
+            mode.name(),
+            if wide { "-wide" } else { "" }
+        );
+        let card = shipped_card(&name);
+        let weights = if wide {
+            let file = Path::new(env!("CARGO_MANIFEST_DIR"))
+                .join("assets")
+                .join(format!("{name}.bsw"));
+            Weights::load(&file, ModelKind::ChpfDoubt, mode).expect("wide weights")
+        } else {
+            shipped_doubt_classifier(mode)
+                .expect("shipped weights")
+                .weights()
+                .clone()
+        };
+        let classifier = DoubtClassifier::new(weights).expect("a classifier");
         assert_eq!(classifier.architecture(), &card.spec.architecture);
         assert_eq!(card.validation_pairs.mode, mode);
         assert!(
             card.command.starts_with("beliefscope train "),
+            "{}",
+            card.command
+        );
+        // The wide band is what its card and its command say, the others the default.
+        let band = if wide {
+            PositiveBand {
+                translation_m: 0.03,
+                rotation_deg: 15.0,
+            }
+        } else {
+            PositiveBand::default()
+        };
+        assert_eq!(card.validation_pairs.positive, band, "{name}");
+        assert_eq!(card.training_pairs.positive, band, "{name}");
+        assert_eq!(
+            card.command
+                .contains("--positive-translation-m 0.03 --positive-rotation-deg 15"),
+            wide,
             "{}",
             card.command
         );
@@ -110,8 +151,7 @@ fn the_shipped_weights_reproduce_their_cards_validation_auroc() {
         let (_, measured) = evaluate(classifier.weights(), &inputs, &labels).unwrap();
         assert!(
             (measured - card.validation_auroc).abs() <= 0.01,
-            "{}: AUROC {measured} against the card's {}",
-            mode.name(),
+            "{name}: AUROC {measured} against the card's {}",
             card.validation_auroc
         );
     }
