@@ -271,12 +271,41 @@ fn positives_stay_within_their_band_and_a_wider_band_reaches_past_the_default() 
     for &o in &widened {
         assert!(within(o, wide), "{o:?} outside 3 cm, 15°");
     }
-    let beyond = |v: &[(f32, f32)]| v.iter().filter(|(t, r)| *t > 0.011 || *r > 5.5).count();
-    assert_eq!(beyond(&default), 0);
-    assert!(
-        beyond(&widened) > widened.len() / 2,
-        "the wide band's positives are not wider: {widened:?}"
-    );
+    // Each axis on its own: about 63 % of uniform draws in [0, 3 cm] are past 1.1 cm, and
+    // of those in [0°, 15°] past 5.5°.
+    type Axis = fn(&(f32, f32)) -> bool;
+    let beyond =
+        |v: &[(f32, f32)], axis: Axis| v.iter().filter(|o| axis(o)).count() as f64 / v.len() as f64;
+    let far: Axis = |o| o.0 > 0.011;
+    let turned: Axis = |o| o.1 > 5.5;
+    assert_eq!(beyond(&default, far), 0.0);
+    assert_eq!(beyond(&default, turned), 0.0);
+    for (axis, name) in [(far, "translation"), (turned, "rotation")] {
+        let share = beyond(&widened, axis);
+        assert!(
+            share > 0.4,
+            "the wide band's positives are not wider in {name} ({share}): {widened:?}"
+        );
+    }
+}
+
+#[test]
+fn only_the_doubt_classifier_takes_a_positive_band() {
+    let wide = PositiveBand {
+        translation_m: 0.03,
+        rotation_deg: 15.0,
+    };
+    let embedding = TrainSpec {
+        kind: ModelKind::Embedding,
+        positive: wide,
+        ..tiny()
+    };
+    let dir = common::scratch("learned-band-embedding");
+    let err = train_to(&embedding, &dir.join("e.bsw"), None)
+        .expect_err("an embedding with a band must be refused")
+        .to_string();
+    assert!(err.contains("band") && err.contains("embedding"), "{err}");
+    let _ = std::fs::remove_dir_all(dir);
 }
 
 #[test]
@@ -330,7 +359,19 @@ fn train_takes_the_band_for_the_classifier_only_and_refuses_one_that_reaches_the
         !ok && err.contains("translation 0.08 m") && err.contains("negatives"),
         "{err}"
     );
+    // The rotation flag reaches the rotation bound, not the translation one.
+    let (ok, _, err) = common::beliefscope(&[
+        "train",
+        "--positive-rotation-deg",
+        "30",
+        "--steps",
+        "1",
+        "--out",
+        out,
+    ]);
+    assert!(!ok && err.contains("rotation 30°"), "{err}");
     assert!(!Path::new(out).exists());
+    let _ = std::fs::remove_dir_all(dir);
 }
 
 fn write_bytes(dir: &Path, name: &str, bytes: &[u8]) -> PathBuf {

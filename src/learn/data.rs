@@ -12,11 +12,11 @@
 //! object beside it; a wall 1.2–2.5 m away. The light direction, ambient level, object,
 //! wall and clutter colours are random; depth has the generator's Kinect-like noise.
 //!
-//! **The hypothesis and its label.** Half the pairs (by default) are positives: the truth perturbed by
-//! at most 1 cm (a random direction) and 5° (a random axis) by default, the
-//! [`PositiveBand`]: a wider band teaches the classifier not to doubt a tracking set's
-//! spread. Negatives are of four
-//! kinds ([`NegativeKind`]): translated 5–15 cm; rotated 30–180°; both; or, as hard
+//! **The hypothesis and its label.** Half the pairs (by default) are positives: the truth
+//! perturbed within the [`PositiveBand`], at most 1 cm (a random direction) and 5° (a
+//! random axis) unless a wider band is asked for, so as not to doubt a tracking set's
+//! spread. Negatives are of four kinds ([`NegativeKind`]): translated 5–15 cm; rotated
+//! 30–180°; both; or, as hard
 //! negatives, turned 180° about one of the object's axes (the flips of symmetric-looking
 //! objects). A negative whose ADD-S from the truth is under a tenth of the object's
 //! diameter looks like the truth (a symmetry of the shape) and is drawn again.
@@ -83,6 +83,11 @@ pub struct PairSpec {
 /// How far from the truth a positive hypothesis may be: moved by up to `translation_m`
 /// (a random direction) and turned by up to `rotation_deg` (a random axis), each amount
 /// uniform. It must stay short of the nearest negatives (5 cm, 30°).
+///
+/// The band is absolute, while a negative is only kept when its ADD-S from the truth is
+/// at least a tenth of the object's diameter. So on an object a few centimetres across,
+/// a wide band's positive can be farther from the truth, by ADD-S, than a kept negative:
+/// the wider the band, the more such pairs contradict each other.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
 pub struct PositiveBand {

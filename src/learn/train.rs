@@ -129,6 +129,11 @@ impl TrainSpec {
         }
         self.architecture.validate().map_err(LearnError::Spec)?;
         self.positive.validate()?;
+        if self.kind == ModelKind::Embedding && self.positive != PositiveBand::default() {
+            return Err(LearnError::Spec(
+                "the positives' band labels the doubt classifier's pairs; the embedding learns from the truth alone".into(),
+            ));
+        }
         if self.kind == ModelKind::Embedding {
             super::embed::validate(&self.architecture).map_err(LearnError::Spec)?;
         }
