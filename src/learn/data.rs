@@ -16,10 +16,10 @@
 //! perturbed within the [`PositiveBand`], at most 1 cm (a random direction) and 5° (a
 //! random axis) unless a wider band is asked for, so as not to doubt a tracking set's
 //! spread. Negatives are of four kinds ([`NegativeKind`]): translated 5–15 cm; rotated
-//! 30–180°; both; or, as hard
-//! negatives, turned 180° about one of the object's axes (the flips of symmetric-looking
-//! objects). A negative whose ADD-S from the truth is under a tenth of the object's
-//! diameter looks like the truth (a symmetry of the shape) and is drawn again.
+//! 30–180°; both; or, as hard negatives, turned 180° about one of the object's axes (the
+//! flips of symmetric-looking objects). A negative whose ADD-S from the truth is under a
+//! tenth of the object's diameter looks like the truth (a symmetry of the shape) and is
+//! drawn again.
 //!
 //! **The observation** is a window of the YCB-Video camera around the hypothesis' crop,
 //! rendered at `frame_px` pixels a side: the same crop the evidence models take from a
