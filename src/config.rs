@@ -1,4 +1,4 @@
-//! Tracker configuration files (TOML).
+//! Tracker and evidence configuration files (TOML).
 //!
 //! ```toml
 //! particles = 200
@@ -20,36 +20,56 @@
 //!
 //! Every key is optional and defaults as `beliefscope rules` prints; an unknown key or a
 //! value out of range is an error that names the file and the key.
+//!
+//! The evidence models' parameters ([`EvidenceConfig`], `--evidence-config FILE.toml`) are
+//! a file of their own: one evidence model scores every tracker of a run, so they belong to
+//! the run, not to a tracker (`beliefscope config --evidence` prints them):
+//!
+//! ```toml
+//! [depth]
+//! support_sigma = 0.15           # σ of L on the unexplained share
+//! ambiguity_weight = 0.3
+//!
+//! [rgb]
+//! support_sigma = 0.15
+//! ```
 
 use std::path::{Path, PathBuf};
 
 use serde::{Deserialize, Serialize};
 
+use crate::evidence::{DepthEvidenceParams, RgbEvidenceParams};
 use crate::filter::{BoxCandidateParams, MotionConfig, RbpfParams, ResamplingScheme, RuleConfig};
 
-/// A problem with a tracker config.
+/// A problem with a tracker or evidence config.
 #[derive(Debug, thiserror::Error)]
 #[non_exhaustive]
 pub enum ConfigError {
     /// The file could not be read.
-    #[error("cannot read tracker config {path}: {source}")]
+    #[error("cannot read {what} {path}: {source}")]
     Read {
+        /// What the file is (`tracker config`, `evidence config`).
+        what: &'static str,
         /// The file.
         path: PathBuf,
         /// The I/O error.
         source: std::io::Error,
     },
-    /// The file is not valid TOML for a tracker config.
-    #[error("tracker config {path}: {message}")]
+    /// The file is not valid TOML for its kind of config.
+    #[error("{what} {path}: {message}")]
     Parse {
+        /// What the file is.
+        what: &'static str,
         /// The file (or `<inline>`).
         path: PathBuf,
         /// The parser's message, which names the key and the line.
         message: String,
     },
     /// A value is out of range.
-    #[error("tracker config {path}: key `{key}` {reason}")]
+    #[error("{what} {path}: key `{key}` {reason}")]
     Invalid {
+        /// What the file is.
+        what: &'static str,
         /// The file (or `<inline>`).
         path: PathBuf,
         /// The dotted key.
@@ -57,6 +77,89 @@ pub enum ConfigError {
         /// What is wrong.
         reason: String,
     },
+}
+
+/// Reads `path` and parses it as a `what` with `parse`.
+fn read_config<T>(
+    path: &Path,
+    what: &'static str,
+    parse: impl FnOnce(&str, &Path) -> Result<T, ConfigError>,
+) -> Result<T, ConfigError> {
+    let text = std::fs::read_to_string(path).map_err(|source| ConfigError::Read {
+        what,
+        path: path.to_path_buf(),
+        source,
+    })?;
+    parse(&text, path)
+}
+
+/// Parses `text` as TOML and validates it (`path` names it in messages).
+fn parse_config<T: serde::de::DeserializeOwned>(
+    text: &str,
+    path: &Path,
+    what: &'static str,
+    validate: impl FnOnce(&T) -> Result<(), (String, String)>,
+) -> Result<T, ConfigError> {
+    let config: T = toml::from_str(text).map_err(|e| ConfigError::Parse {
+        what,
+        path: path.to_path_buf(),
+        message: e.to_string().trim_end().to_string(),
+    })?;
+    validate(&config).map_err(|(key, reason)| ConfigError::Invalid {
+        what,
+        path: path.to_path_buf(),
+        key,
+        reason,
+    })?;
+    Ok(config)
+}
+
+/// The evidence models' parameters: the depth model's (`[depth]`) and the colour model's
+/// (`[rgb]`). The learned models take their likelihood `L` from the mode's model, so its
+/// section applies to them too; the embedding's `L` has its own σ, in its weights, so a
+/// run with it refuses another `support_sigma`. The crop side is `crop_px` here unless the
+/// run's `--crop-px` is given.
+#[derive(Debug, Clone, PartialEq, Default, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct EvidenceConfig {
+    /// The depth free-space model (RGB-D).
+    pub depth: DepthEvidenceParams,
+    /// The colour model (RGB).
+    pub rgb: RgbEvidenceParams,
+}
+
+impl EvidenceConfig {
+    /// What its files are called in messages.
+    const WHAT: &'static str = "evidence config";
+
+    /// Reads and validates an evidence config file.
+    pub fn load(path: &Path) -> Result<Self, ConfigError> {
+        read_config(path, Self::WHAT, Self::parse)
+    }
+
+    /// Parses and validates evidence config text; `path` is used in messages only.
+    pub fn parse(text: &str, path: &Path) -> Result<Self, ConfigError> {
+        parse_config(text, path, Self::WHAT, Self::validate)
+    }
+
+    /// Checks every value; on failure returns the dotted key and what is wrong.
+    pub fn validate(&self) -> Result<(), (String, String)> {
+        fn prefixed(section: &'static str) -> impl Fn((String, String)) -> (String, String) {
+            move |(key, reason)| (format!("{section}.{key}"), reason)
+        }
+        self.depth.validate().map_err(prefixed("depth"))?;
+        self.rgb.validate().map_err(prefixed("rgb"))
+    }
+
+    /// Whether every value is the default (a spec that holds it leaves it out).
+    pub fn is_default(&self) -> bool {
+        *self == Self::default()
+    }
+
+    /// The config as TOML, every key written.
+    pub fn to_toml(&self) -> String {
+        toml::to_string(self).unwrap_or_default()
+    }
 }
 
 /// Everything that defines a tracker, apart from the object and the seed.
@@ -176,27 +279,12 @@ impl TrackerConfig {
 
     /// Reads and validates a config file.
     pub fn load(path: &Path) -> Result<Self, ConfigError> {
-        let text = std::fs::read_to_string(path).map_err(|source| ConfigError::Read {
-            path: path.to_path_buf(),
-            source,
-        })?;
-        Self::parse(&text, path)
+        read_config(path, "tracker config", Self::parse)
     }
 
     /// Parses and validates config text; `path` is used in messages only.
     pub fn parse(text: &str, path: &Path) -> Result<Self, ConfigError> {
-        let config: TrackerConfig = toml::from_str(text).map_err(|e| ConfigError::Parse {
-            path: path.to_path_buf(),
-            message: e.to_string().trim_end().to_string(),
-        })?;
-        config
-            .validate()
-            .map_err(|(key, reason)| ConfigError::Invalid {
-                path: path.to_path_buf(),
-                key,
-                reason,
-            })?;
-        Ok(config)
+        parse_config(text, path, "tracker config", Self::validate)
     }
 
     /// Checks every value; on failure returns the dotted key and what is wrong.

@@ -30,7 +30,7 @@ pub mod session;
 mod simd;
 pub mod sweep;
 
-pub use config::{ConfigError, EstimateKind, EstimateParams, TrackerConfig};
+pub use config::{ConfigError, EstimateKind, EstimateParams, EvidenceConfig, TrackerConfig};
 pub use evidence::{Evidence, EvidenceModel};
 pub use filter::{ParticleFilter, StepReport};
 pub use geometry::{PinholeCamera, Pose};

@@ -61,6 +61,9 @@ pub(crate) struct SweepFlags {
     /// The side of the image evidence's crops, pixels (default 64).
     #[arg(long)]
     crop_px: Option<u32>,
+    /// The evidence models' parameters, a TOML file (as for `run --evidence-config`).
+    #[arg(long, value_name = "FILE.toml")]
+    evidence_config: Option<PathBuf>,
     /// The articulated trackers' pairwise potentials (as for `run --potentials`).
     #[arg(long)]
     potentials: Option<PathBuf>,
@@ -84,8 +87,8 @@ pub(crate) struct SweepFlags {
     /// instead of the flags.
     #[arg(long, value_name = "FILE.toml", conflicts_with_all = [
         "sequences", "trackers", "seeds", "mode", "particles", "frames", "object", "models",
-        "config", "detector", "evidence", "crop_px", "potentials", "point", "robot", "unary",
-        "network_device",
+        "config", "detector", "evidence", "crop_px", "evidence_config", "potentials", "point",
+        "robot", "unary", "network_device",
     ])]
     spec: Option<PathBuf>,
 }
@@ -137,6 +140,12 @@ impl SweepFlags {
                 .map(EvidenceChoice::parse)
                 .transpose()?,
             crop_px: self.crop_px,
+            evidence_config: self
+                .evidence_config
+                .as_deref()
+                .map(beliefscope::EvidenceConfig::load)
+                .transpose()?
+                .unwrap_or_default(),
             config: self
                 .config
                 .as_deref()

@@ -16,7 +16,6 @@ use std::path::PathBuf;
 use std::process::ExitCode;
 
 use anyhow::{Context, Result};
-use beliefscope::TrackerConfig;
 use beliefscope::filter::{ResamplingScheme, RuleConfig};
 use beliefscope::learn::NetworkDevice;
 use beliefscope::robot::LinkPoint;
@@ -25,6 +24,7 @@ use beliefscope::run::{
     default_trackers,
 };
 use beliefscope::session::Mode;
+use beliefscope::{EvidenceConfig, TrackerConfig};
 use clap::{Parser, Subcommand};
 
 /// Run sampling-based pose trackers and inspect every particle's support, doubt and
@@ -88,11 +88,15 @@ enum Command {
     /// registration to every frame by ICP, the EKF or both, and write the labels in the
     /// LUMBER layout.
     Label(Box<label::LabelArgs>),
-    /// Print the default tracker config as TOML (a starting point for --config).
+    /// Print the default tracker config as TOML (a starting point for --config), or with
+    /// --evidence the default evidence config (for --evidence-config).
     Config {
         /// Rule whose defaults to fill in.
         #[arg(long, default_value = "chpf")]
         tracker: String,
+        /// Print the evidence models' parameters instead of a tracker's.
+        #[arg(long, conflicts_with = "tracker")]
+        evidence: bool,
     },
 }
 
@@ -134,6 +138,12 @@ pub(crate) struct SpecArgs {
     /// 64).
     #[arg(long)]
     crop_px: Option<u32>,
+    /// The evidence models' parameters, a TOML file (`[depth]`, `[rgb]`: σ of the
+    /// likelihood, tolerances, weights; `beliefscope config --evidence` prints them all).
+    /// The learned doubt reads its likelihood from the mode's section (the embedding's
+    /// likelihood has its own σ: `support_sigma` is refused with it).
+    #[arg(long, value_name = "FILE.toml")]
+    evidence_config: Option<PathBuf>,
     /// Comma-separated trackers to run side by side: the rules of `beliefscope rules`
     /// (candidate rotations uniform, as ch. 3.5; `RULE+codebook`, e.g. `chpf+codebook`,
     /// draws them from the template codebook on RGB-D image sequences), on image
@@ -192,8 +202,8 @@ pub(crate) struct SpecArgs {
     /// jobs hold it) instead of the flags above.
     #[arg(long, value_name = "FILE.toml", conflicts_with_all = [
         "sequence", "object", "models", "mode", "detector", "evidence", "crop_px",
-        "tracker", "config", "particles", "resampling", "seed", "frames", "potentials",
-        "point", "robot", "unary", "network_device",
+        "evidence_config", "tracker", "config", "particles", "resampling", "seed", "frames",
+        "potentials", "point", "robot", "unary", "network_device",
     ])]
     spec: Option<PathBuf>,
 }
@@ -272,6 +282,10 @@ impl SpecArgs {
                 .map(EvidenceChoice::parse)
                 .transpose()?,
             crop_px: self.crop_px,
+            evidence_config: match &self.evidence_config {
+                Some(path) => EvidenceConfig::load(path)?,
+                None => EvidenceConfig::default(),
+            },
             trackers: TrackerSpec::from_names(&tracker_names, &options)?,
             seed: self.seed,
             frames: self.frames,
@@ -333,7 +347,10 @@ pub fn main() -> ExitCode {
         Command::Synth(args) => synth::synth(&args, &mut out),
         Command::Train(args) => train::train(&args, &mut out),
         Command::Label(args) => label::label(&args, &mut out),
-        Command::Config { tracker } => RuleConfig::default_for(&tracker)
+        Command::Config { evidence: true, .. } => {
+            write!(out, "{}", EvidenceConfig::default().to_toml()).map_err(Into::into)
+        }
+        Command::Config { tracker, .. } => RuleConfig::default_for(&tracker)
             .with_context(|| format!("unknown rule `{tracker}`; `beliefscope rules` lists them"))
             .and_then(|rule| {
                 write!(out, "{}", TrackerConfig::with_rule(rule).to_toml()).map_err(Into::into)

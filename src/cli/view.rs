@@ -27,8 +27,8 @@ pub(crate) struct ViewArgs {
     /// run the flags describe.
     #[arg(long, value_name = "JOB.json", conflicts_with_all = [
         "sequence", "object", "models", "mode", "detector", "evidence", "crop_px",
-        "tracker", "config", "particles", "resampling", "seed", "frames", "potentials",
-        "point", "robot", "unary", "network_device", "spec",
+        "evidence_config", "tracker", "config", "particles", "resampling", "seed", "frames",
+        "potentials", "point", "robot", "unary", "network_device", "spec",
     ])]
     job: Option<PathBuf>,
 }

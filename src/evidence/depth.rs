@@ -23,7 +23,7 @@
 use serde::{Deserialize, Serialize};
 
 use super::crop::{CropRenderer, PixelMap};
-use super::{Evidence, EvidenceError, EvidenceModel, unexplained_likelihood};
+use super::{Evidence, EvidenceError, EvidenceModel, check_param, unexplained_likelihood};
 use crate::dataset::{DepthImage, Frame};
 use crate::geometry::{BoxPx, Pose};
 use crate::mesh::TriangleMesh;
@@ -57,6 +57,23 @@ impl Default for DepthEvidenceParams {
             margin: 1.1,
             render_triangles: 3000,
         }
+    }
+}
+
+impl DepthEvidenceParams {
+    /// Checks every value; on failure returns the key and what is wrong.
+    pub fn validate(&self) -> Result<(), (String, String)> {
+        super::check_crop_px(self.crop_px)?;
+        check_param(
+            "tolerance_m",
+            self.tolerance_m,
+            "a finite number > 0",
+            |v: f64| v.is_finite() && v > 0.0,
+        )?;
+        super::check_sigma(self.support_sigma)?;
+        super::check_margin(self.margin)?;
+        super::check_weight("ambiguity_weight", self.ambiguity_weight)?;
+        super::check_triangles(self.render_triangles)
     }
 }
 

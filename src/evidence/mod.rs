@@ -30,10 +30,68 @@ use serde::{Deserialize, Serialize};
 use crate::dataset::Frame;
 use crate::geometry::Pose;
 
+/// Checks one parameter: `Err((key, reason))` unless `ok(value)`, the reason saying what
+/// was wanted (`wanted`, e.g. "a finite number > 0") and what was given.
+pub(crate) fn check_param<T: std::fmt::Display + Copy>(
+    key: &str,
+    value: T,
+    wanted: &str,
+    ok: impl FnOnce(T) -> bool,
+) -> Result<(), (String, String)> {
+    if ok(value) {
+        Ok(())
+    } else {
+        Err((key.to_string(), format!("must be {wanted}, got {value}")))
+    }
+}
+
+/// The crop sides the image evidence accepts, pixels.
+pub const CROP_PX_RANGE: std::ops::RangeInclusive<u32> = 8..=512;
+
+/// The crop side, in [`CROP_PX_RANGE`].
+pub(crate) fn check_crop_px(crop_px: u32) -> Result<(), (String, String)> {
+    let (lo, hi) = (*CROP_PX_RANGE.start(), *CROP_PX_RANGE.end());
+    check_param("crop_px", crop_px, &format!("in [{lo}, {hi}]"), |v| {
+        CROP_PX_RANGE.contains(&v)
+    })
+}
+
+/// The smallest σ of the image models' likelihood (the density clamps below it).
+const MIN_SIGMA: f64 = 1e-6;
+
+/// σ of the likelihood: finite and at least [`MIN_SIGMA`].
+pub(crate) fn check_sigma(sigma: f64) -> Result<(), (String, String)> {
+    check_param(
+        "support_sigma",
+        sigma,
+        &format!("a finite number ≥ {MIN_SIGMA}"),
+        |v| v.is_finite() && v >= MIN_SIGMA,
+    )
+}
+
+/// The crop side as a multiple of the silhouette's projected diameter: at least 1 (a
+/// smaller crop would cut the silhouette off) and at most 10.
+pub(crate) fn check_margin(margin: f64) -> Result<(), (String, String)> {
+    check_param("margin", margin, "in [1, 10]", |v| {
+        (1.0..=10.0).contains(&v)
+    })
+}
+
+/// A weight of one class of pixels against another, in [0, 1] (the models count an
+/// ambiguous or an outside pixel as at most a doubtful one).
+pub(crate) fn check_weight(key: &str, weight: f64) -> Result<(), (String, String)> {
+    check_param(key, weight, "in [0, 1]", |v| (0.0..=1.0).contains(&v))
+}
+
+/// The rendering mesh's triangle budget: the crop renderer draws at least 4.
+pub(crate) fn check_triangles(budget: usize) -> Result<(), (String, String)> {
+    check_param("render_triangles", budget, "≥ 4", |v| v >= 4)
+}
+
 /// The likelihood the image models give a hypothesis whose observation leaves a share `u`
 /// unexplained: the Gaussian density `N(u; 0, σ)`, peak `1/(σ√2π)` at full agreement.
 pub(crate) fn unexplained_likelihood(u: f64, sigma: f64) -> f64 {
-    let sigma = sigma.max(1e-6);
+    let sigma = sigma.max(MIN_SIGMA);
     (-(u * u) / (2.0 * sigma * sigma)).exp() / (sigma * (2.0 * std::f64::consts::PI).sqrt())
 }
 

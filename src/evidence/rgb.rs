@@ -38,7 +38,7 @@ use std::sync::Mutex;
 use rayon::prelude::*;
 
 use super::crop::{CropRenderer, PixelMap};
-use super::{Evidence, EvidenceError, EvidenceModel, unexplained_likelihood};
+use super::{Evidence, EvidenceError, EvidenceModel, check_param, unexplained_likelihood};
 use crate::dataset::{Frame, RgbImage};
 use crate::geometry::{BoxPx, Pose};
 use crate::mesh::TriangleMesh;
@@ -80,6 +80,28 @@ impl Default for RgbEvidenceParams {
             margin: 1.3,
             render_triangles: 3000,
         }
+    }
+}
+
+impl RgbEvidenceParams {
+    /// Checks every value; on failure returns the key and what is wrong.
+    pub fn validate(&self) -> Result<(), (String, String)> {
+        super::check_crop_px(self.crop_px)?;
+        let share =
+            |key: &str, v: f64| check_param(key, v, "in (0, 1]", |v: f64| v > 0.0 && v <= 1.0);
+        share("object_posterior", self.object_posterior)?;
+        share("background_posterior", self.background_posterior)?;
+        check_param(
+            "other_weight",
+            self.other_weight,
+            "a finite number ≥ 0",
+            |v: f64| v.is_finite() && v >= 0.0,
+        )?;
+        super::check_sigma(self.support_sigma)?;
+        super::check_margin(self.margin)?;
+        super::check_weight("outside_weight", self.outside_weight)?;
+        super::check_weight("ambiguity_weight", self.ambiguity_weight)?;
+        super::check_triangles(self.render_triangles)
     }
 }
 

@@ -9,7 +9,7 @@ use serde::{Deserialize, Serialize};
 
 use super::{DetectorSetup, Prepare, Run, Tracker};
 use crate::bp::{BpParams, BpReport, BpRule, BpTracker, PairwiseModel};
-use crate::config::{ConfigError, TrackerConfig};
+use crate::config::{ConfigError, EvidenceConfig, TrackerConfig};
 use crate::dataset::analytic::{AnalyticScenario, AnalyticScenarioParams};
 use crate::dataset::detector::{DetectorParams, SimulatedDetector, longest_axis};
 use crate::dataset::lumber::{AZURE_KINECT, LumberScenario, LumberSequence, LumberSynthSequence};
@@ -546,6 +546,10 @@ pub struct RunSpec {
     /// The side of the crops the image evidence renders and compares, pixels (default
     /// 64).
     pub crop_px: Option<u32>,
+    /// The evidence models' parameters (`--evidence-config FILE.toml`; left out of a
+    /// written spec when every value is the default).
+    #[serde(skip_serializing_if = "EvidenceConfig::is_default")]
+    pub evidence_config: EvidenceConfig,
     /// The trackers, side by side.
     pub trackers: Vec<TrackerSpec>,
     /// The seed of every tracker (and of the simulated detector).
@@ -583,6 +587,7 @@ impl Default for RunSpec {
             detector: DetectorSource::Dataset,
             evidence: None,
             crop_px: None,
+            evidence_config: EvidenceConfig::default(),
             trackers: TrackerSpec::from_names(
                 "chpf,none,fixed,srl,augmcl,anneal,e2e",
                 &TrackerOptions::default(),
@@ -757,6 +762,9 @@ impl RunSpec {
         for t in &spec.trackers {
             t.validate()?;
         }
+        spec.evidence_config
+            .validate()
+            .map_err(|(key, reason)| file(format!("key `evidence_config.{key}` {reason}")))?;
         Ok(spec)
     }
 
@@ -877,10 +885,17 @@ impl RunSpec {
             None
         };
         let evidence_colours = colours.as_ref().filter(|_| colour_evidence);
-        if self.crop_px.is_some_and(|c| !(8..=512).contains(&c)) {
+        if self
+            .crop_px
+            .is_some_and(|c| !crate::evidence::CROP_PX_RANGE.contains(&c))
+        {
             return Err(invalid("--crop-px must be in [8, 512]"));
         }
-        let (evidence, depth_evidence) = evidence_model(&mesh, evidence_colours, self.crop_px);
+        self.evidence_config
+            .validate()
+            .map_err(|(key, reason)| invalid(format!("evidence_config.{key} {reason}")))?;
+        let (evidence, depth_evidence) =
+            evidence_model(&mesh, evidence_colours, self.crop_px, &self.evidence_config);
         // The autoencoder of `--evidence embedding`, which the PoseRBPF baselines use too,
         // and its codebooks, one per grid, shared by the evidence and the baselines.
         let mut rbpf_embedding: Option<Arc<crate::learn::Embedding>> = None;
@@ -890,6 +905,7 @@ impl RunSpec {
                 let learned = learned_evidence(
                     evidence,
                     evidence_colours.is_some(),
+                    &self.evidence_config,
                     &mesh,
                     file.as_deref(),
                     self.mode,
@@ -899,9 +915,31 @@ impl RunSpec {
                 (learned.clone() as Arc<dyn EvidenceModel>, Some(learned))
             }
             EvidenceChoice::Embedding(file) | EvidenceChoice::EmbeddingCodebook(file) => {
+                // The embedding's `L` has its own σ, in its weights: the base model's
+                // would be silently ignored.
+                let (section, sigma, default) = if evidence_colours.is_some() {
+                    (
+                        "rgb",
+                        self.evidence_config.rgb.support_sigma,
+                        crate::evidence::RgbEvidenceParams::default().support_sigma,
+                    )
+                } else {
+                    (
+                        "depth",
+                        self.evidence_config.depth.support_sigma,
+                        crate::evidence::DepthEvidenceParams::default().support_sigma,
+                    )
+                };
+                if sigma != default {
+                    return Err(invalid(format!(
+                        "--evidence {}: the embedding's likelihood has its own σ (in its weights), so the evidence config's `{section}.support_sigma` ({sigma}) does not apply",
+                        evidence_kind.name()
+                    )));
+                }
                 let learned = learned_evidence(
                     evidence,
                     evidence_colours.is_some(),
+                    &self.evidence_config,
                     &mesh,
                     None,
                     self.mode,
@@ -1053,9 +1091,13 @@ impl RunSpec {
                 AnalyticScenarioParams::NAMES.join(", ")
             ))
         })?;
-        if self.mode != Mode::Rgbd || self.evidence.is_some() || self.crop_px.is_some() {
+        if self.mode != Mode::Rgbd
+            || self.evidence.is_some()
+            || self.crop_px.is_some()
+            || !self.evidence_config.is_default()
+        {
             return Err(invalid(format!(
-                "{} has no images: its evidence is the analytic model, so --mode, --evidence and --crop-px do not apply",
+                "{} has no images: its evidence is the analytic model, so --mode, --evidence, --crop-px and --evidence-config do not apply",
                 self.sequence
             )));
         }
@@ -1181,9 +1223,13 @@ impl RunSpec {
                 self.sequence
             )));
         }
-        if self.mode != Mode::Rgbd || self.evidence.is_some() || self.crop_px.is_some() {
+        if self.mode != Mode::Rgbd
+            || self.evidence.is_some()
+            || self.crop_px.is_some()
+            || !self.evidence_config.is_default()
+        {
             return Err(invalid(
-                "the articulated trackers read depth: --mode rgb, --evidence and --crop-px do not apply",
+                "the articulated trackers read depth: --mode rgb, --evidence, --crop-px and --evidence-config do not apply",
             ));
         }
         if self.detector != DetectorSource::Dataset || self.object.is_some() {
@@ -1310,11 +1356,12 @@ impl ViewCodebooks {
 }
 
 /// The learned evidence on `base` (the colour model when `colour_base`, else the depth
-/// model, both at their default σ), with the classifier in `file` or the shipped one of
-/// `mode`, its inference on `device`.
+/// model, both with their σ in `config`), with the classifier in `file` or the shipped one
+/// of `mode`, its inference on `device`.
 fn learned_evidence(
     base: Arc<dyn EvidenceModel>,
     colour_base: bool,
+    config: &EvidenceConfig,
     mesh: &TriangleMesh,
     file: Option<&Path>,
     mode: Mode,
@@ -1328,9 +1375,9 @@ fn learned_evidence(
     .on(device)
     .map_err(|e| invalid(format!("--network-device {device}: {e}")))?;
     let sigma = if colour_base {
-        crate::evidence::RgbEvidenceParams::default().support_sigma
+        config.rgb.support_sigma
     } else {
-        crate::evidence::DepthEvidenceParams::default().support_sigma
+        config.depth.support_sigma
     };
     let peak = crate::evidence::unexplained_likelihood(0.0, sigma);
     Ok(crate::evidence::LearnedEvidence::new(

@@ -10,14 +10,13 @@ use glam::Vec3;
 use rand::SeedableRng;
 use rand_xoshiro::Xoshiro256PlusPlus;
 
+use crate::config::EvidenceConfig;
 use crate::dataset::bop::BopScene;
 use crate::dataset::shared::open_builtin;
 use crate::dataset::synth::SynthScenario;
 use crate::dataset::ycb::YcbVideoScene;
 use crate::dataset::{DatasetError, Frame, Sequence};
-use crate::evidence::{
-    ColourModel, DepthEvidence, DepthEvidenceParams, EvidenceModel, RgbEvidence, RgbEvidenceParams,
-};
+use crate::evidence::{ColourModel, DepthEvidence, EvidenceModel, RgbEvidence};
 use crate::mesh::{MeshError, TriangleMesh, load_obj, load_ply, load_xyz};
 
 /// Why a sequence or its object could not be opened.
@@ -318,22 +317,24 @@ pub fn learn_colours(first: &Frame, object: &str) -> Result<ColourModel, Session
 }
 
 /// The evidence model of a mode: depth free-space evidence (RGB-D), or colour evidence
-/// with `colours` (RGB), on crops of `crop_px` (default 64) pixels a side. The depth model
-/// is also returned on its own, for explanations.
+/// with `colours` (RGB), with the parameters of `config`, on crops of `crop_px` pixels a
+/// side when given (else the config's). The depth model is also returned on its own, for
+/// explanations.
 pub fn evidence_model(
     mesh: &TriangleMesh,
     colours: Option<&ColourModel>,
     crop_px: Option<u32>,
+    config: &EvidenceConfig,
 ) -> (Arc<dyn EvidenceModel>, Option<Arc<DepthEvidence>>) {
     match colours {
         Some(colours) => {
-            let mut params = RgbEvidenceParams::default();
+            let mut params = config.rgb.clone();
             params.crop_px = crop_px.unwrap_or(params.crop_px);
             let model = RgbEvidence::new(mesh, colours.clone(), params);
             (Arc::new(model), None)
         }
         None => {
-            let mut params = DepthEvidenceParams::default();
+            let mut params = config.depth.clone();
             params.crop_px = crop_px.unwrap_or(params.crop_px);
             let model = Arc::new(DepthEvidence::new(mesh, params));
             (model.clone(), Some(model))

@@ -43,7 +43,7 @@ use serde::{Deserialize, Serialize};
 
 pub use merge::{MergeSummary, merge};
 
-use crate::config::TrackerConfig;
+use crate::config::{EvidenceConfig, TrackerConfig};
 use crate::dataset::lumber::LumberScenario;
 use crate::dataset::synth::SynthScenario;
 use crate::filter::ResamplingScheme;
@@ -129,6 +129,10 @@ pub struct SweepSpec {
     pub evidence: Option<EvidenceChoice>,
     /// The side of the image evidence's crops, pixels (default 64).
     pub crop_px: Option<u32>,
+    /// The evidence models' parameters (as an `--evidence-config` file holds them; left
+    /// out of a written plan when every value is the default). Object jobs only.
+    #[serde(skip_serializing_if = "EvidenceConfig::is_default")]
+    pub evidence_config: EvidenceConfig,
     /// A base tracker config (as a `--config` file holds it).
     pub config: Option<TrackerConfig>,
     /// The particle filters' resampling scheme.
@@ -164,6 +168,7 @@ impl Default for SweepSpec {
             detector: DetectorSource::Dataset,
             evidence: None,
             crop_px: None,
+            evidence_config: EvidenceConfig::default(),
             config: None,
             resampling: None,
             models: None,
@@ -246,6 +251,11 @@ impl SweepSpec {
         if sequences.is_empty() {
             return Err(SweepError::Spec("the sweep names no sequence".into()));
         }
+        if let Err((key, reason)) = self.evidence_config.validate() {
+            return Err(SweepError::Spec(format!(
+                "the evidence config's key `{key}` {reason}"
+            )));
+        }
         if self.seeds == 0 {
             return Err(SweepError::Spec("--seeds must be at least 1".into()));
         }
@@ -288,6 +298,7 @@ impl SweepSpec {
                 detector: self.detector,
                 evidence: self.evidence.clone(),
                 crop_px: self.crop_px,
+                evidence_config: self.evidence_config.clone(),
                 frames: self.frames,
                 potentials: self.potentials.clone(),
                 point: self.point,
@@ -319,6 +330,7 @@ impl SweepSpec {
                                 detector: DetectorSource::Dataset,
                                 evidence: None,
                                 crop_px: None,
+                                evidence_config: EvidenceConfig::default(),
                                 ..base.clone()
                             },
                             None,
